@@ -1,0 +1,35 @@
+"""Landscapes: everything that maps parameters to a fitness to be maximized.
+
+    >>> import landscapes
+    >>> donut = landscapes.get("donut")
+    >>> donut.fitness([[0.3, 0.0]])
+
+The registry finds landscapes by name and tag (``landscapes.names("synthetic")``).
+"""
+
+from landscapes.base import Landscape, LandscapeError
+from landscapes.registry import UnknownNameError, describe, get, names, register, tags
+from landscapes import synthetic  # noqa: F401  (registers the five Lehman landscapes)
+from landscapes.synthetic import (
+    donut,
+    fleeting_peaks,
+    gradient_cliff,
+    gradient_gap,
+    narrowing_path,
+)
+
+__all__ = [
+    "Landscape",
+    "LandscapeError",
+    "UnknownNameError",
+    "describe",
+    "donut",
+    "fleeting_peaks",
+    "get",
+    "gradient_cliff",
+    "gradient_gap",
+    "names",
+    "narrowing_path",
+    "register",
+    "tags",
+]

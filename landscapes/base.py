@@ -1,0 +1,91 @@
+"""The landscape contract: anything that maps parameters to a fitness to be maximized.
+
+A landscape is a value object. It knows its name, its dimension, a default start point, a
+plotting box (2-D landscapes), whether it is deterministic, its registry tags, and how to
+evaluate a *batch* of parameter vectors: ``fitness(thetas[..., n], key) -> [...]``.
+
+Fitness is maximized everywhere in sigmascope. A cost-based task exposes ``fitness = -cost``
+and says so in its description.
+
+A landscape may offer a differentiable ``surrogate``: a JAX function theta[n] -> scalar whose
+gradient is correlated with the true fitness gradient (possibly biased). Guided-ES consumes
+``jax.grad`` of it; the synthetic landscapes offer their own exact formula.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+FitnessFn = Callable[[Any, Any], Any]
+
+
+class LandscapeError(ValueError):
+    """Raised for a call that does not fit a landscape (wrong shape, missing key)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Landscape:
+    """A fitness landscape over parameters theta of dimension ``dimension``.
+
+    Attributes:
+        name: registry name, e.g. ``"donut"``.
+        description: one line for ``sigmascope list``.
+        dimension: number of parameters n.
+        start: default start point, length n.
+        box: plotting box ``((lo, hi), ...)`` per dimension (2-D landscapes), else ``None``.
+        deterministic: ``False`` when evaluation needs a random key.
+        tags: registry tags such as ``synthetic`` or ``paper:lehman2018``.
+        fitness_fn: ``(thetas[..., n], key) -> fitness[...]``; for ``pure_jax`` landscapes it
+            must be traceable by ``jax.jit``/``vmap``/``lax.scan``.
+        pure_jax: whether ``fitness_fn`` is a pure JAX function (allows fused runners).
+        surrogate: optional differentiable JAX function ``theta[n] -> scalar``.
+        constants: the formula's constants, recorded in run records and shown in docs.
+    """
+
+    name: str
+    description: str
+    dimension: int
+    start: tuple[float, ...]
+    fitness_fn: FitnessFn
+    box: tuple[tuple[float, float], ...] | None = None
+    deterministic: bool = True
+    tags: frozenset[str] = field(default_factory=frozenset)
+    pure_jax: bool = True
+    surrogate: Callable[[Any], Any] | None = None
+    constants: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if len(self.start) != self.dimension:
+            raise LandscapeError(
+                f"landscape {self.name!r}: start has {len(self.start)} values, "
+                f"dimension is {self.dimension}"
+            )
+        if self.box is not None and len(self.box) != self.dimension:
+            raise LandscapeError(f"landscape {self.name!r}: box must give one range per dimension")
+
+    def fitness(self, thetas: Any, key: Any = None) -> Any:
+        """Fitness of a batch ``thetas[..., n]``, shape ``[...]``; higher is better."""
+        shape = np.shape(thetas)
+        if not shape or shape[-1] != self.dimension:
+            raise LandscapeError(
+                f"landscape {self.name!r} takes parameters of shape (..., {self.dimension}), "
+                f"got {shape}"
+            )
+        if not self.deterministic and key is None:
+            raise LandscapeError(f"landscape {self.name!r} is stochastic: pass a random key")
+        return self.fitness_fn(thetas, key)
+
+    def config(self) -> dict[str, Any]:
+        """What a run record stores to say which landscape it ran on."""
+        return {
+            "name": self.name,
+            "dimension": self.dimension,
+            "start": list(self.start),
+            "box": [list(b) for b in self.box] if self.box is not None else None,
+            "deterministic": self.deterministic,
+            "tags": sorted(self.tags),
+            "constants": dict(self.constants),
+        }

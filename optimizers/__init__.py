@@ -1,0 +1,31 @@
+"""Optimizers on one ask/tell interface, fused runners, and run records.
+
+    >>> import landscapes, optimizers
+    >>> es = optimizers.OpenES(sigma=0.16, learning_rate=0.01, shaping="none")
+    >>> record = optimizers.run(es, landscapes.get("donut"), iterations=500, seed=0)
+    >>> records = optimizers.run_fused(es, landscapes.get("donut"), 500, seeds=range(10))
+"""
+
+from optimizers.base import Info, Optimizer, OptimizerError, State
+from optimizers.es import OpenES
+from optimizers.finite_diff import FiniteDifference
+from optimizers.loop import run, run_fused
+from optimizers.records import RecordError, RunRecord, find_records
+from optimizers.registry import make, names, resolve
+
+__all__ = [
+    "FiniteDifference",
+    "Info",
+    "OpenES",
+    "Optimizer",
+    "OptimizerError",
+    "RecordError",
+    "RunRecord",
+    "State",
+    "find_records",
+    "make",
+    "names",
+    "resolve",
+    "run",
+    "run_fused",
+]

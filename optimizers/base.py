@@ -1,0 +1,254 @@
+"""The optimizer contract, and the work every algorithm shares.
+
+An optimizer is a frozen description (its hyperparameters) plus an explicit ``State``:
+
+    state = opt.init(theta0, seed)
+    candidates, state = opt.ask(state)            # (P, n) parameters to evaluate
+    state, info = opt.tell(state, candidates, fitness)   # fitness (P,), to be MAXIMIZED
+
+All three are pure JAX functions of their arguments, so the same code runs one evaluation at
+a time (a robot, a notebook) or fused under ``jax.jit`` + ``lax.scan`` + ``vmap``.
+
+The base class does what every algorithm needs and writes it once: hyperparameter checks,
+the non-finite-fitness policy, weight decay, the optax update, evaluation counters and best
+tracking. An algorithm writes only ``_ask`` and ``_ascent_direction``.
+
+Non-finite fitness policy (documented in docs/optimizers.md): a NaN or infinite fitness (+inf
+included: it nearly always signals an overflow, not a miracle) is replaced by the worst finite
+fitness of the same population, so it ranks last and pulls nothing towards itself; the count
+is reported in ``Info.nonfinite``. When no fitness in a population is finite the mean, the
+update rule's state and the best are left unchanged and ``Info.skipped`` is true. NaN never
+reaches the mean.
+
+Hyperparameters named in ``swept`` live in the state, not in the description, so a fused run
+can vmap over them: ``opt.init(theta0, seed, sigma=s)`` overrides the description's value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, ClassVar, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from optimizers import updates
+
+
+class OptimizerError(ValueError):
+    """A hyperparameter or call that cannot work; the message says what would."""
+
+
+class State(NamedTuple):
+    mean: Any  # (n,) the current parameters: the search distribution's mean
+    key: Any  # PRNG key for the optimizer's own sampling
+    params: dict  # swept hyperparameters other than the update rule's (sigma, weight_decay ...)
+    update_state: Any  # optax state; holds learning_rate (and momentum) as injected values
+    pending: Any  # what ask leaves for tell (e.g. the noise of the candidates)
+    iteration: Any  # completed tells
+    evaluations: Any  # fitness evaluations consumed so far
+    best_theta: Any  # best candidate seen (finite fitness only)
+    best_fitness: Any
+
+
+class Info(NamedTuple):
+    expected_fitness: Any  # mean of the population's finite fitness values
+    best_fitness: Any  # best finite fitness of this population (-inf if none)
+    nonfinite: Any  # how many fitness values were NaN or infinite
+    gradient_norm: Any  # norm of the ascent direction used
+    skipped: Any  # True when no fitness was finite and nothing moved
+
+
+def is_traced(value: Any) -> bool:
+    return isinstance(value, jax.core.Tracer)
+
+
+def check_positive(name: str, value: Any) -> None:
+    if is_traced(value):
+        return
+    v = float(value)
+    if not math.isfinite(v) or v <= 0:
+        raise OptimizerError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def check_nonnegative(name: str, value: Any) -> None:
+    if is_traced(value):
+        return
+    v = float(value)
+    if not math.isfinite(v) or v < 0:
+        raise OptimizerError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+def check_momentum(value: Any) -> None:
+    if is_traced(value):
+        return
+    v = float(value)
+    if not math.isfinite(v) or not 0 <= v < 1:
+        raise OptimizerError(f"momentum must lie in [0, 1), got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Optimizer:
+    """Shared base: subclasses are frozen dataclasses of hyperparameters."""
+
+    name: ClassVar[str]
+    description: ClassVar[str]
+    # Hyperparameters that live in the state (and can be vmapped by a fused run).
+    swept: ClassVar[tuple[str, ...]] = ("learning_rate", "momentum")
+    # Whether ask consumes a surrogate gradient (Guided-ES does).
+    uses_surrogate: ClassVar[bool] = False
+
+    learning_rate: float = 0.01
+    momentum: float = 0.0
+    update: str = "sgd"
+
+    def __post_init__(self) -> None:
+        if self.update not in updates.UPDATE_RULES:
+            raise OptimizerError(
+                f"unknown update rule {self.update!r}; valid: {', '.join(updates.UPDATE_RULES)}"
+            )
+        self.check_hyperparameters({k: getattr(self, k) for k in self.swept})
+        if self.update != "sgd" and self.momentum != 0:
+            raise OptimizerError("momentum applies to the sgd update rule only")
+
+    # -- what subclasses provide -------------------------------------------------------------
+
+    def population_size_for(self, dimension: int) -> int:
+        """Candidates per ask for parameters of this dimension."""
+        raise NotImplementedError
+
+    def _ask(self, state: State, key, surrogate_grad) -> tuple[Any, Any]:
+        """(candidates (P, n), pending) for this iteration."""
+        raise NotImplementedError
+
+    def _ascent_direction(self, state: State, candidates, fitness, finite):
+        """Estimate of the fitness gradient (n,) from finite-cleaned ``fitness`` (P,)."""
+        raise NotImplementedError
+
+    def _initial_pending(self, theta, dimension: int):
+        raise NotImplementedError
+
+    def sigma_of(self, state: State):
+        """The search distribution's spread, for run records (0 where there is none)."""
+        return jnp.zeros((), state.mean.dtype)
+
+    def check_hyperparameters(self, values: dict[str, Any]) -> None:
+        """Raise ``OptimizerError`` for values that cannot work (skips traced values)."""
+        if "learning_rate" in values:
+            check_positive("learning_rate", values["learning_rate"])
+        if "momentum" in values:
+            check_momentum(values["momentum"])
+
+    # -- the contract ------------------------------------------------------------------------
+
+    def config(self) -> dict[str, Any]:
+        """All hyperparameters, by name, for run records."""
+        return {"name": self.name, **dataclasses.asdict(self)}
+
+    def check_overrides(self, overrides) -> None:
+        """Raise unless every name in ``overrides`` is a swept hyperparameter."""
+        unknown = sorted(set(overrides) - set(self.swept))
+        if unknown:
+            raise OptimizerError(
+                f"{self.name} cannot override {', '.join(unknown)} per run; "
+                f"it can: {', '.join(self.swept)}"
+            )
+
+    def init(self, theta0, seed, **overrides) -> State:
+        """Fresh state at ``theta0`` with PRNG ``seed`` (an int or a JAX key)."""
+        self.check_overrides(overrides)
+        values = {k: overrides.get(k, getattr(self, k)) for k in self.swept}
+        self.check_hyperparameters(values)
+        theta = self._as_parameters(theta0)
+        key = seed if _is_key(seed) else jax.random.key(seed)
+        rule = updates.make_rule(self.update)
+        update_names = ("learning_rate", "momentum")
+        update_state = updates.init(
+            rule, theta, **{k: v for k, v in values.items() if k in update_names}
+        )
+        params = {
+            k: jnp.asarray(v, dtype=theta.dtype) for k, v in values.items() if k not in update_names
+        }
+        return State(
+            mean=theta,
+            key=key,
+            params=params,
+            update_state=update_state,
+            pending=self._initial_pending(theta, theta.shape[0]),
+            iteration=jnp.zeros((), jnp.int32),
+            evaluations=jnp.zeros((), jnp.int32),
+            best_theta=theta,
+            best_fitness=jnp.array(-jnp.inf, dtype=theta.dtype),
+        )
+
+    def ask(self, state: State, surrogate_grad=None) -> tuple[Any, State]:
+        """Candidates (P, n) to evaluate next, and the state that remembers them."""
+        if surrogate_grad is not None and not self.uses_surrogate:
+            raise OptimizerError(f"{self.name} does not use a surrogate gradient")
+        key, sample_key = jax.random.split(state.key)
+        candidates, pending = self._ask(state, sample_key, surrogate_grad)
+        return candidates, state._replace(key=key, pending=pending)
+
+    def tell(self, state: State, candidates, fitness) -> tuple[State, Info]:
+        """Update from the fitness (to be maximized) of the candidates of the last ask."""
+        candidates = jnp.asarray(candidates, state.mean.dtype)
+        fitness = jnp.asarray(fitness, state.mean.dtype)
+        size = self.population_size_for(state.mean.shape[0])
+        if candidates.shape != (size, state.mean.shape[0]) or fitness.shape != (size,):
+            raise OptimizerError(
+                f"{self.name} expects candidates of shape {(size, state.mean.shape[0])} and "
+                f"fitness of shape {(size,)}, got {candidates.shape} and {fitness.shape}"
+            )
+        finite = jnp.isfinite(fitness)
+        any_finite = jnp.any(finite)
+        worst = jnp.min(jnp.where(finite, fitness, jnp.inf))
+        clean = jnp.where(finite, fitness, worst)
+
+        direction = self._ascent_direction(state, candidates, clean, finite)
+        if "weight_decay" in state.params:
+            direction = direction - state.params["weight_decay"] * state.mean
+        direction = jnp.where(any_finite, direction, 0.0)
+
+        rule = updates.make_rule(self.update)
+        step, update_state = rule.update(-direction, state.update_state, state.mean)
+        mean = jnp.where(any_finite, state.mean + step, state.mean)
+        update_state = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(any_finite, new, old), update_state, state.update_state
+        )
+
+        ranked = jnp.where(finite, fitness, -jnp.inf)
+        best_index = jnp.argmax(ranked)
+        improved = ranked[best_index] > state.best_fitness
+        count = jnp.sum(finite)
+        info = Info(
+            expected_fitness=jnp.sum(jnp.where(finite, fitness, 0.0)) / jnp.maximum(count, 1)
+            + jnp.where(any_finite, 0.0, jnp.nan),
+            best_fitness=ranked[best_index],
+            nonfinite=size - count,
+            gradient_norm=jnp.linalg.norm(direction),
+            skipped=~any_finite,
+        )
+        state = state._replace(
+            mean=mean,
+            update_state=update_state,
+            iteration=state.iteration + 1,
+            evaluations=state.evaluations + size,
+            best_theta=jnp.where(improved, candidates[best_index], state.best_theta),
+            best_fitness=jnp.where(improved, ranked[best_index], state.best_fitness),
+        )
+        return state, info
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _as_parameters(self, theta0):
+        theta = jnp.asarray(theta0)
+        if not jnp.issubdtype(theta.dtype, jnp.floating):
+            theta = theta.astype(jnp.result_type(float))
+        if theta.ndim != 1 or theta.shape[0] == 0:
+            raise OptimizerError(f"theta0 must be a non-empty vector, got shape {theta.shape}")
+        return theta
+
+
+def _is_key(seed: Any) -> bool:
+    return hasattr(seed, "dtype") and jax.dtypes.issubdtype(seed.dtype, jax.dtypes.prng_key)

@@ -1,0 +1,87 @@
+"""OpenAI-ES (Salimans, Ho, Chen, Sidor & Sutskever 2017), "Evolution Strategies as a Scalable
+Alternative to Reinforcement Learning", Algorithm 1 with antithetic ("mirrored") sampling.
+
+The search distribution is an isotropic Gaussian N(theta, sigma^2 I) of *fixed* sigma. Each
+iteration draws P candidates theta + sigma eps_i (pairs +eps, -eps when antithetic), and
+estimates the gradient of the expected (Gaussian-smoothed) fitness as
+
+    g = 1 / (P sigma) * sum_i w_i eps_i,
+
+with w_i the shaped fitness (``shaping``: ``none`` keeps the raw fitness and makes g an
+unbiased estimate of grad E[f(theta + sigma eps)]; ``centered_ranks`` is Salimans' default;
+``z_score`` standardises). Weight decay adds -weight_decay * theta to g (the paper's L2
+coefficient, 0.005 for its MuJoCo runs). The step is taken by an optax rule (SGD with optional
+momentum, or Adam as in the paper).
+
+Units: sigma is in parameter units; the learning rate multiplies g.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+
+from optimizers.base import Optimizer, OptimizerError, State, check_nonnegative, check_positive
+from optimizers.shaping import SHAPINGS
+
+
+@dataclasses.dataclass(frozen=True)
+class OpenES(Optimizer):
+    name: ClassVar[str] = "openai-es"
+    description: ClassVar[str] = (
+        "OpenAI-ES (Salimans et al. 2017): fixed-sigma Gaussian, antithetic pairs, shaping"
+    )
+    swept: ClassVar[tuple[str, ...]] = ("sigma", "learning_rate", "momentum", "weight_decay")
+
+    sigma: float = 0.1
+    population_size: int = 100
+    antithetic: bool = True
+    shaping: str = "centered_ranks"
+    weight_decay: float = 0.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.shaping not in SHAPINGS:
+            raise OptimizerError(
+                f"unknown shaping {self.shaping!r}; valid: {', '.join(SHAPINGS)}"
+            )
+        if not isinstance(self.population_size, int) or self.population_size < 2:
+            raise OptimizerError(
+                f"population_size must be an integer >= 2, got {self.population_size!r}"
+            )
+        if self.antithetic and self.population_size % 2:
+            raise OptimizerError(
+                f"antithetic sampling needs an even population, got {self.population_size}"
+            )
+
+    def check_hyperparameters(self, values):
+        super().check_hyperparameters(values)
+        if "sigma" in values:
+            check_positive("sigma", values["sigma"])
+        if "weight_decay" in values:
+            check_nonnegative("weight_decay", values["weight_decay"])
+
+    def population_size_for(self, dimension: int) -> int:
+        return self.population_size
+
+    def sigma_of(self, state: State):
+        return state.params["sigma"]
+
+    def _initial_pending(self, theta, dimension):
+        return jnp.zeros((self.population_size, dimension), theta.dtype)
+
+    def _ask(self, state, key, surrogate_grad):
+        dimension = state.mean.shape[0]
+        if self.antithetic:
+            half = jax.random.normal(key, (self.population_size // 2, dimension), state.mean.dtype)
+            noise = jnp.concatenate([half, -half])
+        else:
+            noise = jax.random.normal(key, (self.population_size, dimension), state.mean.dtype)
+        return state.mean + state.params["sigma"] * noise, noise
+
+    def _ascent_direction(self, state, candidates, fitness, finite):
+        weights = SHAPINGS[self.shaping](fitness)
+        return weights @ state.pending / (self.population_size * state.params["sigma"])

@@ -1,0 +1,86 @@
+"""The finite-difference gradient follower of Lehman, Chen, Clune & Stanley (2018), section 3:
+plain fixed-step gradient ascent on a finite-difference estimate of grad f at a single point.
+
+Central differences use 2n evaluations, g_i = (f(theta + eps e_i) - f(theta - eps e_i)) / (2 eps);
+forward differences use n + 1, g_i = (f(theta + eps e_i) - f(theta)) / eps. The paper's
+epsilon is 1e-7, which needs float64 (``jax.config.update("jax_enable_x64", True)``):
+in float32 the differences would be pure rounding noise.
+
+With ``momentum`` mu the update is the heavy-ball rule v <- mu v + g, theta <- theta + lr v,
+as in the paper's Figure 6c/6f.
+
+There is no search distribution: run records give sigma as 0 for this optimizer. A candidate
+with non-finite fitness zeroes the gradient components it enters (no one-sided guess).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+
+from optimizers.base import Optimizer, OptimizerError, check_positive
+
+SCHEMES = ("central", "forward")
+
+
+@dataclasses.dataclass(frozen=True)
+class FiniteDifference(Optimizer):
+    name: ClassVar[str] = "finite-difference"
+    description: ClassVar[str] = (
+        "finite-difference gradient ascent (Lehman et al. 2018), optional momentum"
+    )
+    swept: ClassVar[tuple[str, ...]] = ("epsilon", "learning_rate", "momentum")
+
+    epsilon: float = 1e-7
+    scheme: str = "central"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.scheme not in SCHEMES:
+            raise OptimizerError(f"unknown scheme {self.scheme!r}; valid: {', '.join(SCHEMES)}")
+
+    def check_hyperparameters(self, values):
+        super().check_hyperparameters(values)
+        if "epsilon" in values:
+            check_positive("epsilon", values["epsilon"])
+
+    def population_size_for(self, dimension: int) -> int:
+        return 2 * dimension if self.scheme == "central" else dimension + 1
+
+    def _as_parameters(self, theta0):
+        theta = super()._as_parameters(theta0)
+        if self.epsilon < 1e-4 and theta.dtype != jnp.float64:
+            if not jax.config.read("jax_enable_x64"):
+                raise OptimizerError(
+                    f"finite differences with epsilon {self.epsilon:g} need float64; call "
+                    "jax.config.update('jax_enable_x64', True) first (the sigmascope CLI does)"
+                )
+            theta = theta.astype(jnp.float64)
+        return theta
+
+    def _initial_pending(self, theta, dimension):
+        return ()
+
+    def _ask(self, state, key, surrogate_grad):
+        dimension = state.mean.shape[0]
+        steps = state.params["epsilon"] * jnp.eye(dimension, dtype=state.mean.dtype)
+        if self.scheme == "central":
+            candidates = jnp.concatenate([state.mean + steps, state.mean - steps])
+        else:
+            candidates = jnp.concatenate([state.mean[None], state.mean + steps])
+        return candidates, ()
+
+    def _ascent_direction(self, state, candidates, fitness, finite):
+        dimension = state.mean.shape[0]
+        epsilon = state.params["epsilon"]
+        if self.scheme == "central":
+            plus, minus = fitness[:dimension], fitness[dimension:]
+            usable = finite[:dimension] & finite[dimension:]
+            gradient = (plus - minus) / (2 * epsilon)
+        else:
+            gradient = (fitness[1:] - fitness[0]) / epsilon
+            usable = finite[1:] & finite[0]
+        return jnp.where(usable, gradient, 0.0)

@@ -1,0 +1,272 @@
+"""Run records: what every optimization leaves behind, and what reports, viewers, notebooks and
+robustness studies read.
+
+A record is one file, ``*.run.npz``: a zip archive (no pickle anywhere) holding
+
+- ``record.json``: ``format`` ("sigmascope-run-record"), ``version``, the landscape config,
+  the optimizer config (every hyperparameter, plus ``iterations`` and ``population_size``), the
+  seed, how it was run, and a description of every array below (so the file explains itself);
+- one ``.npy`` member per array (loaded with ``allow_pickle=False``).
+
+Per iteration t = 0 .. T-1 (the state *before* that iteration's update):
+``mean`` (T, n), ``fitness`` at the mean (T,), ``expected_fitness`` = the population's mean
+fitness (T,) -- the quantity ES maximizes --, ``sigma`` (T,), ``evaluations`` cumulative
+after the iteration (T,), ``wall_time`` seconds since the run started, cumulative (T,),
+``nonfinite`` fitness values seen (T,). Then ``final_mean`` (n,) after all T updates and
+``final_fitness`` at it. Optionally ``population`` (K, P, n) and ``population_fitness`` (K, P)
+at iterations ``population_iterations`` (K,).
+
+Counting: ``evaluations`` counts the candidates the optimizer asked for; the diagnostic
+evaluation of the fitness at the mean is not counted (ES itself never needs it).
+
+Records are written atomically (a temporary file in the same folder, fsync, rename): a crash
+leaves either the old file or the new one, never half of one. Loading a file that is not a
+record, is truncated, or has a version this code does not know raises ``RecordError`` with
+one clear message.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT = "sigmascope-run-record"
+VERSION = 1
+SUFFIX = ".run.npz"
+
+ARRAY_DESCRIPTIONS = {
+    "mean": "search distribution mean at iteration t, before its update (T, n)",
+    "fitness": "fitness at the mean at iteration t (T,), maximized",
+    "expected_fitness": "mean fitness of the population sampled at iteration t (T,)",
+    "sigma": "search distribution spread at iteration t, parameter units; 0 for none (T,)",
+    "evaluations": "cumulative candidate evaluations after iteration t (T,)",
+    "wall_time": "cumulative wall-clock seconds after iteration t (T,)",
+    "nonfinite": "non-finite fitness values in the population of iteration t (T,)",
+    "final_mean": "mean after the last update (n,)",
+    "population": "candidates at iterations population_iterations (K, P, n)",
+    "population_fitness": "fitness of those candidates (K, P)",
+    "population_iterations": "iterations at which the population was kept (K,)",
+}
+PER_ITERATION = ("mean", "fitness", "expected_fitness", "sigma", "evaluations", "wall_time", "nonfinite")
+OPTIONAL = ("population", "population_fitness", "population_iterations")
+
+
+class RecordError(ValueError):
+    """A file that is not a readable run record of a known version, or data that cannot be one."""
+
+
+@dataclass
+class RunRecord:
+    landscape: dict[str, Any]
+    optimizer: dict[str, Any]
+    seed: int
+    arrays: dict[str, np.ndarray]
+    final_fitness: float
+    run: dict[str, Any] = field(default_factory=dict)  # runner, wall-time kind, versions ...
+
+    def __post_init__(self) -> None:
+        self.arrays = {k: np.asarray(v) for k, v in self.arrays.items()}
+        self.validate()
+
+    # -- access ------------------------------------------------------------------------------
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(name)
+
+    @property
+    def iterations(self) -> int:
+        return int(self.arrays["fitness"].shape[0])
+
+    @property
+    def final_expected_fitness(self) -> float:
+        return float(self.arrays["expected_fitness"][-1])
+
+    @property
+    def mean_trajectory(self) -> np.ndarray:
+        """Start, every mean, and the final mean: (T + 1, n)."""
+        return np.concatenate([self.arrays["mean"], self.arrays["final_mean"][None]])
+
+    @property
+    def has_population(self) -> bool:
+        return "population" in self.arrays
+
+    def validate(self) -> None:
+        """Raise ``RecordError`` unless the arrays fit together (bad data never gets written)."""
+        missing = [k for k in PER_ITERATION + ("final_mean",) if k not in self.arrays]
+        if missing:
+            raise RecordError(f"run record lacks arrays: {', '.join(missing)}")
+        mean = self.arrays["mean"]
+        if mean.ndim != 2:
+            raise RecordError(f"mean must be (T, n), got shape {mean.shape}")
+        steps, dimension = mean.shape
+        for k in PER_ITERATION[1:]:
+            if self.arrays[k].shape != (steps,):
+                raise RecordError(f"{k} must have shape ({steps},), got {self.arrays[k].shape}")
+        if self.arrays["final_mean"].shape != (dimension,):
+            raise RecordError("final_mean must have the mean's dimension")
+        present = [k for k in OPTIONAL if k in self.arrays]
+        if present and len(present) != len(OPTIONAL):
+            raise RecordError("population, population_fitness and population_iterations go together")
+        if present:
+            pop, pop_fit, at = (self.arrays[k] for k in OPTIONAL)
+            if pop.ndim != 3 or pop.shape[2] != dimension or pop_fit.shape != pop.shape[:2]:
+                raise RecordError("population must be (K, P, n) with fitness (K, P)")
+            if at.shape != (pop.shape[0],) or (at.size and (at.min() < 0 or at.max() >= steps)):
+                raise RecordError("population_iterations must index iterations of the run")
+        if not isinstance(self.seed, int):
+            raise RecordError(f"seed must be an int, got {self.seed!r}")
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON summary ``sigmascope inspect --json`` prints."""
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "landscape": self.landscape["name"],
+            "optimizer": self.optimizer["name"],
+            "config": self.optimizer,
+            "landscape_config": self.landscape,
+            "seed": self.seed,
+            "iterations": self.iterations,
+            "final_mean": _jsonable(self.arrays["final_mean"]),
+            "final_fitness": _jsonable(self.final_fitness),
+            "final_expected_fitness": _jsonable(self.final_expected_fitness),
+            "evaluations": int(self.arrays["evaluations"][-1]) if self.iterations else 0,
+            "nonfinite": int(self.arrays["nonfinite"].sum()),
+            "wall_time": _jsonable(self.arrays["wall_time"][-1]) if self.iterations else 0.0,
+            "run": self.run,
+            "mean_trajectory": _jsonable(self.mean_trajectory),
+            "history": {
+                "evaluations": _jsonable(self.arrays["evaluations"]),
+                "fitness": _jsonable(self.arrays["fitness"]),
+                "expected_fitness": _jsonable(self.arrays["expected_fitness"]),
+                "sigma": _jsonable(self.arrays["sigma"]),
+            },
+        }
+
+    # -- files -------------------------------------------------------------------------------
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write atomically to ``path`` (``.run.npz`` is appended if missing)."""
+        self.validate()
+        path = Path(path)
+        if not path.name.endswith(SUFFIX):
+            path = path.with_name(path.name + SUFFIX)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        header = {
+            "format": FORMAT,
+            "version": VERSION,
+            "landscape": self.landscape,
+            "optimizer": self.optimizer,
+            "seed": self.seed,
+            "final_fitness": _jsonable(self.final_fitness),
+            "run": self.run,
+            "arrays": {
+                k: {"shape": list(v.shape), "dtype": str(v.dtype), "description": ARRAY_DESCRIPTIONS[k]}
+                for k, v in self.arrays.items()
+            },
+        }
+        descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        try:
+            with os.fdopen(descriptor, "wb") as handle:
+                with zipfile.ZipFile(handle, "w", zipfile.ZIP_STORED) as archive:
+                    archive.writestr("record.json", json.dumps(header, indent=1, allow_nan=True))
+                    for name, array in self.arrays.items():
+                        buffer = io.BytesIO()
+                        np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
+                        archive.writestr(f"{name}.npy", buffer.getvalue())
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(temporary, path)
+        except BaseException:
+            Path(temporary).unlink(missing_ok=True)
+            raise
+        _fsync_directory(path.parent)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "RunRecord":
+        path = Path(path)
+        try:
+            with zipfile.ZipFile(path) as archive:
+                header = json.loads(archive.read("record.json"))
+                if not isinstance(header, dict) or header.get("format") != FORMAT:
+                    raise RecordError(f"{path} is not a sigmascope run record")
+                if header.get("version") != VERSION:
+                    raise RecordError(
+                        f"{path} is a run record of version {header.get('version')!r}; "
+                        f"this sigmascope reads version {VERSION}"
+                    )
+                arrays = {}
+                for name in header["arrays"]:
+                    if name not in ARRAY_DESCRIPTIONS:
+                        raise RecordError(f"{path}: unknown array {name!r}")
+                    with archive.open(f"{name}.npy") as member:
+                        arrays[name] = np.lib.format.read_array(
+                            io.BytesIO(member.read()), allow_pickle=False
+                        )
+                return cls(
+                    landscape=header["landscape"],
+                    optimizer=header["optimizer"],
+                    seed=header["seed"],
+                    arrays=arrays,
+                    final_fitness=float(header["final_fitness"]),
+                    run=header.get("run", {}),
+                )
+        except RecordError:
+            raise
+        except FileNotFoundError:
+            raise RecordError(f"{path}: no such file") from None
+        except IsADirectoryError:
+            raise RecordError(f"{path} is a folder, not a run record") from None
+        except (zipfile.BadZipFile, KeyError, ValueError, TypeError, EOFError, OSError) as error:
+            raise RecordError(f"{path} is not a readable run record (corrupt or truncated: {error})") from None
+
+
+def find_records(paths) -> list[Path]:
+    """Expand files and folders into the run-record files they hold, sorted."""
+    found: list[Path] = []
+    for entry in map(Path, paths):
+        if entry.is_dir():
+            found.extend(sorted(entry.rglob(f"*{SUFFIX}")))
+        else:
+            found.append(entry)
+    return found
+
+
+def _jsonable(value):
+    array = np.asarray(value)
+    if array.dtype.kind in "iub":
+        return array.tolist()
+    as_list = array.astype(float).tolist()
+    return _nan_to_none(as_list)
+
+
+def _nan_to_none(value):
+    if isinstance(value, list):
+        return [_nan_to_none(v) for v in value]
+    return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
+def _fsync_directory(folder: Path) -> None:
+    try:
+        descriptor = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)

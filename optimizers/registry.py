@@ -1,0 +1,34 @@
+"""Optimizers by name, for the command line and for registry-driven tests."""
+
+from __future__ import annotations
+
+from landscapes.registry import UnknownNameError
+from optimizers.base import Optimizer
+from optimizers.es import OpenES
+from optimizers.finite_diff import FiniteDifference
+
+OPTIMIZERS: dict[str, type[Optimizer]] = {
+    OpenES.name: OpenES,
+    FiniteDifference.name: FiniteDifference,
+}
+
+# Short names people type.
+ALIASES = {"es": OpenES.name, "fd": FiniteDifference.name}
+
+
+def names() -> list[str]:
+    return sorted(OPTIMIZERS)
+
+
+def resolve(name: str) -> type[Optimizer]:
+    """The optimizer class for ``name`` (or an alias); unknown names list the valid ones."""
+    canonical = ALIASES.get(name, name)
+    try:
+        return OPTIMIZERS[canonical]
+    except KeyError:
+        valid = names() + [f"{a} (= {c})" for a, c in sorted(ALIASES.items())]
+        raise UnknownNameError("optimizer", name, valid) from None
+
+
+def make(name: str, **hyperparameters) -> Optimizer:
+    return resolve(name)(**hyperparameters)

@@ -1,0 +1,45 @@
+"""Update rules as optax transformations, with the learning rate (and momentum) injected as
+state so that a fused run can vmap over them.
+
+Optimizers here *maximize*: they hand optax the negated ascent direction, so optax's usual
+descent convention applies unchanged.
+
+- ``sgd``: fixed step along the gradient; with ``momentum`` mu the heavy-ball rule
+  v <- mu v + g, step lr v (optax.trace). mu = 0 is plain gradient ascent, bit for bit.
+- ``adam``: Kingma & Ba (2015) with optax's defaults (b1 0.9, b2 0.999, eps 1e-8), as
+  Salimans et al. (2017) use it for OpenAI-ES.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import optax
+
+UPDATE_RULES = ("sgd", "adam")
+
+
+def make_rule(name: str) -> optax.GradientTransformation:
+    """The transformation for ``name``; its hyperparameters live in the state (see ``init``)."""
+    if name == "sgd":
+        return optax.inject_hyperparams(optax.sgd)(learning_rate=0.0, momentum=0.0)
+    if name == "adam":
+        return optax.inject_hyperparams(optax.adam)(learning_rate=0.0)
+    raise ValueError(f"unknown update rule {name!r}; valid: {', '.join(UPDATE_RULES)}")
+
+
+def init(rule: optax.GradientTransformation, params, **hyperparameters):
+    """``rule.init(params)`` with the injected hyperparameters set (they may be traced)."""
+    state = rule.init(params)
+    injected = dict(state.hyperparams)
+    for name, value in hyperparameters.items():
+        if name in injected:
+            injected[name] = jnp.asarray(value, dtype=params.dtype)
+    return state._replace(hyperparams=injected)
+
+
+def learning_rate(state):
+    return state.hyperparams["learning_rate"]
+
+
+def momentum(state):
+    return state.hyperparams.get("momentum", jnp.zeros_like(learning_rate(state)))

@@ -1,0 +1,3 @@
+from sigmascope.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,301 @@
+"""The ``sigmascope`` command: wires landscapes, optimizers, records and recipes together.
+
+Exit codes: 0 success, 1 a file that cannot be read or written, 2 bad usage (unknown names,
+impossible hyperparameters, malformed flags), 130 interrupted. A user mistake never prints a
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+
+
+class UsageError(Exception):
+    """Bad usage detected after argument parsing; exits 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own usage errors: message and exit 2, as usual
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"sigmascope: error: {message}\n")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'3' -> [3]; '0-9' -> [0..9]; '0,2,5-7' -> [0, 2, 5, 6, 7]."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part[1:]:
+                low, high = part.split("-", 1) if not part.startswith("-") else (part, "")
+                low_i, high_i = int(low), int(high)
+                if high_i < low_i:
+                    raise ValueError
+                seeds.extend(range(low_i, high_i + 1))
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"seeds must look like 3, 0-9 or 0,2,5-7 (non-negative integers), got {text!r}"
+        ) from None
+    if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"seeds must be distinct non-negative integers, got {text!r}")
+    return seeds
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="sigmascope", description="See what evolution strategies really do.")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    commands.required = True
+
+    commands.add_parser("list", help="list every registered landscape and optimizer")
+
+    run = commands.add_parser("run", help="run one optimizer on one landscape, one record per seed")
+    run.add_argument("--landscape", required=True, help="landscape name (see `sigmascope list`)")
+    run.add_argument("--optimizer", required=True, help="optimizer name (see `sigmascope list`)")
+    run.add_argument("--sigma", type=_number, help="ES: search distribution spread (parameter units)")
+    run.add_argument("--learning-rate", type=_number, help="step size of the update rule")
+    run.add_argument("--momentum", type=_number, help="heavy-ball momentum of the sgd rule, in [0, 1)")
+    run.add_argument("--population", type=_positive_int, help="ES: candidates per iteration (even)")
+    run.add_argument("--iterations", type=_positive_int, default=1000, help="iterations (default 1000)")
+    run.add_argument("--update", choices=("sgd", "adam"), help="update rule (default sgd)")
+    run.add_argument("--shaping", choices=("none", "centered_ranks", "z_score"), help="ES fitness shaping")
+    run.add_argument("--weight-decay", type=_number, help="ES: L2 coefficient (Salimans 2017: 0.005)")
+    run.add_argument("--epsilon", type=_number, help="finite differences: step (default 1e-7)")
+    run.add_argument("--scheme", choices=("central", "forward"), help="finite differences scheme")
+    run.add_argument("--population-every", type=int, default=0, metavar="K",
+                     help="keep the population of every K-th iteration in the record (0: none)")
+    seeds = run.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=int, help="one seed (default 0)")
+    seeds.add_argument("--seeds", type=parse_seeds, help="several seeds: 0-9 or 0,2,5-7")
+    run.add_argument("--out", required=True, type=Path, help="folder for the run records")
+
+    inspect = commands.add_parser("inspect", help="summarize a run record")
+    inspect.add_argument("record", type=Path)
+    inspect.add_argument("--json", action="store_true", help="print one JSON object")
+
+    reproduce = commands.add_parser("reproduce", help="reproduce a paper's figures")
+    reproduce.add_argument("paper", help="paper name: lehman2018")
+    reproduce.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
+    reproduce.add_argument("--seeds", type=parse_seeds, help="seeds (default 0-9)")
+    reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's iterations")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        import jax
+
+        # Finite differences at epsilon 1e-7 need float64; the 2-D work costs nothing more.
+        jax.config.update("jax_enable_x64", True)
+        return COMMANDS[args.command](args)
+    except KeyboardInterrupt:
+        print("sigmascope: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as error:  # user-caused errors get one line, never a traceback
+        code = _exit_code(error)
+        if code is None:
+            raise
+        print(f"sigmascope: error: {error}", file=sys.stderr)
+        return code
+
+
+def _exit_code(error: Exception) -> int | None:
+    from landscapes import LandscapeError, UnknownNameError
+    from optimizers import OptimizerError, RecordError
+
+    if isinstance(error, (UsageError, UnknownNameError, OptimizerError, LandscapeError)):
+        return EXIT_USAGE
+    if isinstance(error, (RecordError, OSError)):
+        return EXIT_DATA
+    return None
+
+
+def cmd_list(args) -> int:
+    import landscapes
+    import optimizers
+    from optimizers.registry import ALIASES
+
+    print("landscapes:")
+    for name in landscapes.names():
+        tags = ", ".join(sorted(landscapes.tags(name)))
+        print(f"  {name:18s} {landscapes.describe(name)}  [{tags}]")
+    print("optimizers:")
+    aliases = {v: k for k, v in ALIASES.items()}
+    for name in optimizers.names():
+        alias = f" (alias {aliases[name]})" if name in aliases else ""
+        print(f"  {name:18s} {optimizers.resolve(name).description}{alias}")
+    return 0
+
+
+def _hyperparameters(args, optimizer_class) -> dict:
+    """Flags to constructor arguments; flags that do not apply are usage errors."""
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(optimizer_class)}
+    flags = {
+        "sigma": args.sigma,
+        "learning_rate": args.learning_rate,
+        "momentum": args.momentum,
+        "population_size": args.population,
+        "update": args.update,
+        "shaping": args.shaping,
+        "weight_decay": args.weight_decay,
+        "epsilon": args.epsilon,
+        "scheme": args.scheme,
+    }
+    chosen = {k: v for k, v in flags.items() if v is not None}
+    wrong = [k for k in chosen if k not in fields]
+    if wrong:
+        names = ", ".join("--" + k.replace("_", "-").replace("population-size", "population") for k in wrong)
+        raise UsageError(
+            f"{names} does not apply to {optimizer_class.name}; it takes "
+            + ", ".join(sorted("--" + f.replace("_", "-").replace("population-size", "population") for f in fields))
+        )
+    return chosen
+
+
+def cmd_run(args) -> int:
+    import landscapes
+    import optimizers
+
+    landscape = landscapes.get(args.landscape)
+    optimizer_class = optimizers.resolve(args.optimizer)
+    optimizer = optimizer_class(**_hyperparameters(args, optimizer_class))
+    seeds = args.seeds if args.seeds is not None else [args.seed if args.seed is not None else 0]
+    if any(s < 0 for s in seeds):
+        raise UsageError("seeds must be non-negative")
+    if args.population_every < 0:
+        raise UsageError("--population-every must be >= 0")
+    _check_writable(args.out)
+    console = _console()
+    began = time.perf_counter()
+    if landscape.pure_jax:
+        with console.status(
+            f"{len(seeds)} run(s) of {optimizer.name} on {landscape.name}, {args.iterations} "
+            "iterations, as one compiled call"
+        ):
+            records = optimizers.run_fused(
+                optimizer, landscape, args.iterations, seeds=seeds, population_every=args.population_every
+            )
+    else:
+        records = []
+        with _progress(console) as progress:
+            for seed in seeds:
+                task = progress.add_task(f"seed {seed}", total=args.iterations)
+                records.append(
+                    optimizers.run(
+                        optimizer, landscape, args.iterations, seed=seed,
+                        population_every=args.population_every,
+                        progress=lambda done, total, task=task: progress.update(task, completed=done),
+                    )
+                )
+    for record in records:
+        path = record.save(args.out / f"{landscape.name}_{optimizer.name}_seed{record.seed}")
+        print(
+            f"{path}  final fitness {record.final_fitness:.6g}  expected {record.final_expected_fitness:.6g}"
+            f"  at {_point(record.final_mean)}"
+        )
+    print(f"wrote {len(records)} run record(s) to {args.out} in {time.perf_counter() - began:.1f} s")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from optimizers import RunRecord
+
+    record = RunRecord.load(args.record)
+    summary = record.summary()
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    config = {k: v for k, v in summary["config"].items() if k != "name"}
+    print(f"run record  {args.record}")
+    print(f"landscape   {summary['landscape']}")
+    print(f"optimizer   {summary['optimizer']}  " + " ".join(f"{k}={v}" for k, v in config.items()))
+    print(f"seed        {summary['seed']}")
+    print(f"iterations  {summary['iterations']}   evaluations {summary['evaluations']}"
+          f"   non-finite fitness {summary['nonfinite']}")
+    print(f"start       {_point(record.mean_trajectory[0])}")
+    print(f"final mean  {_point(record.final_mean)}")
+    print(f"final fitness at the mean {summary['final_fitness']}")
+    print(f"final expected fitness    {summary['final_expected_fitness']}")
+    print(f"runner      {record.run.get('runner')}  ({record.run.get('wall_time')})")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from sigmascope import recipes
+
+    recipe = recipes.get(args.paper)
+    _check_writable(args.out)
+    console = _console()
+    began = time.perf_counter()
+    seeds = args.seeds if args.seeds is not None else list(recipe.DEFAULT_SEEDS)
+    iterations = args.iterations or recipe.ITERATIONS
+    console.print(f"[bold]{recipe.TITLE}[/bold]")
+    console.print(f"{len(recipe.configurations())} configurations x {len(seeds)} seeds, {iterations} iterations")
+
+    def say(message: str) -> None:
+        console.print(f"  [{time.perf_counter() - began:6.1f} s] {message}")
+
+    results = recipe.run_all(seeds=seeds, iterations=iterations, progress=say)
+    written = recipe.write(results, args.out, progress=say)
+    summary = args.out / "summary.json"
+    summary.write_text(json.dumps(recipe.summarize(results), indent=1))
+    console.print(f"wrote {len(written['records'])} run records under {args.out}/<figure>/")
+    for picture in written["pictures"]:
+        console.print(f"picture  {picture}")
+    console.print(f"summary  {summary}")
+    console.print(f"done in {time.perf_counter() - began:.1f} s")
+    return 0
+
+
+def _check_writable(folder: Path) -> None:
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"--out {folder} exists and is not a folder")
+
+
+def _point(values) -> str:
+    return "(" + ", ".join(f"{float(v):.4f}" for v in values) + ")"
+
+
+def _console():
+    from rich.console import Console
+
+    return Console(highlight=False)
+
+
+def _progress(console):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(
+        TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+        TimeRemainingColumn(), console=console,
+    )
+
+
+COMMANDS = {"list": cmd_list, "run": cmd_run, "inspect": cmd_inspect, "reproduce": cmd_reproduce}

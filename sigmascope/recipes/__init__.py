@@ -1,0 +1,22 @@
+"""Paper-reproduction recipes, one module per paper, found by name.
+
+A recipe module provides ``NAME``, ``TITLE``, ``ITERATIONS``, ``DEFAULT_SEEDS``,
+``configurations()``, ``run_all(seeds, iterations, progress)``, ``write(results, out,
+progress)`` and ``summarize(results)``.
+"""
+
+from __future__ import annotations
+
+from types import ModuleType
+
+from landscapes.registry import UnknownNameError
+from sigmascope.recipes import lehman2018
+
+RECIPES: dict[str, ModuleType] = {lehman2018.NAME: lehman2018}
+
+
+def get(name: str) -> ModuleType:
+    try:
+        return RECIPES[name]
+    except KeyError:
+        raise UnknownNameError("paper", name, sorted(RECIPES)) from None

@@ -1,0 +1,198 @@
+"""Recipe: Lehman, Chen, Clune & Stanley (2018), "ES Is More Than Just a Traditional
+Finite-Difference Approximator", Figures 2 to 6 (and Figure 3 drawn from the same runs).
+
+The paper gives the sigmas; everything else is sigmascope's choice, documented here and in
+docs/landscapes.md:
+
+- ES: OpenAI-ES with raw fitness (``shaping="none"``), so that it follows the gradient of the
+  Gaussian-smoothed fitness the paper reasons about; 100 candidates (50 antithetic pairs);
+  Adam with learning rate min(0.005, 2 sigma). Adam because plain SGD with a fixed step is
+  unstable at the landscapes' discontinuities for small sigma (the smoothed donut wall has a
+  slope of about 1 / (sigma sqrt(2 pi)) = 200 at sigma 0.002); the cap of two sigmas per step
+  keeps an ES from stepping further than it samples, which is what lets sigma 0.0005 follow the
+  narrowing path to where it is only a few thousandths wide.
+- Finite differences: central, epsilon 1e-7, float64, plain fixed-step gradient ascent with
+  learning rate 0.011 (0.01 would make the follower, climbing the ramp's exact slope 0.5 from
+  x = -0.9, land exactly on the gap's edge x = 0, where a difference straddling the step
+  reports a gradient of 10^6); momentum 0.9 for Figure 6c/6f. On the ramp a follower that
+  enters the gap glides about lr * 0.5 * mu / (1 - mu)^2, so the crossing threshold is mu of
+  about 0.8, as the paper reports.
+- 3000 iterations, every run from the landscape's start (-0.9, 0); seeds 0-9 by default. The
+  unstated middle sigma of Figure 4 is 0.03.
+
+All ES runs are one compiled call and all finite-difference runs another.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import landscapes
+from optimizers import FiniteDifference, OpenES, RunRecord, run_fused
+from viewer import static
+
+NAME = "lehman2018"
+TITLE = "Lehman et al. 2018: ES is more than a finite-difference approximator (Figures 2-6)"
+
+ITERATIONS = 3000
+POPULATION = 100
+ES_MAX_LEARNING_RATE = 0.005
+FD_LEARNING_RATE = 0.011
+FD_EPSILON = 1e-7
+POPULATION_EVERY = 50  # keep the population of every 50th iteration for viewers
+DEFAULT_SEEDS = tuple(range(10))
+
+
+@dataclass(frozen=True)
+class Configuration:
+    figure: str  # e.g. "fig2"
+    landscape: str
+    method: str  # "es" or "fd"
+    sigma: float | None = None
+    momentum: float = 0.0
+
+    @property
+    def learning_rate(self) -> float:
+        if self.method == "es":
+            return min(ES_MAX_LEARNING_RATE, 2 * self.sigma)
+        return FD_LEARNING_RATE
+
+    @property
+    def label(self) -> str:
+        if self.method == "es":
+            return f"ES sigma {self.sigma:g}"
+        return "FD" + (f" momentum {self.momentum:g}" if self.momentum else "")
+
+    @property
+    def slug(self) -> str:
+        if self.method == "es":
+            return f"es-sigma{self.sigma:g}"
+        return "fd" + (f"-momentum{self.momentum:g}" if self.momentum else "")
+
+
+FIGURES = {
+    "fig2": ("donut", (0.16, 0.04, 0.002), (0.0,)),
+    "fig4": ("narrowing-path", (0.12, 0.03, 0.0005), (0.0,)),
+    "fig5": ("fleeting-peaks", (0.16, 0.048, 0.002), (0.0,)),
+    "fig6-gap": ("gradient-gap", (0.18,), (0.0, 0.9)),
+    "fig6-cliff": ("gradient-cliff", (0.18,), (0.0, 0.9)),
+}
+
+# Figure 3: expected fitness against fitness at the mean, from these runs.
+FIGURE3 = (("fig2", 0.16), ("fig5", 0.048), ("fig6-gap", 0.18))
+
+
+def configurations() -> list[Configuration]:
+    configs = []
+    for figure, (landscape, sigmas, momenta) in FIGURES.items():
+        configs += [Configuration(figure, landscape, "es", sigma=s) for s in sigmas]
+        configs += [Configuration(figure, landscape, "fd", momentum=m) for m in momenta]
+    return configs
+
+
+def es_optimizer() -> OpenES:
+    return OpenES(population_size=POPULATION, shaping="none", update="adam")
+
+
+def fd_optimizer() -> FiniteDifference:
+    return FiniteDifference(epsilon=FD_EPSILON, scheme="central")
+
+
+def run_all(
+    seeds: Sequence[int] = DEFAULT_SEEDS,
+    iterations: int = ITERATIONS,
+    progress: Callable[[str], None] | None = None,
+) -> list[tuple[Configuration, RunRecord]]:
+    """Every configuration for every seed: two compiled calls (ES, then FD)."""
+    configs = configurations()
+    instances = {name: landscapes.get(name) for name in {c.landscape for c in configs}}
+    results: list[tuple[Configuration, RunRecord]] = []
+    for method, optimizer in (("es", es_optimizer()), ("fd", fd_optimizer())):
+        chosen = [(c, s) for c in configs if c.method == method for s in seeds]
+        if progress:
+            progress(f"{len(chosen)} {'ES' if method == 'es' else 'finite-difference'} runs")
+        swept = {"learning_rate": [c.learning_rate for c, _ in chosen]}
+        if method == "es":
+            swept["sigma"] = [c.sigma for c, _ in chosen]
+        else:
+            swept["momentum"] = [c.momentum for c, _ in chosen]
+        records = run_fused(
+            optimizer,
+            [instances[c.landscape] for c, _ in chosen],
+            iterations,
+            seeds=[s for _, s in chosen],
+            population_every=POPULATION_EVERY if method == "es" else 0,
+            **swept,
+        )
+        for (config, _), record in zip(chosen, records):
+            record.run.update(
+                {"recipe": NAME, "figure": config.figure, "label": config.label, "slug": config.slug}
+            )
+            results.append((config, record))
+    return results
+
+
+def write(results, out: Path, progress: Callable[[str], None] | None = None) -> dict[str, list[Path]]:
+    """Records under ``out/<figure>/`` and one picture per figure, plus Figure 3."""
+    written: dict[str, list[Path]] = {"records": [], "pictures": []}
+    if progress:
+        progress(f"writing {len(results)} run records")
+    for config, record in results:
+        name = f"{config.landscape}_{config.slug}_seed{record.seed}"
+        written["records"].append(record.save(out / config.figure / name))
+    if progress:
+        progress("drawing pictures")
+    for figure, (landscape, _, _) in FIGURES.items():
+        records = [r for c, r in results if c.figure == figure]
+        written["pictures"].append(
+            static.trajectories_png(
+                landscapes.get(landscape),
+                records,
+                out / f"{figure}-{landscape}.png",
+                title=f"Lehman et al. 2018 {figure}: {landscape}",
+            )
+        )
+    panels = []
+    for figure, sigma in FIGURE3:
+        first = min(
+            (r for c, r in results if c.figure == figure and c.method == "es" and c.sigma == sigma),
+            key=lambda r: r.seed,
+        )
+        panels.append((f"{first.landscape['name']}, ES sigma {sigma:g}", first))
+    written["pictures"].append(
+        static.expected_vs_mean_png(
+            panels, out / "fig3-expected-vs-mean.png", title="Lehman et al. 2018 Figure 3"
+        )
+    )
+    return written
+
+
+def summarize(results) -> dict:
+    """Per configuration, across seeds: median final point, fitness at it, expected fitness."""
+    import numpy as np
+
+    rows = []
+    for config in configurations():
+        records = [r for c, r in results if c == config]
+        if not records:
+            continue
+        finals = np.array([r.final_mean for r in records])
+        rows.append(
+            {
+                "figure": config.figure,
+                "landscape": config.landscape,
+                "label": config.label,
+                "sigma": config.sigma,
+                "learning_rate": config.learning_rate,
+                "momentum": config.momentum,
+                "seeds": [r.seed for r in records],
+                "median_final_mean": np.median(finals, axis=0).tolist(),
+                "median_final_fitness": float(np.median([r.final_fitness for r in records])),
+                "median_final_expected_fitness": float(
+                    np.median([r.final_expected_fitness for r in records])
+                ),
+            }
+        )
+    return {"recipe": NAME, "title": TITLE, "iterations": results[0][1].iterations, "configurations": rows}

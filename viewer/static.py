@@ -1,0 +1,113 @@
+"""Static pictures of runs, for when there is no browser: PNG files drawn with matplotlib.
+
+- ``trajectories_png``: a 2-D landscape's fitness as a heatmap, with every run's mean
+  trajectory on top (one colour per configuration, seed 0 drawn boldly, other seeds faintly),
+  the start as a red X as in Lehman et al. (2018), Figure 1, and each run's end as a dot.
+- ``expected_vs_mean_png``: fitness at the mean against expected fitness along runs
+  (Lehman et al. 2018, Figure 3).
+
+Viewers read run records and landscapes only; they never train.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only: no display needed, none is opened
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from landscapes.base import Landscape  # noqa: E402
+from optimizers.records import RunRecord  # noqa: E402
+
+GRID = 400  # heatmap resolution per axis
+
+
+def label_of(record: RunRecord) -> str:
+    """A short human label for a record's configuration ("ES sigma 0.16", "FD momentum 0.9")."""
+    if "label" in record.run:
+        return record.run["label"]
+    config = record.optimizer
+    if config.get("sigma") is not None:
+        return f"{config['name']} sigma {config['sigma']:g}"
+    momentum = config.get("momentum") or 0
+    return f"{config['name']}" + (f" momentum {momentum:g}" if momentum else "")
+
+
+def fitness_grid(landscape: Landscape, resolution: int = GRID):
+    """(xs, ys, fitness[y, x]) over the landscape's plotting box."""
+    if landscape.dimension != 2 or landscape.box is None:
+        raise ValueError(f"{landscape.name!r} is not a 2-D landscape with a plotting box")
+    (x0, x1), (y0, y1) = landscape.box
+    xs, ys = np.linspace(x0, x1, resolution), np.linspace(y0, y1, resolution)
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1)
+    return xs, ys, np.asarray(landscape.fitness(grid))
+
+
+def trajectories_png(
+    landscape: Landscape, records: Sequence[RunRecord], path: str | Path, title: str | None = None
+) -> Path:
+    xs, ys, fitness = fitness_grid(landscape)
+    figure, axes = plt.subplots(figsize=(7.5, 6.0), dpi=110)
+    image = axes.imshow(
+        fitness, origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap="viridis", aspect="auto"
+    )
+    figure.colorbar(image, ax=axes, label="fitness (maximized)")
+    by_label: dict[str, list[RunRecord]] = defaultdict(list)
+    for record in records:
+        by_label[label_of(record)].append(record)
+    colours = plt.get_cmap("tab10")
+    for index, (label, group) in enumerate(by_label.items()):
+        colour = colours(index % 10)
+        for record in sorted(group, key=lambda r: r.seed):
+            path_xy = record.mean_trajectory
+            bold = record is min(group, key=lambda r: r.seed)
+            axes.plot(
+                path_xy[:, 0],
+                path_xy[:, 1],
+                color=colour,
+                lw=1.8 if bold else 0.6,
+                alpha=1.0 if bold else 0.35,
+                label=f"{label} ({len(group)} seeds)" if bold else None,
+            )
+            axes.plot(*path_xy[-1], "o", color=colour, ms=5 if bold else 2.5, mec="white", mew=0.5)
+    start = np.asarray(landscape.start)
+    axes.plot(*start, "x", color="red", ms=10, mew=2.5, label="start")
+    axes.set_xlim(xs[0], xs[-1])
+    axes.set_ylim(ys[0], ys[-1])
+    axes.set_xlabel("x")
+    axes.set_ylabel("y")
+    axes.set_title(title or landscape.name)
+    axes.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    return _save(figure, path)
+
+
+def expected_vs_mean_png(
+    panels: Sequence[tuple[str, RunRecord]], path: str | Path, title: str | None = None
+) -> Path:
+    """One panel per (title, record): fitness at the mean and expected fitness per iteration."""
+    figure, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), dpi=110, squeeze=False)
+    for axis, (panel_title, record) in zip(axes[0], panels):
+        iterations = np.arange(record.iterations)
+        axis.plot(iterations, record.expected_fitness, label="expected fitness (population mean)")
+        axis.plot(iterations, record.fitness, label="fitness at the mean")
+        axis.set_title(panel_title, fontsize=9)
+        axis.set_xlabel("iteration")
+        axis.set_ylabel("fitness")
+        axis.legend(fontsize=7)
+    if title:
+        figure.suptitle(title)
+    return _save(figure, path)
+
+
+def _save(figure, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+    return path
