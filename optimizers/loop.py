@@ -255,9 +255,15 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
                 chunk, states, jnp.arange(chunks)
             )
             trace = {k: v.reshape((-1,) + v.shape[2:]) for k, v in trace.items()}
-            if remainder:
-                states, tail = scan_steps(states, chunks * population_every, remainder, eval_keys)
-                trace = {k: jnp.concatenate([trace[k], tail[k]]) for k in trace}
+            if remainder:  # a last, shorter chunk: its first population is kept too
+                first = chunks * population_every
+                states, kept = step(states, first, True, eval_keys)
+                states, tail = scan_steps(states, first + 1, remainder - 1, eval_keys)
+                trace = {k: jnp.concatenate([trace[k], kept[k][None], tail[k]]) for k in trace}
+                population = jnp.concatenate([population, kept["population"][None]])
+                population_fitness = jnp.concatenate(
+                    [population_fitness, kept["population_fitness"][None]]
+                )
             trace["population"] = population
             trace["population_fitness"] = population_fitness
         else:
@@ -265,9 +271,9 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
         # The scan stacks time first; records want runs first.
         trace = {k: jnp.swapaxes(v, 0, 1) for k, v in trace.items()}
         if population_every:
+            kept_at = jnp.arange(0, iterations, population_every)
             trace["population_iterations"] = jnp.broadcast_to(
-                jnp.arange(iterations // population_every) * population_every,
-                (theta0.shape[0], iterations // population_every),
+                kept_at, (theta0.shape[0], kept_at.shape[0])
             )
         final_keys = fold(fold(eval_keys, iterations), 1)
         trace["final_mean"] = states.mean

@@ -1,0 +1,120 @@
+"""The command line: list, run, inspect, reproduce; bad usage exits 2 with no traceback."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from sigmascope import cli
+
+
+def sigmascope(*args):
+    """Run the real console entry point in a fresh process (as a user would)."""
+    result = subprocess.run(
+        [sys.executable, "-m", "sigmascope", *args], capture_output=True, text=True, timeout=300,
+        env={**os.environ, "COLUMNS": "200"},
+    )
+    return result.returncode, result.stdout, result.stderr
+
+
+def test_list_shows_every_landscape_and_optimizer(capsys):
+    assert cli.main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("donut", "narrowing-path", "fleeting-peaks", "gradient-gap", "gradient-cliff",
+                 "openai-es", "finite-difference"):
+        assert name in out
+
+
+def test_run_then_inspect_json(tmp_path, capsys):
+    out = tmp_path / "runs"
+    code = cli.main(["run", "--landscape", "donut", "--optimizer", "es", "--sigma", "0.16",
+                     "--learning-rate", "0.005", "--update", "adam", "--shaping", "none",
+                     "--population", "20", "--iterations", "50", "--seeds", "0-2", "--out", str(out)])
+    assert code == 0
+    files = sorted(out.glob("*.run.npz"))
+    assert [f.name for f in files] == [f"donut_openai-es_seed{k}.run.npz" for k in range(3)]
+    capsys.readouterr()
+    assert cli.main(["inspect", str(files[1]), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["landscape"] == "donut" and summary["optimizer"] == "openai-es"
+    assert summary["seed"] == 1
+    config = summary["config"]
+    assert (config["sigma"], config["learning_rate"], config["momentum"]) == (0.16, 0.005, 0.0)
+    assert (config["population_size"], config["iterations"]) == (20, 50)
+    assert len(summary["history"]["fitness"]) == 50 and len(summary["history"]["expected_fitness"]) == 50
+    assert summary["history"]["evaluations"][-1] == summary["evaluations"] == 1000
+    assert len(summary["mean_trajectory"]) == 51 and summary["final_mean"] == summary["mean_trajectory"][-1]
+    assert isinstance(summary["final_fitness"], float) and isinstance(summary["final_expected_fitness"], float)
+
+
+def test_finite_difference_with_momentum(tmp_path, capsys):
+    assert cli.main(["run", "--landscape", "gradient-gap", "--optimizer", "finite-difference",
+                     "--learning-rate", "0.011", "--momentum", "0.9", "--iterations", "400",
+                     "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    assert cli.main(["inspect", str(tmp_path / "gradient-gap_finite-difference_seed0.run.npz"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["config"]["momentum"] == 0.9 and summary["config"]["sigma"] is None
+    assert summary["final_mean"][0] > 0.1  # crossed the gap
+    assert cli.main(["inspect", str(tmp_path / "gradient-gap_finite-difference_seed0.run.npz")]) == 0
+    assert "final fitness at the mean" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["run", "--landscape", "donuts", "--optimizer", "es", "--out", "x"], "unknown landscape 'donuts'; valid: donut"),
+        (["run", "--landscape", "donut", "--optimizer", "cma", "--out", "x"], "unknown optimizer 'cma'; valid:"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--sigma", "0", "--out", "x"], "sigma must be a finite number > 0"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--population", "7", "--out", "x"], "even population"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--learning-rate", "nan", "--out", "x"], "learning_rate"),
+        (["run", "--landscape", "donut", "--optimizer", "fd", "--sigma", "0.1", "--out", "x"], "--sigma does not apply to finite-difference"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--seeds", "9-3", "--out", "x"], "seeds must look like"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--iterations", "0", "--out", "x"], "expected an integer >= 1"),
+        (["run", "--landscape", "donut", "--optimizer", "es"], "--out"),
+        (["reproduce", "lehman2019", "--out", "x"], "unknown paper 'lehman2019'; valid: lehman2018"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_usage_exits_2_with_a_message(args, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = cli.main(args)
+    except SystemExit as exit:  # argparse's own errors exit from inside parse_args
+        code = exit.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_unreadable_record_exits_1_without_traceback(tmp_path):
+    broken = tmp_path / "broken.run.npz"
+    broken.write_bytes(b"garbage")
+    code, out, err = sigmascope("inspect", str(broken))
+    assert code == 1
+    assert "not a readable run record" in err and "Traceback" not in err
+
+
+def test_python_dash_m_and_usage_error_in_a_real_process():
+    code, out, err = sigmascope("run", "--landscape", "nope", "--optimizer", "es", "--out", "x")
+    assert code == 2 and "valid: donut" in err and "Traceback" not in err
+    code, out, err = sigmascope("--help")
+    assert code == 0 and "reproduce" in out
+
+
+def test_reproduce_writes_records_pictures_and_says_where(tmp_path):
+    out = tmp_path / "results"
+    code, stdout, err = sigmascope("reproduce", "lehman2018", "--out", str(out), "--seeds", "0-1", "--iterations", "300")
+    assert code == 0, err
+    records = sorted(out.rglob("*.run.npz"))
+    assert len(records) == 18 * 2
+    pictures = sorted(p.name for p in out.glob("*.png"))
+    assert len(pictures) == 6 and "fig3-expected-vs-mean.png" in pictures
+    for picture in out.glob("*.png"):
+        assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and picture.stat().st_size > 20_000
+    assert str(out) in stdout and "fig2-donut.png" in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["configurations"]) == 18 and summary["iterations"] == 300

@@ -1,0 +1,138 @@
+"""Run records: round trip, no pickle, atomic writes, and one clear error for bad files."""
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+import landscapes
+import optimizers
+from optimizers import RecordError, RunRecord, records
+
+
+@pytest.fixture(scope="module")
+def record():
+    es = optimizers.OpenES(sigma=0.1, population_size=6, learning_rate=0.01)
+    return optimizers.run_fused(es, landscapes.get("donut"), 12, seeds=[4], population_every=5)[0]
+
+
+def test_round_trip_keeps_everything(tmp_path, record):
+    path = record.save(tmp_path / "run")
+    assert path.name == "run.run.npz"
+    loaded = RunRecord.load(path)
+    assert loaded.landscape == record.landscape and loaded.optimizer == record.optimizer
+    assert loaded.seed == 4 and loaded.final_fitness == record.final_fitness
+    assert set(loaded.arrays) == set(record.arrays)
+    for key, value in record.arrays.items():
+        np.testing.assert_array_equal(loaded.arrays[key], value)
+    assert loaded.population.shape == (3, 6, 2)
+    np.testing.assert_array_equal(loaded.population_iterations, [0, 5, 10])
+
+
+def test_file_describes_itself_without_pickle(tmp_path, record):
+    path = record.save(tmp_path / "run")
+    with zipfile.ZipFile(path) as archive:
+        header = json.loads(archive.read("record.json"))
+        names = set(archive.namelist())
+    assert header["format"] == "sigmascope-run-record" and header["version"] == records.VERSION
+    assert header["optimizer"]["sigma"] == 0.1 and header["optimizer"]["iterations"] == 12
+    for name, info in header["arrays"].items():
+        assert f"{name}.npy" in names and info["description"]
+    # numpy reads it too, with pickle disabled.
+    with np.load(path, allow_pickle=False) as plain:
+        np.testing.assert_array_equal(plain["mean"], record.mean)
+
+
+def test_summary_fields(record):
+    summary = record.summary()
+    for key in ("landscape", "optimizer", "config", "seed", "final_mean", "final_fitness",
+                "final_expected_fitness", "evaluations", "mean_trajectory", "history"):
+        assert key in summary
+    config = summary["config"]
+    for key in ("sigma", "learning_rate", "momentum", "population_size", "iterations"):
+        assert key in config
+    assert len(summary["mean_trajectory"]) == 13  # start, 11 intermediate means, final mean
+    assert summary["mean_trajectory"][0] == list(landscapes.get("donut").start)
+    assert summary["evaluations"] == 72 and summary["history"]["evaluations"][0] == 6
+    json.dumps(summary, allow_nan=False)  # strict JSON
+
+
+def test_crash_while_writing_leaves_the_old_record(tmp_path, record, monkeypatch):
+    path = record.save(tmp_path / "run")
+    original = path.read_bytes()
+
+    def explode(*args, **kwargs):
+        raise OSError("disk full (simulated)")
+
+    monkeypatch.setattr(np.lib.format, "write_array", explode)
+    with pytest.raises(OSError, match="simulated"):
+        record.save(path)
+    assert path.read_bytes() == original
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind
+
+
+def test_inconsistent_data_is_never_written(tmp_path, record):
+    bad = dict(record.arrays)
+    bad["fitness"] = bad["fitness"][:-1]
+    with pytest.raises(RecordError, match="fitness must have shape"):
+        RunRecord(record.landscape, record.optimizer, record.seed, bad, record.final_fitness)
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda p: p.write_bytes(b"not a zip file at all"), "not a readable run record"),
+        (lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]), "not a readable run record"),
+        (lambda p: p.write_bytes(b""), "not a readable run record"),
+    ],
+)
+def test_corrupt_files_give_one_clear_error(tmp_path, record, damage, message):
+    path = record.save(tmp_path / "run")
+    damage(path)
+    with pytest.raises(RecordError, match=message):
+        RunRecord.load(path)
+
+
+def _rewrite_header(path, change):
+    with zipfile.ZipFile(path) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    header = json.loads(members["record.json"])
+    change(header)
+    members["record.json"] = json.dumps(header).encode()
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+
+
+def test_unknown_version_and_foreign_files_are_refused(tmp_path, record):
+    path = record.save(tmp_path / "run")
+    _rewrite_header(path, lambda h: h.update(version=99))
+    with pytest.raises(RecordError, match="version 99; this sigmascope reads version 1"):
+        RunRecord.load(path)
+    _rewrite_header(path, lambda h: h.update(format="something-else"))
+    with pytest.raises(RecordError, match="not a sigmascope run record"):
+        RunRecord.load(path)
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.arange(3))
+    with pytest.raises(RecordError):
+        RunRecord.load(other)
+    with pytest.raises(RecordError, match="no such file"):
+        RunRecord.load(tmp_path / "missing.run.npz")
+
+
+def test_find_records_expands_folders(tmp_path, record):
+    a = record.save(tmp_path / "a" / "one")
+    b = record.save(tmp_path / "a" / "deeper" / "two")
+    assert records.find_records([tmp_path]) == sorted([a, b])
+
+
+def test_ask_tell_and_fused_keep_the_same_populations():
+    es = optimizers.OpenES(sigma=0.1, population_size=6, learning_rate=0.01)
+    donut = landscapes.get("donut")
+    fused = optimizers.run_fused(es, donut, 12, seeds=[4], population_every=5)[0]
+    stepwise = optimizers.run(es, donut, 12, seed=4, population_every=5)
+    np.testing.assert_array_equal(fused.population_iterations, stepwise.population_iterations)
+    np.testing.assert_allclose(fused.population, stepwise.population, rtol=1e-12)
+    np.testing.assert_allclose(fused.population_fitness, stepwise.population_fitness, rtol=1e-12)
