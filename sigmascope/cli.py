@@ -248,6 +248,8 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
     from sigmascope import recipes
 
     recipe = recipes.get(args.paper)
@@ -257,13 +259,25 @@ def cmd_reproduce(args) -> int:
     seeds = args.seeds if args.seeds is not None else list(recipe.DEFAULT_SEEDS)
     iterations = args.iterations or recipe.ITERATIONS
     console.print(f"[bold]{recipe.TITLE}[/bold]")
-    console.print(f"{len(recipe.configurations())} configurations x {len(seeds)} seeds, {iterations} iterations")
+    console.print(
+        f"{len(recipe.configurations())} configurations x {len(seeds)} seeds, {iterations} iterations"
+    )
+    columns = (
+        TextColumn("{task.description:44s}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=console) as bar:
+        task = bar.add_task("starting", total=recipe.work_units(seeds))
 
-    def say(message: str) -> None:
-        console.print(f"  [{time.perf_counter() - began:6.1f} s] {message}")
+        def progress(message: str, done: int) -> None:
+            if message:
+                if not console.is_terminal:  # logs get one line per stage instead of a bar
+                    console.print(f"  [{time.perf_counter() - began:6.1f} s] {message}")
+                bar.update(task, description=message)
+            bar.advance(task, done)
 
-    results = recipe.run_all(seeds=seeds, iterations=iterations, progress=say)
-    written = recipe.write(results, args.out, progress=say)
+        results = recipe.run_all(seeds=seeds, iterations=iterations, progress=progress)
+        written = recipe.write(results, args.out, progress=progress)
     summary = args.out / "summary.json"
     summary.write_text(json.dumps(recipe.summarize(results), indent=1))
     console.print(f"wrote {len(written['records'])} run records under {args.out}/<figure>/")

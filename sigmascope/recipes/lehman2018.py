@@ -100,10 +100,21 @@ def fd_optimizer() -> FiniteDifference:
     return FiniteDifference(epsilon=FD_EPSILON, scheme="central")
 
 
+# progress(message, done): ``message`` says what starts now, ``done`` units of work finished
+# since the last call; the units are runs, records and pictures (see ``work_units``).
+Progress = Callable[[str, int], None]
+
+
+def work_units(seeds: Sequence[int]) -> int:
+    """Runs, plus records written, plus pictures drawn: what ``progress`` counts."""
+    runs = len(configurations()) * len(seeds)
+    return 2 * runs + len(FIGURES) + 1
+
+
 def run_all(
     seeds: Sequence[int] = DEFAULT_SEEDS,
     iterations: int = ITERATIONS,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> list[tuple[Configuration, RunRecord]]:
     """Every configuration for every seed: two compiled calls (ES, then FD)."""
     configs = configurations()
@@ -112,7 +123,8 @@ def run_all(
     for method, optimizer in (("es", es_optimizer()), ("fd", fd_optimizer())):
         chosen = [(c, s) for c in configs if c.method == method for s in seeds]
         if progress:
-            progress(f"{len(chosen)} {'ES' if method == 'es' else 'finite-difference'} runs")
+            kind = "ES" if method == "es" else "finite-difference"
+            progress(f"{len(chosen)} {kind} runs, one compiled call", 0)
         swept = {"learning_rate": [c.learning_rate for c, _ in chosen]}
         if method == "es":
             swept["sigma"] = [c.sigma for c, _ in chosen]
@@ -131,19 +143,23 @@ def run_all(
                 {"recipe": NAME, "figure": config.figure, "label": config.label, "slug": config.slug}
             )
             results.append((config, record))
+        if progress:
+            progress("", len(chosen))
     return results
 
 
-def write(results, out: Path, progress: Callable[[str], None] | None = None) -> dict[str, list[Path]]:
+def write(results, out: Path, progress: Progress | None = None) -> dict[str, list[Path]]:
     """Records under ``out/<figure>/`` and one picture per figure, plus Figure 3."""
     written: dict[str, list[Path]] = {"records": [], "pictures": []}
     if progress:
-        progress(f"writing {len(results)} run records")
+        progress(f"writing {len(results)} run records", 0)
     for config, record in results:
         name = f"{config.landscape}_{config.slug}_seed{record.seed}"
         written["records"].append(record.save(out / config.figure / name))
+        if progress:
+            progress("", 1)
     if progress:
-        progress("drawing pictures")
+        progress("drawing pictures", 0)
     for figure, (landscape, _, _) in FIGURES.items():
         records = [r for c, r in results if c.figure == figure]
         written["pictures"].append(
@@ -154,6 +170,8 @@ def write(results, out: Path, progress: Callable[[str], None] | None = None) -> 
                 title=f"Lehman et al. 2018 {figure}: {landscape}",
             )
         )
+        if progress:
+            progress("", 1)
     panels = []
     for figure, sigma in FIGURE3:
         first = min(
@@ -166,6 +184,8 @@ def write(results, out: Path, progress: Callable[[str], None] | None = None) -> 
             panels, out / "fig3-expected-vs-mean.png", title="Lehman et al. 2018 Figure 3"
         )
     )
+    if progress:
+        progress("", 1)
     return written
 
 
