@@ -42,7 +42,7 @@ class OptimizerError(ValueError):
 
 class State(NamedTuple):
     mean: Any  # (n,) the current parameters: the search distribution's mean
-    key: Any  # PRNG key for the optimizer's own sampling
+    key: Any  # the run's PRNG key; iteration t samples from fold_in(key, t)
     params: dict  # swept hyperparameters other than the update rule's (sigma, weight_decay ...)
     update_state: Any  # optax state; holds learning_rate (and momentum) as injected values
     pending: Any  # what ask leaves for tell (e.g. the noise of the candidates)
@@ -160,7 +160,7 @@ class Optimizer:
         self.check_overrides(overrides)
         values = {k: overrides.get(k, getattr(self, k)) for k in self.swept}
         self.check_hyperparameters(values)
-        theta = self._as_parameters(theta0)
+        theta = self._as_parameters(theta0, values)
         key = seed if _is_key(seed) else jax.random.key(seed)
         rule = updates.make_rule(self.update)
         update_names = ("learning_rate", "momentum")
@@ -186,9 +186,12 @@ class Optimizer:
         """Candidates (P, n) to evaluate next, and the state that remembers them."""
         if surrogate_grad is not None and not self.uses_surrogate:
             raise OptimizerError(f"{self.name} does not use a surrogate gradient")
-        key, sample_key = jax.random.split(state.key)
+        # Counter-based randomness: iteration t draws from fold_in(key, t), so a run can be
+        # replayed or resumed from any iteration. Algorithms that do not use it (the noise-table
+        # ES, finite differences) cost nothing: XLA drops the unused value.
+        sample_key = jax.random.fold_in(state.key, state.iteration)
         candidates, pending = self._ask(state, sample_key, surrogate_grad)
-        return candidates, state._replace(key=key, pending=pending)
+        return candidates, state._replace(pending=pending)
 
     def tell(self, state: State, candidates, fitness) -> tuple[State, Info]:
         """Update from the fitness (to be maximized) of the candidates of the last ask."""
@@ -241,7 +244,8 @@ class Optimizer:
 
     # -- helpers -----------------------------------------------------------------------------
 
-    def _as_parameters(self, theta0):
+    def _as_parameters(self, theta0, values):
+        """``theta0`` as a float vector; ``values`` are this run's swept hyperparameters."""
         theta = jnp.asarray(theta0)
         if not jnp.issubdtype(theta.dtype, jnp.floating):
             theta = theta.astype(jnp.result_type(float))

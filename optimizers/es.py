@@ -2,7 +2,8 @@
 Alternative to Reinforcement Learning", Algorithm 1 with antithetic ("mirrored") sampling.
 
 The search distribution is an isotropic Gaussian N(theta, sigma^2 I) of *fixed* sigma. Each
-iteration draws P candidates theta + sigma eps_i (pairs +eps, -eps when antithetic), and
+iteration draws P candidates theta + sigma eps_i (pairs +eps, -eps when antithetic), each eps_i
+a slice of the shared noise table (optimizers/noise.py, the paper's section 2.1), and
 estimates the gradient of the expected (Gaussian-smoothed) fitness as
 
     g = 1 / (P sigma) * sum_i w_i eps_i,
@@ -21,9 +22,9 @@ from __future__ import annotations
 import dataclasses
 from typing import ClassVar
 
-import jax
 import jax.numpy as jnp
 
+from optimizers import noise
 from optimizers.base import Optimizer, OptimizerError, State, check_nonnegative, check_positive
 from optimizers.shaping import SHAPINGS
 
@@ -41,6 +42,7 @@ class OpenES(Optimizer):
     antithetic: bool = True
     shaping: str = "centered_ranks"
     weight_decay: float = 0.0
+    noise_table_size: int = noise.DEFAULT_SIZE
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -67,6 +69,14 @@ class OpenES(Optimizer):
     def population_size_for(self, dimension: int) -> int:
         return self.population_size
 
+    def _as_parameters(self, theta0, values):
+        theta = super()._as_parameters(theta0, values)
+        if theta.shape[0] > self.noise_table_size:
+            raise OptimizerError(
+                f"noise_table_size {self.noise_table_size} must be at least the dimension {theta.shape[0]}"
+            )
+        return theta
+
     def sigma_of(self, state: State):
         return state.params["sigma"]
 
@@ -75,12 +85,13 @@ class OpenES(Optimizer):
 
     def _ask(self, state, key, surrogate_grad):
         dimension = state.mean.shape[0]
+        table = noise.noise_table(self.noise_table_size)
+        draws = self.population_size // 2 if self.antithetic else self.population_size
+        starts = noise.offsets(state.key, state.iteration, draws, table.shape[0] - dimension + 1)
+        eps = noise.slices(table, starts, dimension, state.mean.dtype)
         if self.antithetic:
-            half = jax.random.normal(key, (self.population_size // 2, dimension), state.mean.dtype)
-            noise = jnp.concatenate([half, -half])
-        else:
-            noise = jax.random.normal(key, (self.population_size, dimension), state.mean.dtype)
-        return state.mean + state.params["sigma"] * noise, noise
+            eps = jnp.concatenate([eps, -eps])
+        return state.mean + state.params["sigma"] * eps, eps
 
     def _ascent_direction(self, state, candidates, fitness, finite):
         weights = SHAPINGS[self.shaping](fitness)

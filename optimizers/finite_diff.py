@@ -21,7 +21,7 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from optimizers.base import Optimizer, OptimizerError, check_positive
+from optimizers.base import Optimizer, OptimizerError, check_positive, is_traced
 
 SCHEMES = ("central", "forward")
 
@@ -50,12 +50,15 @@ class FiniteDifference(Optimizer):
     def population_size_for(self, dimension: int) -> int:
         return 2 * dimension if self.scheme == "central" else dimension + 1
 
-    def _as_parameters(self, theta0):
-        theta = super()._as_parameters(theta0)
-        if self.epsilon < 1e-4 and theta.dtype != jnp.float64:
+    def _as_parameters(self, theta0, values):
+        theta = super()._as_parameters(theta0, values)
+        epsilon = values["epsilon"]
+        if is_traced(epsilon):  # a swept epsilon: its concrete values were checked by the runner
+            epsilon = self.epsilon
+        if float(epsilon) < 1e-4 and theta.dtype != jnp.float64:
             if not jax.config.read("jax_enable_x64"):
                 raise OptimizerError(
-                    f"finite differences with epsilon {self.epsilon:g} need float64; call "
+                    f"finite differences with epsilon {float(epsilon):g} need float64; call "
                     "jax.config.update('jax_enable_x64', True) first (the sigmascope CLI does)"
                 )
             theta = theta.astype(jnp.float64)

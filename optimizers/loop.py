@@ -8,8 +8,9 @@
   (sigma, learning rate, momentum ...). Only pure-JAX landscapes can be fused.
 
 Both draw the same random numbers for the same seed: the optimizer samples from
-``jax.random.key(seed)``, and a stochastic landscape gets keys from a separate stream
-(``fold_in(key(seed), 1)``), so ask/tell and fused runs of one config agree (to rounding).
+``jax.random.key(seed)``, and a stochastic landscape gets keys from a separate stream: iteration
+t evaluates the mean and its candidates as one batch with ``fold_in(fold_in(key(seed), 1), t)``,
+and the final mean is evaluated with t = T. So ask/tell and fused runs agree (to rounding).
 """
 
 from __future__ import annotations
@@ -36,15 +37,18 @@ def run(
     start=None,
     population_every: int = 0,
     progress: ProgressFn | None = None,
+    dtype=None,
     **swept,
 ) -> RunRecord:
     """``iterations`` of ask/tell from ``start`` (default: the landscape's), as a run record.
 
     ``population_every`` k > 0 keeps the population of iterations 0, k, 2k, ...
-    ``progress(done, total)`` is called after each iteration.
+    ``progress(done, total)`` is called after each iteration. ``dtype`` (float32 or float64)
+    is the parameters' precision, by default float64 when JAX's x64 mode is on; finite
+    differences with a small epsilon always run in float64.
     """
     _check_iterations(iterations, population_every)
-    theta0 = _start_point(landscape, start)
+    theta0 = _start_point(landscape, start, jnp, dtype)
     state = optimizer.init(theta0, seed, **swept)
     eval_key = _evaluation_key(seed)
     surrogate_grad = _surrogate_gradient(optimizer, landscape)
@@ -62,10 +66,9 @@ def run(
     kept: dict[str, list] = {"population": [], "population_fitness": [], "population_iterations": []}
     began = time.perf_counter()
     for t in range(iterations):
-        step_key = jax.random.fold_in(eval_key, t)
         candidates, state = ask(state)
-        fitness = evaluate(candidates, jax.random.fold_in(step_key, 0))
-        at_mean = evaluate(state.mean[None], jax.random.fold_in(step_key, 1))[0]
+        values = evaluate(jnp.concatenate([state.mean[None], candidates]), jax.random.fold_in(eval_key, t))
+        at_mean, fitness = values[0], values[1:]
         history["mean"].append(np.asarray(state.mean))
         history["sigma"].append(np.asarray(optimizer.sigma_of(state)))
         history["fitness"].append(np.asarray(at_mean))
@@ -80,8 +83,7 @@ def run(
             kept["population_iterations"].append(t)
         if progress is not None:
             progress(t + 1, iterations)
-    final_key = jax.random.fold_in(eval_key, iterations)
-    final_fitness = float(evaluate(state.mean[None], jax.random.fold_in(final_key, 1))[0])
+    final_fitness = float(evaluate(state.mean[None], jax.random.fold_in(eval_key, iterations))[0])
     arrays = {k: np.stack(v) if k == "mean" else np.asarray(v) for k, v in history.items()}
     arrays["final_mean"] = np.asarray(state.mean)
     if population_every:
@@ -103,6 +105,7 @@ def run_fused(
     seeds: int | Sequence[int] = 0,
     starts=None,
     population_every: int = 0,
+    dtype=None,
     **swept,
 ) -> list[RunRecord]:
     """Many runs of one optimizer as one compiled call; one run record per run.
@@ -136,8 +139,8 @@ def run_fused(
         start_list = [l.start for l in landscape_list]
     else:
         start_list = _broadcast(starts, count, is_scalar=lambda v: np.ndim(v) == 1)
-    dtype = jnp.result_type(float)
-    theta0 = np.stack([_start_point(l, s, np) for l, s in zip(landscape_list, start_list)])
+    dtype = _dtype(dtype)
+    theta0 = np.stack([_start_point(l, s, np, dtype) for l, s in zip(landscape_list, start_list)])
     optimizer.check_overrides(swept)
     swept_values = {}
     for name, value in swept.items():
@@ -195,31 +198,39 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
 
     Runs arrive sorted by landscape; ``groups`` gives each landscape's slice of the batch, so
     each landscape is evaluated on its own runs only (a vmapped ``lax.switch`` would evaluate
-    every landscape for every run).
+    every landscape for every run). Compilation dominates 2-D work, so the loop body holds each
+    landscape exactly once: the mean is evaluated in the same batch as the candidates, the
+    scan runs one extra step whose evaluation of the mean is the final fitness (its update is
+    discarded), and kept populations go into a buffer in the carry rather than a second body.
     """
+    fitness_fns = [l.fitness_fn for l in unique]
     grads = [jax.grad(l.surrogate) for l in unique] if optimizer.uses_surrogate else None
+    fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
+    kept = -(-iterations // population_every) if population_every else 0
 
     def per_group(functions, batched, keys):
-        parts = [
-            jax.vmap(fn)(batched[a:b], keys[a:b]) for fn, (a, b) in zip(functions, groups)
-        ]
+        parts = [jax.vmap(fn)(batched[a:b], keys[a:b]) for fn, (a, b) in zip(functions, groups)]
         return parts[0] if len(parts) == 1 else jnp.concatenate(parts)
 
-    fitness_fns = [l.fitness_fn for l in unique]
-    surrogate_fns = [lambda theta, key, g=g: g(theta) for g in grads] if grads else None
-    fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
-
-    def step(states, t, keep, eval_keys):
-        step_keys = fold(eval_keys, t)
-        if surrogate_fns is not None:
-            guide = per_group(surrogate_fns, states.mean, step_keys)
+    def step(carry, t, eval_keys):
+        states, buffer = carry
+        if grads is not None:
+            guide = per_group([lambda x, k, g=g: g(x) for g in grads], states.mean, eval_keys)
             candidates, states = jax.vmap(optimizer.ask)(states, guide)
         else:
             candidates, states = jax.vmap(optimizer.ask)(states)
-        fitness = per_group(fitness_fns, candidates, fold(step_keys, 0))
-        at_mean = per_group(fitness_fns, states.mean[:, None], fold(step_keys, 1))[:, 0]
+        batch = jnp.concatenate([states.mean[:, None], candidates], axis=1)
+        values = per_group(fitness_fns, batch, fold(eval_keys, t))
+        at_mean, fitness = values[:, 0], values[:, 1:]
         mean, sigma = states.mean, jax.vmap(optimizer.sigma_of)(states)
         states, info = jax.vmap(optimizer.tell)(states, candidates, fitness)
+        if population_every:
+            slot = jnp.minimum(t // population_every, kept - 1)
+            keep = (t % population_every == 0) & (t < iterations)
+            buffer = tuple(
+                b.at[slot].set(jnp.where(keep, new, b[slot]))
+                for b, new in zip(buffer, (candidates, fitness))
+            )
         out = {
             "mean": mean,
             "fitness": at_mean,
@@ -228,57 +239,35 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
             "evaluations": states.evaluations,
             "nonfinite": info.nonfinite,
         }
-        if keep:
-            out["population"], out["population_fitness"] = candidates, fitness
-        return states, out
-
-    def scan_steps(states, first, count, eval_keys):
-        return jax.lax.scan(
-            lambda s, t: step(s, t, False, eval_keys), states, first + jnp.arange(count)
-        )
+        return (states, buffer), out
 
     def program(theta0, seeds, swept):
         keys = jax.vmap(jax.random.key)(seeds)
         states = jax.vmap(optimizer.init)(theta0, keys, **swept)
         eval_keys = jax.vmap(_evaluation_key)(seeds)
+        runs, dimension = theta0.shape
+        size = optimizer.population_size_for(dimension)
+        buffer = ()
         if population_every:
-            chunks, remainder = divmod(iterations, population_every)
-
-            def chunk(states, c):
-                first = c * population_every
-                states, kept = step(states, first, True, eval_keys)
-                states, rest = scan_steps(states, first + 1, population_every - 1, eval_keys)
-                merged = {k: jnp.concatenate([kept[k][None], rest[k]]) for k in rest}
-                return states, (merged, kept["population"], kept["population_fitness"])
-
-            states, (trace, population, population_fitness) = jax.lax.scan(
-                chunk, states, jnp.arange(chunks)
+            buffer = (
+                jnp.zeros((kept, runs, size, dimension), theta0.dtype),
+                jnp.zeros((kept, runs, size), theta0.dtype),
             )
-            trace = {k: v.reshape((-1,) + v.shape[2:]) for k, v in trace.items()}
-            if remainder:  # a last, shorter chunk: its first population is kept too
-                first = chunks * population_every
-                states, kept = step(states, first, True, eval_keys)
-                states, tail = scan_steps(states, first + 1, remainder - 1, eval_keys)
-                trace = {k: jnp.concatenate([trace[k], kept[k][None], tail[k]]) for k in trace}
-                population = jnp.concatenate([population, kept["population"][None]])
-                population_fitness = jnp.concatenate(
-                    [population_fitness, kept["population_fitness"][None]]
-                )
-            trace["population"] = population
-            trace["population_fitness"] = population_fitness
-        else:
-            states, trace = scan_steps(states, 0, iterations, eval_keys)
-        # The scan stacks time first; records want runs first.
-        trace = {k: jnp.swapaxes(v, 0, 1) for k, v in trace.items()}
+        (_, buffer), trace = jax.lax.scan(
+            lambda c, t: step(c, t, eval_keys), (states, buffer), jnp.arange(iterations + 1)
+        )
+        # The scan stacks time first; records want runs first. Step T only evaluated the
+        # final mean.
+        result = {k: jnp.swapaxes(v[:iterations], 0, 1) for k, v in trace.items()}
+        result["final_mean"] = trace["mean"][iterations]
+        result["final_fitness"] = trace["fitness"][iterations]
         if population_every:
-            kept_at = jnp.arange(0, iterations, population_every)
-            trace["population_iterations"] = jnp.broadcast_to(
-                kept_at, (theta0.shape[0], kept_at.shape[0])
+            result["population"] = jnp.swapaxes(buffer[0], 0, 1)
+            result["population_fitness"] = jnp.swapaxes(buffer[1], 0, 1)
+            result["population_iterations"] = jnp.broadcast_to(
+                jnp.arange(0, iterations, population_every), (runs, kept)
             )
-        final_keys = fold(fold(eval_keys, iterations), 1)
-        trace["final_mean"] = states.mean
-        trace["final_fitness"] = per_group(fitness_fns, states.mean[:, None], final_keys)[:, 0]
-        return trace
+        return result
 
     return jax.jit(program)
 
@@ -295,8 +284,19 @@ def _evaluation_key(seed):
     return jax.random.fold_in(jax.random.key(seed), 1)
 
 
-def _start_point(landscape: Landscape, start, xp=jnp) -> Any:
-    point = xp.asarray(landscape.start if start is None else start, dtype=jnp.result_type(float))
+def _dtype(dtype):
+    if dtype is None:
+        return jnp.result_type(float)  # float64 when x64 is enabled
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float32, np.float64):
+        raise OptimizerError(f"dtype must be float32 or float64, got {dtype}")
+    if dtype == np.float64 and not jax.config.read("jax_enable_x64"):
+        raise OptimizerError("float64 needs jax.config.update('jax_enable_x64', True)")
+    return dtype
+
+
+def _start_point(landscape: Landscape, start, xp=jnp, dtype=None) -> Any:
+    point = xp.asarray(landscape.start if start is None else start, dtype=_dtype(dtype))
     if point.shape != (landscape.dimension,):
         raise OptimizerError(
             f"start must have {landscape.dimension} values for {landscape.name!r}, got shape {point.shape}"

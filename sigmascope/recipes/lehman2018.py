@@ -18,7 +18,7 @@ docs/landscapes.md:
   enters the gap glides about lr * 0.5 * mu / (1 - mu)^2, so the crossing threshold is mu of
   about 0.8, as the paper reports.
 - 3000 iterations, every run from the landscape's start (-0.9, 0); seeds 0-9 by default. The
-  unstated middle sigma of Figure 4 is 0.03.
+  unstated middle sigma of Figure 4 is 0.03. ES runs in float32, finite differences in float64.
 
 All ES runs are one compiled call and all finite-difference runs another.
 """
@@ -136,6 +136,9 @@ def run_all(
             iterations,
             seeds=[s for _, s in chosen],
             population_every=POPULATION_EVERY if method == "es" else 0,
+            # ES on a 2-D landscape needs no more than float32 (and runs faster in it);
+            # finite differences at epsilon 1e-7 need float64.
+            dtype="float32" if method == "es" else "float64",
             **swept,
         )
         for (config, _), record in zip(chosen, records):

@@ -1,0 +1,56 @@
+"""A shared noise table and counter-based offsets into it (Salimans et al. 2017, section 2.1).
+
+OpenAI-ES draws each perturbation as a slice of one fixed table of standard normals, at an
+offset chosen per (run, iteration, candidate). Salimans et al. do this so that workers exchange
+only offsets and returns; sigmascope does it also because it keeps ``jax.random`` out of the
+compiled loop: a vmapped normal generator inside ``lax.scan`` costs about a second of XLA
+compilation per fused program, an integer hash almost nothing.
+
+- The table: ``TABLE_SEED``-seeded numpy PCG64 standard normals, float32, generated once per
+  process and size (numpy, not JAX, so any worker can rebuild it bit for bit without JAX).
+- The offsets: a murmur3-style 32-bit finalizer hash of the run's key words, the iteration and
+  the candidate index, reduced modulo the number of valid offsets (bias below 2^-12 for tables
+  up to 2^20 entries).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+TABLE_SEED = 20170310  # Salimans et al.'s arXiv date; any fixed value would do
+DEFAULT_SIZE = 1 << 20  # 4 MiB of float32: ample for 2-D work and a 10k-parameter policy
+
+
+@functools.lru_cache(maxsize=4)
+def noise_table(size: int = DEFAULT_SIZE) -> np.ndarray:
+    """The shared table of ``size`` float32 standard normals (read-only)."""
+    table = np.random.default_rng(TABLE_SEED).standard_normal(size, dtype=np.float32)
+    table.flags.writeable = False
+    return table
+
+
+def _mix(x):
+    """murmur3's 32-bit finalizer: every input bit affects every output bit."""
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x85EBCA6B)
+    x = x ^ (x >> 13)
+    x = x * jnp.uint32(0xC2B2AE35)
+    return x ^ (x >> 16)
+
+
+def offsets(key, iteration, count: int, limit: int):
+    """``count`` pseudo-random offsets in [0, limit) for this run's ``key`` and ``iteration``."""
+    words = jax.random.key_data(key).reshape(-1).astype(jnp.uint32)
+    stream = _mix(words[0] ^ _mix(words[-1] + jnp.uint32(0x9E3779B9) * jnp.asarray(iteration, jnp.uint32)))
+    index = jnp.arange(count, dtype=jnp.uint32)
+    hashed = _mix(stream ^ _mix(index * jnp.uint32(0x27D4EB2F) + jnp.uint32(0x165667B1)))
+    return (hashed % jnp.uint32(limit)).astype(jnp.int32)
+
+
+def slices(table, starts, length: int, dtype):
+    """Rows ``table[s : s + length]`` for each start: shape (len(starts), length)."""
+    return jnp.asarray(table)[starts[:, None] + jnp.arange(length)].astype(dtype)
