@@ -24,7 +24,7 @@ import numpy as np
 
 from landscapes.base import Landscape
 from optimizers.base import Optimizer, OptimizerError
-from optimizers.records import RunRecord
+from optimizers.records import PER_ITERATION, RunRecord
 
 ProgressFn = Callable[[int, int], None]
 
@@ -62,13 +62,16 @@ def run(
     tell = jax.jit(optimizer.tell)
     evaluate = jax.jit(landscape.fitness_fn) if landscape.pure_jax else landscape.fitness
 
-    history: dict[str, list] = {k: [] for k in ("mean", "fitness", "expected_fitness", "sigma", "evaluations", "wall_time", "nonfinite")}
+    history: dict[str, list] = {k: [] for k in PER_ITERATION}
     kept: dict[str, list] = {"population": [], "population_fitness": [], "population_iterations": []}
     began = time.perf_counter()
-    for t in range(iterations):
+    for t in range(iterations + 1):
         candidates, state = ask(state)
         values = evaluate(jnp.concatenate([state.mean[None], candidates]), jax.random.fold_in(eval_key, t))
         at_mean, fitness = values[0], values[1:]
+        if t == iterations:  # as in the fused runner: this step only evaluates the final mean
+            final_fitness = float(at_mean)
+            break
         history["mean"].append(np.asarray(state.mean))
         history["sigma"].append(np.asarray(optimizer.sigma_of(state)))
         history["fitness"].append(np.asarray(at_mean))
@@ -83,7 +86,6 @@ def run(
             kept["population_iterations"].append(t)
         if progress is not None:
             progress(t + 1, iterations)
-    final_fitness = float(evaluate(state.mean[None], jax.random.fold_in(eval_key, iterations))[0])
     arrays = {k: np.stack(v) if k == "mean" else np.asarray(v) for k, v in history.items()}
     arrays["final_mean"] = np.asarray(state.mean)
     if population_every:
@@ -128,30 +130,31 @@ def run_fused(
             raise OptimizerError(
                 f"landscape {landscape.name!r} is not pure JAX and cannot be fused; use run()"
             )
-    dimensions = {l.dimension for l in unique}
+    dimensions = {landscape.dimension for landscape in unique}
     if len(dimensions) != 1:
         raise OptimizerError("a fused call needs landscapes of one dimension")
-    if optimizer.uses_surrogate and any(l.surrogate is None for l in unique):
+    if optimizer.uses_surrogate and any(landscape.surrogate is None for landscape in unique):
         raise OptimizerError(f"{optimizer.name} needs landscapes that offer a surrogate")
 
     seed_list = [int(s) for s in _broadcast(seeds, count)]
     if starts is None:
-        start_list = [l.start for l in landscape_list]
+        start_list = [landscape.start for landscape in landscape_list]
     else:
         start_list = _broadcast(starts, count, is_scalar=lambda v: np.ndim(v) == 1)
     dtype = _dtype(dtype)
-    theta0 = np.stack([_start_point(l, s, np, dtype) for l, s in zip(landscape_list, start_list)])
+    theta0 = np.stack(
+        [_start_point(landscape, s, np, dtype) for landscape, s in zip(landscape_list, start_list)]
+    )
     optimizer.check_overrides(swept)
-    swept_values = {}
-    for name, value in swept.items():
-        values = [float(v) for v in _broadcast(value, count)]
+    swept_lists = {name: [float(v) for v in _broadcast(value, count)] for name, value in swept.items()}
+    for name, values in swept_lists.items():
         for v in values:
             optimizer.check_hyperparameters({name: v})
-        swept_values[name] = np.asarray(values, dtype=dtype)
+    swept_values = {name: np.asarray(values, dtype=dtype) for name, values in swept_lists.items()}
 
     # Sort runs by landscape so each landscape evaluates a contiguous slice of the batch.
     order = sorted(range(count), key=lambda i: unique.index(landscape_list[i]))
-    sizes = [sum(1 for l in landscape_list if l is u) for u in unique]
+    sizes = [sum(1 for landscape in landscape_list if landscape is u) for u in unique]
     bounds = np.cumsum([0] + sizes)
     groups = tuple(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
     compiled = _fused_program(optimizer, tuple(unique), groups, iterations, population_every)
@@ -166,11 +169,12 @@ def run_fused(
     elapsed = time.perf_counter() - began
 
     records = []
+    versions = _versions()
     per_iteration_time = elapsed / (count * iterations)
     for i in range(count):
         arrays = {k: v[i] for k, v in outputs.items() if k != "final_fitness"}
         arrays["wall_time"] = per_iteration_time * np.arange(1, iterations + 1)
-        own = {k: float(v[i]) for k, v in swept_values.items()}
+        own = {k: values[i] for k, values in swept_lists.items()}  # as given, not as rounded
         records.append(
             RunRecord(
                 landscape=landscape_list[i].config(),
@@ -183,7 +187,7 @@ def run_fused(
                     "fused_runs": count,
                     "wall_time": "prorated: one compiled call of all fused runs, compilation included",
                     "fused_seconds": elapsed,
-                    **_versions(),
+                    **versions,
                 },
             )
         )
@@ -203,8 +207,8 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
     scan runs one extra step whose evaluation of the mean is the final fitness (its update is
     discarded), and kept populations go into a buffer in the carry rather than a second body.
     """
-    fitness_fns = [l.fitness_fn for l in unique]
-    grads = [jax.grad(l.surrogate) for l in unique] if optimizer.uses_surrogate else None
+    fitness_fns = [landscape.fitness_fn for landscape in unique]
+    grads = [jax.grad(landscape.surrogate) for landscape in unique] if optimizer.uses_surrogate else None
     fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
     kept = -(-iterations // population_every) if population_every else 0
 

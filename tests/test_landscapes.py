@@ -55,7 +55,10 @@ def test_wrong_shape_is_a_clear_error(name):
 def test_donut_has_a_zero_hole_around_its_peak():
     h = synthetic.DONUT_HOLE
     angles = np.linspace(0, 2 * np.pi, 64, endpoint=False)
-    ring = lambda r: np.stack([r * np.cos(angles), r * np.sin(angles)], axis=-1)
+
+    def ring(r):
+        return np.stack([r * np.cos(angles), r * np.sin(angles)], axis=-1)
+
     assert f("donut", [[0.0, 0.0]])[0] == 0.0  # the peak itself is in the hole
     for r in (0.0, 0.3 * h, 0.9 * h, 0.999 * h):
         assert np.all(f("donut", ring(r)) == 0.0)

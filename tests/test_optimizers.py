@@ -239,3 +239,13 @@ def test_config_holds_every_hyperparameter():
     config = es.config()
     assert config["name"] == "openai-es"
     assert {f.name for f in dataclasses.fields(es)} <= set(config)
+
+
+def test_dtype_choice_and_configs_keep_the_values_given():
+    es = OpenES(population_size=10, learning_rate=0.01, shaping="none")
+    record = optimizers.run_fused(es, DONUT, 5, sigma=[0.16], dtype="float32")[0]
+    assert record.mean.dtype == np.float32 and record.optimizer["sigma"] == 0.16
+    fd = optimizers.run_fused(FiniteDifference(), DONUT, 5, dtype="float32")[0]
+    assert fd.mean.dtype == np.float64  # epsilon 1e-7 forces float64
+    with pytest.raises(OptimizerError, match="dtype must be float32 or float64"):
+        optimizers.run(es, DONUT, 5, dtype="int32")
