@@ -316,7 +316,10 @@ def _check_iterations(iterations: int, population_every: int) -> None:
 
 
 def _is_sequence(value) -> bool:
-    return isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.ndim >= 1)
+    """Lists, tuples, ranges and arrays of one entry per run (not strings)."""
+    if isinstance(value, (list, tuple, range)):
+        return True
+    return not isinstance(value, (str, bytes, Landscape)) and np.ndim(value) >= 1
 
 
 def _run_count(per_run: dict[str, Any]) -> int:

@@ -215,7 +215,7 @@ def cmd_run(args) -> int:
                     )
                 )
     for record in records:
-        path = record.save(args.out / f"{landscape.name}_{optimizer.name}_seed{record.seed}")
+        path = record.save(args.out / _record_name(record))
         print(
             f"{path}  final fitness {record.final_fitness:.6g}  expected {record.final_expected_fitness:.6g}"
             f"  at {_point(record.final_mean)}"
@@ -286,6 +286,19 @@ def cmd_reproduce(args) -> int:
     console.print(f"summary  {summary}")
     console.print(f"done in {time.perf_counter() - began:.1f} s")
     return 0
+
+
+def _record_name(record) -> str:
+    """e.g. donut_openai-es_sigma0.16_lr0.005_seed0: runs that differ in the usual knobs
+    get different files in one folder."""
+    config = record.optimizer
+    parts = [record.landscape["name"], config["name"]]
+    if config.get("sigma") is not None:
+        parts.append(f"sigma{config['sigma']:g}")
+    parts.append(f"lr{config['learning_rate']:g}")
+    if config.get("momentum"):
+        parts.append(f"momentum{config['momentum']:g}")
+    return "_".join(parts + [f"seed{record.seed}"])
 
 
 def _check_writable(folder: Path) -> None:

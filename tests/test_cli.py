@@ -34,7 +34,7 @@ def test_run_then_inspect_json(tmp_path, capsys):
                      "--population", "20", "--iterations", "50", "--seeds", "0-2", "--out", str(out)])
     assert code == 0
     files = sorted(out.glob("*.run.npz"))
-    assert [f.name for f in files] == [f"donut_openai-es_seed{k}.run.npz" for k in range(3)]
+    assert [f.name for f in files] == [f"donut_openai-es_sigma0.16_lr0.005_seed{k}.run.npz" for k in range(3)]
     capsys.readouterr()
     assert cli.main(["inspect", str(files[1]), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
@@ -54,11 +54,12 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
                      "--learning-rate", "0.011", "--momentum", "0.9", "--iterations", "400",
                      "--out", str(tmp_path)]) == 0
     capsys.readouterr()
-    assert cli.main(["inspect", str(tmp_path / "gradient-gap_finite-difference_seed0.run.npz"), "--json"]) == 0
+    record = tmp_path / "gradient-gap_finite-difference_lr0.011_momentum0.9_seed0.run.npz"
+    assert cli.main(["inspect", str(record), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["config"]["momentum"] == 0.9 and summary["config"]["sigma"] is None
     assert summary["final_mean"][0] > 0.1  # crossed the gap
-    assert cli.main(["inspect", str(tmp_path / "gradient-gap_finite-difference_seed0.run.npz")]) == 0
+    assert cli.main(["inspect", str(record)]) == 0
     assert "final fitness at the mean" in capsys.readouterr().out
 
 

@@ -249,3 +249,10 @@ def test_dtype_choice_and_configs_keep_the_values_given():
     assert fd.mean.dtype == np.float64  # epsilon 1e-7 forces float64
     with pytest.raises(OptimizerError, match="dtype must be float32 or float64"):
         optimizers.run(es, DONUT, 5, dtype="int32")
+
+
+def test_per_run_arguments_accept_ranges_and_arrays():
+    es = OpenES(population_size=4)
+    records = optimizers.run_fused(es, DONUT, 3, seeds=range(3), sigma=np.array([0.1, 0.2, 0.3]))
+    assert [r.seed for r in records] == [0, 1, 2]
+    assert [r.optimizer["sigma"] for r in records] == [0.1, 0.2, 0.3]
