@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from optimizers import updates
+from optimizers.shaping import tree_sum
 
 
 class OptimizerError(ValueError):
@@ -42,7 +43,7 @@ class OptimizerError(ValueError):
 
 class State(NamedTuple):
     mean: Any  # (n,) the current parameters: the search distribution's mean
-    key: Any  # the run's PRNG key; iteration t samples from fold_in(key, t)
+    key: Any  # the run's PRNG key: iteration t draws from fold_in(key, t), or hashes (key, t)
     params: dict  # swept hyperparameters other than the update rule's (sigma, weight_decay ...)
     update_state: Any  # optax state; holds learning_rate (and momentum) as injected values
     pending: Any  # what ask leaves for tell (e.g. the noise of the candidates)
@@ -109,8 +110,6 @@ class Optimizer:
                 f"unknown update rule {self.update!r}; valid: {', '.join(updates.UPDATE_RULES)}"
             )
         self.check_hyperparameters({k: getattr(self, k) for k in self.swept})
-        if self.update != "sgd" and self.momentum != 0:
-            raise OptimizerError("momentum applies to the sgd update rule only")
 
     # -- what subclasses provide -------------------------------------------------------------
 
@@ -139,6 +138,12 @@ class Optimizer:
             check_positive("learning_rate", values["learning_rate"])
         if "momentum" in values:
             check_momentum(values["momentum"])
+            if self.update != "sgd" and not is_traced(values["momentum"]) and float(values["momentum"]):
+                raise OptimizerError("momentum applies to the sgd update rule only")
+
+    def parameter_dtype(self, dtype, epsilons=()):
+        """The precision runs of this optimizer need, given the one asked for."""
+        return dtype
 
     # -- the contract ------------------------------------------------------------------------
 
@@ -186,9 +191,9 @@ class Optimizer:
         """Candidates (P, n) to evaluate next, and the state that remembers them."""
         if surrogate_grad is not None and not self.uses_surrogate:
             raise OptimizerError(f"{self.name} does not use a surrogate gradient")
-        # Counter-based randomness: iteration t draws from fold_in(key, t), so a run can be
-        # replayed or resumed from any iteration. Algorithms that do not use it (the noise-table
-        # ES, finite differences) cost nothing: XLA drops the unused value.
+        # Counter-based randomness: iteration t draws from fold_in(key, t) (or, for the
+        # noise-table ES, from a hash of the key and t), so a run can be replayed or resumed
+        # from any iteration. Where it goes unused, XLA drops the fold_in.
         sample_key = jax.random.fold_in(state.key, state.iteration)
         candidates, pending = self._ask(state, sample_key, surrogate_grad)
         return candidates, state._replace(pending=pending)
@@ -225,7 +230,7 @@ class Optimizer:
         improved = ranked[best_index] > state.best_fitness
         count = jnp.sum(finite)
         info = Info(
-            expected_fitness=jnp.sum(jnp.where(finite, fitness, 0.0)) / jnp.maximum(count, 1)
+            expected_fitness=tree_sum(jnp.where(finite, fitness, 0.0)) / jnp.maximum(count, 1)
             + jnp.where(any_finite, 0.0, jnp.nan),
             best_fitness=ranked[best_index],
             nonfinite=size - count,

@@ -50,19 +50,24 @@ class FiniteDifference(Optimizer):
     def population_size_for(self, dimension: int) -> int:
         return 2 * dimension if self.scheme == "central" else dimension + 1
 
+    def parameter_dtype(self, dtype, epsilons=()):
+        """float64 whenever some epsilon (the description's or a run's) is below 1e-4."""
+        smallest = min([self.epsilon, *map(float, epsilons)])
+        if smallest >= 1e-4 or dtype == jnp.float64:
+            return dtype
+        if not jax.config.read("jax_enable_x64"):
+            raise OptimizerError(
+                f"finite differences with epsilon {smallest:g} need float64; call "
+                "jax.config.update('jax_enable_x64', True) first (the sigmascope CLI does)"
+            )
+        return jnp.float64
+
     def _as_parameters(self, theta0, values):
         theta = super()._as_parameters(theta0, values)
         epsilon = values["epsilon"]
-        if is_traced(epsilon):  # a swept epsilon: its concrete values were checked by the runner
-            epsilon = self.epsilon
-        if float(epsilon) < 1e-4 and theta.dtype != jnp.float64:
-            if not jax.config.read("jax_enable_x64"):
-                raise OptimizerError(
-                    f"finite differences with epsilon {float(epsilon):g} need float64; call "
-                    "jax.config.update('jax_enable_x64', True) first (the sigmascope CLI does)"
-                )
-            theta = theta.astype(jnp.float64)
-        return theta
+        # A swept (traced) epsilon was already checked by the runner through parameter_dtype.
+        epsilons = () if is_traced(epsilon) else (epsilon,)
+        return theta.astype(self.parameter_dtype(theta.dtype, epsilons))
 
     def _initial_pending(self, theta, dimension):
         return ()

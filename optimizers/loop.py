@@ -8,9 +8,11 @@
   (sigma, learning rate, momentum ...). Only pure-JAX landscapes can be fused.
 
 Both draw the same random numbers for the same seed: the optimizer samples from
-``jax.random.key(seed)``, and a stochastic landscape gets keys from a separate stream: iteration
-t evaluates the mean and its candidates as one batch with ``fold_in(fold_in(key(seed), 1), t)``,
-and the final mean is evaluated with t = T. So ask/tell and fused runs agree (to rounding).
+the first half of ``split(key(seed))``, and a stochastic landscape gets keys from the second:
+iteration t evaluates the mean and its candidates as one batch with ``fold_in(eval_key, t)``.
+Both runners take one extra step at t = T that evaluates the final mean and a population around
+it (for ``final_fitness`` and ``final_expected_fitness``; not counted in ``evaluations``) and
+discards its update. So ask/tell and fused runs agree (to rounding).
 """
 
 from __future__ import annotations
@@ -48,9 +50,12 @@ def run(
     differences with a small epsilon always run in float64.
     """
     _check_iterations(iterations, population_every)
+    _check_seed(seed)
+    optimizer.check_overrides(swept)
+    dtype = optimizer.parameter_dtype(_dtype(dtype), _epsilons(swept))
     theta0 = _start_point(landscape, start, jnp, dtype)
-    state = optimizer.init(theta0, seed, **swept)
-    eval_key = _evaluation_key(seed)
+    optimizer_key, eval_key = _keys(seed)
+    state = optimizer.init(theta0, optimizer_key, **swept)
     surrogate_grad = _surrogate_gradient(optimizer, landscape)
 
     @jax.jit
@@ -71,6 +76,7 @@ def run(
         at_mean, fitness = values[0], values[1:]
         if t == iterations:  # as in the fused runner: this step only evaluates the final mean
             final_fitness = float(at_mean)
+            final_expected = float(tell(state, candidates, fitness)[1].expected_fitness)
             break
         history["mean"].append(np.asarray(state.mean))
         history["sigma"].append(np.asarray(optimizer.sigma_of(state)))
@@ -96,6 +102,7 @@ def run(
         seed=int(seed),
         arrays=arrays,
         final_fitness=final_fitness,
+        final_expected_fitness=final_expected,
         run={"runner": "ask-tell", "wall_time": "measured per iteration", **_versions()},
     )
 
@@ -136,16 +143,19 @@ def run_fused(
     if optimizer.uses_surrogate and any(landscape.surrogate is None for landscape in unique):
         raise OptimizerError(f"{optimizer.name} needs landscapes that offer a surrogate")
 
-    seed_list = [int(s) for s in _broadcast(seeds, count)]
+    seed_list = list(_broadcast(seeds, count))
+    for seed in seed_list:
+        _check_seed(seed)
+    seed_list = [int(seed) for seed in seed_list]
     if starts is None:
         start_list = [landscape.start for landscape in landscape_list]
     else:
         start_list = _broadcast(starts, count, is_scalar=lambda v: np.ndim(v) == 1)
-    dtype = _dtype(dtype)
+    optimizer.check_overrides(swept)
+    dtype = optimizer.parameter_dtype(_dtype(dtype), _epsilons(swept))
     theta0 = np.stack(
         [_start_point(landscape, s, np, dtype) for landscape, s in zip(landscape_list, start_list)]
     )
-    optimizer.check_overrides(swept)
     swept_lists = {name: [float(v) for v in _broadcast(value, count)] for name, value in swept.items()}
     for name, values in swept_lists.items():
         for v in values:
@@ -172,7 +182,7 @@ def run_fused(
     versions = _versions()
     per_iteration_time = elapsed / (count * iterations)
     for i in range(count):
-        arrays = {k: v[i] for k, v in outputs.items() if k != "final_fitness"}
+        arrays = {k: v[i] for k, v in outputs.items() if not k.startswith("final_") or k == "final_mean"}
         arrays["wall_time"] = per_iteration_time * np.arange(1, iterations + 1)
         own = {k: values[i] for k, values in swept_lists.items()}  # as given, not as rounded
         records.append(
@@ -182,6 +192,7 @@ def run_fused(
                 seed=seed_list[i],
                 arrays=arrays,
                 final_fitness=float(outputs["final_fitness"][i]),
+                final_expected_fitness=float(outputs["final_expected_fitness"][i]),
                 run={
                     "runner": "fused",
                     "fused_runs": count,
@@ -246,16 +257,15 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
         return (states, buffer), out
 
     def program(theta0, seeds, swept):
-        keys = jax.vmap(jax.random.key)(seeds)
-        states = jax.vmap(optimizer.init)(theta0, keys, **swept)
-        eval_keys = jax.vmap(_evaluation_key)(seeds)
+        optimizer_keys, eval_keys = jax.vmap(_keys)(seeds)
+        states = jax.vmap(optimizer.init)(theta0, optimizer_keys, **swept)
         runs, dimension = theta0.shape
         size = optimizer.population_size_for(dimension)
         buffer = ()
         if population_every:
             buffer = (
-                jnp.zeros((kept, runs, size, dimension), theta0.dtype),
-                jnp.zeros((kept, runs, size), theta0.dtype),
+                jnp.zeros((kept, runs, size, dimension), states.mean.dtype),
+                jnp.zeros((kept, runs, size), states.mean.dtype),
             )
         (_, buffer), trace = jax.lax.scan(
             lambda c, t: step(c, t, eval_keys), (states, buffer), jnp.arange(iterations + 1)
@@ -265,6 +275,7 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
         result = {k: jnp.swapaxes(v[:iterations], 0, 1) for k, v in trace.items()}
         result["final_mean"] = trace["mean"][iterations]
         result["final_fitness"] = trace["fitness"][iterations]
+        result["final_expected_fitness"] = trace["expected_fitness"][iterations]
         if population_every:
             result["population"] = jnp.swapaxes(buffer[0], 0, 1)
             result["population_fitness"] = jnp.swapaxes(buffer[1], 0, 1)
@@ -284,8 +295,22 @@ def _surrogate_gradient(optimizer: Optimizer, landscape: Landscape):
     return jax.jit(jax.grad(landscape.surrogate))
 
 
-def _evaluation_key(seed):
-    return jax.random.fold_in(jax.random.key(seed), 1)
+def _keys(seed):
+    """Independent keys for the optimizer's sampling and for the landscape's evaluations."""
+    both = jax.random.split(jax.random.key(seed))
+    return both[0], both[1]
+
+
+def _check_seed(seed) -> None:
+    if not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
+        raise OptimizerError(f"seeds must be integers in [0, 2^32), got {seed!r}")
+
+
+def _epsilons(swept) -> list[float]:
+    value = swept.get("epsilon")
+    if value is None:
+        return []
+    return [float(v) for v in (value if _is_sequence(value) else [value])]
 
 
 def _dtype(dtype):

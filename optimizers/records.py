@@ -12,8 +12,8 @@ Per iteration t = 0 .. T-1 (the state *before* that iteration's update):
 ``mean`` (T, n), ``fitness`` at the mean (T,), ``expected_fitness`` = the population's mean
 fitness (T,) -- the quantity ES maximizes --, ``sigma`` (T,), ``evaluations`` cumulative
 after the iteration (T,), ``wall_time`` seconds since the run started, cumulative (T,),
-``nonfinite`` fitness values seen (T,). Then ``final_mean`` (n,) after all T updates and
-``final_fitness`` at it. Optionally ``population`` (K, P, n) and ``population_fitness`` (K, P)
+``nonfinite`` fitness values seen (T,). Then ``final_mean`` (n,) after all T updates,
+``final_fitness`` at it and ``final_expected_fitness`` of a population sampled around it. Optionally ``population`` (K, P, n) and ``population_fitness`` (K, P)
 at iterations ``population_iterations`` (K,).
 
 Counting: ``evaluations`` counts the candidates the optimizer asked for; the diagnostic
@@ -70,7 +70,8 @@ class RunRecord:
     optimizer: dict[str, Any]
     seed: int
     arrays: dict[str, np.ndarray]
-    final_fitness: float
+    final_fitness: float  # at final_mean
+    final_expected_fitness: float  # mean fitness of a population sampled around final_mean
     run: dict[str, Any] = field(default_factory=dict)  # runner, wall-time kind, versions ...
 
     def __post_init__(self) -> None:
@@ -88,10 +89,6 @@ class RunRecord:
     @property
     def iterations(self) -> int:
         return int(self.arrays["fitness"].shape[0])
-
-    @property
-    def final_expected_fitness(self) -> float:
-        return float(self.arrays["expected_fitness"][-1])
 
     @property
     def mean_trajectory(self) -> np.ndarray:
@@ -171,6 +168,7 @@ class RunRecord:
             "optimizer": self.optimizer,
             "seed": self.seed,
             "final_fitness": _jsonable(self.final_fitness),
+            "final_expected_fitness": _jsonable(self.final_expected_fitness),
             "run": self.run,
             "arrays": {
                 k: {"shape": list(v.shape), "dtype": str(v.dtype), "description": ARRAY_DESCRIPTIONS[k]}
@@ -179,6 +177,7 @@ class RunRecord:
         }
         descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
         try:
+            os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes it private; records are shared
             with os.fdopen(descriptor, "wb") as handle:
                 with zipfile.ZipFile(handle, "w", zipfile.ZIP_STORED) as archive:
                     archive.writestr("record.json", json.dumps(header, indent=1, allow_nan=True))
@@ -221,7 +220,8 @@ class RunRecord:
                     optimizer=header["optimizer"],
                     seed=header["seed"],
                     arrays=arrays,
-                    final_fitness=float(header["final_fitness"]),
+                    final_fitness=_float(header["final_fitness"]),
+                    final_expected_fitness=_float(header["final_expected_fitness"]),
                     run=header.get("run", {}),
                 )
         except RecordError:
@@ -243,6 +243,17 @@ def find_records(paths) -> list[Path]:
         else:
             found.append(entry)
     return found
+
+
+def _float(value) -> float:
+    """JSON null (how non-finite numbers are written) back to NaN."""
+    return math.nan if value is None else float(value)
+
+
+def _umask() -> int:
+    current = os.umask(0)
+    os.umask(current)
+    return current
 
 
 def _jsonable(value):

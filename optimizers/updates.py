@@ -35,11 +35,3 @@ def init(rule: optax.GradientTransformation, params, **hyperparameters):
         if name in injected:
             injected[name] = jnp.asarray(value, dtype=params.dtype)
     return state._replace(hyperparams=injected)
-
-
-def learning_rate(state):
-    return state.hyperparams["learning_rate"]
-
-
-def momentum(state):
-    return state.hyperparams.get("momentum", jnp.zeros_like(learning_rate(state)))

@@ -152,29 +152,32 @@ def cmd_list(args) -> int:
     return 0
 
 
+# Constructor argument -> the `sigmascope run` flag that sets it.
+RUN_FLAGS = {
+    "sigma": "--sigma",
+    "learning_rate": "--learning-rate",
+    "momentum": "--momentum",
+    "population_size": "--population",
+    "update": "--update",
+    "shaping": "--shaping",
+    "weight_decay": "--weight-decay",
+    "epsilon": "--epsilon",
+    "scheme": "--scheme",
+}
+
+
 def _hyperparameters(args, optimizer_class) -> dict:
     """Flags to constructor arguments; flags that do not apply are usage errors."""
     import dataclasses
 
     fields = {f.name for f in dataclasses.fields(optimizer_class)}
-    flags = {
-        "sigma": args.sigma,
-        "learning_rate": args.learning_rate,
-        "momentum": args.momentum,
-        "population_size": args.population,
-        "update": args.update,
-        "shaping": args.shaping,
-        "weight_decay": args.weight_decay,
-        "epsilon": args.epsilon,
-        "scheme": args.scheme,
-    }
-    chosen = {k: v for k, v in flags.items() if v is not None}
-    wrong = [k for k in chosen if k not in fields]
+    chosen = {k: getattr(args, flag[2:].replace("-", "_")) for k, flag in RUN_FLAGS.items()}
+    chosen = {k: v for k, v in chosen.items() if v is not None}
+    wrong = [RUN_FLAGS[k] for k in chosen if k not in fields]
     if wrong:
-        names = ", ".join("--" + k.replace("_", "-").replace("population-size", "population") for k in wrong)
+        takes = sorted(flag for k, flag in RUN_FLAGS.items() if k in fields)
         raise UsageError(
-            f"{names} does not apply to {optimizer_class.name}; it takes "
-            + ", ".join(sorted("--" + f.replace("_", "-").replace("population-size", "population") for f in fields))
+            f"{', '.join(wrong)} does not apply to {optimizer_class.name}; it takes {', '.join(takes)}"
         )
     return chosen
 
@@ -187,8 +190,8 @@ def cmd_run(args) -> int:
     optimizer_class = optimizers.resolve(args.optimizer)
     optimizer = optimizer_class(**_hyperparameters(args, optimizer_class))
     seeds = args.seeds if args.seeds is not None else [args.seed if args.seed is not None else 0]
-    if any(s < 0 for s in seeds):
-        raise UsageError("seeds must be non-negative")
+    if any(not 0 <= s < 2**32 for s in seeds):
+        raise UsageError("seeds must be integers in [0, 2^32)")
     if args.population_every < 0:
         raise UsageError("--population-every must be >= 0")
     _check_writable(args.out)
@@ -227,6 +230,8 @@ def cmd_run(args) -> int:
 def cmd_inspect(args) -> int:
     from optimizers import RunRecord
 
+    if args.record.is_dir():
+        raise UsageError(f"{args.record} is a folder; inspect takes one run record (*.run.npz)")
     record = RunRecord.load(args.record)
     summary = record.summary()
     if args.json:
@@ -289,8 +294,11 @@ def cmd_reproduce(args) -> int:
 
 
 def _record_name(record) -> str:
-    """e.g. donut_openai-es_sigma0.16_lr0.005_seed0: runs that differ in the usual knobs
-    get different files in one folder."""
+    """e.g. donut_openai-es_sigma0.16_lr0.005_3fa2c1_seed0: readable knobs, then a short hash
+    of the whole configuration, so different runs never overwrite each other in one folder
+    (and re-running the same configuration and seed replaces its record)."""
+    import hashlib
+
     config = record.optimizer
     parts = [record.landscape["name"], config["name"]]
     if config.get("sigma") is not None:
@@ -298,12 +306,22 @@ def _record_name(record) -> str:
     parts.append(f"lr{config['learning_rate']:g}")
     if config.get("momentum"):
         parts.append(f"momentum{config['momentum']:g}")
+    described = json.dumps([record.landscape, config], sort_keys=True)
+    parts.append(hashlib.sha256(described.encode()).hexdigest()[:6])
     return "_".join(parts + [f"seed{record.seed}"])
 
 
 def _check_writable(folder: Path) -> None:
+    """Fail before the work, not after it: the folder must exist or be creatable, and writable."""
     if folder.exists() and not folder.is_dir():
         raise UsageError(f"--out {folder} exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".sigmascope-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise UsageError(f"cannot write to --out {folder}: {error.strerror or error}") from None
 
 
 def _point(values) -> str:

@@ -34,7 +34,9 @@ def test_run_then_inspect_json(tmp_path, capsys):
                      "--population", "20", "--iterations", "50", "--seeds", "0-2", "--out", str(out)])
     assert code == 0
     files = sorted(out.glob("*.run.npz"))
-    assert [f.name for f in files] == [f"donut_openai-es_sigma0.16_lr0.005_seed{k}.run.npz" for k in range(3)]
+    assert len(files) == 3
+    assert all(f.name.startswith("donut_openai-es_sigma0.16_lr0.005_") for f in files)
+    assert [f.name.endswith(f"_seed{k}.run.npz") for k, f in enumerate(files)] == [True] * 3
     capsys.readouterr()
     assert cli.main(["inspect", str(files[1]), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
@@ -54,7 +56,7 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
                      "--learning-rate", "0.011", "--momentum", "0.9", "--iterations", "400",
                      "--out", str(tmp_path)]) == 0
     capsys.readouterr()
-    record = tmp_path / "gradient-gap_finite-difference_lr0.011_momentum0.9_seed0.run.npz"
+    (record,) = tmp_path.glob("gradient-gap_finite-difference_lr0.011_momentum0.9_*_seed0.run.npz")
     assert cli.main(["inspect", str(record), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["config"]["momentum"] == 0.9 and summary["config"]["sigma"] is None
@@ -77,6 +79,10 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
         (["run", "--landscape", "donut", "--optimizer", "es"], "--out"),
         (["reproduce", "lehman2019", "--out", "x"], "unknown paper 'lehman2019'; valid: lehman2018"),
         (["frobnicate"], "invalid choice"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--epsilon", "0.1", "--out", "x"],
+         "--epsilon does not apply to openai-es; it takes --learning-rate, --momentum, --population, --shaping, --sigma"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--seed", "99999999999999999999", "--out", "x"], "seeds must be"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--update", "adam", "--momentum", "0.9", "--out", "x"], "momentum applies to the sgd"),
     ],
 )
 def test_bad_usage_exits_2_with_a_message(args, message, capsys, tmp_path, monkeypatch):

@@ -256,3 +256,46 @@ def test_per_run_arguments_accept_ranges_and_arrays():
     records = optimizers.run_fused(es, DONUT, 3, seeds=range(3), sigma=np.array([0.1, 0.2, 0.3]))
     assert [r.seed for r in records] == [0, 1, 2]
     assert [r.optimizer["sigma"] for r in records] == [0.1, 0.2, 0.3]
+
+
+@pytest.mark.parametrize("fitness_shaping", sorted(shaping.SHAPINGS))
+def test_a_run_is_bit_identical_alone_and_in_any_batch(fitness_shaping):
+    """`sigmascope run --seed 3` and `--seeds 0-9` must give seed 3 the same record."""
+    es = OpenES(population_size=20, learning_rate=0.002, update="adam", shaping=fitness_shaping)
+    path = landscapes.get("narrowing-path")
+    alone = optimizers.run_fused(es, path, 60, seeds=[3], sigma=[0.01], dtype="float32")[0]
+    batch = optimizers.run_fused(
+        es, [DONUT, path, path, DONUT, path], 60, seeds=[0, 1, 3, 3, 9],
+        sigma=[0.1, 0.01, 0.01, 0.01, 0.2], dtype="float32",
+    )
+    for key, value in alone.arrays.items():
+        if key != "wall_time":
+            np.testing.assert_array_equal(value, batch[2].arrays[key], err_msg=key)
+
+
+def test_flat_fitness_moves_nothing_under_any_shaping():
+    """Tied fitness values share their rank: a plateau gives no gradient (no position bias)."""
+    for name in shaping.SHAPINGS:
+        es = OpenES(sigma=0.1, population_size=10, learning_rate=0.1, shaping=name)
+        state = es.init(jnp.array([0.5, 0.0]), 0)
+        for _ in range(5):
+            candidates, state = es.ask(state)
+            state, info = es.tell(state, candidates, jnp.zeros(10))
+        np.testing.assert_array_equal(np.asarray(state.mean), [0.5, 0.0], err_msg=name)
+    ties = jnp.array([1.0, 3.0, 3.0, 0.0, 1.0, 1.0])
+    np.testing.assert_allclose(shaping.centered_ranks(ties), (stats.rankdata(ties) - 1) / 5 - 0.5, atol=1e-12)
+
+
+def test_momentum_with_adam_is_refused_per_run_too():
+    es = OpenES(update="adam", population_size=4)
+    with pytest.raises(OptimizerError, match="momentum applies to the sgd"):
+        optimizers.run_fused(es, DONUT, 3, seeds=[0, 1], momentum=[0.0, 0.9])
+    with pytest.raises(OptimizerError, match="momentum applies to the sgd"):
+        optimizers.run(es, DONUT, 3, momentum=0.9)
+
+
+def test_swept_small_epsilon_forces_float64():
+    fd = FiniteDifference(epsilon=1e-3)
+    record = optimizers.run_fused(fd, DONUT, 3, epsilon=[1e-7], dtype="float32", population_every=1)[0]
+    assert record.mean.dtype == np.float64 and record.population.dtype == np.float64
+    np.testing.assert_allclose(record.population[0, 0] - record.mean[0], [1e-7, 0.0], rtol=1e-6, atol=1e-15)

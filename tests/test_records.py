@@ -76,7 +76,7 @@ def test_inconsistent_data_is_never_written(tmp_path, record):
     bad = dict(record.arrays)
     bad["fitness"] = bad["fitness"][:-1]
     with pytest.raises(RecordError, match="fitness must have shape"):
-        RunRecord(record.landscape, record.optimizer, record.seed, bad, record.final_fitness)
+        RunRecord(record.landscape, record.optimizer, record.seed, bad, record.final_fitness, 0.0)
     assert not list(tmp_path.iterdir())
 
 
@@ -136,3 +136,21 @@ def test_ask_tell_and_fused_keep_the_same_populations():
     np.testing.assert_array_equal(fused.population_iterations, stepwise.population_iterations)
     np.testing.assert_allclose(fused.population, stepwise.population, rtol=1e-12)
     np.testing.assert_allclose(fused.population_fitness, stepwise.population_fitness, rtol=1e-12)
+
+
+def test_non_finite_final_values_round_trip(tmp_path, record):
+    nan_record = RunRecord(record.landscape, record.optimizer, record.seed, record.arrays, float("nan"), float("nan"))
+    loaded = RunRecord.load(nan_record.save(tmp_path / "nan"))
+    assert np.isnan(loaded.final_fitness) and np.isnan(loaded.final_expected_fitness)
+
+
+def test_records_are_readable_by_others(tmp_path, record):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        path = record.save(tmp_path / "shared")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644
