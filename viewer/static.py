@@ -45,11 +45,12 @@ def fitness_grid(landscape: Landscape, resolution: int = GRID):
     (x0, x1), (y0, y1) = landscape.box
     xs, ys = np.linspace(x0, x1, resolution), np.linspace(y0, y1, resolution)
     grid = np.stack(np.meshgrid(xs, ys), axis=-1)
-    if landscape.pure_jax:  # one compiled call instead of many small eager ones
-        import jax
+    import jax
 
-        return xs, ys, np.asarray(jax.jit(landscape.fitness_fn)(grid, jax.random.key(0)))
-    return xs, ys, np.asarray(landscape.fitness(grid, np.random.default_rng(0)))
+    key = jax.random.key(0)  # stochastic landscapes: one fixed draw for the picture
+    if landscape.pure_jax:  # one compiled call instead of many small eager ones
+        return xs, ys, np.asarray(jax.jit(landscape.fitness_fn)(grid, key))
+    return xs, ys, np.asarray(landscape.fitness(grid, key))
 
 
 def trajectories_png(
