@@ -112,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
 
         # Finite differences at epsilon 1e-7 need float64; the 2-D work costs nothing more.
         jax.config.update("jax_enable_x64", True)
+        _enable_compilation_cache(jax)
         return COMMANDS[args.command](args)
     except KeyboardInterrupt:
         print("sigmascope: interrupted", file=sys.stderr)
@@ -122,6 +123,23 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"sigmascope: error: {error}", file=sys.stderr)
         return code
+
+
+def _enable_compilation_cache(jax) -> None:
+    """Keep compiled programs on disk: compilation dominates 2-D work, and a second run of the
+    same command then skips it. SIGMASCOPE_CACHE_DIR moves the cache; set it empty to disable."""
+    import os
+
+    default = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "sigmascope" / "jax"
+    folder = os.environ.get("SIGMASCOPE_CACHE_DIR", str(default))
+    if not folder:
+        return
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return  # an unwritable cache only costs time
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
 
 
 def _exit_code(error: Exception) -> int | None:

@@ -10,11 +10,11 @@ import pytest
 from sigmascope import cli
 
 
-def sigmascope(*args):
+def sigmascope(*args, **environment):
     """Run the real console entry point in a fresh process (as a user would)."""
     result = subprocess.run(
         [sys.executable, "-m", "sigmascope", *args], capture_output=True, text=True, timeout=300,
-        env={**os.environ, "COLUMNS": "200"},
+        env={**os.environ, "COLUMNS": "200", **environment},
     )
     return result.returncode, result.stdout, result.stderr
 
@@ -125,3 +125,11 @@ def test_reproduce_writes_records_pictures_and_says_where(tmp_path):
     assert str(out) in stdout and "fig2-donut.png" in stdout
     summary = json.loads((out / "summary.json").read_text())
     assert len(summary["configurations"]) == 18 and summary["iterations"] == 300
+
+
+def test_compiled_programs_are_cached_on_disk(tmp_path):
+    cache = tmp_path / "cache"
+    args = ("run", "--landscape", "donut", "--optimizer", "es", "--iterations", "20", "--out", str(tmp_path / "r"))
+    code, _, err = sigmascope(*args, SIGMASCOPE_CACHE_DIR=str(cache))
+    assert code == 0, err
+    assert any(cache.iterdir())

@@ -25,6 +25,8 @@ from landscapes.base import Landscape  # noqa: E402
 from optimizers.records import RunRecord  # noqa: E402
 
 GRID = 400  # heatmap resolution per axis
+# Drawing thousands of points per line costs seconds and shows nothing more at this size.
+MAX_LINE_POINTS = 400
 
 
 def label_of(record: RunRecord) -> str:
@@ -69,7 +71,7 @@ def trajectories_png(
     for index, (label, group) in enumerate(by_label.items()):
         colour = colours(index % 10)
         for record in sorted(group, key=lambda r: r.seed):
-            path_xy = record.mean_trajectory
+            path_xy = _thinned(record.mean_trajectory)
             bold = record is min(group, key=lambda r: r.seed)
             axes.plot(
                 path_xy[:, 0],
@@ -79,7 +81,8 @@ def trajectories_png(
                 alpha=1.0 if bold else 0.35,
                 label=f"{label} ({len(group)} seeds)" if bold else None,
             )
-            axes.plot(*path_xy[-1], "o", color=colour, ms=5 if bold else 2.5, mec="white", mew=0.5)
+            # End points on top of every line: on these landscapes many runs share one axis.
+            axes.plot(*path_xy[-1], "o", color=colour, ms=8 if bold else 4, mec="black", mew=0.8, zorder=5)
     start = np.asarray(landscape.start)
     axes.plot(*start, "x", color="red", ms=10, mew=2.5, label="start")
     axes.set_xlim(xs[0], xs[-1])
@@ -109,10 +112,15 @@ def expected_vs_mean_png(
     return _save(figure, path)
 
 
+def _thinned(points: np.ndarray, most: int = MAX_LINE_POINTS) -> np.ndarray:
+    """Every k-th point (and the last) so a line has at most about ``most`` points."""
+    step = max(1, -(-len(points) // most))
+    return points if step == 1 else np.concatenate([points[::step], points[-1:]])
+
+
 def _save(figure, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    figure.tight_layout()
-    figure.savefig(path)
+    figure.savefig(path, bbox_inches="tight")
     plt.close(figure)
     return path
