@@ -42,6 +42,9 @@ class Landscape:
             must be traceable by ``jax.jit``/``vmap``/``lax.scan``.
         pure_jax: whether ``fitness_fn`` is a pure JAX function (allows fused runners).
         surrogate: optional differentiable JAX function ``theta[n] -> scalar``.
+        surrogate_gradient_fn: optional ``(theta[n], key) -> gradient[n]`` of the fitness, for
+            surrogates that are gradient oracles rather than functions (e.g. a biased gradient
+            with fresh noise each call); by default ``jax.grad(surrogate)``.
         constants: the formula's constants, recorded in run records and shown in docs.
     """
 
@@ -55,6 +58,7 @@ class Landscape:
     tags: frozenset[str] = field(default_factory=frozenset)
     pure_jax: bool = True
     surrogate: Callable[[Any], Any] | None = None
+    surrogate_gradient_fn: Callable[[Any, Any], Any] | None = None
     constants: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -77,6 +81,21 @@ class Landscape:
         if not self.deterministic and key is None:
             raise LandscapeError(f"landscape {self.name!r} is stochastic: pass a random key")
         return self.fitness_fn(thetas, key)
+
+    @property
+    def has_surrogate(self) -> bool:
+        return self.surrogate is not None or self.surrogate_gradient_fn is not None
+
+    def surrogate_gradient(self, theta: Any, key: Any = None) -> Any:
+        """A surrogate of the fitness gradient at ``theta`` (ascent direction, since fitness
+        is maximized); ``key`` feeds oracles that add noise."""
+        if self.surrogate_gradient_fn is not None:
+            return self.surrogate_gradient_fn(theta, key)
+        if self.surrogate is None:
+            raise LandscapeError(f"landscape {self.name!r} offers no surrogate")
+        import jax
+
+        return jax.grad(self.surrogate)(theta)
 
     def config(self) -> dict[str, Any]:
         """What a run record stores to say which landscape it ran on."""

@@ -9,12 +9,15 @@
 from optimizers.base import Info, Optimizer, OptimizerError, State
 from optimizers.es import OpenES
 from optimizers.finite_diff import FiniteDifference
+from optimizers.guided_es import GuidedES
 from optimizers.loop import run, run_fused
 from optimizers.records import RecordError, RunRecord, find_records
 from optimizers.registry import make, names, resolve
+from optimizers.surrogate_descent import SurrogateDescent
 
 __all__ = [
     "FiniteDifference",
+    "GuidedES",
     "Info",
     "OpenES",
     "Optimizer",
@@ -22,6 +25,7 @@ __all__ = [
     "RecordError",
     "RunRecord",
     "State",
+    "SurrogateDescent",
     "find_records",
     "make",
     "names",

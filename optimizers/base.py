@@ -47,6 +47,7 @@ class State(NamedTuple):
     params: dict  # swept hyperparameters other than the update rule's (sigma, weight_decay ...)
     update_state: Any  # optax state; holds learning_rate (and momentum) as injected values
     pending: Any  # what ask leaves for tell (e.g. the noise of the candidates)
+    memory: Any  # what an algorithm keeps across iterations (e.g. Guided-ES's gradients)
     iteration: Any  # completed tells
     evaluations: Any  # fitness evaluations consumed so far
     best_theta: Any  # best candidate seen (finite fitness only)
@@ -128,6 +129,13 @@ class Optimizer:
     def _initial_pending(self, theta, dimension: int):
         raise NotImplementedError
 
+    def _initial_memory(self, theta, dimension: int):
+        return ()
+
+    def _remember(self, state: State, surrogate_grad):
+        """The memory for this iteration, before sampling (Guided-ES stores the gradient)."""
+        return state.memory
+
     def sigma_of(self, state: State):
         """The search distribution's spread, for run records (0 where there is none)."""
         return jnp.zeros((), state.mean.dtype)
@@ -181,6 +189,7 @@ class Optimizer:
             params=params,
             update_state=update_state,
             pending=self._initial_pending(theta, theta.shape[0]),
+            memory=self._initial_memory(theta, theta.shape[0]),
             iteration=jnp.zeros((), jnp.int32),
             evaluations=jnp.zeros((), jnp.int32),
             best_theta=theta,
@@ -191,6 +200,15 @@ class Optimizer:
         """Candidates (P, n) to evaluate next, and the state that remembers them."""
         if surrogate_grad is not None and not self.uses_surrogate:
             raise OptimizerError(f"{self.name} does not use a surrogate gradient")
+        if surrogate_grad is None and self.uses_surrogate:
+            raise OptimizerError(f"{self.name} needs a surrogate gradient: ask(state, surrogate_grad)")
+        if surrogate_grad is not None:
+            surrogate_grad = jnp.asarray(surrogate_grad, state.mean.dtype)
+            if surrogate_grad.shape != state.mean.shape:
+                raise OptimizerError(
+                    f"the surrogate gradient must have shape {state.mean.shape}, got {surrogate_grad.shape}"
+                )
+        state = state._replace(memory=self._remember(state, surrogate_grad))
         # Counter-based randomness: iteration t draws from fold_in(key, t) (or, for the
         # noise-table ES, from a hash of the key and t), so a run can be replayed or resumed
         # from any iteration. Where it goes unused, XLA drops the fold_in.

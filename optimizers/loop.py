@@ -54,14 +54,15 @@ def run(
     optimizer.check_overrides(swept)
     dtype = optimizer.parameter_dtype(_dtype(dtype), _epsilons(swept))
     theta0 = _start_point(landscape, start, jnp, dtype)
-    optimizer_key, eval_key = _keys(seed)
+    optimizer_key, eval_key, surrogate_key = _keys(seed)
     state = optimizer.init(theta0, optimizer_key, **swept)
-    surrogate_grad = _surrogate_gradient(optimizer, landscape)
+    _check_surrogates(optimizer, [landscape])
 
     @jax.jit
     def ask(state):
-        if surrogate_grad is not None:
-            return optimizer.ask(state, surrogate_grad(state.mean))
+        if optimizer.uses_surrogate:
+            guide = landscape.surrogate_gradient(state.mean, jax.random.fold_in(surrogate_key, state.iteration))
+            return optimizer.ask(state, guide)
         return optimizer.ask(state)
 
     tell = jax.jit(optimizer.tell)
@@ -140,8 +141,7 @@ def run_fused(
     dimensions = {landscape.dimension for landscape in unique}
     if len(dimensions) != 1:
         raise OptimizerError("a fused call needs landscapes of one dimension")
-    if optimizer.uses_surrogate and any(landscape.surrogate is None for landscape in unique):
-        raise OptimizerError(f"{optimizer.name} needs landscapes that offer a surrogate")
+    _check_surrogates(optimizer, unique)
 
     seed_list = list(_broadcast(seeds, count))
     for seed in seed_list:
@@ -219,7 +219,7 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
     discarded), and kept populations go into a buffer in the carry rather than a second body.
     """
     fitness_fns = [landscape.fitness_fn for landscape in unique]
-    grads = [jax.grad(landscape.surrogate) for landscape in unique] if optimizer.uses_surrogate else None
+    surrogate_fns = [landscape.surrogate_gradient for landscape in unique]
     fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
     kept = -(-iterations // population_every) if population_every else 0
 
@@ -227,10 +227,10 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
         parts = [jax.vmap(fn)(batched[a:b], keys[a:b]) for fn, (a, b) in zip(functions, groups)]
         return parts[0] if len(parts) == 1 else jnp.concatenate(parts)
 
-    def step(carry, t, eval_keys):
+    def step(carry, t, eval_keys, surrogate_keys):
         states, buffer = carry
-        if grads is not None:
-            guide = per_group([lambda x, k, g=g: g(x) for g in grads], states.mean, eval_keys)
+        if optimizer.uses_surrogate:
+            guide = per_group(surrogate_fns, states.mean, fold(surrogate_keys, t))
             candidates, states = jax.vmap(optimizer.ask)(states, guide)
         else:
             candidates, states = jax.vmap(optimizer.ask)(states)
@@ -257,7 +257,7 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
         return (states, buffer), out
 
     def program(theta0, seeds, swept):
-        optimizer_keys, eval_keys = jax.vmap(_keys)(seeds)
+        optimizer_keys, eval_keys, surrogate_keys = jax.vmap(_keys)(seeds)
         states = jax.vmap(optimizer.init)(theta0, optimizer_keys, **swept)
         runs, dimension = theta0.shape
         size = optimizer.population_size_for(dimension)
@@ -268,7 +268,7 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
                 jnp.zeros((kept, runs, size), states.mean.dtype),
             )
         (_, buffer), trace = jax.lax.scan(
-            lambda c, t: step(c, t, eval_keys), (states, buffer), jnp.arange(iterations + 1)
+            lambda c, t: step(c, t, eval_keys, surrogate_keys), (states, buffer), jnp.arange(iterations + 1)
         )
         # The scan stacks time first; records want runs first. Step T only evaluated the
         # final mean.
@@ -287,18 +287,19 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
     return jax.jit(program)
 
 
-def _surrogate_gradient(optimizer: Optimizer, landscape: Landscape):
-    if not optimizer.uses_surrogate:
-        return None
-    if landscape.surrogate is None:
-        raise OptimizerError(f"{optimizer.name} needs a surrogate; {landscape.name!r} offers none")
-    return jax.jit(jax.grad(landscape.surrogate))
+def _check_surrogates(optimizer: Optimizer, landscapes: Sequence[Landscape]) -> None:
+    if optimizer.uses_surrogate:
+        for landscape in landscapes:
+            if not landscape.has_surrogate:
+                raise OptimizerError(
+                    f"{optimizer.name} needs a surrogate gradient; {landscape.name!r} offers none"
+                )
 
 
 def _keys(seed):
-    """Independent keys for the optimizer's sampling and for the landscape's evaluations."""
-    both = jax.random.split(jax.random.key(seed))
-    return both[0], both[1]
+    """Independent keys: the optimizer's sampling, the landscape's evaluations, its surrogate."""
+    keys = jax.random.split(jax.random.key(seed), 3)
+    return keys[0], keys[1], keys[2]
 
 
 def _check_seed(seed) -> None:

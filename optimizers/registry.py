@@ -6,14 +6,15 @@ from landscapes.registry import UnknownNameError
 from optimizers.base import Optimizer
 from optimizers.es import OpenES
 from optimizers.finite_diff import FiniteDifference
+from optimizers.guided_es import GuidedES
+from optimizers.surrogate_descent import SurrogateDescent
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {
-    OpenES.name: OpenES,
-    FiniteDifference.name: FiniteDifference,
+    cls.name: cls for cls in (OpenES, FiniteDifference, GuidedES, SurrogateDescent)
 }
 
 # Short names people type.
-ALIASES = {"es": OpenES.name, "fd": FiniteDifference.name}
+ALIASES = {"es": OpenES.name, "fd": FiniteDifference.name, "ges": GuidedES.name}
 
 
 def names() -> list[str]:

@@ -85,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--shaping", choices=("none", "centered_ranks", "z_score"), help="ES fitness shaping")
     run.add_argument("--weight-decay", type=_number, help="ES: L2 coefficient (Salimans 2017: 0.005)")
     run.add_argument("--epsilon", type=_number, help="finite differences: step (default 1e-7)")
+    run.add_argument("--alpha", type=_number, help="Guided-ES: weight of the full space, in [0, 1]")
+    run.add_argument("--beta", type=_number, help="Guided-ES: scale of the gradient estimate")
+    run.add_argument("--subspace", type=_positive_int, help="Guided-ES: k, surrogate gradients kept")
     run.add_argument("--scheme", choices=("central", "forward"), help="finite differences scheme")
     run.add_argument("--population-every", type=int, default=0, metavar="K",
                      help="keep the population of every K-th iteration in the record (0: none)")
@@ -98,9 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.add_argument("--json", action="store_true", help="print one JSON object")
 
     reproduce = commands.add_parser("reproduce", help="reproduce a paper's figures")
-    reproduce.add_argument("paper", help="paper name: lehman2018")
+    reproduce.add_argument("paper", help="paper name: lehman2018 or maheswaranathan2019")
     reproduce.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
-    reproduce.add_argument("--seeds", type=parse_seeds, help="seeds (default 0-9)")
+    reproduce.add_argument("--seeds", type=parse_seeds, help="seeds (default: the recipe's)")
     reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's iterations")
     return parser
 
@@ -181,6 +184,9 @@ RUN_FLAGS = {
     "weight_decay": "--weight-decay",
     "epsilon": "--epsilon",
     "scheme": "--scheme",
+    "alpha": "--alpha",
+    "beta": "--beta",
+    "subspace": "--subspace",
 }
 
 
@@ -303,7 +309,7 @@ def cmd_reproduce(args) -> int:
         written = recipe.write(results, args.out, progress=progress)
     summary = args.out / "summary.json"
     summary.write_text(json.dumps(recipe.summarize(results), indent=1))
-    console.print(f"wrote {len(written['records'])} run records under {args.out}/<figure>/")
+    console.print(f"wrote {len(written['records'])} run records under {args.out}/")
     for picture in written["pictures"]:
         console.print(f"picture  {picture}")
     console.print(f"summary  {summary}")

@@ -133,3 +133,24 @@ def test_compiled_programs_are_cached_on_disk(tmp_path):
     code, _, err = sigmascope(*args, SIGMASCOPE_CACHE_DIR=str(cache))
     assert code == 0, err
     assert any(cache.iterdir())
+
+
+def test_guided_es_runs_from_the_cli_on_a_synthetic_landscape(tmp_path, capsys):
+    assert cli.main(["run", "--landscape", "fleeting-peaks", "--optimizer", "guided-es", "--sigma", "0.1",
+                     "--alpha", "0.5", "--subspace", "1", "--population", "4", "--iterations", "30",
+                     "--learning-rate", "0.05", "--out", str(tmp_path)]) == 0
+    (record,) = tmp_path.glob("*.run.npz")
+    capsys.readouterr()
+    assert cli.main(["inspect", str(record), "--json"]) == 0
+    config = json.loads(capsys.readouterr().out)["config"]
+    assert config["name"] == "guided-es" and config["alpha"] == 0.5 and config["subspace"] == 1
+
+
+def test_reproduce_maheswaranathan2019_writes_records_and_a_picture(tmp_path):
+    out = tmp_path / "ges"
+    code, stdout, err = sigmascope("reproduce", "maheswaranathan2019", "--out", str(out), "--seeds", "0", "--iterations", "50")
+    assert code == 0, err
+    assert len(list(out.rglob("*.run.npz"))) == 3
+    assert (out / "fig1-least-squares.png").read_bytes()[:4] == b"\x89PNG"
+    summary = json.loads((out / "summary.json").read_text())
+    assert [row["label"] for row in summary["configurations"]][0] == "Guided-ES"

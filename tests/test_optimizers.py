@@ -21,7 +21,18 @@ def small(cls):
     """A cheap instance of each registered optimizer."""
     if cls is OpenES:
         return OpenES(sigma=0.05, population_size=8, learning_rate=0.01, shaping="none")
+    if cls is optimizers.GuidedES:
+        return optimizers.GuidedES(sigma=0.05, population_size=4, learning_rate=0.01)
+    if cls is optimizers.SurrogateDescent:
+        return optimizers.SurrogateDescent(learning_rate=0.01)
     return cls()
+
+
+def ask(optimizer, state, landscape):
+    """ask, with the landscape's surrogate gradient for the algorithms that use one."""
+    if optimizer.uses_surrogate:
+        return optimizer.ask(state, landscape.surrogate_gradient(state.mean))
+    return optimizer.ask(state)
 
 
 @pytest.mark.parametrize("cls", ALL, ids=lambda c: c.name)
@@ -31,7 +42,7 @@ def test_ask_tell_loop_improves_and_counts(cls):
     before = float(PATH.fitness(state.mean[None])[0])
     size = optimizer.population_size_for(2)
     for _ in range(50):
-        candidates, state = optimizer.ask(state)
+        candidates, state = ask(optimizer, state, PATH)
         assert candidates.shape == (size, 2)
         state, info = optimizer.tell(state, candidates, PATH.fitness(candidates))
     assert int(state.iteration) == 50 and int(state.evaluations) == 50 * size

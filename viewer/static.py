@@ -5,6 +5,7 @@
   the start as a red X as in Lehman et al. (2018), Figure 1, and each run's end as a dot.
 - ``expected_vs_mean_png``: fitness at the mean against expected fitness along runs
   (Lehman et al. 2018, Figure 3).
+- ``curves_png``: any per-iteration quantity, one line per run (e.g. loss - loss*).
 
 Viewers read run records and landscapes only; they never train.
 """
@@ -109,6 +110,35 @@ def expected_vs_mean_png(
         axis.legend(fontsize=7)
     if title:
         figure.suptitle(title)
+    return _save(figure, path)
+
+
+def curves_png(
+    curves: Sequence[tuple[str, np.ndarray]],
+    path: str | Path,
+    ylabel: str,
+    log: bool = False,
+    title: str | None = None,
+) -> Path:
+    """One line per (label, values against iteration); one colour per label, first seed bold."""
+    figure, axes = plt.subplots(figsize=(7.5, 4.8), dpi=110)
+    colours = plt.get_cmap("tab10")
+    labels = list(dict.fromkeys(label for label, _ in curves))
+    for label, values in curves:
+        first = next(v for other, v in curves if other == label) is values
+        steps = np.arange(len(values))
+        keep = _thinned(np.stack([steps, values], axis=-1), 2000)
+        axes.plot(
+            keep[:, 0], keep[:, 1], color=colours(labels.index(label) % 10),
+            lw=1.6 if first else 0.7, alpha=1.0 if first else 0.5, label=label if first else None,
+        )
+    if log:
+        axes.set_yscale("log")
+    axes.set_xlabel("iteration")
+    axes.set_ylabel(ylabel)
+    if title:
+        axes.set_title(title, fontsize=9)
+    axes.legend(fontsize=8)
     return _save(figure, path)
 
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 from types import ModuleType
 
 from landscapes.registry import UnknownNameError
-from sigmascope.recipes import lehman2018
+from sigmascope.recipes import lehman2018, maheswaranathan2019
 
-RECIPES: dict[str, ModuleType] = {lehman2018.NAME: lehman2018}
+RECIPES: dict[str, ModuleType] = {module.NAME: module for module in (lehman2018, maheswaranathan2019)}
 
 
 def get(name: str) -> ModuleType:

@@ -1,0 +1,131 @@
+"""Guided-ES (Maheswaranathan, Metz, Tucker, Choi & Sohl-Dickstein 2019), "Guided evolutionary
+strategies: augmenting random search with surrogate gradients", as Kurenkov & Maksudov (2021)
+use it with a differentiable simulator (their Algorithm 1).
+
+Perturbations come from N(0, sigma^2 Sigma) with
+
+    Sigma = alpha / n I + (1 - alpha) / k U U^T,
+
+U an orthonormal basis (QR) of the last k surrogate gradients, sampled as
+eps = sigma sqrt(alpha / n) z_n + sigma sqrt((1 - alpha) / k) U z_k. With P antithetic pairs
+the gradient estimate is
+
+    g = beta / (2 sigma^2 P) * sum_i eps_i (f(theta + eps_i) - f(theta - eps_i)),
+
+and an optax rule takes the step (SGD at learning rate 0.2 in the paper's demo). Fitness is
+maximized, so g is an ascent direction; the surrogate's sign does not matter (only its span).
+
+Decisions the papers leave open (docs/optimizers.md):
+
+- Before k gradients have been seen, U spans the ones seen so far (k_eff < k columns, and
+  (1 - alpha) / k_eff weights them); with none, the whole perturbation is isotropic
+  (eps = sigma sqrt(1 / n) z_n, alpha = 1): Guided-ES then is the paper's vanilla ES.
+- A surrogate gradient that is NaN, infinite or all zero empties the buffer, as Kurenkov &
+  Maksudov's reference does: a broken simulator step must not steer the search.
+- Directions that are linearly dependent on earlier ones (QR pivot below 1e-10 of the largest)
+  are left out of U rather than replaced by arbitrary directions.
+
+Units: sigma is the perturbation's overall length (trace Sigma = 1, so E|eps|^2 = sigma^2),
+not OpenAI-ES's per-coordinate spread; alpha in [0, 1]; beta scales the estimate (2 in the TF1
+and Kurenkov code, 1 in the JAX demo).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from optimizers.base import Optimizer, OptimizerError, State, check_positive, is_traced
+
+
+class GuidedMemory(NamedTuple):
+    gradients: jnp.ndarray  # (k, n) ring buffer, newest first
+    count: jnp.ndarray  # how many rows hold gradients (0..k)
+
+
+@dataclasses.dataclass(frozen=True)
+class GuidedES(Optimizer):
+    name: ClassVar[str] = "guided-es"
+    description: ClassVar[str] = (
+        "Guided-ES (Maheswaranathan et al. 2019): ES in a subspace of surrogate gradients"
+    )
+    swept: ClassVar[tuple[str, ...]] = ("sigma", "alpha", "beta", "learning_rate", "momentum")
+    uses_surrogate: ClassVar[bool] = True
+
+    sigma: float = 0.1
+    alpha: float = 0.5
+    beta: float = 2.0
+    subspace: int = 1  # k: how many recent surrogate gradients span U
+    population_size: int = 2  # 2 P: P antithetic pairs
+    learning_rate: float = 0.2
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not isinstance(self.subspace, int) or self.subspace < 1:
+            raise OptimizerError(f"subspace (k) must be an integer >= 1, got {self.subspace!r}")
+        if not isinstance(self.population_size, int) or self.population_size < 2 or self.population_size % 2:
+            raise OptimizerError(
+                f"population_size must be an even integer >= 2 (antithetic pairs), got {self.population_size!r}"
+            )
+
+    def check_hyperparameters(self, values):
+        super().check_hyperparameters(values)
+        for name in ("sigma", "beta"):
+            if name in values:
+                check_positive(name, values[name])
+        alpha = values.get("alpha")
+        if alpha is not None and not is_traced(alpha) and not 0.0 <= float(alpha) <= 1.0:
+            raise OptimizerError(f"alpha must lie in [0, 1], got {alpha!r}")
+
+    def population_size_for(self, dimension: int) -> int:
+        return self.population_size
+
+    def sigma_of(self, state: State):
+        return state.params["sigma"]
+
+    def _initial_pending(self, theta, dimension):
+        return jnp.zeros((self.population_size // 2, dimension), theta.dtype)
+
+    def _initial_memory(self, theta, dimension):
+        return GuidedMemory(jnp.zeros((self.subspace, dimension), theta.dtype), jnp.zeros((), jnp.int32))
+
+    def _remember(self, state, surrogate_grad):
+        memory = state.memory
+        usable = jnp.all(jnp.isfinite(surrogate_grad)) & jnp.any(surrogate_grad != 0)
+        pushed = jnp.concatenate([surrogate_grad[None], memory.gradients[:-1]])
+        return GuidedMemory(
+            gradients=jnp.where(usable, pushed, jnp.zeros_like(pushed)),
+            count=jnp.where(usable, jnp.minimum(memory.count + 1, self.subspace), 0),
+        )
+
+    def basis(self, memory: GuidedMemory):
+        """(U (n, k) with unusable columns zeroed, number of usable columns)."""
+        q, r = jnp.linalg.qr(memory.gradients.T)  # (n, k), (k, k)
+        pivots = jnp.abs(jnp.diagonal(r))
+        filled = jnp.arange(self.subspace) < memory.count
+        usable = filled & (pivots > 1e-10 * jnp.max(jnp.where(filled, pivots, 0.0)))
+        return q * usable[None], jnp.sum(usable)
+
+    def _ask(self, state, key, surrogate_grad):
+        dimension = state.mean.shape[0]
+        pairs = self.population_size // 2
+        sigma, alpha = state.params["sigma"], state.params["alpha"]
+        basis, rank = self.basis(state.memory)
+        full_key, sub_key = jax.random.split(key)
+        z_full = jax.random.normal(full_key, (pairs, dimension), state.mean.dtype)
+        z_sub = jax.random.normal(sub_key, (pairs, self.subspace), state.mean.dtype)
+        guided = rank > 0
+        # With no usable direction the whole covariance is isotropic (alpha -> 1).
+        a = sigma * jnp.sqrt(jnp.where(guided, alpha, 1.0) / dimension)
+        c = sigma * jnp.sqrt((1.0 - alpha) / jnp.maximum(rank, 1))
+        eps = a * z_full + jnp.where(guided, c, 0.0) * (z_sub @ basis.T)
+        return jnp.concatenate([state.mean + eps, state.mean - eps]), eps
+
+    def _ascent_direction(self, state, candidates, fitness, finite):
+        pairs = self.population_size // 2
+        sigma, beta = state.params["sigma"], state.params["beta"]
+        difference = fitness[:pairs] - fitness[pairs:]
+        return beta / (2 * sigma**2 * pairs) * (difference @ state.pending)

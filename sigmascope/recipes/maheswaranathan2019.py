@@ -1,0 +1,112 @@
+"""Recipe: Maheswaranathan, Metz, Tucker, Choi & Sohl-Dickstein (2019), "Guided evolutionary
+strategies", the least-squares demo of its reference notebooks (Figure 1).
+
+Three methods on ``least-squares`` (n = 1000, m = 2000, a biased surrogate gradient with fresh
+noise each step), from x = 0, for 10,000 iterations:
+
+- Guided-ES: sigma 0.1, alpha 0.5, beta 2, k 1, one antithetic pair, SGD at 0.2;
+- vanilla ES: the same estimator with alpha = 1 (isotropic), as the notebooks compare it;
+- gradient descent on the surrogate gradient alone, learning rate 5e-3.
+
+The result is the ordering of loss - loss* (= f* - fitness): Guided-ES below vanilla ES below
+surrogate gradient descent, which plateaus. Runs are float32, three seeds by default; every
+method is one compiled call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+import landscapes
+from optimizers import GuidedES, Optimizer, RunRecord, SurrogateDescent, run_fused
+from viewer import static
+
+NAME = "maheswaranathan2019"
+TITLE = "Maheswaranathan et al. 2019: Guided-ES on least squares with a biased surrogate"
+
+ITERATIONS = 10_000
+DEFAULT_SEEDS = (0, 1, 2)
+Progress = Callable[[str, int], None]
+
+
+@dataclass(frozen=True)
+class Configuration:
+    label: str
+    slug: str
+
+    def optimizer(self) -> Optimizer:
+        if self.slug == "guided-es":
+            return GuidedES(sigma=0.1, alpha=0.5, beta=2.0, subspace=1, population_size=2, learning_rate=0.2)
+        if self.slug == "vanilla-es":
+            return GuidedES(sigma=0.1, alpha=1.0, beta=2.0, subspace=1, population_size=2, learning_rate=0.2)
+        return SurrogateDescent(learning_rate=5e-3)
+
+
+def configurations() -> list[Configuration]:
+    return [
+        Configuration("Guided-ES", "guided-es"),
+        Configuration("vanilla ES", "vanilla-es"),
+        Configuration("gradient descent on the surrogate", "surrogate-descent"),
+    ]
+
+
+def work_units(seeds: Sequence[int]) -> int:
+    return 2 * len(configurations()) * len(seeds) + 1
+
+
+def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None):
+    problem = landscapes.get("least-squares")
+    results = []
+    for config in configurations():
+        if progress:
+            progress(f"{config.label}: {len(seeds)} runs, one compiled call", 0)
+        records = run_fused(config.optimizer(), problem, iterations, seeds=list(seeds), dtype="float32")
+        for record in records:
+            record.run.update({"recipe": NAME, "label": config.label, "slug": config.slug})
+            results.append((config, record))
+        if progress:
+            progress("", len(seeds))
+    return results
+
+
+def gap(record: RunRecord) -> np.ndarray:
+    """loss - loss* per iteration, then after the last: f* - fitness."""
+    best = record.landscape["constants"]["optimum_fitness"]
+    return best - np.append(record.fitness, record.final_fitness)
+
+
+def write(results, out: Path, progress: Progress | None = None) -> dict[str, list[Path]]:
+    written: dict[str, list[Path]] = {"records": [], "pictures": []}
+    if progress:
+        progress(f"writing {len(results)} run records", 0)
+    for config, record in results:
+        written["records"].append(record.save(out / "least-squares" / f"{config.slug}_seed{record.seed}"))
+        if progress:
+            progress("", 1)
+    curves = [(config.label, gap(record)) for config, record in results]
+    written["pictures"].append(
+        static.curves_png(curves, out / "fig1-least-squares.png", ylabel="loss - loss*", log=True, title=TITLE)
+    )
+    if progress:
+        progress("", 1)
+    return written
+
+
+def summarize(results) -> dict:
+    rows = []
+    for config in configurations():
+        gaps = np.array([gap(r) for c, r in results if c == config])
+        checkpoints = sorted({0, min(1000, gaps.shape[1] - 1), gaps.shape[1] - 1})
+        rows.append(
+            {
+                "label": config.label,
+                "seeds": [r.seed for c, r in results if c == config],
+                "median_gap_at": {str(t): float(np.median(gaps[:, t])) for t in checkpoints},
+                "final_gaps": gaps[:, -1].tolist(),
+            }
+        )
+    return {"recipe": NAME, "title": TITLE, "iterations": results[0][1].iterations, "configurations": rows}
