@@ -146,8 +146,11 @@ class Optimizer:
             check_positive("learning_rate", values["learning_rate"])
         if "momentum" in values:
             check_momentum(values["momentum"])
-            if self.update != "sgd" and not is_traced(values["momentum"]) and float(values["momentum"]):
-                raise OptimizerError("momentum applies to the sgd update rule only")
+            if not is_traced(values["momentum"]):
+                if self.update not in updates.WITH_MOMENTUM and float(values["momentum"]):
+                    raise OptimizerError("momentum applies to the sgd and momentum update rules only")
+                if self.update == "momentum" and not float(values["momentum"]):
+                    raise OptimizerError("the momentum update rule needs a momentum > 0 (e.g. 0.9)")
 
     def parameter_dtype(self, dtype, epsilons=()):
         """The precision runs of this optimizer need, given the one asked for."""

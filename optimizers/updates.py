@@ -6,8 +6,12 @@ descent convention applies unchanged.
 
 - ``sgd``: fixed step along the gradient; with ``momentum`` mu the heavy-ball rule
   v <- mu v + g, step lr v (optax.trace). mu = 0 is plain gradient ascent, bit for bit.
+- ``momentum``: the same heavy-ball rule, named for those who look for it; it needs a
+  momentum > 0.
 - ``adam``: Kingma & Ba (2015) with optax's defaults (b1 0.9, b2 0.999, eps 1e-8), as
   Salimans et al. (2017) use it for OpenAI-ES.
+- ``fromage``: Bernstein et al. (2020), per-layer steps of relative size lr
+  (``optimizers/fromage.py``); the whole parameter vector is one layer here.
 """
 
 from __future__ import annotations
@@ -15,15 +19,20 @@ from __future__ import annotations
 import jax.numpy as jnp
 import optax
 
-UPDATE_RULES = ("sgd", "adam")
+from optimizers.fromage import fromage
+
+UPDATE_RULES = ("sgd", "momentum", "adam", "fromage")
+WITH_MOMENTUM = ("sgd", "momentum")
 
 
 def make_rule(name: str) -> optax.GradientTransformation:
     """The transformation for ``name``; its hyperparameters live in the state (see ``init``)."""
-    if name == "sgd":
+    if name in WITH_MOMENTUM:
         return optax.inject_hyperparams(optax.sgd)(learning_rate=0.0, momentum=0.0)
     if name == "adam":
         return optax.inject_hyperparams(optax.adam)(learning_rate=0.0)
+    if name == "fromage":
+        return optax.inject_hyperparams(fromage)(learning_rate=0.0)
     raise ValueError(f"unknown update rule {name!r}; valid: {', '.join(UPDATE_RULES)}")
 
 
