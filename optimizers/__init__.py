@@ -7,6 +7,7 @@
 """
 
 from optimizers.base import Info, Optimizer, OptimizerError, State
+from optimizers.dgs_es import DGSES
 from optimizers.es import OpenES
 from optimizers.finite_diff import FiniteDifference
 from optimizers.guided_es import GuidedES
@@ -16,6 +17,7 @@ from optimizers.registry import make, names, resolve
 from optimizers.surrogate_descent import SurrogateDescent
 
 __all__ = [
+    "DGSES",
     "FiniteDifference",
     "GuidedES",
     "Info",

@@ -4,17 +4,18 @@ from __future__ import annotations
 
 from landscapes.registry import UnknownNameError
 from optimizers.base import Optimizer
+from optimizers.dgs_es import DGSES
 from optimizers.es import OpenES
 from optimizers.finite_diff import FiniteDifference
 from optimizers.guided_es import GuidedES
 from optimizers.surrogate_descent import SurrogateDescent
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {
-    cls.name: cls for cls in (OpenES, FiniteDifference, GuidedES, SurrogateDescent)
+    cls.name: cls for cls in (OpenES, FiniteDifference, GuidedES, DGSES, SurrogateDescent)
 }
 
 # Short names people type.
-ALIASES = {"es": OpenES.name, "fd": FiniteDifference.name, "ges": GuidedES.name}
+ALIASES = {"es": OpenES.name, "fd": FiniteDifference.name, "ges": GuidedES.name, "dgs": DGSES.name}
 
 
 def names() -> list[str]:

@@ -88,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--alpha", type=_number, help="Guided-ES: weight of the full space, in [0, 1]")
     run.add_argument("--beta", type=_number, help="Guided-ES: scale of the gradient estimate")
     run.add_argument("--subspace", type=_positive_int, help="Guided-ES: k, surrogate gradients kept")
+    run.add_argument("--radius", type=_number, help="DGS-ES: mean smoothing radius r")
+    run.add_argument("--order", type=_positive_int, help="DGS-ES: Gauss-Hermite points per direction")
+    run.add_argument("--gamma", type=_number, help="DGS-ES: gradient norm that triggers a rotation")
     run.add_argument("--scheme", choices=("central", "forward"), help="finite differences scheme")
     run.add_argument("--population-every", type=int, default=0, metavar="K",
                      help="keep the population of every K-th iteration in the record (0: none)")
@@ -187,6 +190,9 @@ RUN_FLAGS = {
     "alpha": "--alpha",
     "beta": "--beta",
     "subspace": "--subspace",
+    "radius": "--radius",
+    "order": "--order",
+    "gamma": "--gamma",
 }
 
 

@@ -53,8 +53,10 @@ def test_ask_tell_loop_improves_and_counts(cls):
 @pytest.mark.parametrize("cls", ALL, ids=lambda c: c.name)
 def test_fused_matches_ask_tell(cls):
     optimizer = small(cls)
-    stepwise = optimizers.run(optimizer, DONUT, 40, seed=3)
-    fused = optimizers.run_fused(optimizer, DONUT, 40, seeds=[3])[0]
+    # Off the donut's axis of symmetry: there Adam would blow rounding noise up to full steps.
+    start = [-0.6, 0.3]
+    stepwise = optimizers.run(optimizer, DONUT, 40, seed=3, start=start)
+    fused = optimizers.run_fused(optimizer, DONUT, 40, seeds=[3], starts=[start])[0]
     for key in ("mean", "fitness", "expected_fitness", "sigma", "evaluations", "final_mean"):
         np.testing.assert_allclose(getattr(fused, key), getattr(stepwise, key), rtol=1e-9, atol=1e-12)
 
