@@ -10,6 +10,7 @@ from optimizers.base import Info, Optimizer, OptimizerError, State
 from optimizers.dgs_es import DGSES
 from optimizers.es import OpenES
 from optimizers.finite_diff import FiniteDifference
+from optimizers.ga import GeneticAlgorithm
 from optimizers.guided_es import GuidedES
 from optimizers.loop import run, run_fused
 from optimizers.records import RecordError, RunRecord, find_records
@@ -19,6 +20,7 @@ from optimizers.surrogate_descent import SurrogateDescent
 __all__ = [
     "DGSES",
     "FiniteDifference",
+    "GeneticAlgorithm",
     "GuidedES",
     "Info",
     "OpenES",

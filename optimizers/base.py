@@ -100,6 +100,8 @@ class Optimizer:
     swept: ClassVar[tuple[str, ...]] = ("learning_rate", "momentum")
     # Whether ask consumes a surrogate gradient (Guided-ES does).
     uses_surrogate: ClassVar[bool] = False
+    # Whether learning_rate, momentum and update mean anything (not for the GA).
+    uses_update_rule: ClassVar[bool] = True
 
     learning_rate: float = 0.01
     momentum: float = 0.0
@@ -159,8 +161,11 @@ class Optimizer:
     # -- the contract ------------------------------------------------------------------------
 
     def config(self) -> dict[str, Any]:
-        """All hyperparameters, by name, for run records."""
-        return {"name": self.name, **dataclasses.asdict(self)}
+        """All hyperparameters, by name, for run records (None where one does not apply)."""
+        config = {"name": self.name, **dataclasses.asdict(self)}
+        if not self.uses_update_rule:
+            config.update(learning_rate=None, momentum=None, update=None)
+        return config
 
     def check_overrides(self, overrides) -> None:
         """Raise unless every name in ``overrides`` is a swept hyperparameter."""

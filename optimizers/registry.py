@@ -7,11 +7,12 @@ from optimizers.base import Optimizer
 from optimizers.dgs_es import DGSES
 from optimizers.es import OpenES
 from optimizers.finite_diff import FiniteDifference
+from optimizers.ga import GeneticAlgorithm
 from optimizers.guided_es import GuidedES
 from optimizers.surrogate_descent import SurrogateDescent
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {
-    cls.name: cls for cls in (OpenES, FiniteDifference, GuidedES, DGSES, SurrogateDescent)
+    cls.name: cls for cls in (OpenES, FiniteDifference, GuidedES, DGSES, GeneticAlgorithm, SurrogateDescent)
 }
 
 # Short names people type.

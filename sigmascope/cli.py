@@ -91,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--radius", type=_number, help="DGS-ES: mean smoothing radius r")
     run.add_argument("--order", type=_positive_int, help="DGS-ES: Gauss-Hermite points per direction")
     run.add_argument("--gamma", type=_number, help="DGS-ES: gradient norm that triggers a rotation")
+    run.add_argument("--truncation", type=_positive_int, help="GA: parents kept per generation")
     run.add_argument("--scheme", choices=("central", "forward"), help="finite differences scheme")
     run.add_argument("--population-every", type=int, default=0, metavar="K",
                      help="keep the population of every K-th iteration in the record (0: none)")
@@ -193,6 +194,7 @@ RUN_FLAGS = {
     "radius": "--radius",
     "order": "--order",
     "gamma": "--gamma",
+    "truncation": "--truncation",
 }
 
 
@@ -201,6 +203,8 @@ def _hyperparameters(args, optimizer_class) -> dict:
     import dataclasses
 
     fields = {f.name for f in dataclasses.fields(optimizer_class)}
+    if not optimizer_class.uses_update_rule:
+        fields -= {"learning_rate", "momentum", "update"}
     chosen = {k: getattr(args, flag[2:].replace("-", "_")) for k, flag in RUN_FLAGS.items()}
     chosen = {k: v for k, v in chosen.items() if v is not None}
     wrong = [RUN_FLAGS[k] for k in chosen if k not in fields]
@@ -333,7 +337,8 @@ def _record_name(record) -> str:
     parts = [record.landscape["name"], config["name"]]
     if config.get("sigma") is not None:
         parts.append(f"sigma{config['sigma']:g}")
-    parts.append(f"lr{config['learning_rate']:g}")
+    if config.get("learning_rate") is not None:
+        parts.append(f"lr{config['learning_rate']:g}")
     if config.get("momentum"):
         parts.append(f"momentum{config['momentum']:g}")
     described = json.dumps([record.landscape, config], sort_keys=True)

@@ -79,6 +79,7 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
         (["run", "--landscape", "donut", "--optimizer", "es"], "--out"),
         (["reproduce", "lehman2019", "--out", "x"], "unknown paper 'lehman2019'; valid: lehman2018"),
         (["frobnicate"], "invalid choice"),
+        (["run", "--landscape", "donut", "--optimizer", "ga", "--learning-rate", "0.1", "--out", "x"], "--learning-rate does not apply to ga"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--epsilon", "0.1", "--out", "x"],
          "--epsilon does not apply to openai-es; it takes --learning-rate, --momentum, --population, --shaping, --sigma"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--seed", "99999999999999999999", "--out", "x"], "seeds must be"),
@@ -154,3 +155,10 @@ def test_reproduce_maheswaranathan2019_writes_records_and_a_picture(tmp_path):
     assert (out / "fig1-least-squares.png").read_bytes()[:4] == b"\x89PNG"
     summary = json.loads((out / "summary.json").read_text())
     assert [row["label"] for row in summary["configurations"]][0] == "Guided-ES"
+
+
+@pytest.mark.parametrize("optimizer", ["ga", "dgs-es", "surrogate-descent"])
+def test_every_new_optimizer_runs_from_the_cli(optimizer, tmp_path):
+    assert cli.main(["run", "--landscape", "gradient-gap", "--optimizer", optimizer, "--iterations", "10",
+                     "--out", str(tmp_path)]) == 0
+    assert len(list(tmp_path.glob("*.run.npz"))) == 1
