@@ -40,6 +40,7 @@ def run(
     population_every: int = 0,
     progress: ProgressFn | None = None,
     dtype=None,
+    mean_every: int = 1,
     **swept,
 ) -> RunRecord:
     """``iterations`` of ask/tell from ``start`` (default: the landscape's), as a run record.
@@ -47,9 +48,11 @@ def run(
     ``population_every`` k > 0 keeps the population of iterations 0, k, 2k, ...
     ``progress(done, total)`` is called after each iteration. ``dtype`` (float32 or float64)
     is the parameters' precision, by default float64 when JAX's x64 mode is on; finite
-    differences with a small epsilon always run in float64.
+    differences with a small epsilon always run in float64. ``mean_every`` k > 1 keeps only
+    the means of iterations 0, k, 2k, ... (for large n: 10,000 means of 1000 parameters are
+    40 MB); everything else is still recorded per iteration.
     """
-    _check_iterations(iterations, population_every)
+    _check_iterations(iterations, population_every, mean_every)
     _check_seed(seed)
     optimizer.check_overrides(swept)
     dtype = optimizer.parameter_dtype(_dtype(dtype), _epsilons(swept))
@@ -79,7 +82,8 @@ def run(
             final_fitness = float(at_mean)
             final_expected = float(tell(state, candidates, fitness)[1].expected_fitness)
             break
-        history["mean"].append(np.asarray(state.mean))
+        if t % mean_every == 0:
+            history["mean"].append(np.asarray(state.mean))
         history["sigma"].append(np.asarray(optimizer.sigma_of(state)))
         history["fitness"].append(np.asarray(at_mean))
         state, info = tell(state, candidates, fitness)
@@ -95,6 +99,8 @@ def run(
             progress(t + 1, iterations)
     arrays = {k: np.stack(v) if k == "mean" else np.asarray(v) for k, v in history.items()}
     arrays["final_mean"] = np.asarray(state.mean)
+    if mean_every > 1:
+        arrays["mean_iterations"] = np.arange(0, iterations, mean_every)
     if population_every:
         arrays.update({k: np.asarray(v) for k, v in kept.items()})
     return RunRecord(
@@ -116,6 +122,7 @@ def run_fused(
     starts=None,
     population_every: int = 0,
     dtype=None,
+    mean_every: int = 1,
     **swept,
 ) -> list[RunRecord]:
     """Many runs of one optimizer as one compiled call; one run record per run.
@@ -123,10 +130,10 @@ def run_fused(
     Every argument but ``optimizer``, ``iterations`` and ``population_every`` is either one
     value for all runs or a sequence with one entry per run: ``landscapes``, ``seeds``,
     ``starts`` (points, default each landscape's start) and each swept hyperparameter, e.g.
-    ``sigma=[0.16, 0.04, 0.002]``. Wall time of a fused run is measured for the whole call
+    ``sigma=[0.16, 0.04, 0.002]``. ``dtype`` and ``mean_every`` are as for ``run``. Wall time of a fused run is measured for the whole call
     (compilation included) and recorded spread evenly over its iterations and runs.
     """
-    _check_iterations(iterations, population_every)
+    _check_iterations(iterations, population_every, mean_every)
     per_run = {"landscapes": landscapes, "seeds": seeds, **swept}
     if starts is not None:
         per_run["starts"] = starts
@@ -167,7 +174,7 @@ def run_fused(
     sizes = [sum(1 for landscape in landscape_list if landscape is u) for u in unique]
     bounds = np.cumsum([0] + sizes)
     groups = tuple(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
-    compiled = _fused_program(optimizer, tuple(unique), groups, iterations, population_every)
+    compiled = _fused_program(optimizer, tuple(unique), groups, iterations, population_every, mean_every)
     began = time.perf_counter()
     outputs = compiled(
         theta0[order].astype(dtype),
@@ -208,7 +215,7 @@ def run_fused(
 # -- internals ---------------------------------------------------------------------------------
 
 
-def _fused_program(optimizer, unique, groups, iterations, population_every):
+def _fused_program(optimizer, unique, groups, iterations, population_every, mean_every):
     """The jitted function of (theta0, seeds, swept) for all runs, batched on axis 0.
 
     Runs arrive sorted by landscape; ``groups`` gives each landscape's slice of the batch, so
@@ -222,13 +229,14 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
     surrogate_fns = [landscape.surrogate_gradient for landscape in unique]
     fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
     kept = -(-iterations // population_every) if population_every else 0
+    means_kept = -(-iterations // mean_every)
 
     def per_group(functions, batched, keys):
         parts = [jax.vmap(fn)(batched[a:b], keys[a:b]) for fn, (a, b) in zip(functions, groups)]
         return parts[0] if len(parts) == 1 else jnp.concatenate(parts)
 
     def step(carry, t, eval_keys, surrogate_keys):
-        states, buffer = carry
+        states, buffer, means, final_mean = carry
         if optimizer.uses_surrogate:
             guide = per_group(surrogate_fns, states.mean, fold(surrogate_keys, t))
             candidates, states = jax.vmap(optimizer.ask)(states, guide)
@@ -239,6 +247,11 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
         at_mean, fitness = values[:, 0], values[:, 1:]
         mean, sigma = states.mean, jax.vmap(optimizer.sigma_of)(states)
         states, info = jax.vmap(optimizer.tell)(states, candidates, fitness)
+        final_mean = jnp.where(t == iterations, mean, final_mean)
+        if mean_every > 1:  # large n: keep every k-th mean in the carry, not T of them
+            slot = jnp.minimum(t // mean_every, means_kept - 1)
+            keep = (t % mean_every == 0) & (t < iterations)
+            means = means.at[slot].set(jnp.where(keep, mean, means[slot]))
         if population_every:
             slot = jnp.minimum(t // population_every, kept - 1)
             keep = (t % population_every == 0) & (t < iterations)
@@ -247,14 +260,15 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
                 for b, new in zip(buffer, (candidates, fitness))
             )
         out = {
-            "mean": mean,
             "fitness": at_mean,
             "expected_fitness": info.expected_fitness,
             "sigma": sigma,
             "evaluations": states.evaluations,
             "nonfinite": info.nonfinite,
         }
-        return (states, buffer), out
+        if mean_every == 1:
+            out["mean"] = mean
+        return (states, buffer, means, final_mean), out
 
     def program(theta0, seeds, swept):
         optimizer_keys, eval_keys, surrogate_keys = jax.vmap(_keys)(seeds)
@@ -267,13 +281,20 @@ def _fused_program(optimizer, unique, groups, iterations, population_every):
                 jnp.zeros((kept, runs, size, dimension), states.mean.dtype),
                 jnp.zeros((kept, runs, size), states.mean.dtype),
             )
-        (_, buffer), trace = jax.lax.scan(
-            lambda c, t: step(c, t, eval_keys, surrogate_keys), (states, buffer), jnp.arange(iterations + 1)
+        means = jnp.zeros((means_kept if mean_every > 1 else 0, runs, dimension), states.mean.dtype)
+        carry = (states, buffer, means, states.mean)
+        (_, buffer, means, final_mean), trace = jax.lax.scan(
+            lambda c, t: step(c, t, eval_keys, surrogate_keys), carry, jnp.arange(iterations + 1)
         )
         # The scan stacks time first; records want runs first. Step T only evaluated the
         # final mean.
         result = {k: jnp.swapaxes(v[:iterations], 0, 1) for k, v in trace.items()}
-        result["final_mean"] = trace["mean"][iterations]
+        result["final_mean"] = final_mean
+        if mean_every > 1:
+            result["mean"] = jnp.swapaxes(means, 0, 1)
+            result["mean_iterations"] = jnp.broadcast_to(
+                jnp.arange(0, iterations, mean_every), (runs, means_kept)
+            )
         result["final_fitness"] = trace["fitness"][iterations]
         result["final_expected_fitness"] = trace["expected_fitness"][iterations]
         if population_every:
@@ -334,7 +355,9 @@ def _start_point(landscape: Landscape, start, xp=jnp, dtype=None) -> Any:
     return point
 
 
-def _check_iterations(iterations: int, population_every: int) -> None:
+def _check_iterations(iterations: int, population_every: int, mean_every: int = 1) -> None:
+    if not isinstance(mean_every, int) or mean_every < 1:
+        raise OptimizerError(f"mean_every must be an integer >= 1, got {mean_every!r}")
     if not isinstance(iterations, int) or iterations < 1:
         raise OptimizerError(f"iterations must be an integer >= 1, got {iterations!r}")
     if not isinstance(population_every, int) or population_every < 0:

@@ -14,7 +14,8 @@ fitness (T,) -- the quantity ES maximizes --, ``sigma`` (T,), ``evaluations`` cu
 after the iteration (T,), ``wall_time`` seconds since the run started, cumulative (T,),
 ``nonfinite`` fitness values seen (T,). Then ``final_mean`` (n,) after all T updates,
 ``final_fitness`` at it and ``final_expected_fitness`` of a population sampled around it. Optionally ``population`` (K, P, n) and ``population_fitness`` (K, P)
-at iterations ``population_iterations`` (K,).
+at iterations ``population_iterations`` (K,); and for large n, ``mean`` may keep only the
+iterations ``mean_iterations`` (J,) instead of every one.
 
 Counting: ``evaluations`` counts the candidates the optimizer asked for; the diagnostic
 evaluation of the fitness at the mean is not counted (ES itself never needs it).
@@ -55,6 +56,7 @@ ARRAY_DESCRIPTIONS = {
     "population": "candidates at iterations population_iterations (K, P, n)",
     "population_fitness": "fitness of those candidates (K, P)",
     "population_iterations": "iterations at which the population was kept (K,)",
+    "mean_iterations": "iterations whose means ``mean`` holds when not every one was kept (J,)",
 }
 PER_ITERATION = ("mean", "fitness", "expected_fitness", "sigma", "evaluations", "wall_time", "nonfinite")
 OPTIONAL = ("population", "population_fitness", "population_iterations")
@@ -92,7 +94,7 @@ class RunRecord:
 
     @property
     def mean_trajectory(self) -> np.ndarray:
-        """Start, every mean, and the final mean: (T + 1, n)."""
+        """Start, every kept mean, and the final mean: (T + 1, n) when every mean was kept."""
         return np.concatenate([self.arrays["mean"], self.arrays["final_mean"][None]])
 
     @property
@@ -107,10 +109,16 @@ class RunRecord:
         mean = self.arrays["mean"]
         if mean.ndim != 2:
             raise RecordError(f"mean must be (T, n), got shape {mean.shape}")
-        steps, dimension = mean.shape
+        steps, dimension = self.arrays["fitness"].shape[0], mean.shape[1]
         for k in PER_ITERATION[1:]:
             if self.arrays[k].shape != (steps,):
                 raise RecordError(f"{k} must have shape ({steps},), got {self.arrays[k].shape}")
+        if "mean_iterations" in self.arrays:
+            at = self.arrays["mean_iterations"]
+            if at.shape != (mean.shape[0],) or (at.size and (at.min() < 0 or at.max() >= steps)):
+                raise RecordError("mean_iterations must give one iteration of the run per kept mean")
+        elif mean.shape[0] != steps:
+            raise RecordError(f"mean must have one row per iteration ({steps}), got {mean.shape[0]}")
         if self.arrays["final_mean"].shape != (dimension,):
             raise RecordError("final_mean must have the mean's dimension")
         present = [k for k in OPTIONAL if k in self.arrays]
@@ -144,6 +152,7 @@ class RunRecord:
             "wall_time": _jsonable(self.arrays["wall_time"][-1]) if self.iterations else 0.0,
             "run": self.run,
             "mean_trajectory": _jsonable(self.mean_trajectory),
+            "mean_iterations": _jsonable(self.arrays["mean_iterations"]) if "mean_iterations" in self.arrays else None,
             "history": {
                 "evaluations": _jsonable(self.arrays["evaluations"]),
                 "fitness": _jsonable(self.arrays["fitness"]),

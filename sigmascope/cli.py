@@ -95,6 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scheme", choices=("central", "forward"), help="finite differences scheme")
     run.add_argument("--population-every", type=int, default=0, metavar="K",
                      help="keep the population of every K-th iteration in the record (0: none)")
+    run.add_argument("--mean-every", type=_positive_int, default=1, metavar="K",
+                     help="keep the mean of every K-th iteration only (for many parameters)")
     seeds = run.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=int, help="one seed (default 0)")
     seeds.add_argument("--seeds", type=parse_seeds, help="several seeds: 0-9 or 0,2,5-7")
@@ -237,7 +239,8 @@ def cmd_run(args) -> int:
             "iterations, as one compiled call"
         ):
             records = optimizers.run_fused(
-                optimizer, landscape, args.iterations, seeds=seeds, population_every=args.population_every
+                optimizer, landscape, args.iterations, seeds=seeds,
+                population_every=args.population_every, mean_every=args.mean_every,
             )
     else:
         records = []
@@ -247,7 +250,7 @@ def cmd_run(args) -> int:
                 records.append(
                     optimizers.run(
                         optimizer, landscape, args.iterations, seed=seed,
-                        population_every=args.population_every,
+                        population_every=args.population_every, mean_every=args.mean_every,
                         progress=lambda done, total, task=task: progress.update(task, completed=done),
                     )
                 )
@@ -360,7 +363,14 @@ def _check_writable(folder: Path) -> None:
 
 
 def _point(values) -> str:
-    return "(" + ", ".join(f"{float(v):.4f}" for v in values) + ")"
+    """A parameter vector for humans: all of a 2-D point, a summary of a policy's weights."""
+    import numpy as np
+
+    values = np.asarray(values, dtype=float)
+    if values.size <= 4:
+        return "(" + ", ".join(f"{v:.4f}" for v in values) + ")"
+    shown = ", ".join(f"{v:.4f}" for v in values[:3])
+    return f"({shown}, ... {values.size} values, norm {np.linalg.norm(values):.4f})"
 
 
 def _console():

@@ -154,3 +154,27 @@ def test_records_are_readable_by_others(tmp_path, record):
     finally:
         os.umask(old)
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
+
+
+def test_keeping_every_kth_mean():
+    es = optimizers.OpenES(sigma=0.1, population_size=6, learning_rate=0.01)
+    donut = landscapes.get("donut")
+    full = optimizers.run_fused(es, donut, 12, seeds=[2])[0]
+    fused = optimizers.run_fused(es, donut, 12, seeds=[2], mean_every=5)[0]
+    stepwise = optimizers.run(es, donut, 12, seed=2, mean_every=5)
+    for thinned in (fused, stepwise):
+        np.testing.assert_array_equal(thinned.mean_iterations, [0, 5, 10])
+        np.testing.assert_allclose(thinned.mean, full.mean[[0, 5, 10]], rtol=1e-12)
+        np.testing.assert_allclose(thinned.final_mean, full.final_mean, rtol=1e-12)
+        np.testing.assert_allclose(thinned.fitness, full.fitness, rtol=1e-12)
+    np.testing.assert_array_equal(fused.final_mean, full.final_mean)
+    assert len(fused.summary()["mean_trajectory"]) == 4  # three kept means and the final one
+    with pytest.raises(optimizers.OptimizerError, match="mean_every"):
+        optimizers.run_fused(es, donut, 5, mean_every=0)
+
+
+def test_a_record_refuses_means_that_do_not_fit(record):
+    bad = dict(record.arrays)
+    bad["mean"] = bad["mean"][:3]
+    with pytest.raises(RecordError, match="one row per iteration"):
+        RunRecord(record.landscape, record.optimizer, record.seed, bad, 0.0, 0.0)

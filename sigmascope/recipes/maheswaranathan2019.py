@@ -29,6 +29,7 @@ NAME = "maheswaranathan2019"
 TITLE = "Maheswaranathan et al. 2019: Guided-ES on least squares with a biased surrogate"
 
 ITERATIONS = 10_000
+MEAN_EVERY = 100
 DEFAULT_SEEDS = (0, 1, 2)
 Progress = Callable[[str, int], None]
 
@@ -64,7 +65,10 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, 
     for config in configurations():
         if progress:
             progress(f"{config.label}: {len(seeds)} runs, one compiled call", 0)
-        records = run_fused(config.optimizer(), problem, iterations, seeds=list(seeds), dtype="float32")
+        # Every 100th mean: 10,000 means of 1000 parameters would make 40 MB records.
+        records = run_fused(
+            config.optimizer(), problem, iterations, seeds=list(seeds), dtype="float32", mean_every=MEAN_EVERY
+        )
         for record in records:
             record.run.update({"recipe": NAME, "label": config.label, "slug": config.slug})
             results.append((config, record))
