@@ -7,6 +7,7 @@
 """
 
 from optimizers.base import Info, Optimizer, OptimizerError, State
+from optimizers.cma_es import CMAES
 from optimizers.dgs_es import DGSES
 from optimizers.es import OpenES
 from optimizers.finite_diff import FiniteDifference
@@ -18,6 +19,7 @@ from optimizers.registry import make, names, resolve
 from optimizers.surrogate_descent import SurrogateDescent
 
 __all__ = [
+    "CMAES",
     "DGSES",
     "FiniteDifference",
     "GeneticAlgorithm",

@@ -102,6 +102,8 @@ class Optimizer:
     uses_surrogate: ClassVar[bool] = False
     # Whether learning_rate, momentum and update mean anything (not for the GA).
     uses_update_rule: ClassVar[bool] = True
+    # Whether ask and tell are pure JAX (CMA-ES wraps pycma and is not): fused runs need it.
+    jittable: ClassVar[bool] = True
 
     learning_rate: float = 0.01
     momentum: float = 0.0

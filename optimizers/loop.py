@@ -61,14 +61,15 @@ def run(
     state = optimizer.init(theta0, optimizer_key, **swept)
     _check_surrogates(optimizer, [landscape])
 
-    @jax.jit
     def ask(state):
         if optimizer.uses_surrogate:
             guide = landscape.surrogate_gradient(state.mean, jax.random.fold_in(surrogate_key, state.iteration))
             return optimizer.ask(state, guide)
         return optimizer.ask(state)
 
-    tell = jax.jit(optimizer.tell)
+    tell = optimizer.tell
+    if optimizer.jittable:
+        ask, tell = jax.jit(ask), jax.jit(tell)
     evaluate = jax.jit(landscape.fitness_fn) if landscape.pure_jax else landscape.fitness
 
     history: dict[str, list] = {k: [] for k in PER_ITERATION}
@@ -134,6 +135,8 @@ def run_fused(
     (compilation included) and recorded spread evenly over its iterations and runs.
     """
     _check_iterations(iterations, population_every, mean_every)
+    if not optimizer.jittable:
+        raise OptimizerError(f"{optimizer.name} is not pure JAX and cannot be fused; use run()")
     per_run = {"landscapes": landscapes, "seeds": seeds, **swept}
     if starts is not None:
         per_run["starts"] = starts

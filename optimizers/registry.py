@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from landscapes.registry import UnknownNameError
 from optimizers.base import Optimizer
+from optimizers.cma_es import CMAES
 from optimizers.dgs_es import DGSES
 from optimizers.es import OpenES
 from optimizers.finite_diff import FiniteDifference
@@ -12,11 +13,11 @@ from optimizers.guided_es import GuidedES
 from optimizers.surrogate_descent import SurrogateDescent
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {
-    cls.name: cls for cls in (OpenES, FiniteDifference, GuidedES, DGSES, GeneticAlgorithm, SurrogateDescent)
+    cls.name: cls for cls in (OpenES, FiniteDifference, GuidedES, DGSES, CMAES, GeneticAlgorithm, SurrogateDescent)
 }
 
 # Short names people type.
-ALIASES = {"es": OpenES.name, "fd": FiniteDifference.name, "ges": GuidedES.name, "dgs": DGSES.name}
+ALIASES = {"es": OpenES.name, "fd": FiniteDifference.name, "ges": GuidedES.name, "dgs": DGSES.name, "cma": CMAES.name}
 
 
 def names() -> list[str]:

@@ -92,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--order", type=_positive_int, help="DGS-ES: Gauss-Hermite points per direction")
     run.add_argument("--gamma", type=_number, help="DGS-ES: gradient norm that triggers a rotation")
     run.add_argument("--truncation", type=_positive_int, help="GA: parents kept per generation")
+    run.add_argument("--diagonal", action="store_true", default=None,
+                     help="CMA-ES: the separable (diagonal) variant, for many parameters")
     run.add_argument("--scheme", choices=("central", "forward"), help="finite differences scheme")
     run.add_argument("--population-every", type=int, default=0, metavar="K",
                      help="keep the population of every K-th iteration in the record (0: none)")
@@ -197,6 +199,7 @@ RUN_FLAGS = {
     "order": "--order",
     "gamma": "--gamma",
     "truncation": "--truncation",
+    "diagonal": "--diagonal",
 }
 
 
@@ -233,7 +236,7 @@ def cmd_run(args) -> int:
     _check_writable(args.out)
     console = _console()
     began = time.perf_counter()
-    if landscape.pure_jax:
+    if landscape.pure_jax and optimizer.jittable:
         with console.status(
             f"{len(seeds)} run(s) of {optimizer.name} on {landscape.name}, {args.iterations} "
             "iterations, as one compiled call"

@@ -69,7 +69,7 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
     "args, message",
     [
         (["run", "--landscape", "donuts", "--optimizer", "es", "--out", "x"], "unknown landscape 'donuts'; valid: donut"),
-        (["run", "--landscape", "donut", "--optimizer", "cma", "--out", "x"], "unknown optimizer 'cma'; valid:"),
+        (["run", "--landscape", "donut", "--optimizer", "cmaes2", "--out", "x"], "unknown optimizer 'cmaes2'; valid:"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--sigma", "0", "--out", "x"], "sigma must be a finite number > 0"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--population", "7", "--out", "x"], "even population"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--learning-rate", "nan", "--out", "x"], "learning_rate"),
@@ -157,7 +157,7 @@ def test_reproduce_maheswaranathan2019_writes_records_and_a_picture(tmp_path):
     assert [row["label"] for row in summary["configurations"]][0] == "Guided-ES"
 
 
-@pytest.mark.parametrize("optimizer", ["ga", "dgs-es", "surrogate-descent"])
+@pytest.mark.parametrize("optimizer", ["ga", "dgs-es", "surrogate-descent", "cma-es"])
 def test_every_new_optimizer_runs_from_the_cli(optimizer, tmp_path):
     assert cli.main(["run", "--landscape", "gradient-gap", "--optimizer", optimizer, "--iterations", "10",
                      "--out", str(tmp_path)]) == 0

@@ -25,6 +25,8 @@ def small(cls):
         return optimizers.GuidedES(sigma=0.05, population_size=4, learning_rate=0.01)
     if cls is optimizers.SurrogateDescent:
         return optimizers.SurrogateDescent(learning_rate=0.01)
+    if cls is optimizers.CMAES:
+        return optimizers.CMAES(sigma=0.05, population_size=8)
     return cls()
 
 
@@ -53,6 +55,10 @@ def test_ask_tell_loop_improves_and_counts(cls):
 @pytest.mark.parametrize("cls", ALL, ids=lambda c: c.name)
 def test_fused_matches_ask_tell(cls):
     optimizer = small(cls)
+    if not optimizer.jittable:
+        with pytest.raises(OptimizerError, match="cannot be fused"):
+            optimizers.run_fused(optimizer, DONUT, 5)
+        return
     # Off the donut's axis of symmetry: there Adam would blow rounding noise up to full steps.
     start = [-0.6, 0.3]
     stepwise = optimizers.run(optimizer, DONUT, 40, seed=3, start=start)
@@ -64,8 +70,12 @@ def test_fused_matches_ask_tell(cls):
 @pytest.mark.parametrize("cls", ALL, ids=lambda c: c.name)
 def test_same_seed_same_record_bit_for_bit(cls):
     optimizer = small(cls)
-    first = optimizers.run_fused(optimizer, DONUT, 30, seeds=[0, 1], population_every=10)
-    again = optimizers.run_fused(optimizer, DONUT, 30, seeds=[0, 1], population_every=10)
+    if optimizer.jittable:
+        first = optimizers.run_fused(optimizer, DONUT, 30, seeds=[0, 1], population_every=10)
+        again = optimizers.run_fused(optimizer, DONUT, 30, seeds=[0, 1], population_every=10)
+    else:
+        first = [optimizers.run(optimizer, DONUT, 30, seed=s, population_every=10) for s in (0, 1)]
+        again = [optimizers.run(optimizer, DONUT, 30, seed=s, population_every=10) for s in (0, 1)]
     for a, b in zip(first, again):
         for key, value in a.arrays.items():
             if key != "wall_time":  # the only field that measures the machine, not the run
