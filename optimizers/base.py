@@ -133,7 +133,8 @@ class Optimizer:
     def _initial_pending(self, theta, dimension: int):
         raise NotImplementedError
 
-    def _initial_memory(self, theta, dimension: int):
+    def _initial_memory(self, theta, values: dict[str, Any]):
+        """What the algorithm keeps across iterations; ``values`` are this run's swept ones."""
         return ()
 
     def _remember(self, state: State, surrogate_grad):
@@ -199,7 +200,7 @@ class Optimizer:
             params=params,
             update_state=update_state,
             pending=self._initial_pending(theta, theta.shape[0]),
-            memory=self._initial_memory(theta, theta.shape[0]),
+            memory=self._initial_memory(theta, values),
             iteration=jnp.zeros((), jnp.int32),
             evaluations=jnp.zeros((), jnp.int32),
             best_theta=theta,
@@ -228,14 +229,7 @@ class Optimizer:
 
     def tell(self, state: State, candidates, fitness) -> tuple[State, Info]:
         """Update from the fitness (to be maximized) of the candidates of the last ask."""
-        candidates = jnp.asarray(candidates, state.mean.dtype)
-        fitness = jnp.asarray(fitness, state.mean.dtype)
-        size = self.population_size_for(state.mean.shape[0])
-        if candidates.shape != (size, state.mean.shape[0]) or fitness.shape != (size,):
-            raise OptimizerError(
-                f"{self.name} expects candidates of shape {(size, state.mean.shape[0])} and "
-                f"fitness of shape {(size,)}, got {candidates.shape} and {fitness.shape}"
-            )
+        candidates, fitness = self._validated(state, candidates, fitness)
         finite = jnp.isfinite(fitness)
         any_finite = jnp.any(finite)
         worst = jnp.min(jnp.where(finite, fitness, jnp.inf))
@@ -252,28 +246,20 @@ class Optimizer:
         update_state = jax.tree_util.tree_map(
             lambda new, old: jnp.where(any_finite, new, old), update_state, state.update_state
         )
+        state, info = tallied(state, candidates, fitness, jnp.linalg.norm(direction))
+        return state._replace(mean=mean, update_state=update_state), info
 
-        ranked = jnp.where(finite, fitness, -jnp.inf)
-        best_index = jnp.argmax(ranked)
-        improved = ranked[best_index] > state.best_fitness
-        count = jnp.sum(finite)
-        info = Info(
-            expected_fitness=tree_sum(jnp.where(finite, fitness, 0.0)) / jnp.maximum(count, 1)
-            + jnp.where(any_finite, 0.0, jnp.nan),
-            best_fitness=ranked[best_index],
-            nonfinite=size - count,
-            gradient_norm=jnp.linalg.norm(direction),
-            skipped=~any_finite,
-        )
-        state = state._replace(
-            mean=mean,
-            update_state=update_state,
-            iteration=state.iteration + 1,
-            evaluations=state.evaluations + size,
-            best_theta=jnp.where(improved, candidates[best_index], state.best_theta),
-            best_fitness=jnp.where(improved, ranked[best_index], state.best_fitness),
-        )
-        return state, info
+    def _validated(self, state: State, candidates, fitness):
+        """Candidates and fitness as arrays of the state's dtype, of the shapes ask promised."""
+        candidates = jnp.asarray(candidates, state.mean.dtype)
+        fitness = jnp.asarray(fitness, state.mean.dtype)
+        size = self.population_size_for(state.mean.shape[0])
+        if candidates.shape != (size, state.mean.shape[0]) or fitness.shape != (size,):
+            raise OptimizerError(
+                f"{self.name} expects candidates of shape {(size, state.mean.shape[0])} and "
+                f"fitness of shape {(size,)}, got {candidates.shape} and {fitness.shape}"
+            )
+        return candidates, fitness
 
     # -- helpers -----------------------------------------------------------------------------
 
@@ -285,6 +271,32 @@ class Optimizer:
         if theta.ndim != 1 or theta.shape[0] == 0:
             raise OptimizerError(f"theta0 must be a non-empty vector, got shape {theta.shape}")
         return theta
+
+
+def tallied(state: State, candidates, fitness, gradient_norm) -> tuple[State, Info]:
+    """What every tell records, whatever its update: counters, the best finite candidate seen,
+    and the population's Info (its expected fitness is the mean of the finite values)."""
+    finite = jnp.isfinite(fitness)
+    any_finite = jnp.any(finite)
+    ranked = jnp.where(finite, fitness, -jnp.inf)
+    best_index = jnp.argmax(ranked)  # the first of equals
+    improved = ranked[best_index] > state.best_fitness
+    count = jnp.sum(finite)
+    info = Info(
+        expected_fitness=tree_sum(jnp.where(finite, fitness, 0.0)) / jnp.maximum(count, 1)
+        + jnp.where(any_finite, 0.0, jnp.nan),
+        best_fitness=ranked[best_index],
+        nonfinite=fitness.shape[0] - count,
+        gradient_norm=gradient_norm,
+        skipped=~any_finite,
+    )
+    state = state._replace(
+        iteration=state.iteration + 1,
+        evaluations=state.evaluations + fitness.shape[0],
+        best_theta=jnp.where(improved, candidates[best_index], state.best_theta),
+        best_fitness=jnp.where(improved, ranked[best_index], state.best_fitness),
+    )
+    return state, info
 
 
 def _is_key(seed: Any) -> bool:

@@ -95,14 +95,11 @@ class DGSES(Optimizer):
     def _initial_pending(self, theta, dimension):
         return ()
 
-    def _initial_memory(self, theta, dimension):
-        # Algorithm 1, line 5: Xi = I and every sigma_i = r (r may be swept: set in _remember).
-        return DirectionalMemory(jnp.eye(dimension, dtype=theta.dtype), jnp.full((dimension,), jnp.nan, theta.dtype))
-
-    def _remember(self, state, surrogate_grad):
-        memory = state.memory
-        radii = jnp.where(jnp.isnan(memory.radii), state.params["radius"], memory.radii)
-        return memory._replace(radii=radii)
+    def _initial_memory(self, theta, values):
+        # Algorithm 1, line 5: Xi = I and every sigma_i = r.
+        dimension = theta.shape[0]
+        radii = jnp.full((dimension,), values["radius"], theta.dtype)
+        return DirectionalMemory(jnp.eye(dimension, dtype=theta.dtype), radii)
 
     def _nodes(self, dtype):
         nodes, weights = gauss_hermite(self.order)

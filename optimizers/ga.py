@@ -21,8 +21,7 @@ from typing import ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from optimizers.base import Info, Optimizer, OptimizerError, State, check_positive
-from optimizers.shaping import tree_sum
+from optimizers.base import Info, Optimizer, OptimizerError, State, check_positive, tallied
 
 
 class Parents(NamedTuple):
@@ -64,8 +63,8 @@ class GeneticAlgorithm(Optimizer):
     def _initial_pending(self, theta, dimension):
         return ()
 
-    def _initial_memory(self, theta, dimension):
-        return Parents(jnp.broadcast_to(theta, (self.truncation, dimension)))
+    def _initial_memory(self, theta, values):
+        return Parents(jnp.broadcast_to(theta, (self.truncation, theta.shape[0])))
 
     def _ask(self, state, key, surrogate_grad):
         choice_key, mutation_key = jax.random.split(key)
@@ -76,12 +75,7 @@ class GeneticAlgorithm(Optimizer):
         return jnp.concatenate([state.mean[None], children]), ()
 
     def tell(self, state: State, candidates, fitness) -> tuple[State, Info]:
-        candidates = jnp.asarray(candidates, state.mean.dtype)
-        fitness = jnp.asarray(fitness, state.mean.dtype)
-        if fitness.shape != (self.population_size,) or candidates.shape != (self.population_size, state.mean.shape[0]):
-            raise OptimizerError(
-                f"ga expects {self.population_size} candidates and fitness values, got {candidates.shape} and {fitness.shape}"
-            )
+        candidates, fitness = self._validated(state, candidates, fitness)
         finite = jnp.isfinite(fitness)
         ranked = jnp.where(finite, fitness, -jnp.inf)  # non-finite individuals are never selected
         # Stable order: on ties the earlier candidate (the elite first) wins.
@@ -89,22 +83,5 @@ class GeneticAlgorithm(Optimizer):
         any_finite = jnp.any(finite)
         elite = jnp.where(any_finite, candidates[order[0]], state.mean)
         parents = jnp.where(any_finite, candidates[order[: self.truncation]], state.memory.individuals)
-        count = jnp.sum(finite)
-        info = Info(
-            expected_fitness=tree_sum(jnp.where(finite, fitness, 0.0)) / jnp.maximum(count, 1)
-            + jnp.where(any_finite, 0.0, jnp.nan),
-            best_fitness=ranked[order[0]],
-            nonfinite=self.population_size - count,
-            gradient_norm=jnp.zeros((), state.mean.dtype),
-            skipped=~any_finite,
-        )
-        improved = ranked[order[0]] > state.best_fitness
-        state = state._replace(
-            mean=elite,
-            memory=Parents(parents),
-            iteration=state.iteration + 1,
-            evaluations=state.evaluations + self.population_size,
-            best_theta=jnp.where(improved, candidates[order[0]], state.best_theta),
-            best_fitness=jnp.where(improved, ranked[order[0]], state.best_fitness),
-        )
-        return state, info
+        state, info = tallied(state, candidates, fitness, jnp.zeros((), state.mean.dtype))
+        return state._replace(mean=elite, memory=Parents(parents)), info

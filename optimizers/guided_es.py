@@ -89,8 +89,8 @@ class GuidedES(Optimizer):
     def _initial_pending(self, theta, dimension):
         return jnp.zeros((self.population_size // 2, dimension), theta.dtype)
 
-    def _initial_memory(self, theta, dimension):
-        return GuidedMemory(jnp.zeros((self.subspace, dimension), theta.dtype), jnp.zeros((), jnp.int32))
+    def _initial_memory(self, theta, values):
+        return GuidedMemory(jnp.zeros((self.subspace, theta.shape[0]), theta.dtype), jnp.zeros((), jnp.int32))
 
     def _remember(self, state, surrogate_grad):
         memory = state.memory

@@ -34,7 +34,7 @@ class SurrogateDescent(Optimizer):
     def _initial_pending(self, theta, dimension):
         return ()
 
-    def _initial_memory(self, theta, dimension):
+    def _initial_memory(self, theta, values):
         return jnp.zeros_like(theta)  # the surrogate gradient of this iteration
 
     def _remember(self, state, surrogate_grad):
