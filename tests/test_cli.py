@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from sigmascope import cli
@@ -162,3 +163,33 @@ def test_every_new_optimizer_runs_from_the_cli(optimizer, tmp_path):
     assert cli.main(["run", "--landscape", "gradient-gap", "--optimizer", optimizer, "--iterations", "10",
                      "--out", str(tmp_path)]) == 0
     assert len(list(tmp_path.glob("*.run.npz"))) == 1
+
+
+def test_every_optimizer_runs_on_every_landscape_from_the_cli(tmp_path, capsys):
+    """The optimizer issue's "done when": each registered optimizer, with its defaults, on each
+    registered landscape (the five Lehman landscapes and the 1000-dimensional least-squares
+    demo), through ``sigmascope run``: a readable record with finite results."""
+    import landscapes
+    import optimizers
+    from optimizers import RunRecord
+
+    failures = []
+    for landscape in landscapes.names():
+        for optimizer in optimizers.names():
+            out = tmp_path / landscape / optimizer
+            code = cli.main(["run", "--landscape", landscape, "--optimizer", optimizer,
+                             "--iterations", "2", "--out", str(out)])
+            files = list(out.glob("*.run.npz"))
+            if code != 0 or len(files) != 1:
+                failures.append(f"{optimizer} on {landscape}: exit {code}, {len(files)} record(s)")
+                continue
+            record = RunRecord.load(files[0])
+            dimension = landscapes.get(landscape).dimension
+            if record.iterations != 2 or record.final_mean.shape != (dimension,):
+                failures.append(f"{optimizer} on {landscape}: {record.iterations} iterations, "
+                                f"mean of shape {record.final_mean.shape}")
+            elif not (np.isfinite(record.final_fitness) and np.isfinite(record.fitness).all()):
+                failures.append(f"{optimizer} on {landscape}: non-finite fitness")
+    capsys.readouterr()
+    assert len(landscapes.names()) >= 6 and len(optimizers.names()) >= 7
+    assert not failures, failures
