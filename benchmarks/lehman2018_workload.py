@@ -56,55 +56,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from harness import CompileClock, peak_rss_mib, start_jax
+from harness import run_worker as run_part
+
 STARTED = time.perf_counter()  # in a worker: before any library is imported
-ROOT = Path(__file__).resolve().parent.parent
 PARTS = ("sigmascope", "numpy", "evosax")
 FD_TOLERANCE = 1e-9
 TARGETS = {"numpy": 3.0, "evosax": 10.0}  # sigmascope must be at least this many times faster
-
-
-def peak_rss_mib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-
-
-def start_jax(x64: bool):
-    """Import JAX (x64 as asked) with no on-disk cache of compiled programs."""
-    import jax
-
-    jax.config.update("jax_enable_x64", x64)
-    jax.config.update("jax_enable_compilation_cache", False)
-    jax.devices()  # start the CPU backend now, outside the timings
-    return jax
-
-
-class CompileClock:
-    """Sums JAX's own compile-event durations (tracing, lowering, XLA compile) by phase.
-
-    JAX records these only for top-level computations, so nested jits are not counted twice.
-    """
-
-    EVENTS = (
-        "/jax/core/compile/jaxpr_trace_duration",
-        "/jax/core/compile/jaxpr_to_mlir_module_duration",
-        "/jax/core/compile/backend_compile_duration",
-    )
-
-    def __init__(self, jax):
-        self.phase = None
-        self.seconds: dict[str, float] = {}
-        jax.monitoring.register_event_duration_secs_listener(self._record)
-
-    def _record(self, event, duration, **_):
-        if event in self.EVENTS and self.phase is not None:
-            self.seconds[self.phase] = self.seconds.get(self.phase, 0.0) + duration
 
 
 # -- the three workers (each runs in its own process) ------------------------------------------
@@ -144,6 +108,7 @@ def work_sigmascope(seeds, iterations):
     return {
         "seconds": ended - began,
         "phases": {"es": marks["fd"] - began, "fd": ended - marks["fd"], "write": written - ended},
+        "extra_phases": ["write"],  # timed after ``seconds``, so not part of the start-up
         "compile": clock.seconds,
         "fused": fused,
         "dtypes": dtypes,
@@ -322,15 +287,7 @@ def key_of(config) -> str:
 
 
 def run_worker(part, seeds, iterations):
-    command = [sys.executable, __file__, "--worker", part, "--seeds", str(seeds), "--iterations", str(iterations)]
-    began = time.perf_counter()
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
-    if done.returncode:
-        sys.exit(f"the {part} worker failed:\n{done.stderr}")
-    result = json.loads(done.stdout.splitlines()[-1])
-    # Whatever the process spent outside the timed parts: interpreter, imports, JAX startup, exit.
-    result["startup"] = time.perf_counter() - began - result["seconds"] - result.get("phases", {}).get("write", 0.0)
-    return result
+    return run_part(__file__, part, "--seeds", str(seeds), "--iterations", str(iterations))
 
 
 def check_agreement(runs):

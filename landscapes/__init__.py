@@ -8,7 +8,7 @@ The registry finds landscapes by name and tag (``landscapes.names("synthetic")``
 """
 
 from landscapes.base import Landscape, LandscapeError
-from landscapes.registry import UnknownNameError, describe, get, names, register, tags
+from landscapes.registry import UnknownNameError, describe, from_config, get, names, register, tags
 from landscapes import least_squares  # noqa: F401  (registers the Guided-ES demo)
 from landscapes import synthetic  # noqa: F401  (registers the five Lehman landscapes)
 from landscapes.synthetic import (
@@ -26,6 +26,7 @@ __all__ = [
     "describe",
     "donut",
     "fleeting_peaks",
+    "from_config",
     "get",
     "gradient_cliff",
     "gradient_gap",

@@ -97,6 +97,21 @@ class Landscape:
 
         return jax.grad(self.surrogate)(theta)
 
+    def grid(self, resolution: int = 400):
+        """``(xs, ys, fitness[y, x])`` on a ``resolution`` x ``resolution`` grid over the
+        plotting box of a 2-D landscape (stochastic ones: one fixed draw), for pictures."""
+        if self.dimension != 2 or self.box is None:
+            raise LandscapeError(f"{self.name!r} is not a 2-D landscape with a plotting box")
+        (x0, x1), (y0, y1) = self.box
+        xs, ys = np.linspace(x0, x1, resolution), np.linspace(y0, y1, resolution)
+        points = np.stack(np.meshgrid(xs, ys), axis=-1)
+        import jax
+
+        key = jax.random.key(0)
+        if self.pure_jax:  # one compiled call instead of many small eager ones
+            return xs, ys, np.asarray(jax.jit(self.fitness_fn)(points, key))
+        return xs, ys, np.asarray(self.fitness(points, key))
+
     def config(self) -> dict[str, Any]:
         """What a run record stores to say which landscape it ran on."""
         return {

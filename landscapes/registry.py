@@ -7,9 +7,10 @@ expensive landscapes (MuJoCo models, datasets) cost nothing until they are asked
 from __future__ import annotations
 
 import dataclasses
+import json
 from typing import Callable
 
-from landscapes.base import Landscape
+from landscapes.base import Landscape, LandscapeError
 
 
 class UnknownNameError(KeyError):
@@ -59,6 +60,35 @@ def get(name: str) -> Landscape:
     factory, registered_tags, _ = _entry(name)
     landscape = factory()
     return dataclasses.replace(landscape, tags=landscape.tags | registered_tags)
+
+
+def from_config(config: dict) -> Landscape:
+    """The registered landscape a run record names (its ``landscape`` config), checked against
+    the record: a record made with other constants is refused, not silently re-evaluated on
+    different maths. Landscapes are shared between calls with the same config, so compiled
+    functions of them are reused."""
+    name = config.get("name") if isinstance(config, dict) else None
+    if not isinstance(name, str):
+        raise LandscapeError("the record names no landscape")
+    key = json.dumps(config, sort_keys=True, default=str)
+    if key not in _FROM_CONFIG:
+        landscape = get(name)
+        if _comparable(landscape.config()) != _comparable(config):
+            raise LandscapeError(
+                f"the record's landscape {name!r} differs from the registered one "
+                "(other constants, dimension or start): it was made by another version"
+            )
+        _FROM_CONFIG[key] = landscape
+    return _FROM_CONFIG[key]
+
+
+_FROM_CONFIG: dict[str, Landscape] = {}
+
+
+def _comparable(config: dict) -> str:
+    """Configs as JSON, the way a record stores them (tuples as lists, tags ignored: they are
+    labels, not maths)."""
+    return json.dumps({k: v for k, v in config.items() if k != "tags"}, sort_keys=True, default=str)
 
 
 def _entry(name: str):

@@ -145,6 +145,13 @@ class Optimizer:
         """The search distribution's spread, for run records (0 where there is none)."""
         return jnp.zeros((), state.mean.dtype)
 
+    @classmethod
+    def coordinate_sigma(cls, sigma, dimension: int):
+        """The per-coordinate standard deviation of the isotropic Gaussian that stands for the
+        search distribution of recorded spread ``sigma``: OpenAI-ES's own distribution, and
+        an isotropic stand-in for the others (robustness studies sample it afresh)."""
+        return sigma
+
     def check_hyperparameters(self, values: dict[str, Any]) -> None:
         """Raise ``OptimizerError`` for values that cannot work (skips traced values)."""
         if "learning_rate" in values:

@@ -86,6 +86,10 @@ class GuidedES(Optimizer):
     def sigma_of(self, state: State):
         return state.params["sigma"]
 
+    @classmethod
+    def coordinate_sigma(cls, sigma, dimension: int):
+        return sigma / dimension**0.5  # sigma is the perturbation's whole length (trace Sigma = 1)
+
     def _initial_pending(self, theta, dimension):
         return jnp.zeros((self.population_size // 2, dimension), theta.dtype)
 

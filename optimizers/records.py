@@ -93,6 +93,18 @@ class RunRecord:
         return int(self.arrays["fitness"].shape[0])
 
     @property
+    def label(self) -> str:
+        """A short human label for the configuration: the recipe's ("ES sigma 0.16"), else
+        the optimizer and its knob ("openai-es sigma 0.16", "finite-difference momentum 0.9")."""
+        if "label" in self.run:
+            return str(self.run["label"])
+        config = self.optimizer
+        if config.get("sigma") is not None:
+            return f"{config['name']} sigma {config['sigma']:g}"
+        momentum = config.get("momentum") or 0
+        return f"{config['name']}" + (f" momentum {momentum:g}" if momentum else "")
+
+    @property
     def mean_trajectory(self) -> np.ndarray:
         """Start, every kept mean, and the final mean: (T + 1, n) when every mean was kept."""
         return np.concatenate([self.arrays["mean"], self.arrays["final_mean"][None]])

@@ -1,7 +1,9 @@
 """The ``sigmascope`` command: wires landscapes, optimizers, records and recipes together.
 
-Exit codes: 0 success, 1 a file that cannot be read or written, 2 bad usage (unknown names,
-impossible hyperparameters, malformed flags), 130 interrupted. A user mistake never prints a
+Exit codes: 0 success, 1 a file that cannot be read or written (the system's refusal), 2 bad
+usage or bad input (unknown names, impossible hyperparameters, malformed flags, a corrupt or
+unknown-version run record, a landscape that returns NaN in a robustness study), 130
+interrupted. A user mistake never prints a
 traceback.
 """
 
@@ -108,12 +110,41 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.add_argument("record", type=Path)
     inspect.add_argument("--json", action="store_true", help="print one JSON object")
 
+    robust = commands.add_parser(
+        "robustness", help="perturb each run's final mean: Lehman's robustness score and more")
+    robust.add_argument("runs", nargs="+", type=Path, metavar="RUN_OR_DIR", help="run records or folders of them")
+    _study_flags(robust, sigma_required=True)
+    robust.add_argument("--out", type=Path, metavar="FILE", help="write the results as JSON to FILE")
+    robust.add_argument("--json", action="store_true", help="print the results as JSON")
+
     reproduce = commands.add_parser("reproduce", help="reproduce a paper's figures")
     reproduce.add_argument("paper", help="paper name: lehman2018 or maheswaranathan2019")
     reproduce.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
     reproduce.add_argument("--seeds", type=parse_seeds, help="seeds (default: the recipe's)")
     reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's iterations")
     return parser
+
+
+def _baseline(text: str):
+    if text in ("zero", "start"):
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected zero, start or a number, got {text!r}") from None
+
+
+def _study_flags(parser, sigma_required: bool) -> None:
+    """The perturbation-study flags shared by ``robustness`` and ``report``."""
+    parser.add_argument("--sigma", type=_number, required=sigma_required,
+                        help="perturbation scale, parameter units" + ("" if sigma_required else " (default 0.05)"))
+    parser.add_argument("--perturbations", type=_positive_int, default=1000, help="N perturbations (default 1000)")
+    parser.add_argument("--repeats", type=_positive_int, default=1,
+                        help="evaluations per point, stochastic landscapes (default 1)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the perturbations (default 0)")
+    parser.add_argument("--baseline", type=_baseline, default=None, metavar="zero|start|F",
+                        help="the fitness that counts as no performance: zero (Lehman's score, the default "
+                             "where fitness is positive), start (each run's fitness at its start), or a number")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,9 +188,11 @@ def _exit_code(error: Exception) -> int | None:
     from landscapes import LandscapeError, UnknownNameError
     from optimizers import OptimizerError, RecordError
 
-    if isinstance(error, (UsageError, UnknownNameError, OptimizerError, LandscapeError)):
+    from robustness import RobustnessError
+
+    if isinstance(error, (UsageError, UnknownNameError, OptimizerError, LandscapeError, RecordError, RobustnessError)):
         return EXIT_USAGE
-    if isinstance(error, (RecordError, OSError)):
+    if isinstance(error, OSError):
         return EXIT_DATA
     return None
 
@@ -333,6 +366,74 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def _load_runs(paths: list[Path]):
+    """(path, record) for every record in the files and folders; one clear error otherwise."""
+    from optimizers import RunRecord, find_records
+
+    for path in paths:
+        if not path.exists():
+            raise UsageError(f"{path} does not exist")
+    files = find_records(paths)
+    if not files:
+        raise UsageError(f"no run records (*.run.npz) in {', '.join(map(str, paths))}")
+    return [(path, RunRecord.load(path)) for path in files]
+
+
+def cmd_robustness(args) -> int:
+    from robustness import runs as robust
+
+    if args.sigma is not None and not args.sigma > 0:
+        raise UsageError(f"--sigma must be > 0, got {args.sigma:g}")
+    loaded = _load_runs(args.runs)
+    entries = [
+        robust.study_run(record, args.sigma, args.perturbations, args.repeats, args.seed, args.baseline,
+                         source=str(path))[0]
+        for path, record in loaded
+    ]
+    if len(entries) == 1:
+        result = entries[0]
+    else:
+        rows = robust.methods(entries)
+        result = {"runs": entries, "methods": rows, "comparisons": robust.comparisons(rows, seed=args.seed)}
+    text = json.dumps(result, indent=1)
+    if args.out:
+        _write_atomically(args.out, text)
+    if args.json:
+        print(text)
+        return 0
+    for entry in entries:
+        shown = "undefined" if entry["score"] is None else f"{entry['score']:.4f}"
+        print(f"{entry['file']}\n  {entry['label']} seed {entry['seed']} on {entry['landscape']}: score {shown}  "
+              f"unperturbed {entry['unperturbed']:.6g}  median {entry['median']:.6g}  "
+              f"keeping >= 50 %: {_share(entry['keeping']['0.5'])}")
+        if entry["score"] is None:
+            print(f"  ({entry['note']})")
+    print(f"sigma {args.sigma:g}, {args.perturbations} perturbations, {entries[0]['repeats']} repeat(s) each"
+          + (f"; wrote {args.out}" if args.out else ""))
+    return 0
+
+
+def _share(value) -> str:
+    return "undefined" if value is None else f"{100 * value:.1f} %"
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    """Write a whole file or nothing: a temporary file beside it, renamed over it."""
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w") as out:
+            out.write(text)
+        os.chmod(temporary, 0o644)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
 def _record_name(record) -> str:
     """e.g. donut_openai-es_sigma0.16_lr0.005_3fa2c1_seed0: readable knobs, then a short hash
     of the whole configuration, so different runs never overwrite each other in one folder
@@ -391,4 +492,10 @@ def _progress(console):
     )
 
 
-COMMANDS = {"list": cmd_list, "run": cmd_run, "inspect": cmd_inspect, "reproduce": cmd_reproduce}
+COMMANDS = {
+    "list": cmd_list,
+    "run": cmd_run,
+    "inspect": cmd_inspect,
+    "robustness": cmd_robustness,
+    "reproduce": cmd_reproduce,
+}

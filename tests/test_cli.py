@@ -99,11 +99,11 @@ def test_bad_usage_exits_2_with_a_message(args, message, capsys, tmp_path, monke
     assert not (tmp_path / "x").exists()
 
 
-def test_unreadable_record_exits_1_without_traceback(tmp_path):
+def test_unreadable_record_exits_2_without_traceback(tmp_path):
     broken = tmp_path / "broken.run.npz"
     broken.write_bytes(b"garbage")
     code, out, err = sigmascope("inspect", str(broken))
-    assert code == 1
+    assert code == 2
     assert "not a readable run record" in err and "Traceback" not in err
 
 

@@ -30,36 +30,10 @@ GRID = 400  # heatmap resolution per axis
 MAX_LINE_POINTS = 400
 
 
-def label_of(record: RunRecord) -> str:
-    """A short human label for a record's configuration ("ES sigma 0.16", "FD momentum 0.9")."""
-    if "label" in record.run:
-        return record.run["label"]
-    config = record.optimizer
-    if config.get("sigma") is not None:
-        return f"{config['name']} sigma {config['sigma']:g}"
-    momentum = config.get("momentum") or 0
-    return f"{config['name']}" + (f" momentum {momentum:g}" if momentum else "")
-
-
-def fitness_grid(landscape: Landscape, resolution: int = GRID):
-    """(xs, ys, fitness[y, x]) over the landscape's plotting box."""
-    if landscape.dimension != 2 or landscape.box is None:
-        raise ValueError(f"{landscape.name!r} is not a 2-D landscape with a plotting box")
-    (x0, x1), (y0, y1) = landscape.box
-    xs, ys = np.linspace(x0, x1, resolution), np.linspace(y0, y1, resolution)
-    grid = np.stack(np.meshgrid(xs, ys), axis=-1)
-    import jax
-
-    key = jax.random.key(0)  # stochastic landscapes: one fixed draw for the picture
-    if landscape.pure_jax:  # one compiled call instead of many small eager ones
-        return xs, ys, np.asarray(jax.jit(landscape.fitness_fn)(grid, key))
-    return xs, ys, np.asarray(landscape.fitness(grid, key))
-
-
 def trajectories_png(
     landscape: Landscape, records: Sequence[RunRecord], path: str | Path, title: str | None = None
 ) -> Path:
-    xs, ys, fitness = fitness_grid(landscape)
+    xs, ys, fitness = landscape.grid(GRID)
     figure, axes = plt.subplots(figsize=(7.5, 6.0), dpi=110)
     image = axes.imshow(
         fitness, origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap="viridis", aspect="auto"
@@ -67,7 +41,7 @@ def trajectories_png(
     figure.colorbar(image, ax=axes, label="fitness (maximized)")
     by_label: dict[str, list[RunRecord]] = defaultdict(list)
     for record in records:
-        by_label[label_of(record)].append(record)
+        by_label[record.label].append(record)
     colours = plt.get_cmap("tab10")
     for index, (label, group) in enumerate(by_label.items()):
         colour = colours(index % 10)

@@ -1,0 +1,183 @@
+"""Perturbation studies: how good is the neighbourhood of a point in parameter space?
+
+Lehman, Chen, Clune & Stanley (2018), "ES is more than just a traditional finite-difference
+approximator", section 4: perturb a solution's parameters with Gaussian noise many times and
+look at the distribution of the perturbed fitness. ES, which optimizes the expected fitness of
+its search distribution, tends to end where that distribution stays high; methods that
+optimize the fitness of one point need not.
+
+A study draws N perturbations eps_i of scale sigma (parameter units) around theta and
+evaluates theta itself and each theta + eps_i R times (for stochastic landscapes; a
+deterministic one is evaluated once, whatever R says). Two scales:
+
+- isotropic: eps_i = sigma z_i, z_i ~ N(0, I_n);
+- per layer, relative (for policies, whose layers have different magnitudes): the parameter
+  vector is cut into consecutive layers of the given sizes, and layer l gets
+  eps_i,l = sigma rms(theta_l) z_i,l, rms the root mean square of the layer's own weights.
+  A layer that is all zero (fresh biases) has no magnitude of its own and gets sigma itself.
+
+Perturbation i is drawn from its own key (the study's key folded with i) and evaluation
+(i, r) from its own key, so a study is reproducible from (landscape, theta, sigma, N, R,
+seed) alone and does not depend on how the work is batched. The perturbations themselves are
+not kept (1000 copies of a 167k-parameter policy would be 670 MB); the seed regenerates them.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from landscapes.base import Landscape
+
+
+class RobustnessError(ValueError):
+    """A study that cannot be done as asked: bad sigma or counts, or non-finite fitness."""
+
+
+@dataclass(frozen=True)
+class PerturbationStudy:
+    landscape: str
+    theta: np.ndarray  # (n,) the unperturbed parameters
+    sigma: float  # perturbation scale, parameter units (per-layer: relative to each layer's rms)
+    scale: str  # "isotropic" or "per-layer"
+    seed: int
+    repeats: int  # evaluations per point actually made (1 for a deterministic landscape)
+    unperturbed_values: np.ndarray  # (R,) fitness of theta, each repeat
+    values: np.ndarray  # (N, R) fitness of theta + eps_i, each repeat
+
+    @property
+    def unperturbed(self) -> float:
+        """Fitness of theta, averaged over the repeats."""
+        return float(np.mean(self.unperturbed_values))
+
+    @property
+    def perturbed(self) -> np.ndarray:
+        """(N,) fitness of each perturbation, averaged over the repeats."""
+        return self.values.mean(axis=1)
+
+    @property
+    def perturbations(self) -> int:
+        return int(self.values.shape[0])
+
+
+def perturbation_study(
+    landscape: Landscape,
+    theta,
+    sigma: float,
+    perturbations: int = 1000,
+    repeats: int = 1,
+    seed: int = 0,
+    layers: Sequence[int] | None = None,
+) -> PerturbationStudy:
+    """Evaluate theta and ``perturbations`` Gaussian perturbations of it (see the module).
+
+    ``layers`` (sizes summing to n) switches to per-layer relative scale. Raises
+    ``RobustnessError`` for sigma <= 0, counts below 1, a theta of the wrong shape, or any
+    non-finite fitness (a study of NaNs has no meaning; the message says where they were).
+    """
+    if not isinstance(sigma, (int, float)) or not math.isfinite(sigma) or sigma <= 0:
+        raise RobustnessError(f"sigma must be a finite number > 0, got {sigma!r}")
+    for name, count in (("perturbations", perturbations), ("repeats", repeats)):
+        if not isinstance(count, (int, np.integer)) or count < 1:
+            raise RobustnessError(f"{name} must be an integer >= 1, got {count!r}")
+    if not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
+        raise RobustnessError(f"seed must be an integer in [0, 2**32), got {seed!r}")
+    theta = np.asarray(theta)
+    if theta.shape != (landscape.dimension,):
+        raise RobustnessError(
+            f"theta must have shape ({landscape.dimension},) for {landscape.name!r}, got {theta.shape}"
+        )
+    if not np.all(np.isfinite(theta)):
+        raise RobustnessError("theta holds non-finite values")
+    dtype = theta.dtype if np.issubdtype(theta.dtype, np.floating) else np.float64
+    theta = theta.astype(dtype)
+    repeats = 1 if landscape.deterministic else int(repeats)
+    scales = _scales(theta, float(sigma), layers)
+    noise_key, eval_key = jax.random.split(jax.random.key(int(seed)))
+
+    if landscape.pure_jax:
+        values = np.asarray(
+            _evaluate(landscape.fitness_fn, jnp.asarray(theta), jnp.asarray(scales), noise_key, eval_key,
+                      int(perturbations), repeats)
+        )
+    else:  # the landscape's own batched evaluator: all points of one repeat in one call
+        points = np.concatenate([theta[None], theta + scales * np.asarray(_noise(noise_key, int(perturbations), theta))])
+        values = np.stack(
+            [np.asarray(landscape.fitness(points, jax.random.fold_in(eval_key, r))) for r in range(repeats)], axis=1
+        )
+    values = values.astype(float)
+    _check_finite(landscape.name, values)
+    return PerturbationStudy(
+        landscape=landscape.name,
+        theta=theta,
+        sigma=float(sigma),
+        scale="isotropic" if layers is None else "per-layer",
+        seed=int(seed),
+        repeats=repeats,
+        unperturbed_values=values[0],
+        values=values[1:],
+    )
+
+
+def sigma_sweep(landscape: Landscape, theta, sigmas: Sequence[float], **study) -> list[PerturbationStudy]:
+    """One study per sigma, same seed (so the same directions z_i at every scale)."""
+    if len(sigmas) == 0:
+        raise RobustnessError("a sigma sweep needs at least one sigma")
+    return [perturbation_study(landscape, theta, float(s), **study) for s in sigmas]
+
+
+# -- internals ---------------------------------------------------------------------------------
+
+
+def _scales(theta: np.ndarray, sigma: float, layers: Sequence[int] | None) -> np.ndarray:
+    """Per-coordinate standard deviation of the perturbation, (n,)."""
+    if layers is None:
+        return np.full(theta.shape, sigma, theta.dtype)
+    sizes = [int(size) for size in layers]
+    if any(size < 1 for size in sizes) or sum(sizes) != theta.size:
+        raise RobustnessError(f"layer sizes {sizes} must be positive and sum to n = {theta.size}")
+    pieces = []
+    for piece in np.split(theta, np.cumsum(sizes)[:-1]):
+        rms = float(np.sqrt(np.mean(piece.astype(float) ** 2)))
+        pieces.append(np.full(piece.shape, sigma * (rms if rms > 0 else 1.0)))
+    return np.concatenate(pieces).astype(theta.dtype)
+
+
+def _noise(noise_key, count: int, theta):
+    """(count, n) standard normals, row i from the study's key folded with i + 1."""
+    keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(noise_key, jnp.arange(1, count + 1))
+    return jax.vmap(lambda k: jax.random.normal(k, theta.shape, theta.dtype))(keys)
+
+
+@functools.partial(jax.jit, static_argnames=("fitness_fn", "count", "repeats"))
+def _evaluate(fitness_fn, theta, scales, noise_key, eval_key, count, repeats):
+    """(count + 1, repeats) fitness: row 0 is theta itself, row i theta + eps_i; evaluation
+    (i, r) gets its own key. Compiled once per landscape function, count and repeats."""
+    points = jnp.concatenate([theta[None], theta + scales * _noise(noise_key, count, theta)])
+    rows = jnp.arange(count + 1)
+
+    def one_point(point, row):
+        row_key = jax.random.fold_in(eval_key, row)
+        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(row_key, jnp.arange(repeats))
+        return jax.vmap(lambda key: fitness_fn(point, key))(keys)
+
+    return jax.vmap(one_point)(points, rows)
+
+
+def _check_finite(name: str, values: np.ndarray) -> None:
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return
+    rows = np.flatnonzero(bad.any(axis=1))
+    where = "the unperturbed point" if rows[0] == 0 else f"perturbation {rows[0] - 1}"
+    raise RobustnessError(
+        f"landscape {name!r} returned {int(bad.sum())} non-finite fitness value(s) "
+        f"(NaN or infinite) in {len(rows)} of {values.shape[0]} points, first at {where}; "
+        "a robustness score of such values would mean nothing"
+    )
