@@ -11,7 +11,13 @@ The package sits above ``optimizers`` and below ``viewer`` in the layers of DESI
 """
 
 from robustness.expected import expected_fitness_along
-from robustness.perturb import PerturbationStudy, RobustnessError, perturbation_study, sigma_sweep
+from robustness.perturb import (
+    PerturbationStudy,
+    RobustnessError,
+    perturbation_studies,
+    perturbation_study,
+    sigma_sweep,
+)
 from robustness.scores import Robustness, robustness_score, score
 from robustness.stats import compare
 
@@ -21,6 +27,7 @@ __all__ = [
     "RobustnessError",
     "compare",
     "expected_fitness_along",
+    "perturbation_studies",
     "perturbation_study",
     "robustness_score",
     "score",

@@ -46,7 +46,7 @@ def expected_fitness_along(record: RunRecord, landscape: Landscape, samples: int
     trajectory = record.mean_trajectory  # the kept means, then the final one
     kept = record.arrays.get("mean_iterations")
     rows = iterations if kept is None else np.append(np.searchsorted(kept, iterations[:-1]), len(trajectory) - 1)
-    means = trajectory[rows]
+    means = trajectory[rows].astype(float)  # one compiled program for float32 and float64 runs
     sigmas = np.append(record.sigma, record.sigma[-1])[iterations].astype(float)
     at_mean = np.append(record.fitness, record.final_fitness)[iterations].astype(float)
     result = {"iterations": iterations.tolist(), "fitness_at_mean": at_mean.tolist(), "sigma": sigmas.tolist(),

@@ -37,7 +37,10 @@ from landscapes.base import Landscape
 
 
 class RobustnessError(ValueError):
-    """A study that cannot be done as asked: bad sigma or counts, or non-finite fitness."""
+    """A study that cannot be done as asked: bad sigma or counts, or non-finite fitness
+    (``index``: which pair of a batched call, when known)."""
+
+    index: int | None = None
 
 
 @dataclass(frozen=True)
@@ -81,55 +84,75 @@ def perturbation_study(
     ``RobustnessError`` for sigma <= 0, counts below 1, a theta of the wrong shape, or any
     non-finite fitness (a study of NaNs has no meaning; the message says where they were).
     """
-    if not isinstance(sigma, (int, float)) or not math.isfinite(sigma) or sigma <= 0:
-        raise RobustnessError(f"sigma must be a finite number > 0, got {sigma!r}")
+    return perturbation_studies(landscape, [theta], [sigma], perturbations, repeats, seed, layers)[0]
+
+
+def perturbation_studies(
+    landscape: Landscape,
+    thetas,
+    sigmas: Sequence[float],
+    perturbations: int = 1000,
+    repeats: int = 1,
+    seed: int = 0,
+    layers: Sequence[int] | None = None,
+) -> list[PerturbationStudy]:
+    """One study per (theta, sigma) pair, all in one batch: the same as calling
+    ``perturbation_study`` for each pair with the same seed (the same directions z_i for every
+    pair: common random numbers, so differences between runs are not noise in the draws), at
+    the cost of one compiled call. Parameters are evaluated in JAX's default float precision
+    (float64 with x64 on), whatever the records' dtype, so one program serves every run."""
+    sigmas = [_check_sigma(s) for s in sigmas]
     for name, count in (("perturbations", perturbations), ("repeats", repeats)):
         if not isinstance(count, (int, np.integer)) or count < 1:
             raise RobustnessError(f"{name} must be an integer >= 1, got {count!r}")
     if not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
         raise RobustnessError(f"seed must be an integer in [0, 2**32), got {seed!r}")
-    theta = np.asarray(theta)
-    if theta.shape != (landscape.dimension,):
+    thetas = np.asarray(thetas, dtype=float)
+    if thetas.ndim != 2 or thetas.shape[1] != landscape.dimension or len(thetas) != len(sigmas):
         raise RobustnessError(
-            f"theta must have shape ({landscape.dimension},) for {landscape.name!r}, got {theta.shape}"
+            f"theta must have shape ({landscape.dimension},) for {landscape.name!r}, got {thetas.shape[1:]}"
         )
-    if not np.all(np.isfinite(theta)):
+    if not np.all(np.isfinite(thetas)):
         raise RobustnessError("theta holds non-finite values")
-    dtype = theta.dtype if np.issubdtype(theta.dtype, np.floating) else np.float64
-    theta = theta.astype(dtype)
     repeats = 1 if landscape.deterministic else int(repeats)
-    scales = _scales(theta, float(sigma), layers)
+    scales = np.stack([_scales(theta, sigma, layers) for theta, sigma in zip(thetas, sigmas)])
     noise_key, eval_key = jax.random.split(jax.random.key(int(seed)))
 
     if landscape.pure_jax:
-        values = np.asarray(
-            _evaluate(landscape.fitness_fn, jnp.asarray(theta), jnp.asarray(scales), noise_key, eval_key,
-                      int(perturbations), repeats)
-        )
-    else:  # the landscape's own batched evaluator: all points of one repeat in one call
-        points = np.concatenate([theta[None], theta + scales * np.asarray(_noise(noise_key, int(perturbations), theta))])
+        values = np.asarray(_evaluate(landscape.fitness_fn, jnp.asarray(thetas), jnp.asarray(scales),
+                                      noise_key, eval_key, int(perturbations), repeats))
+    else:  # the landscape's own batched evaluator: every point of one repeat in one call
+        noise = np.asarray(_noise(noise_key, int(perturbations), jnp.asarray(thetas[0])))
+        points = np.concatenate([thetas[:, None], thetas[:, None] + scales[:, None] * noise[None]], axis=1)
         values = np.stack(
-            [np.asarray(landscape.fitness(points, jax.random.fold_in(eval_key, r))) for r in range(repeats)], axis=1
+            [np.asarray(landscape.fitness(points, jax.random.fold_in(eval_key, r))) for r in range(repeats)], axis=-1
         )
     values = values.astype(float)
-    _check_finite(landscape.name, values)
-    return PerturbationStudy(
-        landscape=landscape.name,
-        theta=theta,
-        sigma=float(sigma),
-        scale="isotropic" if layers is None else "per-layer",
-        seed=int(seed),
-        repeats=repeats,
-        unperturbed_values=values[0],
-        values=values[1:],
-    )
+    studies = []
+    for index, (theta, sigma, rows) in enumerate(zip(thetas, sigmas, values)):
+        try:
+            _check_finite(landscape.name, rows)
+        except RobustnessError as error:
+            error.index = index  # which (theta, sigma) pair, for callers that batch many
+            raise
+        studies.append(PerturbationStudy(
+            landscape=landscape.name,
+            theta=theta,
+            sigma=sigma,
+            scale="isotropic" if layers is None else "per-layer",
+            seed=int(seed),
+            repeats=repeats,
+            unperturbed_values=rows[0],
+            values=rows[1:],
+        ))
+    return studies
 
 
 def sigma_sweep(landscape: Landscape, theta, sigmas: Sequence[float], **study) -> list[PerturbationStudy]:
     """One study per sigma, same seed (so the same directions z_i at every scale)."""
     if len(sigmas) == 0:
         raise RobustnessError("a sigma sweep needs at least one sigma")
-    return [perturbation_study(landscape, theta, float(s), **study) for s in sigmas]
+    return perturbation_studies(landscape, [theta] * len(sigmas), sigmas, **study)
 
 
 # -- internals ---------------------------------------------------------------------------------
@@ -150,16 +173,18 @@ def _scales(theta: np.ndarray, sigma: float, layers: Sequence[int] | None) -> np
 
 
 def _noise(noise_key, count: int, theta):
-    """(count, n) standard normals, row i from the study's key folded with i + 1."""
+    """(count, n) standard normals, row i from the study's key folded with i + 1 (in theta's
+    dtype)."""
     keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(noise_key, jnp.arange(1, count + 1))
     return jax.vmap(lambda k: jax.random.normal(k, theta.shape, theta.dtype))(keys)
 
 
 @functools.partial(jax.jit, static_argnames=("fitness_fn", "count", "repeats"))
-def _evaluate(fitness_fn, theta, scales, noise_key, eval_key, count, repeats):
-    """(count + 1, repeats) fitness: row 0 is theta itself, row i theta + eps_i; evaluation
-    (i, r) gets its own key. Compiled once per landscape function, count and repeats."""
-    points = jnp.concatenate([theta[None], theta + scales * _noise(noise_key, count, theta)])
+def _evaluate(fitness_fn, thetas, scales, noise_key, eval_key, count, repeats):
+    """(K, count + 1, repeats) fitness: for each of the K thetas, row 0 is theta itself and
+    row i theta + eps_i; evaluation (i, r) gets its own key, the same for every theta.
+    Compiled once per landscape function, K, count and repeats."""
+    noise = _noise(noise_key, count, thetas[0])
     rows = jnp.arange(count + 1)
 
     def one_point(point, row):
@@ -167,7 +192,17 @@ def _evaluate(fitness_fn, theta, scales, noise_key, eval_key, count, repeats):
         keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(row_key, jnp.arange(repeats))
         return jax.vmap(lambda key: fitness_fn(point, key))(keys)
 
-    return jax.vmap(one_point)(points, rows)
+    def one_theta(theta, scale):
+        points = jnp.concatenate([theta[None], theta + scale * noise])
+        return jax.vmap(one_point)(points, rows)
+
+    return jax.vmap(one_theta)(thetas, scales)
+
+
+def _check_sigma(sigma) -> float:
+    if not isinstance(sigma, (int, float, np.floating, np.integer)) or not math.isfinite(sigma) or sigma <= 0:
+        raise RobustnessError(f"sigma must be a finite number > 0, got {sigma!r}")
+    return float(sigma)
 
 
 def _check_finite(name: str, values: np.ndarray) -> None:

@@ -9,6 +9,7 @@ always agree. A *method* is one configuration on one landscape (its records shar
 from __future__ import annotations
 
 import itertools
+import json
 from collections import defaultdict
 from typing import Sequence
 
@@ -16,7 +17,7 @@ import numpy as np
 
 import landscapes
 from optimizers.records import RunRecord
-from robustness.perturb import RobustnessError, perturbation_study
+from robustness.perturb import RobustnessError, perturbation_studies
 from robustness.scores import score
 from robustness.stats import compare
 
@@ -33,26 +34,38 @@ def baseline_of(record: RunRecord, baseline) -> float | None:
     return float(baseline)
 
 
-def study_run(record: RunRecord, sigma: float, perturbations: int = 1000, repeats: int = 1, seed: int = 0,
-              baseline=None, source: str = "") -> tuple[dict, np.ndarray]:
-    """(entry, perturbed fitness (N,)) for the run's final mean. ``entry`` holds the run's
-    identity and every number of ``robustness.score``; ``source`` names the file in errors."""
-    landscape = landscapes.from_config(record.landscape)
-    try:
-        study = perturbation_study(landscape, record.final_mean, sigma, perturbations, repeats, seed)
-    except RobustnessError as error:
-        raise RobustnessError(f"{source or 'run'}: {error}") from None
-    result = score(study, baseline_of(record, baseline))
-    entry = {
-        "file": source,
-        "landscape": landscape.name,
-        "label": record.label,
-        "optimizer": record.optimizer.get("name"),
-        "seed": record.seed,
-        "final_fitness": record.final_fitness,
-        **result.to_dict(),
-    }
-    return entry, study.perturbed
+def study_runs(loaded: Sequence[tuple[str, RunRecord]], sigmas: Sequence[float], perturbations: int = 1000,
+               repeats: int = 1, seed: int = 0, baseline=None) -> list[list[tuple[dict, np.ndarray]]]:
+    """For each ``(source, record)`` and each sigma: (entry, perturbed fitness (N,)) of a study
+    of the run's final mean. ``entry`` holds the run's identity and every number of
+    ``robustness.score``; ``source`` names the file in errors. Runs on one landscape are
+    studied in one batch (``perturbation_studies``): the same numbers as one study per run."""
+    result: list[list] = [[None] * len(sigmas) for _ in loaded]
+    by_landscape: dict[str, list[int]] = defaultdict(list)
+    for i, (_, record) in enumerate(loaded):
+        by_landscape[json.dumps(record.landscape, sort_keys=True, default=str)].append(i)
+    for members in by_landscape.values():
+        landscape = landscapes.from_config(loaded[members[0]][1].landscape)
+        pairs = [(i, k) for i in members for k in range(len(sigmas))]
+        try:
+            studies = perturbation_studies(landscape, [loaded[i][1].final_mean for i, _ in pairs],
+                                           [sigmas[k] for _, k in pairs], perturbations, repeats, seed)
+        except RobustnessError as error:
+            where = loaded[pairs[error.index][0]][0] if error.index is not None else "runs"
+            raise RobustnessError(f"{where or 'run'}: {error}") from None
+        for (i, k), study in zip(pairs, studies):
+            source, record = loaded[i]
+            entry = {
+                "file": source,
+                "landscape": landscape.name,
+                "label": record.label,
+                "optimizer": record.optimizer.get("name"),
+                "seed": record.seed,
+                "final_fitness": record.final_fitness,
+                **score(study, baseline_of(record, baseline)).to_dict(),
+            }
+            result[i][k] = (entry, study.perturbed)
+    return result
 
 
 def methods(entries: Sequence[dict]) -> list[dict]:
@@ -93,23 +106,34 @@ def comparisons(method_rows: Sequence[dict], seed: int = 0) -> list[dict]:
 
 
 def most_robust(method_rows: Sequence[dict], comparison_rows: Sequence[dict], level: float = 0.05) -> list[dict]:
-    """Per landscape: the method with the highest median score, and whether it beats every other
-    method with scores by Mann-Whitney U at ``level`` (the largest p-value it needs)."""
+    """Per landscape: the method with the highest median score; the Mann-Whitney p-value
+    against each other method where both have at least two defined scores (``tests``); the
+    methods that could not be tested (``untested``); and whether the best beats every tested
+    method at ``level``."""
     verdicts = []
     for landscape in dict.fromkeys(row["landscape"] for row in method_rows):
-        rows = [r for r in method_rows if r["landscape"] == landscape and r["median_score"] is not None]
-        if not rows:
-            verdicts.append({"landscape": landscape, "best": None, "significant": False, "max_p": None})
+        rows = [r for r in method_rows if r["landscape"] == landscape]
+        scored = [r for r in rows if r["median_score"] is not None]
+        if not scored:
+            verdicts.append({"landscape": landscape, "best": None, "median_score": None, "tests": [],
+                             "untested": [r["label"] for r in rows], "significant": False})
             continue
-        best = max(rows, key=lambda r: r["median_score"])
-        p_values = [c["mann_whitney_p"] for c in comparison_rows
-                    if c["landscape"] == landscape and best["label"] in (c["a"], c["b"])]
-        known = [p for p in p_values if p is not None]
+        best = max(scored, key=lambda r: r["median_score"])
+        tests, untested = [], []
+        for comparison in comparison_rows:
+            if comparison["landscape"] != landscape or best["label"] not in (comparison["a"], comparison["b"]):
+                continue
+            other = comparison["b"] if comparison["a"] == best["label"] else comparison["a"]
+            if comparison["mann_whitney_p"] is None:
+                untested.append(other)
+            else:
+                tests.append({"other": other, "p": comparison["mann_whitney_p"]})
         verdicts.append({
             "landscape": landscape,
             "best": best["label"],
             "median_score": best["median_score"],
-            "max_p": max(known) if known else None,
-            "significant": bool(known) and len(known) == len(p_values) and max(known) < level,
+            "tests": tests,
+            "untested": untested,
+            "significant": bool(tests) and all(t["p"] < level for t in tests),
         })
     return verdicts

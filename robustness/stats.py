@@ -19,6 +19,7 @@ cannot be computed it is None and ``notes`` says why.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Sequence
 
 import numpy as np
@@ -51,7 +52,9 @@ def compare(a: Sequence[float], b: Sequence[float], seed: int = 0, resamples: in
 
     pooled = math.sqrt(((a.size - 1) * a.var(ddof=1) + (b.size - 1) * b.var(ddof=1)) / (a.size + b.size - 2))
     if a.var(ddof=1) + b.var(ddof=1) > 0:
-        welch = stats.ttest_ind(a, b, equal_var=False)
+        with warnings.catch_warnings():  # nearly equal values: scipy warns, the p-value stands
+            warnings.simplefilter("ignore", RuntimeWarning)
+            welch = stats.ttest_ind(a, b, equal_var=False)
         result["welch_t"], result["welch_p"] = float(welch.statistic), float(welch.pvalue)
     else:
         result["welch_t"] = result["welch_p"] = None

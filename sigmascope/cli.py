@@ -117,6 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
     robust.add_argument("--out", type=Path, metavar="FILE", help="write the results as JSON to FILE")
     robust.add_argument("--json", action="store_true", help="print the results as JSON")
 
+    report = commands.add_parser("report", help="one self-contained HTML report of runs: landscapes, curves, robustness")
+    report.add_argument("runs", nargs="+", type=Path, metavar="RUN_OR_DIR", help="run records or folders of them")
+    report.add_argument("--out", required=True, type=Path, metavar="FILE.html", help="the report (a .json sidecar beside it)")
+    report.add_argument("--png", type=Path, metavar="DIR", help="also every figure as PNG in DIR (kaleido, Chromium)")
+    report.add_argument("--title", help="the report's title")
+    _study_flags(report, sigma_required=False)
+
     reproduce = commands.add_parser("reproduce", help="reproduce a paper's figures")
     reproduce.add_argument("paper", help="paper name: lehman2018 or maheswaranathan2019")
     reproduce.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
@@ -189,8 +196,10 @@ def _exit_code(error: Exception) -> int | None:
     from optimizers import OptimizerError, RecordError
 
     from robustness import RobustnessError
+    from robustness.report import ReportError
 
-    if isinstance(error, (UsageError, UnknownNameError, OptimizerError, LandscapeError, RecordError, RobustnessError)):
+    if isinstance(error, (UsageError, UnknownNameError, OptimizerError, LandscapeError, RecordError, RobustnessError,
+                          ReportError)):
         return EXIT_USAGE
     if isinstance(error, OSError):
         return EXIT_DATA
@@ -362,6 +371,16 @@ def cmd_reproduce(args) -> int:
     for picture in written["pictures"]:
         console.print(f"picture  {picture}")
     console.print(f"summary  {summary}")
+    if getattr(recipe, "REPORT", None):
+        from robustness import report
+
+        console.print(f"  [{time.perf_counter() - began:6.1f} s] robustness studies and the report")
+        loaded = [(str(path), record) for path, (_, record) in zip(written["records"], results)]
+        built = report.build(loaded, title=recipe.TITLE, **recipe.REPORT)
+        page = report.write(built, args.out / "report.html")
+        for line in built.summary:
+            console.print(line, markup=False)
+        console.print(f"report   {page['html']}  ({page['bytes'] / 1e6:.1f} MB)")
     console.print(f"done in {time.perf_counter() - began:.1f} s")
     return 0
 
@@ -385,11 +404,9 @@ def cmd_robustness(args) -> int:
     if args.sigma is not None and not args.sigma > 0:
         raise UsageError(f"--sigma must be > 0, got {args.sigma:g}")
     loaded = _load_runs(args.runs)
-    entries = [
-        robust.study_run(record, args.sigma, args.perturbations, args.repeats, args.seed, args.baseline,
-                         source=str(path))[0]
-        for path, record in loaded
-    ]
+    studied = robust.study_runs([(str(path), record) for path, record in loaded], [args.sigma],
+                                args.perturbations, args.repeats, args.seed, args.baseline)
+    entries = [per_sigma[0][0] for per_sigma in studied]
     if len(entries) == 1:
         result = entries[0]
     else:
@@ -410,6 +427,30 @@ def cmd_robustness(args) -> int:
             print(f"  ({entry['note']})")
     print(f"sigma {args.sigma:g}, {args.perturbations} perturbations, {entries[0]['repeats']} repeat(s) each"
           + (f"; wrote {args.out}" if args.out else ""))
+    return 0
+
+
+def cmd_report(args) -> int:
+    from robustness import report
+
+    sigma = 0.05 if args.sigma is None else args.sigma
+    if not sigma > 0:
+        raise UsageError(f"--sigma must be > 0, got {sigma:g}")
+    if args.out.suffix.lower() not in (".html", ".htm"):
+        raise UsageError(f"--out must name an .html file, got {args.out}")
+    if args.out.is_dir():
+        raise UsageError(f"--out {args.out} is a folder; give a file name such as {args.out / 'report.html'}")
+    began = time.perf_counter()
+    loaded = [(str(path), record) for path, record in _load_runs(args.runs)]
+    built = report.build(loaded, sigma=sigma, perturbations=args.perturbations, repeats=args.repeats,
+                         seed=args.seed, baseline="auto" if args.baseline is None else args.baseline, title=args.title)
+    written = report.write(built, args.out, args.png)
+    print("\n".join(built.summary))
+    print(f"report   {written['html']}  ({written['bytes'] / 1e6:.1f} MB, {len(built.figures)} figures)")
+    print(f"numbers  {written['json']}")
+    if args.png:
+        print(f"pictures {len(written['pngs'])} PNG files in {args.png}")
+    print(f"done in {time.perf_counter() - began:.1f} s")
     return 0
 
 
@@ -497,5 +538,6 @@ COMMANDS = {
     "run": cmd_run,
     "inspect": cmd_inspect,
     "robustness": cmd_robustness,
+    "report": cmd_report,
     "reproduce": cmd_reproduce,
 }

@@ -104,6 +104,11 @@ def fd_optimizer() -> FiniteDifference:
 # since the last call; the units are runs, records and pictures (see ``work_units``).
 Progress = Callable[[str, int], None]
 
+# The report written at the end (robustness.report.build's settings). A perturbation of 0.05
+# (landscape units; the box is 2.2 wide) is wider than the narrow end of the path and the
+# peaks, and smaller than the ramp: it tells a point on a ridge from one on a plateau.
+REPORT = {"sigma": 0.05}
+
 
 def work_units(seeds: Sequence[int]) -> int:
     """Runs, plus records written, plus pictures drawn: what ``progress`` counts."""

@@ -33,6 +33,11 @@ MEAN_EVERY = 100
 DEFAULT_SEEDS = (0, 1, 2)
 Progress = Callable[[str, int], None]
 
+# The report written at the end (robustness.report.build's settings). Sigma 0.01 per
+# coordinate is a perturbation of length about 0.3 in 1000 dimensions. Fitness is a cost here
+# (-loss), so scores are taken against each run's start (the share of improvement kept).
+REPORT = {"sigma": 0.01}
+
 
 @dataclass(frozen=True)
 class Configuration:
