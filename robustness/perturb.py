@@ -36,6 +36,9 @@ import numpy as np
 from landscapes.base import Landscape
 
 
+CHUNK_ELEMENTS = 1 << 24  # parameters evaluated at once (16 M: 128 MB in float64)
+
+
 class RobustnessError(ValueError):
     """A study that cannot be done as asked: bad sigma or counts, or non-finite fitness
     (``index``: which pair of a batched call, when known)."""
@@ -116,12 +119,10 @@ def perturbation_studies(
         raise RobustnessError("theta holds non-finite values")
     repeats = 1 if landscape.deterministic else int(repeats)
     scales = np.stack([_scales(theta, sigma, layers) for theta, sigma in zip(thetas, sigmas)])
-    noise_key, eval_key = jax.random.split(jax.random.key(int(seed)))
-
     if landscape.pure_jax:
-        values = np.asarray(_evaluate(landscape.fitness_fn, jnp.asarray(thetas), jnp.asarray(scales),
-                                      noise_key, eval_key, int(perturbations), repeats))
+        values = _evaluate_in_chunks(landscape.fitness_fn, thetas, scales, int(seed), int(perturbations), repeats)
     else:  # the landscape's own batched evaluator: every point of one repeat in one call
+        noise_key, eval_key = _study_keys(np.uint32(seed))
         noise = np.asarray(_noise(noise_key, int(perturbations), jnp.asarray(thetas[0])))
         points = np.concatenate([thetas[:, None], thetas[:, None] + scales[:, None] * noise[None]], axis=1)
         values = np.stack(
@@ -179,11 +180,35 @@ def _noise(noise_key, count: int, theta):
     return jax.vmap(lambda k: jax.random.normal(k, theta.shape, theta.dtype))(keys)
 
 
+def _evaluate_in_chunks(fitness_fn, thetas, scales, seed, count, repeats) -> np.ndarray:
+    """``_evaluate`` over the thetas in chunks of at most ``CHUNK_ELEMENTS`` parameters in
+    flight (a 1000-parameter landscape would otherwise hold gigabytes), every chunk the same
+    size (the last one padded) so that one compiled program serves them all. Keys depend on
+    the perturbation and repeat only, so chunking changes no random draw (a landscape built on
+    matrix products may still round differently in the last bits at another batch size)."""
+    size = max(1, CHUNK_ELEMENTS // ((count + 1) * repeats * thetas.shape[1]))
+    if len(thetas) <= size:  # keys are derived inside the compiled call: eager ops cost more than 2-D work
+        return np.asarray(_evaluate(fitness_fn, thetas, scales, np.uint32(seed), count, repeats))
+    padded = -(-len(thetas) // size) * size
+    pad = [(0, padded - len(thetas)), (0, 0)]
+    thetas, scales = np.pad(thetas, pad, mode="edge"), np.pad(scales, pad, mode="edge")
+    chunks = [np.asarray(_evaluate(fitness_fn, thetas[i:i + size], scales[i:i + size], np.uint32(seed), count, repeats))
+              for i in range(0, padded, size)]
+    return np.concatenate(chunks)[: padded - pad[0][1]]
+
+
+def _study_keys(seed):
+    """(noise key, evaluation key) of a study's seed."""
+    keys = jax.random.split(jax.random.key(seed))
+    return keys[0], keys[1]
+
+
 @functools.partial(jax.jit, static_argnames=("fitness_fn", "count", "repeats"))
-def _evaluate(fitness_fn, thetas, scales, noise_key, eval_key, count, repeats):
+def _evaluate(fitness_fn, thetas, scales, seed, count, repeats):
     """(K, count + 1, repeats) fitness: for each of the K thetas, row 0 is theta itself and
     row i theta + eps_i; evaluation (i, r) gets its own key, the same for every theta.
     Compiled once per landscape function, K, count and repeats."""
+    noise_key, eval_key = _study_keys(seed)
     noise = _noise(noise_key, count, thetas[0])
     rows = jnp.arange(count + 1)
 

@@ -347,11 +347,13 @@ def _summary(loaded, sections, settings) -> list[str]:
             line = f"{name}: most robust is {verdict['best']} (median score {verdict['median_score']:.3f})"
             if verdict["tests"]:
                 tests = ", ".join(f"{t['other']} p = {_p(t['p'])}" for t in verdict["tests"])
+                others = "the other method" if len(verdict["tests"]) == 1 else f"{len(verdict['tests'])} other methods"
                 if verdict["significant"]:
-                    line += f", significantly more robust than {_count(verdict['tests'])} (Mann-Whitney U: {tests})"
+                    line += f", significantly more robust than {'each of the ' if len(verdict['tests']) > 1 else ''}" \
+                            f"{others} (Mann-Whitney U: {tests})"
                 else:
-                    line += f", not significantly more robust than all of {_count(verdict['tests'])} at p < {LEVEL:g} " \
-                            f"(Mann-Whitney U: {tests})"
+                    line += f", not significantly more robust than {'all ' if len(verdict['tests']) > 1 else ''}" \
+                            f"{others} at p < {LEVEL:g} (Mann-Whitney U: {tests})"
             lines.append(line + ".")
             if verdict["untested"]:
                 lines.append(f"  not tested against {', '.join(verdict['untested'])}: fewer than two defined scores.")
@@ -362,10 +364,6 @@ def _summary(loaded, sections, settings) -> list[str]:
         if section["baseline"] != "zero (Lehman)":
             lines.append(f"  scores against baseline {section['baseline']!s} (the fitness that counts as no performance).")
     return lines
-
-
-def _count(tests: list) -> str:
-    return "the other method" if len(tests) == 1 else f"each of the {len(tests)} other methods"
 
 
 def _p(value) -> str:

@@ -152,3 +152,14 @@ def test_compare_says_why_when_it_cannot_test():
     assert flat["welch_p"] is None and flat["hedges_g"] is None and flat["notes"]
     with pytest.raises(ValueError, match="finite"):
         robustness.compare([1.0, np.nan], [1.0, 2.0])
+
+
+def test_chunked_evaluation_changes_no_number(monkeypatch):
+    from robustness import perturb
+
+    landscape, thetas = bump(3), np.random.default_rng(0).normal(size=(7, 3))
+    whole = perturbation_studies(landscape, thetas, [0.1] * 7, perturbations=50, seed=2)
+    monkeypatch.setattr(perturb, "CHUNK_ELEMENTS", 2 * 51 * 3)  # two thetas per chunk, the last one padded
+    chunked = perturbation_studies(landscape, thetas, [0.1] * 7, perturbations=50, seed=2)
+    for a, b in zip(whole, chunked):
+        assert np.array_equal(a.values, b.values) and np.array_equal(a.unperturbed_values, b.unperturbed_values)
