@@ -43,9 +43,13 @@ What is timed (wall clock, ``time.perf_counter``), per part:
   variant, where one iteration costs ~0.6 s and which random generator is used is immaterial.
 
 "ms per iteration" is each part's whole timed call divided by T (construction and, for ours,
-the extra step and the record included: what a user waits for); "loop ms/it" is the time from
-after construction to the end of the T-th tell, divided by T (for ``ours run`` that is the
-run record's own last ``wall_time``). The raw parts do not import JAX; ours must (the
+the extra step, the record and every JAX compilation included: what a user waits for, in a
+fresh process); "loop ms/it" is the time from after construction to the end of the T-th tell,
+divided by T (for ``ours run``: the run record's own last ``wall_time``); "step" is the median
+iteration (from the per-iteration clock: the record's ``wall_time`` for ``ours run``), the
+steady per-iteration cost, which neither the one-off compilations nor a noisy neighbour's
+bursts move much. Each ratio is printed on all three measures; the verdict is given for the
+whole call and for the median step. The raw parts do not import JAX; ours must (the
 optimizers package does).
 
 Every part runs ``--repeats`` times, each time in a fresh subprocess, in an order rotated
@@ -69,6 +73,7 @@ repetition. ``pycma seed 1``'s final cost is printed beside ours as a sanity che
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import resource
@@ -143,10 +148,14 @@ def optimizer_key(jax):
     return jax.random.split(jax.random.key(SEED), 3)[0]
 
 
-def result(began, loop_began, loop_ended, ended, final_mean, sigma, tally, imported, imports, **more):
+def result(began, stamps, ended, final_mean, sigma, tally, imported, imports, **more):
+    """``stamps``: the clock when the loop began and after each tell."""
+    steps = [b - a for a, b in itertools.pairwise(stamps)]
     return {
         "seconds": ended - began,
-        "loop": loop_ended - loop_began,
+        "loop": stamps[-1] - stamps[0],
+        "step": statistics.median(steps),  # the median iteration: robust to the first one's compiles and to noise
+        "first_step": steps[0],
         "eigen": {k: tally[k] for k in ("count", "seconds", "at_tell")},
         "imports": imports,
         "peak_imported": imported,
@@ -195,8 +204,8 @@ def work_ours_run(diagonal, iterations, words, numpy_fitness=False):
     began = time.perf_counter()
     record = optimizers.run(optimizers.CMAES(sigma=SIGMA, diagonal=diagonal), sphere, iterations, seed=SEED)
     ended = time.perf_counter()
-    loop = float(record.wall_time[-1])  # the runner's clock: after init to after the T-th tell
-    return result(began, 0.0, loop, ended, record.final_mean, record.sigma[-1], tally, imported, imports,
+    stamps = [0.0, *map(float, record.wall_time)]  # the runner's clock: after init, then after each tell
+    return result(began, stamps, ended, record.final_mean, record.sigma[-1], tally, imported, imports,
                   compile=compiled["seconds"], dtype=str(record.final_mean.dtype),
                   source=str(Path(optimizers.__file__).resolve().parent.parent))
 
@@ -218,12 +227,13 @@ def work_ours_asktell(diagonal, iterations, words):
 
     began = time.perf_counter()
     state = opt.init(np.zeros(N), key)
-    loop_began = time.perf_counter()
+    stamps = [time.perf_counter()]
     for _ in range(iterations):
         candidates, state = opt.ask(state)
         state, _ = opt.tell(state, candidates, [-cost(x) for x in candidates])
+        stamps.append(time.perf_counter())
     ended = time.perf_counter()
-    return result(began, loop_began, ended, ended, state.mean, opt.sigma_of(state), tally, imported, imports)
+    return result(began, stamps, ended, state.mean, opt.sigma_of(state), tally, imported, imports)
 
 
 def raw_strategy(diagonal, words, twin):
@@ -247,12 +257,13 @@ def work_pycma(diagonal, iterations, words, twin=True):
     imported, imports = peak_rss_mib(), time.perf_counter() - STARTED
     began = time.perf_counter()
     es = raw_strategy(diagonal, words, twin)
-    loop_began = time.perf_counter()
+    stamps = [time.perf_counter()]
     for _ in range(iterations):
         X = es.ask()
         es.tell(X, [cost(x) for x in X])
+        stamps.append(time.perf_counter())
     ended = time.perf_counter()
-    return result(began, loop_began, ended, ended, es.mean, es.sigma, tally, imported, imports)
+    return result(began, stamps, ended, es.mean, es.sigma, tally, imported, imports)
 
 
 def work_pycma_seed1(diagonal, iterations, words):
@@ -268,7 +279,7 @@ def work_pycma_runner_work(diagonal, iterations, words):
     trace = {"mean": [], "sigma": [], "fitness": [], "expected_fitness": [], "wall_time": []}
     began = time.perf_counter()
     es = raw_strategy(diagonal, words, twin=True)
-    loop_began = time.perf_counter()
+    stamps = [time.perf_counter()]
     for _ in range(iterations):
         X = es.ask()
         trace["mean"].append(es.mean.copy())
@@ -277,15 +288,15 @@ def work_pycma_runner_work(diagonal, iterations, words):
         costs = [cost(x) for x in X]
         es.tell(X, costs)
         trace["expected_fitness"].append(-float(np.mean(costs)))
-        trace["wall_time"].append(time.perf_counter() - loop_began)
-    loop_ended = time.perf_counter()
+        stamps.append(time.perf_counter())
+        trace["wall_time"].append(stamps[-1] - stamps[0])
     final_mean = es.mean.copy()
     final_fitness = -cost(final_mean)
     final_expected = -float(np.mean([cost(x) for x in es.ask()]))  # a population around the final mean
     arrays = {k: np.asarray(v) for k, v in trace.items()}
     ended = time.perf_counter()
     assert arrays["mean"].shape == (iterations, N) and np.isfinite(final_fitness + final_expected)
-    return result(began, loop_began, loop_ended, ended, final_mean, es.sigma, tally, imported, imports)
+    return result(began, stamps, ended, final_mean, es.sigma, tally, imported, imports)
 
 
 WORKERS = {
@@ -359,18 +370,24 @@ def report(name, runs, parts, iterations):
     def loop_it(r):
         return 1e3 * r["loop"] / iterations
 
-    print(f"\n  {'part':22s} {'ms/it':>8s} {'min':>8s} {'max':>8s} {'loop ms/it':>11s} {'outside s':>10s} "
-          f"{'eigh n':>6s} {'eigh s':>7s} {'RSS MiB imp/peak':>17s}")
+    def step(r):
+        return 1e3 * r["step"]
+
+    print(f"\n  {'part':23s} {'ms/it':>8s} {'min':>8s} {'max':>8s} {'loop ms/it':>10s} {'step ms':>8s} "
+          f"{'1st ms':>7s} {'outside s':>9s} {'eigh':>4s} {'eigh s':>6s} {'RSS MiB':>13s}")
     for part in parts:
         times = [per_it(r) for r in runs[part]]
         eig = runs[part][0]["eigen"]
-        print(f"  {part:22s} {statistics.median(times):8.2f} {min(times):8.2f} {max(times):8.2f} "
-              f"{med(part, loop_it):11.2f} {med(part, lambda r: r['seconds'] - r['loop']):10.3f} "
-              f"{eig['count']:6d} {med(part, lambda r: r['eigen']['seconds']):7.2f} "
-              f"{med(part, lambda r: r['peak_imported']):8.0f}/{med(part, lambda r: r['peak']):<8.0f}")
-    print("  (ms/it = whole timed call / T; loop = after construction to the T-th tell; outside = the rest:\n"
-          "   construction, and for ours run the extra step at t = T and the record; eigh = pycma's\n"
-          "   eigendecompositions in the window, count and median seconds)")
+        print(f"  {part:23s} {statistics.median(times):8.2f} {min(times):8.2f} {max(times):8.2f} "
+              f"{med(part, loop_it):10.2f} {med(part, step):8.2f} {med(part, lambda r: 1e3 * r['first_step']):7.1f} "
+              f"{med(part, lambda r: r['seconds'] - r['loop']):9.3f} "
+              f"{eig['count']:4d} {med(part, lambda r: r['eigen']['seconds']):6.1f} "
+              f"{med(part, lambda r: r['peak_imported']):6.0f}/{med(part, lambda r: r['peak']):<6.0f}")
+    print("  (ms/it = the whole timed call / T, min and max over repetitions; loop = from after construction\n"
+          "   to the T-th tell, / T; step = the median iteration; 1st = the first iteration; outside = the\n"
+          "   call minus the loop: construction, and for ours run the extra step at t = T and the record;\n"
+          "   eigh = pycma's eigendecompositions in the timed call, count and seconds; RSS = peak after the\n"
+          "   imports / after the part; every column is a median over repetitions)")
     if any(runs[p][0]["eigen"]["count"] for p in parts):
         print("  eigendecompositions happened when pycma's count of tells was: "
               + "; ".join(f"{p} {runs[p][0]['eigen']['at_tell']}" for p in parts))
@@ -388,17 +405,19 @@ def report(name, runs, parts, iterations):
              ("ours run", "pycma + runner work"), ("pycma + runner work", "pycma"),
              ("ours run", "pycma seed 1"), ("pycma seed 1", "pycma")]
     pairs = [(a, b) for a, b in pairs if a in parts and b in parts]
-    print("\n  ratios of medians, ms per iteration (whole call / T):  [loop only]")
+    print("\n  ratios of medians, ms per iteration (whole call / T):  [loop only] [median step]")
     headline = None
     for a, b in pairs:
         ratio = med(a, per_it) / med(b, per_it)
         loop_ratio = med(a, loop_it) / med(b, loop_it)
+        step_ratio = med(a, step) / med(b, step)
         each = [per_it(x) / per_it(y) for x, y in zip(runs[a], runs[b])]
         verdict = ""
         if (a, b) == ("ours run", "pycma"):
-            headline = ratio
-            verdict = f"  target <= {TARGET:.2f}: {'met' if ratio <= TARGET else 'NOT met'}"
-        print(f"  {a + ' / ' + b:38s} {ratio:6.3f}x  [{loop_ratio:6.3f}x]{verdict}")
+            headline = (ratio, step_ratio)
+            verdict = (f"  target <= {TARGET:.2f}: whole call {'met' if ratio <= TARGET else 'NOT met'}, "
+                       f"median step {'met' if step_ratio <= TARGET else 'NOT met'}")
+        print(f"  {a + ' / ' + b:38s} {ratio:6.3f}x  [{loop_ratio:6.3f}x] [{step_ratio:6.3f}x]{verdict}")
         print("    per repetition: " + ", ".join(f"{v:.3f}" for v in each)
               + f"  (min {min(each):.3f}, max {max(each):.3f})")
     return headline
@@ -460,9 +479,11 @@ def main(argv=None):
         failures += check_agreement(name, runs, parts)
         headlines[name] = report(name, runs, parts, iterations)
     print(f"\nload average after: {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
-    print("ours run / pycma per iteration: " + ", ".join(
-        f"{name} {ratio:.3f}x ({'within' if ratio <= TARGET else 'NOT within'} 10 %)"
-        for name, ratio in headlines.items() if ratio is not None))
+    for name, ratios in headlines.items():
+        if ratios is not None:
+            print(f"ours run / pycma, {name}: whole call per iteration {ratios[0]:.3f}x "
+                  f"({'within' if ratios[0] <= TARGET else 'NOT within'} 10 %), median step {ratios[1]:.3f}x "
+                  f"({'within' if ratios[1] <= TARGET else 'NOT within'} 10 %)")
     if failures:
         print("\nthe implementations disagree:\n  " + "\n  ".join(failures))
         sys.exit(1)

@@ -235,6 +235,8 @@ def _section(report: Report, name: str, group: list[tuple[str, RunRecord]], sett
 
 
 def _baseline(choice, records: list[RunRecord]):
+    if choice in (None, "zero"):
+        return None
     if choice != "auto":
         return choice
     never_positive = all(np.nanmax(np.append(r.fitness, r.final_fitness)) <= 0 for r in records)

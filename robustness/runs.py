@@ -45,7 +45,10 @@ def study_runs(loaded: Sequence[tuple[str, RunRecord]], sigmas: Sequence[float],
     for i, (_, record) in enumerate(loaded):
         by_landscape[json.dumps(record.landscape, sort_keys=True, default=str)].append(i)
     for members in by_landscape.values():
-        landscape = landscapes.from_config(loaded[members[0]][1].landscape)
+        try:
+            landscape = landscapes.from_config(loaded[members[0]][1].landscape)
+        except landscapes.LandscapeError as error:
+            raise landscapes.LandscapeError(f"{loaded[members[0]][0] or 'run'}: {error}") from None
         pairs = [(i, k) for i in members for k in range(len(sigmas))]
         try:
             studies = perturbation_studies(landscape, [loaded[i][1].final_mean for i, _ in pairs],
