@@ -1,0 +1,263 @@
+"""Pendulum swing-up, modelled on Kurenkov & Maksudov's rig (2021, section 3.1 and their
+reference code), in MuJoCo, with a differentiable JAX twin as its surrogate.
+
+The rig: an arm of mass m = 0.125 kg whose centre of mass is l = 0.155 m from the axis, inertia
+J = 0.00475 kg m^2 about the axis, driven by a motor of torque constant k = 0.06499 N m/A at a
+current u clamped to +-1 A (0.065 N m, a third of m g l: the policy must pump energy), viscous
+friction b = 0.00109 N m s/rad. Control at 100 Hz (dt = 0.01 s) for 500 steps, from hanging
+at rest.
+
+Angle phi (rad) is 0 hanging down, positive in the motor's direction. The policy observes the
+angle in the paper's frame, q = phi + 3 pi / 2 (hanging is q = 1.5 pi), multi-turn (not
+wrapped: a wrap would put a jump exactly at the horizontal the swing must reach), with the
+velocity: the last four (q, q') pairs, newest first (8 numbers; at the start all four are
+the resting state), and outputs a current, clipped to the limit. (At rest a policy therefore
+sees a non-zero input and can act; with phi = 0 every zero-bias network would stay still.)
+
+Cost (the paper's section "Cost Function"): sum over the 500 steps of (E_t - E_target)^2 with
+E_t = 0.5 J phi'^2 - m g l cos phi the arm's energy after step t, in J, and E_target =
+m g l sin(2 pi) = 0 in their frame: the energy of swinging exactly to the horizontal, i.e. "swinging
+constantly at 180 degrees". Hanging at rest costs 500 (m g l)^2 = 18.0 (their initial cost is
+about 17.9). Fitness = -cost (maximized, as everywhere).
+
+"The real system" is MuJoCo (``RigParameters``): the numbers above plus Coulomb friction,
+sensor noise and actuation delay if asked. The surrogate (``surrogate_cost``) is the same
+pendulum written in JAX with semi-implicit Euler, by default with the sim-to-real gap a
+rig's history suggests (``SURROGATE_DEFAULTS``): torque constant 0.045 N m/A (their own
+estimates span 0.031 to 0.065) and no Coulomb friction. MuJoCo's Euler integrator treats the
+joint damping implicitly and friction loss as a soft constraint, a further small mismatch.
+
+Two surrogate gradients, as in the paper:
+
+- Algorithm 1: the raw simulator gradient, -grad cost_sim(theta) (an ascent direction of fitness);
+- Algorithm 2: theta_sim - theta after T_sim = 10 Adam steps (learning rate 1e-3) of the
+  simulator's own optimizer on cost_sim from theta.
+
+Unstable episodes (a non-finite state or action, or MuJoCo's bad-acceleration warning) are
+flagged and get ``WORST_FITNESS``: the cost of 500 steps at twice the energy error of hanging
+at rest, 4 x 18.0 = 72.1, finite so that no optimizer ever sees NaN.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from landscapes.base import Landscape
+from landscapes.mujoco.policy import Policy, PolicyError
+
+HISTORY = 4  # (q, q') pairs the policy sees
+OBSERVED_OFFSET = 1.5 * np.pi  # q = phi + 3 pi / 2: the paper's frame, hanging at 1.5 pi
+HIDDEN = (64, 64)
+
+
+@dataclass(frozen=True)
+class RigParameters:
+    """The pendulum's physics; defaults are the paper's rig model (SI units)."""
+
+    mass: float = 0.125  # kg
+    length: float = 0.155  # m, axis to centre of mass
+    inertia: float = 0.00475  # kg m^2 about the axis
+    gravity: float = 9.8  # m/s^2
+    torque_constant: float = 0.06499  # N m/A
+    viscous_friction: float = 0.00109  # N m s/rad
+    coulomb_friction: float = 0.001  # N m (the rig model has none; a real bearing has some)
+    current_limit: float = 1.0  # A
+    dt: float = 0.01  # s
+    steps: int = 500
+    sensor_noise: float = 0.0  # std of the angle (rad) and velocity (rad/s) readings
+    delay: int = 0  # control steps between a command and its effect
+
+    @property
+    def mgl(self) -> float:
+        return self.mass * self.gravity * self.length
+
+
+SURROGATE_DEFAULTS = dataclasses.replace(RigParameters(), torque_constant=0.045, coulomb_friction=0.0)
+WORST_FITNESS = -4 * RigParameters().steps * RigParameters().mgl ** 2
+
+
+def mjcf(rig: RigParameters) -> str:
+    """The MJCF model of the rig: one hinge, the arm's mass and inertia, a current-driven motor."""
+    centre = rig.inertia - rig.mass * rig.length**2  # inertia about the centre of mass
+    if centre <= 0:
+        raise ValueError(f"inertia {rig.inertia} is below m l^2 = {rig.mass * rig.length ** 2:.6g}: no such arm")
+    return f"""
+<mujoco model="pendulum-rig">
+  <option timestep="{rig.dt!r}" gravity="0 0 -{rig.gravity!r}" integrator="Euler">
+    <flag contact="disable"/>
+  </option>
+  <worldbody>
+    <body name="arm">
+      <joint name="hinge" type="hinge" axis="0 -1 0" damping="{rig.viscous_friction!r}"
+             frictionloss="{rig.coulomb_friction!r}"/>
+      <inertial pos="0 0 -{rig.length!r}" mass="{rig.mass!r}"
+                diaginertia="{centre!r} {centre!r} {centre!r}"/>
+      <geom name="rod" type="capsule" fromto="0 0 0 0 0 -{rig.length!r}" size="0.008" mass="0"
+            rgba="0.8 0.5 0.2 1"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="motor" joint="hinge" gear="{rig.torque_constant!r}" ctrllimited="true"
+           ctrlrange="-{rig.current_limit!r} {rig.current_limit!r}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+class PendulumRig:
+    """Batched closed-loop episodes of the MuJoCo pendulum: every policy of a population
+    through one episode, step by step, actions of all policies computed together."""
+
+    def __init__(self, rig: RigParameters = RigParameters(), policy: Policy | None = None):
+        import mujoco
+
+        self.rig = rig
+        self.policy = policy or Policy.mlp(2 * HISTORY, HIDDEN, 1)
+        if self.policy.sizes[0] != 2 * HISTORY or self.policy.sizes[-1] != 1:
+            raise PolicyError(f"the pendulum's policy maps {2 * HISTORY} observations to 1 current")
+        self.model = mujoco.MjModel.from_xml_string(mjcf(rig))
+
+    def episodes(self, thetas, seed: int = 0, record: bool = False) -> dict:
+        """Costs (P,) and unstable flags (P,) of P policies; with ``record``, also the angle,
+        velocity and current of every step (P, T) for viewers."""
+        import mujoco
+
+        rig, thetas = self.rig, self.policy.check(thetas)
+        count = len(thetas)
+        datas = [mujoco.MjData(self.model) for _ in range(count)]
+        controls = [d.ctrl for d in datas]
+        positions = [d.qpos for d in datas]
+        velocities = [d.qvel for d in datas]
+        unpacked = self.policy.unpack(thetas)
+        rng = np.random.default_rng(seed)
+        history = np.zeros((count, 2 * HISTORY))  # (q, q') pairs, newest first
+        history[:, 0::2] = OBSERVED_OFFSET  # hanging at rest
+        pending = np.zeros((rig.delay + 1, count))  # commands not yet applied (actuation delay)
+        cost = np.zeros(count)
+        unstable = np.zeros(count, bool)
+        phi, velocity = np.zeros(count), np.zeros(count)
+        trace = {name: np.zeros((count, rig.steps)) for name in ("angle", "velocity", "current")} if record else None
+        step, model = mujoco.mj_step, self.model
+        with np.errstate(invalid="ignore", over="ignore"):
+            for t in range(rig.steps):
+                seen = history
+                if rig.sensor_noise:
+                    seen = history + rig.sensor_noise * rng.standard_normal(history.shape)
+                command = self.policy.act(unpacked, seen)[:, 0]
+                finite = np.isfinite(command)
+                unstable |= ~finite
+                command = np.clip(np.where(finite, command, 0.0), -rig.current_limit, rig.current_limit)
+                if rig.delay:
+                    pending[:-1], pending[-1] = pending[1:].copy(), command
+                    command = pending[0]
+                for i in range(count):
+                    controls[i][0] = command[i]
+                    step(model, datas[i])
+                    phi[i], velocity[i] = positions[i][0], velocities[i][0]
+                cost += (0.5 * rig.inertia * velocity**2 - rig.mgl * np.cos(phi)) ** 2
+                history[:, 2:] = history[:, :-2]
+                history[:, 0], history[:, 1] = phi + OBSERVED_OFFSET, velocity
+                if trace is not None:
+                    trace["angle"][:, t], trace["velocity"][:, t], trace["current"][:, t] = phi, velocity, command
+        bad = mujoco.mjtWarning.mjWARN_BADQACC
+        unstable |= ~np.isfinite(cost) | np.array([d.warning[bad].number > 0 for d in datas])
+        result = {"cost": np.where(unstable, -WORST_FITNESS, cost), "unstable": unstable}
+        if trace is not None:
+            result.update(trace)
+        return result
+
+
+def surrogate_cost(theta, policy: Policy, rig: RigParameters = SURROGATE_DEFAULTS):
+    """The episode cost of ``theta`` in the JAX twin (semi-implicit Euler; Coulomb friction as
+    a smooth tanh(v / 0.01) so the gradient exists). Differentiable in theta."""
+    import jax
+    import jax.numpy as jnp
+
+    def step(carry, _):
+        phi, velocity, history = carry
+        current = jnp.clip(policy.act_jax(theta, history)[0], -rig.current_limit, rig.current_limit)
+        torque = (rig.torque_constant * current - rig.mgl * jnp.sin(phi) - rig.viscous_friction * velocity
+                  - rig.coulomb_friction * jnp.tanh(velocity / 0.01))
+        velocity = velocity + rig.dt * torque / rig.inertia
+        phi = phi + rig.dt * velocity
+        energy = 0.5 * rig.inertia * velocity**2 - rig.mgl * jnp.cos(phi)
+        history = jnp.concatenate([jnp.stack([phi + OBSERVED_OFFSET, velocity]), history[:-2]])
+        return (phi, velocity, history), energy**2
+
+    dtype = jnp.result_type(theta)
+    at_rest = jnp.tile(jnp.asarray([OBSERVED_OFFSET, 0.0], dtype), HISTORY)
+    start = (jnp.zeros((), dtype), jnp.zeros((), dtype), at_rest)
+    _, costs = jax.lax.scan(step, start, None, length=rig.steps)
+    return jnp.sum(costs)
+
+
+def simulator_steps(theta, policy: Policy, rig: RigParameters = SURROGATE_DEFAULTS, steps: int = 10,
+                    learning_rate: float = 1e-3):
+    """Kurenkov & Maksudov's Algorithm 2 surrogate: theta_sim - theta after ``steps`` Adam
+    steps on the simulator's cost from theta (a descent direction of cost: ascent of fitness)."""
+    import jax
+    import optax
+
+    optimizer = optax.adam(learning_rate)
+    gradient = jax.grad(surrogate_cost)
+
+    def one(carry, _):
+        point, state = carry
+        updates, state = optimizer.update(gradient(point, policy, rig), state, point)
+        return (optax.apply_updates(point, updates), state), None
+
+    (moved, _), _ = jax.lax.scan(one, (theta, optimizer.init(theta)), None, length=steps)
+    return moved - theta
+
+
+def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
+         simulator: RigParameters = SURROGATE_DEFAULTS, hidden: tuple[int, ...] = HIDDEN) -> Landscape:
+    """The swing-up task over the policy's parameters, with the JAX twin as its surrogate:
+    ``surrogate="gradient"`` (Algorithm 1) or ``"steps"`` (Algorithm 2)."""
+    import jax
+
+    policy = Policy.mlp(2 * HISTORY, hidden, 1)
+    task = PendulumRig(rig, policy)
+
+    def fitness(thetas, key=None):
+        thetas = np.asarray(thetas, dtype=float)
+        flat = thetas.reshape(-1, policy.size)
+        seed = int(np.asarray(jax.random.key_data(key)).ravel()[-1]) if key is not None and rig.sensor_noise else 0
+        return -task.episodes(flat, seed=seed)["cost"].reshape(thetas.shape[:-1])
+
+    if surrogate == "gradient":
+        def guide(theta, key=None):
+            return -jax.grad(surrogate_cost)(theta, policy, simulator)
+    elif surrogate == "steps":
+        def guide(theta, key=None):
+            return simulator_steps(theta, policy, simulator)
+    else:
+        raise ValueError(f"surrogate must be 'gradient' or 'steps', got {surrogate!r}")
+
+    name = "pendulum-swingup" if surrogate == "gradient" else "pendulum-swingup-steps"
+    return Landscape(
+        name=name,
+        description=f"MuJoCo pendulum swing-up (Kurenkov & Maksudov 2021), MLP {'-'.join(map(str, hidden))}, "
+                    f"JAX-twin surrogate ({'Algorithm 1' if surrogate == 'gradient' else 'Algorithm 2'})",
+        dimension=policy.size,
+        start=tuple(policy.initial(seed=0)),
+        fitness_fn=fitness,
+        deterministic=rig.sensor_noise == 0,
+        pure_jax=False,
+        surrogate_gradient_fn=guide,
+        constants={
+            "rig": dataclasses.asdict(rig),
+            "simulator": dataclasses.asdict(simulator),
+            "policy_sizes": list(policy.sizes),
+            "layers": policy.layers,
+            "surrogate": surrogate,
+            "worst_fitness": WORST_FITNESS,
+            "initial_cost_at_rest": rig.steps * rig.mgl ** 2,
+            "energy_target": 0.0,
+            "cost_unit": "J^2",
+        },
+    )
+

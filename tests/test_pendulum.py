@@ -1,0 +1,151 @@
+"""Policies, observation normalization, and the MuJoCo pendulum with its JAX twin, checked
+against closed forms (a physical pendulum's period, the energy of hanging at rest), against
+each other, and against finite differences."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import landscapes
+from landscapes.mujoco import ObservationNormalizer, Policy, PolicyError, pendulum
+from landscapes.mujoco.policy import normalize
+
+POLICY = Policy.mlp(8, (64, 64), 1)
+NO_COULOMB = dataclasses.replace(pendulum.RigParameters(), coulomb_friction=0.0)
+
+
+def moving_policies(count, seed=0):
+    """Policies whose output matters from the first step (the initial output layer is tiny)."""
+    thetas = np.stack([POLICY.initial(seed=seed + k) for k in range(count)])
+    thetas[:, -65:] *= 100
+    return thetas
+
+
+def test_policy_layout_and_size():
+    assert POLICY.size == 4801  # Kurenkov & Maksudov's 8 -> 64 -> 64 -> 1
+    assert POLICY.layers == [8 * 64 + 64, 64 * 64 + 64, 64 + 1] and sum(POLICY.layers) == POLICY.size
+    linear = Policy.linear(3, 2)
+    theta = np.arange(8.0)  # W = [[0, 1, 2], [3, 4, 5]], b = [6, 7]
+    assert np.allclose(linear.act(linear.unpack(theta[None]), np.array([[1.0, 10.0, 100.0]])), [[216.0, 550.0]])
+    with pytest.raises(PolicyError, match="4801 parameters"):
+        POLICY.check(np.zeros(4800))
+
+
+def test_numpy_and_jax_policies_agree_row_by_row():
+    thetas = moving_policies(5)
+    observations = np.random.default_rng(1).normal(size=(5, 8))
+    batch = POLICY.act(POLICY.unpack(thetas), observations)
+    for theta, observation, action in zip(thetas, observations, batch):
+        assert np.allclose(POLICY.act_jax(jnp.asarray(theta), jnp.asarray(observation)), action, atol=1e-12)
+        # one policy alone gives the same bits as inside a batch
+        assert np.array_equal(POLICY.act(POLICY.unpack(theta[None]), observation[None])[0], action)
+
+
+def test_discretized_actions_take_only_their_levels():
+    policy = Policy.mlp(4, (8,), 2, bins=5, action_low=-0.4, action_high=0.4)
+    thetas = np.random.default_rng(0).normal(size=(50, policy.size))
+    actions = policy.act(policy.unpack(thetas), np.random.default_rng(1).normal(size=(50, 4)))
+    assert set(np.round(actions.ravel(), 12)) <= set(np.round(np.linspace(-0.4, 0.4, 5), 12))
+
+
+def test_observation_normalizer_follows_salimans():
+    normalizer = ObservationNormalizer(3)
+    assert np.allclose(normalizer.std, 1.0)  # the pseudo-count start: mean 0, std 1
+    data = np.random.default_rng(0).normal([1.0, -2.0, 0.0], [3.0, 0.5, 0.001], size=(4000, 3))
+    normalizer.include(data[:1000])
+    normalizer.include(data[1000:])
+    count = 4000 + 1e-2
+    mean = data.sum(axis=0) / count
+    variance = (1e-2 + (data**2).sum(axis=0)) / count - mean**2
+    assert np.allclose(normalizer.mean, mean) and np.allclose(normalizer.std, np.sqrt(np.maximum(variance, 1e-2)))
+    assert normalizer.std[2] == pytest.approx(0.1)  # the variance floor 1e-2
+    again = ObservationNormalizer.from_state(normalizer.state())
+    assert np.allclose(again.mean, normalizer.mean) and np.allclose(again.std, normalizer.std)
+    mean, std = normalizer.frozen()
+    assert np.abs(normalize(np.array([[1e6, -1e6, 0.0]]), mean, std)).max() == 5.0
+
+
+def test_the_rig_model_has_the_period_of_its_physical_pendulum():
+    import mujoco
+
+    rig = dataclasses.replace(pendulum.RigParameters(), viscous_friction=0.0, coulomb_friction=0.0, dt=0.0005)
+    model = mujoco.MjModel.from_xml_string(pendulum.mjcf(rig))
+    data = mujoco.MjData(model)
+    data.qpos[0] = 0.02  # small amplitude: T = 2 pi sqrt(J / (m g l))
+    angles = []
+    for _ in range(int(3.0 / rig.dt)):
+        mujoco.mj_step(model, data)
+        angles.append(data.qpos[0])
+    angles = np.array(angles)
+    crossings = np.flatnonzero((angles[:-1] > 0) & (angles[1:] <= 0)) * rig.dt
+    assert np.mean(np.diff(crossings)) == pytest.approx(2 * np.pi * np.sqrt(rig.inertia / rig.mgl), rel=2e-3)
+
+
+def test_hanging_at_rest_costs_the_papers_initial_cost():
+    task = pendulum.PendulumRig(policy=POLICY)
+    result = task.episodes(np.zeros((1, POLICY.size)))
+    assert result["cost"][0] == pytest.approx(500 * (0.125 * 9.8 * 0.155) ** 2, rel=1e-9)  # 18.03, the paper's ~17.9
+    assert not result["unstable"][0]
+
+
+def test_mujoco_and_the_jax_twin_agree_with_the_same_parameters():
+    thetas = moving_policies(4)
+    costs = pendulum.PendulumRig(NO_COULOMB, POLICY).episodes(thetas)["cost"]
+    twin = [float(pendulum.surrogate_cost(jnp.asarray(theta), POLICY, NO_COULOMB)) for theta in thetas]
+    assert len(set(np.round(costs, 3))) == 4  # the policies do different things
+    np.testing.assert_allclose(costs, twin, rtol=0.01)  # MuJoCo's implicit damping is the only difference
+
+
+def test_surrogate_gradient_matches_finite_differences():
+    theta = jnp.asarray(moving_policies(1, seed=3)[0])
+    gradient = jax.grad(pendulum.surrogate_cost)(theta, POLICY, NO_COULOMB)
+    direction = jax.random.normal(jax.random.key(0), theta.shape)
+    direction = direction / jnp.linalg.norm(direction)
+    h = 1e-5
+    numeric = (pendulum.surrogate_cost(theta + h * direction, POLICY, NO_COULOMB)
+               - pendulum.surrogate_cost(theta - h * direction, POLICY, NO_COULOMB)) / (2 * h)
+    assert float(gradient @ direction) == pytest.approx(float(numeric), rel=1e-4)
+
+
+def test_the_registered_task_and_its_two_surrogates():
+    task = landscapes.get("pendulum-swingup")
+    assert task.dimension == 4801 and not task.pure_jax and "mujoco" in task.tags
+    assert task.fitness(np.asarray(task.start)[None])[0] == pytest.approx(-18.03, abs=0.05)
+    theta = jnp.asarray(moving_policies(1, seed=5)[0])
+    raw = np.asarray(task.surrogate_gradient(theta))
+    steps = np.asarray(landscapes.get("pendulum-swingup-steps").surrogate_gradient(theta))
+    assert np.all(np.isfinite(raw)) and np.linalg.norm(raw) > 0
+    cosine = raw @ steps / np.linalg.norm(raw) / np.linalg.norm(steps)
+    assert cosine > 0.3  # Adam steps on the same cost go the same way as its gradient
+    # The twin's default torque constant is off: its gradient is a surrogate, not the truth.
+    assert task.constants["simulator"]["torque_constant"] != task.constants["rig"]["torque_constant"]
+
+
+def test_unstable_or_broken_policies_get_the_worst_fitness_not_nan():
+    task = pendulum.PendulumRig(policy=POLICY)
+    thetas = moving_policies(3)
+    thetas[1, 7] = np.nan
+    thetas[2, -1] = np.inf
+    result = task.episodes(thetas)
+    assert list(result["unstable"]) == [False, True, True]
+    assert np.all(np.isfinite(result["cost"])) and np.all(result["cost"][1:] == -pendulum.WORST_FITNESS)
+    assert pendulum.WORST_FITNESS < -18.03
+    with pytest.raises(PolicyError, match="4801"):
+        task.episodes(np.zeros((2, 10)))
+
+
+def test_delay_and_sensor_noise():
+    thetas = moving_policies(1)
+    plain = pendulum.PendulumRig(NO_COULOMB, POLICY).episodes(thetas, record=True)
+    late = pendulum.PendulumRig(dataclasses.replace(NO_COULOMB, delay=3), POLICY).episodes(thetas, record=True)
+    assert np.all(late["current"][0, :3] == 0)  # nothing arrives during the first three steps
+    assert late["cost"][0] != plain["cost"][0]
+    noisy = dataclasses.replace(NO_COULOMB, sensor_noise=0.01)
+    task = pendulum.PendulumRig(noisy, POLICY)
+    a, b, c = (task.episodes(thetas, seed=s)["cost"][0] for s in (0, 0, 1))
+    assert a == b != c
+    landscape = pendulum.make(rig=noisy)
+    assert not landscape.deterministic
