@@ -1,7 +1,8 @@
 """Landscapes over policy parameters, evaluated by episodes in the MuJoCo engine.
 
 ``policy`` holds the policies (flat parameter vectors, Salimans observation normalization),
-``pendulum`` the swing-up task of Kurenkov & Maksudov (2021) with its JAX twin as surrogate.
+``pendulum`` the swing-up task of Kurenkov & Maksudov (2021) with its JAX twin as surrogate,
+``humanoid`` batched episodes of gymnasium's Humanoid-v5, return for return.
 """
 
 from landscapes.mujoco import pendulum

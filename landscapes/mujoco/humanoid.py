@@ -1,0 +1,166 @@
+"""Humanoid locomotion (Lehman et al. 2018, section 4; Salimans et al. 2017) on the humanoid
+model shipped in the ``gymnasium`` package's MuJoCo assets, with exactly Humanoid-v5's
+observation, reward, termination and reset noise, so that returns compare with everyone's.
+
+Humanoid-v5, as gymnasium 1.x implements it (and as the parity test checks, return for return):
+
+- reset: MuJoCo's reset, then qpos = qpos0 + U(-0.01, 0.01)^nq and qvel = U(-0.01, 0.01)^nv,
+  drawn in that order from ``numpy.random.default_rng(seed)`` (gymnasium's ``reset(seed=...)``
+  generator), then ``mj_forward``;
+- observation (348 numbers): qpos[2:], qvel, cinert[1:], cvel[1:], qfrc_actuator[6:],
+  cfrc_ext[1:];
+- step: ctrl = action (MuJoCo clamps to the model's +-0.4 when it applies it), 5 physics steps of
+  0.003 s (an env step is 0.015 s), then ``mj_rnePostConstraint`` so cfrc_ext is current;
+- reward: 1.25 x the forward velocity of the centre of mass (over the env step) + 5 if healthy
+  - 0.1 sum(ctrl^2) - min(5e-7 sum(cfrc_ext^2), 10); healthy means 1 < z of the torso < 2;
+- the episode ends when unhealthy, or after 1000 env steps (gymnasium's TimeLimit).
+
+Populations run as batched episodes: actions of every policy are computed together (row by row,
+so a policy's actions never depend on its neighbours), then each environment's physics steps
+in a pool of threads (MuJoCo's bindings release the GIL while it steps), so episodes are the
+same whatever the thread count. An episode whose state turns non-finite or that triggers
+MuJoCo's bad-acceleration warning is flagged and given ``WORST_FITNESS``.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from landscapes.mujoco.policy import Policy, PolicyError, normalize
+
+FRAME_SKIP = 5
+EPISODE_STEPS = 1000
+FORWARD_WEIGHT, CONTROL_WEIGHT, CONTACT_WEIGHT, CONTACT_MAX = 1.25, 0.1, 5e-7, 10.0
+HEALTHY_REWARD, HEALTHY_Z = 5.0, (1.0, 2.0)
+RESET_NOISE = 1e-2
+OBSERVATIONS, ACTIONS = 348, 17
+WORST_FITNESS = -1000.0  # unstable physics: below any return a finished episode can have in practice
+
+
+def model_path() -> str:
+    """gymnasium's humanoid.xml (the model Humanoid-v5 loads)."""
+    import gymnasium
+
+    return os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "humanoid.xml")
+
+
+@dataclass
+class Episodes:
+    returns: np.ndarray  # (P,) sum of rewards (WORST_FITNESS where unstable)
+    lengths: np.ndarray  # (P,) env steps taken
+    unstable: np.ndarray  # (P,) bool
+    observations: np.ndarray | None = None  # (S, 348) raw observations kept for the normalizer
+    recording: dict | None = None  # per env step of episode 0: qpos, xpos, xquat, action, reward
+
+
+class HumanoidTask:
+    """Batched Humanoid-v5 episodes of many policies."""
+
+    def __init__(self, policy: Policy | None = None, episode_steps: int = EPISODE_STEPS, threads: int | None = None):
+        import mujoco
+
+        self.policy = policy or Policy.linear(OBSERVATIONS, ACTIONS)
+        if self.policy.sizes[0] != OBSERVATIONS or self.policy.sizes[-1] != ACTIONS:
+            raise PolicyError(f"the humanoid's policy maps {OBSERVATIONS} observations to {ACTIONS} actions")
+        self.episode_steps = episode_steps
+        self.threads = threads or min(2, os.cpu_count() or 1)
+        self.model = mujoco.MjModel.from_xml_path(model_path())
+        self.total_mass = float(self.model.body_mass.sum())
+
+    def reset(self, data, seed: int) -> None:
+        import mujoco
+
+        mujoco.mj_resetData(self.model, data)
+        rng = np.random.default_rng(seed)
+        data.qpos[:] = self.model.qpos0 + rng.uniform(-RESET_NOISE, RESET_NOISE, self.model.nq)
+        data.qvel[:] = rng.uniform(-RESET_NOISE, RESET_NOISE, self.model.nv)
+        mujoco.mj_forward(self.model, data)
+
+    @staticmethod
+    def observe(data) -> np.ndarray:
+        return np.concatenate([data.qpos[2:], data.qvel, data.cinert[1:].ravel(), data.cvel[1:].ravel(),
+                               data.qfrc_actuator[6:], data.cfrc_ext[1:].ravel()])
+
+    def mass_centre(self, data) -> np.ndarray:
+        return self.model.body_mass @ data.xipos / self.total_mass
+
+    def episodes(self, thetas, seeds, normalization: tuple[np.ndarray, np.ndarray] | None = None,
+                 keep_observations: float = 0.0, record: bool = False) -> Episodes:
+        """One episode per policy, policy i from reset seed ``seeds[i]``. ``normalization``
+        (mean, std) normalizes what the policy sees (Salimans et al. 2017; frozen for the
+        call); ``keep_observations`` keeps the raw observations of that fraction of the
+        episodes (the first ones) for updating the statistics afterwards."""
+        import mujoco
+
+        thetas = self.policy.check(thetas)
+        count = len(thetas)
+        seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+        if len(seeds) != count:
+            raise ValueError(f"{count} policies need {count} seeds, got {len(seeds)}")
+        datas = [mujoco.MjData(self.model) for _ in range(count)]
+        for data, seed in zip(datas, seeds):
+            self.reset(data, int(seed))
+        unpacked = self.policy.unpack(thetas)
+        observations = np.stack([self.observe(d) for d in datas])
+        returns, lengths = np.zeros(count), np.zeros(count, dtype=np.int64)
+        alive, unstable = np.ones(count, bool), np.zeros(count, bool)
+        rewards = np.zeros(count)
+        kept = []
+        keep = int(round(keep_observations * count))
+        recording = {"qpos": [datas[0].qpos.copy()], "xpos": [datas[0].xpos.copy()],
+                     "xquat": [datas[0].xquat.copy()], "action": [], "reward": []} if record else None
+        bad = mujoco.mjtWarning.mjWARN_BADQACC
+        chunks = [np.arange(k, count, self.threads) for k in range(self.threads)]
+
+        def advance(indices, actions):
+            for i in indices:
+                if not alive[i]:
+                    continue
+                data = datas[i]
+                before = self.mass_centre(data)
+                data.ctrl[:] = actions[i]
+                mujoco.mj_step(self.model, data, nstep=FRAME_SKIP)
+                mujoco.mj_rnePostConstraint(self.model, data)
+                after = self.mass_centre(data)
+                if data.warning[bad].number > 0 or not np.all(np.isfinite(data.qacc)):
+                    unstable[i], alive[i] = True, False
+                    continue
+                velocity = (after[0] - before[0]) / (self.model.opt.timestep * FRAME_SKIP)
+                healthy = HEALTHY_Z[0] < data.qpos[2] < HEALTHY_Z[1]
+                contact = min(CONTACT_WEIGHT * float(np.sum(data.cfrc_ext**2)), CONTACT_MAX)
+                rewards[i] = (FORWARD_WEIGHT * velocity + HEALTHY_REWARD * healthy
+                              - CONTROL_WEIGHT * float(np.sum(data.ctrl**2)) - contact)
+                observations[i] = self.observe(data)
+                lengths[i] += 1
+                if not healthy or lengths[i] >= self.episode_steps:
+                    alive[i] = False
+
+        with ThreadPoolExecutor(self.threads) as pool, np.errstate(invalid="ignore", over="ignore"):
+            while alive.any():
+                if keep:
+                    kept.append(observations[:keep][alive[:keep]].copy())
+                seen = observations if normalization is None else normalize(observations, *normalization)
+                actions = self.policy.act(unpacked, seen)
+                broken = alive & ~np.all(np.isfinite(actions), axis=1)
+                unstable |= broken
+                alive &= ~broken
+                stepping = alive.copy()
+                rewards[:] = 0.0
+                list(pool.map(lambda indices: advance(indices, actions), chunks))
+                returns += np.where(stepping & ~unstable, rewards, 0.0)
+                if recording is not None and (stepping[0]):
+                    recording["qpos"].append(datas[0].qpos.copy())
+                    recording["xpos"].append(datas[0].xpos.copy())
+                    recording["xquat"].append(datas[0].xquat.copy())
+                    recording["action"].append(actions[0].copy())
+                    recording["reward"].append(rewards[0])
+        returns = np.where(unstable, WORST_FITNESS, returns)
+        if recording is not None:
+            recording = {k: np.asarray(v) for k, v in recording.items()}
+            recording["dt"] = self.model.opt.timestep * FRAME_SKIP
+        observed = np.concatenate(kept) if kept else None
+        return Episodes(returns, lengths, unstable, observed, recording)
