@@ -2,7 +2,7 @@
 iteration at n = 4801, against raw pycma driven the way a pycma user drives it.
 
     .venv/bin/python benchmarks/cma_es_overhead.py [--repeats N] [--quick]
-        [--variants separable,full] [--separable-iterations T] [--full-iterations T]
+        [--variants separable,full] [--separable-iterations T] [--full-iterations T] [--parts ...]
 
 Target (from the issue): CMA-ES overhead per iteration at n = 4801 against raw pycma within 10 %.
 
@@ -10,18 +10,21 @@ The problem: a 4801-dimensional sphere, fitness -sum((theta - 0.5)^2) (maximized
 told the cost sum((theta - 0.5)^2)), start at theta = 0, initial sigma 0.1, population
 pycma's default 4 + floor(3 ln 4801) = 29, float64 everywhere (JAX's x64 mode on, as the CLI
 does). Two variants: separable CMA-ES (pycma's ``CMA_diagonal=True``, the variant meant for
-large n; 400 iterations) and full covariance (``CMA_diagonal=False``; 20 iterations, since each
-iteration updates a 4801 x 4801 covariance).
+large n; 400 iterations) and full covariance (``CMA_diagonal=False``; 34 iterations, since each
+iteration updates a 4801 x 4801 covariance: enough for exactly one of pycma's
+eigendecompositions in every part's timed window, see below).
 
 What is timed (wall clock, ``time.perf_counter``), per part:
 
 - ``ours run``: ``optimizers.run(CMAES(sigma=0.1, diagonal=...), sphere, T, seed=0)``, the
   whole call as a user makes it: ``CMAES.init`` (which builds pycma's object), the T ask/tell
   iterations with the runner's work (each iteration evaluates the mean in one batch with the
-  candidates through the jitted JAX fitness, keeps the per-iteration traces), the runner's
-  extra step at t = T (one more ask, evaluation and tell, for the final fitness and the final
-  expected fitness) and building the run record. Compilation of the jitted fitness is
-  included (persistent compilation cache off) and reported on its own.
+  candidates in one compiled call per iteration, keeps the per-iteration traces), the runner's
+  extra step at t = T (one more ask and evaluation, no tell, for the final fitness and the final
+  expected fitness) and building the run record. All of its JAX compilation (the runner's keys,
+  the compiled evaluation step) is included (persistent compilation cache off)
+  and reported on its own. ``ours run, numpy fitness`` (separable only) is the same call on the
+  same sphere written in numpy (``pure_jax=False``), which the runner calls as it is.
 - ``ours ask/tell``: a bare loop over our wrapper, ``state = CMAES(...).init(zeros, key)``, then
   T times ``X, state = ask(state); state, _ = tell(state, X, [f(x) for x in X])`` with the same
   numpy fitness as the raw pycma loop and the runner's optimizer key, so the wrapper's own cost
@@ -32,15 +35,16 @@ What is timed (wall clock, ``time.perf_counter``), per part:
   ``Generator`` seeded with the runner's optimizer key (our wrapper's generator; ``seed`` NaN).
   It samples the same numbers as ours, so its final mean must equal ours bit for bit, and it
   is the baseline of the ratios.
-- ``pycma + runner work``: the same loop plus the work the runner does for its record, done the
-  plain numpy way: each iteration also evaluates the mean and keeps the mean, sigma, the fitness
+- ``pycma + runner work`` (separable only): the same loop plus the work the runner does for its
+  record, done the plain numpy way: each iteration also evaluates the mean and keeps the mean, sigma, the fitness
   at the mean and the population's mean fitness; after the loop one more ``ask`` around the
   final mean, evaluated (for the final expected fitness) but not told.
 - ``pycma seed 1`` (separable only): raw pycma as its documentation shows it, options
   ``{'popsize': 29, 'CMA_diagonal': ..., 'seed': 1, 'verbose': -9, 'verb_log': 0,
   'verb_disp': 0}``, so pycma draws from numpy's legacy global ``np.random.randn``. Different
-  random numbers, so its result is only compared loosely. Left out of the full-covariance
-  variant, where one iteration costs ~0.6 s and which random generator is used is immaterial.
+  random numbers, so its result is only compared loosely. The last two are left out of the
+  full-covariance variant, where one iteration costs ~0.3 s of O(n^2) work and the runner's
+  per-iteration bookkeeping and the random generator are immaterial.
 
 "ms per iteration" is each part's whole timed call divided by T (construction and, for ours,
 the extra step, the record and every JAX compilation included: what a user waits for, in a
@@ -56,18 +60,20 @@ Every part runs ``--repeats`` times, each time in a fresh subprocess, in an orde
 between repetitions (the machine is shared and noisy); the tables give medians and each
 repetition's ratios. Starting the interpreter and importing the libraries is not timed.
 pycma's eigendecompositions of the covariance (full variant; ``GaussFullSampler._decompose_C``,
-wrapped to count and time them) are counted in every part and reported, with the iteration
-they happened at: pycma does them lazily, the first after about 1 / (c1 + cmu) / n / 10
-iterations (31.07 at n = 4801, so at the 33rd ask) and each one takes tens of seconds at this
-n, so the default 20 full iterations contain none. ``--full-iterations 34`` puts exactly one in
-every part's window.
+wrapped to count and time them) are counted in every part and reported with pycma's count of
+tells when they happened. pycma does them lazily in ``ask``, once at least
+1 / (c1 + cmu) / n / 10 tells (31.07 at n = 4801) have passed since the last one: the first at
+the 33rd ask (after 32 tells), then after 64 tells. One takes about 10 s here (50 s when the
+machine is busy). T = 33 to 63 puts exactly one in every part's window. Beware T = 32 (and 64):
+the runner's extra step at t = T asks once more, after 32 tells, so ours then does an
+eigendecomposition that raw pycma's 32 iterations never do; ``--full-iterations 32`` shows it.
 
 Peak memory is the peak resident set size (``ru_maxrss``) of each part's process, with the
 same peak right after the imports beside it.
 
 Agreement (the script exits 1 if it fails): within each variant, the final means of ``ours
-run``, ``ours ask/tell``, ``pycma`` and ``pycma + runner work`` must be bitwise equal, in every
-repetition. ``pycma seed 1``'s final cost is printed beside ours as a sanity check only.
+run`` (both), ``ours ask/tell``, ``pycma`` and ``pycma + runner work`` must be bitwise equal, in
+every repetition. ``pycma seed 1``'s final cost is printed beside ours as a sanity check only.
 """
 
 from __future__ import annotations
@@ -93,7 +99,7 @@ TARGET = 1.10  # ours / pycma per iteration must not exceed this
 VARIANTS = {  # name: (CMA_diagonal, default iterations, quick iterations, parts)
     "separable": (True, 400, 100, ("ours run", "ours run, numpy fitness", "ours ask/tell", "pycma",
                                    "pycma + runner work", "pycma seed 1")),
-    "full": (False, 30, 5, ("ours run", "ours ask/tell", "pycma", "pycma + runner work")),
+    "full": (False, 34, 5, ("ours run", "ours ask/tell", "pycma")),
 }
 TWINS = ("ours run", "ours run, numpy fitness", "ours ask/tell", "pycma", "pycma + runner work")  # bit for bit
 
@@ -426,11 +432,13 @@ def report(name, runs, parts, iterations):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, help="timings per part (default 3; 1 with --quick)")
-    parser.add_argument("--quick", action="store_true", help="100 separable and 5 full iterations, to try it out")
+    parser.add_argument("--quick", action="store_true",
+                        help="100 separable and 5 full iterations (no eigendecomposition), to try it out")
     parser.add_argument("--variants", default="separable,full", help="comma-separated: separable, full")
     parser.add_argument("--separable-iterations", type=int, help="T for the separable variant (default 400)")
     parser.add_argument("--full-iterations", type=int,
-                        help="T for full covariance (default 20; 34 puts one eigendecomposition in the window)")
+                        help="T for full covariance (default 34: one eigendecomposition in the window; 32 shows "
+                        "the runner's extra step doing one that pycma does not)")
     parser.add_argument("--parts", help="comma-separated subset of the parts (default: all of each variant): "
                         + ", ".join(f"{k} ({v})" for k, v in SHORT.items()))
     parser.add_argument("--worker", choices=list(WORKERS), help=argparse.SUPPRESS)

@@ -17,6 +17,7 @@ discards its update. So ask/tell and fused runs agree (to rounding).
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any, Callable, Sequence
 
@@ -70,18 +71,22 @@ def run(
     tell = optimizer.tell
     if optimizer.jittable:
         ask, tell = jax.jit(ask), jax.jit(tell)
-    evaluate = jax.jit(landscape.fitness_fn) if landscape.pure_jax else landscape.fitness
+    evaluate = _evaluator(landscape, eval_key)
 
     history: dict[str, list] = {k: [] for k in PER_ITERATION}
     kept: dict[str, list] = {"population": [], "population_fitness": [], "population_iterations": []}
     began = time.perf_counter()
     for t in range(iterations + 1):
         candidates, state = ask(state)
-        values = evaluate(jnp.concatenate([state.mean[None], candidates]), jax.random.fold_in(eval_key, t))
-        at_mean, fitness = values[0], values[1:]
+        at_mean, fitness = evaluate(state.mean, candidates, t)
         if t == iterations:  # as in the fused runner: this step only evaluates the final mean
             final_fitness = float(at_mean)
-            final_expected = float(tell(state, candidates, fitness)[1].expected_fitness)
+            if optimizer.jittable:  # a pure tell: its Info is the fused runner's number
+                final_expected = float(tell(state, candidates, fitness)[1].expected_fitness)
+            else:  # a stateful engine (pycma) must not be told a generation past the record
+                finite = np.asarray(fitness, dtype=float)
+                finite = finite[np.isfinite(finite)]
+                final_expected = float(finite.mean()) if finite.size else float("nan")
             break
         if t % mean_every == 0:
             history["mean"].append(np.asarray(state.mean))
@@ -320,10 +325,47 @@ def _check_surrogates(optimizer: Optimizer, landscapes: Sequence[Landscape]) -> 
                 )
 
 
+@jax.jit
 def _keys(seed):
-    """Independent keys: the optimizer's sampling, the landscape's evaluations, its surrogate."""
+    """Independent keys: the optimizer's sampling, the landscape's evaluations, its surrogate
+    (compiled: as eager ops they cost a quarter of a second per process)."""
     keys = jax.random.split(jax.random.key(seed), 3)
     return keys[0], keys[1], keys[2]
+
+
+def _evaluator(landscape: Landscape, eval_key):
+    """``evaluate(mean, candidates, t) -> (fitness at the mean, fitness of the candidates)``, the
+    mean in one batch with the candidates, with the key ``fold_in(eval_key, t)``. For a pure-JAX
+    landscape that is one compiled call per iteration: the eager concatenation, key folding and
+    slicing it replaces cost more than the fitness itself (3 ms per iteration at n = 4801)."""
+    if not landscape.pure_jax:
+        def evaluate(mean, candidates, t):
+            xp = np if isinstance(candidates, np.ndarray) else jnp
+            values = landscape.fitness(xp.concatenate([xp.asarray(mean)[None], candidates]), _fold_in(eval_key, t))
+            return values[0], values[1:]
+        return evaluate
+
+    def evaluate(mean, candidates, t):
+        if isinstance(candidates, np.ndarray):  # a numpy engine (pycma): batch on the host, one transfer
+            batch = np.concatenate([np.asarray(mean)[None], candidates])
+            values = np.asarray(_evaluate_batch(landscape.fitness_fn, eval_key, batch, t))
+            return values[0], values[1:]
+        return _evaluate_step(landscape.fitness_fn, eval_key, mean, candidates, t)
+    return evaluate
+
+
+_fold_in = jax.jit(jax.random.fold_in)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _evaluate_batch(fitness_fn, eval_key, batch, t):
+    return fitness_fn(batch, jax.random.fold_in(eval_key, t))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _evaluate_step(fitness_fn, eval_key, mean, candidates, t):
+    values = fitness_fn(jnp.concatenate([mean[None], candidates]), jax.random.fold_in(eval_key, t))
+    return values[0], values[1:]
 
 
 def _check_seed(seed) -> None:
