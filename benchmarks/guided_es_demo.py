@@ -74,7 +74,7 @@ def work_sigmascope(seeds, iterations):
         seconds[slug] = time.perf_counter() - started
         gaps[slug] = [float(recipe.gap(r)[-1]) for r in records]
     ended = time.perf_counter()
-    # Not timed: the baseline without an evosax counterpart, for the f - f* table.
+    clock.phase = None  # not timed, nor counted as compilation: the baseline, for the f - f* table
     records = run_fused(configs["surrogate-descent"].optimizer(), problem, iterations, seeds=list(seeds),
                         dtype="float32", mean_every=recipe.MEAN_EVERY)
     gaps["surrogate-descent"] = [float(recipe.gap(r)[-1]) for r in records]

@@ -107,8 +107,13 @@ class GuidedES(Optimizer):
 
     def basis(self, memory: GuidedMemory):
         """(U (n, k) with unusable columns zeroed, number of usable columns)."""
-        q, r = jnp.linalg.qr(memory.gradients.T)  # (n, k), (k, k)
-        pivots = jnp.abs(jnp.diagonal(r))
+        if self.subspace == 1:  # QR of one column is its normalization; LAPACK's costs 5 % of the demo
+            norm = jnp.linalg.norm(memory.gradients[0])
+            q = (memory.gradients[0] / jnp.where(norm > 0, norm, 1.0))[:, None]
+            pivots = norm[None]
+        else:
+            q, r = jnp.linalg.qr(memory.gradients.T)  # (n, k), (k, k)
+            pivots = jnp.abs(jnp.diagonal(r))
         filled = jnp.arange(self.subspace) < memory.count
         usable = filled & (pivots > 1e-10 * jnp.max(jnp.where(filled, pivots, 0.0)))
         return q * usable[None], jnp.sum(usable)

@@ -68,7 +68,8 @@ class Report:
 
 
 def build(loaded: Sequence[tuple[str, RunRecord]], sigma: float = 0.05, perturbations: int = 1000,
-          repeats: int = 1, seed: int = 0, baseline="auto", title: str | None = None) -> Report:
+          repeats: int = 1, seed: int = 0, baseline="auto", title: str | None = None,
+          per_layer: bool = False) -> Report:
     """Every number and figure of the report for ``(source, record)`` pairs."""
     if not loaded:
         raise ReportError("no run records to report on")
@@ -76,7 +77,8 @@ def build(loaded: Sequence[tuple[str, RunRecord]], sigma: float = 0.05, perturba
     for source, record in loaded:
         by_landscape[record.landscape["name"]].append((source, record))
     settings = {"sigma": sigma, "perturbations": perturbations, "repeats": repeats, "seed": seed,
-                "baseline": baseline, "sweep_sigmas": [sigma * k for k in SWEEP]}
+                "baseline": baseline, "sweep_sigmas": [sigma * k for k in SWEEP],
+                "scale": "per-layer" if per_layer else "isotropic"}
     report = Report(title=title or "sigmascope robustness report", summary=[], sections=[])
     runs_data = []
     for name, group in by_landscape.items():
@@ -184,7 +186,7 @@ def _section(report: Report, name: str, group: list[tuple[str, RunRecord]], sett
     # The study at sigma and the sweep's studies, every run at once.
     sigmas = [settings["sigma"], *settings["sweep_sigmas"]]
     studied = robust.study_runs(group, sigmas, settings["perturbations"], settings["repeats"], settings["seed"],
-                                baseline)
+                                baseline, settings["scale"] == "per-layer")
     entries = [per_sigma[0][0] for per_sigma in studied]
     perturbed = {source: per_sigma[0][1] for (source, _), per_sigma in zip(group, studied)}
     rows = robust.methods(entries)
@@ -335,8 +337,10 @@ def _summary(loaded, sections, settings) -> list[str]:
         f"{len(records)} run records on {len(sections)} landscape(s): "
         + ", ".join(f"{s['landscape']} ({s['runs']} runs, {len(s['methods'])} methods)" for s in sections) + ".",
         f"Iterations: {', '.join(map(str, iterations))}; seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} distinct).",
-        f"Robustness: each run's final mean perturbed {settings['perturbations']} times with isotropic Gaussian "
-        f"noise of sigma {settings['sigma']:g} (parameter units), seed {settings['seed']}; score = median perturbed "
+        f"Robustness: each run's final mean perturbed {settings['perturbations']} times with "
+        + ("isotropic Gaussian noise of sigma {:g} (parameter units)" if settings["scale"] == "isotropic" else
+           "Gaussian noise of sigma {:g} times each layer's rms (per layer)").format(settings["sigma"])
+        + f", seed {settings['seed']}; score = median perturbed "
         "fitness / unperturbed fitness (Lehman 2018), or against a baseline where fitness is a cost.",
         "",
     ]

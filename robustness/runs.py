@@ -35,11 +35,14 @@ def baseline_of(record: RunRecord, baseline) -> float | None:
 
 
 def study_runs(loaded: Sequence[tuple[str, RunRecord]], sigmas: Sequence[float], perturbations: int = 1000,
-               repeats: int = 1, seed: int = 0, baseline=None) -> list[list[tuple[dict, np.ndarray]]]:
+               repeats: int = 1, seed: int = 0, baseline=None,
+               per_layer: bool = False) -> list[list[tuple[dict, np.ndarray]]]:
     """For each ``(source, record)`` and each sigma: (entry, perturbed fitness (N,)) of a study
     of the run's final mean. ``entry`` holds the run's identity and every number of
     ``robustness.score``; ``source`` names the file in errors. Runs on one landscape are
-    studied in one batch (``perturbation_studies``): the same numbers as one study per run."""
+    studied in one batch (``perturbation_studies``): the same numbers as one study per run.
+    ``per_layer`` scales perturbations per layer of a policy (the landscape's ``layers``
+    constant, which policy landscapes carry), relative to each layer's magnitude."""
     result: list[list] = [[None] * len(sigmas) for _ in loaded]
     by_landscape: dict[str, list[int]] = defaultdict(list)
     for i, (_, record) in enumerate(loaded):
@@ -49,10 +52,16 @@ def study_runs(loaded: Sequence[tuple[str, RunRecord]], sigmas: Sequence[float],
             landscape = landscapes.from_config(loaded[members[0]][1].landscape)
         except landscapes.LandscapeError as error:
             raise landscapes.LandscapeError(f"{loaded[members[0]][0] or 'run'}: {error}") from None
+        layers = None
+        if per_layer:
+            layers = landscape.constants.get("layers")
+            if layers is None:
+                raise RobustnessError(f"{landscape.name!r} has no layers (it is no policy): per-layer scale "
+                                      "needs them; leave it out for isotropic perturbations")
         pairs = [(i, k) for i in members for k in range(len(sigmas))]
         try:
             studies = perturbation_studies(landscape, [loaded[i][1].final_mean for i, _ in pairs],
-                                           [sigmas[k] for _, k in pairs], perturbations, repeats, seed)
+                                           [sigmas[k] for _, k in pairs], perturbations, repeats, seed, layers)
         except RobustnessError as error:
             where = loaded[pairs[error.index][0]][0] if error.index is not None else "runs"
             raise RobustnessError(f"{where or 'run'}: {error}") from None

@@ -149,6 +149,8 @@ def _study_flags(parser, sigma_required: bool) -> None:
     parser.add_argument("--repeats", type=_positive_int, default=1,
                         help="evaluations per point, stochastic landscapes (default 1)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the perturbations (default 0)")
+    parser.add_argument("--per-layer", action="store_true",
+                        help="policies: scale each layer's perturbation by that layer's rms (sigma is then relative)")
     parser.add_argument("--baseline", type=_baseline, default=None, metavar="zero|start|F",
                         help="the fitness that counts as no performance: zero (Lehman's score, the default "
                              "where fitness is positive), start (each run's fitness at its start), or a number")
@@ -405,7 +407,7 @@ def cmd_robustness(args) -> int:
         raise UsageError(f"--sigma must be > 0, got {args.sigma:g}")
     loaded = _load_runs(args.runs)
     studied = robust.study_runs([(str(path), record) for path, record in loaded], [args.sigma],
-                                args.perturbations, args.repeats, args.seed, args.baseline)
+                                args.perturbations, args.repeats, args.seed, args.baseline, args.per_layer)
     entries = [per_sigma[0][0] for per_sigma in studied]
     if len(entries) == 1:
         result = entries[0]
@@ -443,7 +445,8 @@ def cmd_report(args) -> int:
     began = time.perf_counter()
     loaded = [(str(path), record) for path, record in _load_runs(args.runs)]
     built = report.build(loaded, sigma=sigma, perturbations=args.perturbations, repeats=args.repeats,
-                         seed=args.seed, baseline="auto" if args.baseline is None else args.baseline, title=args.title)
+                         seed=args.seed, baseline="auto" if args.baseline is None else args.baseline, title=args.title,
+                         per_layer=args.per_layer)
     written = report.write(built, args.out, args.png)
     print("\n".join(built.summary))
     print(f"report   {written['html']}  ({written['bytes'] / 1e6:.1f} MB, {len(built.figures)} figures)")

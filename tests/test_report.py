@@ -198,3 +198,22 @@ def test_report_in_headless_chromium_draws_every_figure_offline(lehman_report, t
         assert pixels.shape[0] > 300 and pixels.shape[1] > 600, figure
         assert _drawn(pixels), f"{figure} looks blank"
     assert _drawn(np.asarray(Image.open(tmp_path / "page.png").convert("L")))
+
+
+def test_per_layer_robustness_of_a_pendulum_policy(lehman_folder, tmp_path, capsys):
+    from optimizers import GuidedES, run
+
+    pendulum = landscapes.get("pendulum-swingup")
+    record = run(GuidedES(sigma=0.01, population_size=4), pendulum, 1, seed=0)
+    path = record.save(tmp_path / "pendulum")
+    assert cli.main(["robustness", str(path), "--sigma", "0.05", "--per-layer", "--perturbations", "20",
+                     "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["scale"] == "per-layer" and result["perturbations"] == 20
+    assert result["score"] is None and "baseline" in result["note"]  # -cost: Lehman's ratio is undefined
+    assert cli.main(["robustness", str(path), "--sigma", "0.05", "--per-layer", "--perturbations", "20",
+                     "--baseline", "-100", "--json"]) == 0  # below any cost this task can have
+    assert json.loads(capsys.readouterr().out)["score"] is not None
+    (donut,) = lehman_folder.glob("fig2/donut_es-sigma0.04_seed0.run.npz")
+    assert cli.main(["robustness", str(donut), "--sigma", "0.05", "--per-layer"]) == 2
+    assert "no layers" in capsys.readouterr().err
