@@ -87,7 +87,7 @@ def mjcf(rig: RigParameters) -> str:
     return f"""
 <mujoco model="pendulum-rig">
   <option timestep="{rig.dt!r}" gravity="0 0 -{rig.gravity!r}" integrator="Euler">
-    <flag contact="disable"/>
+    <flag contact="disable" autoreset="disable"/>
   </option>
   <worldbody>
     <body name="arm">
@@ -109,7 +109,9 @@ def mjcf(rig: RigParameters) -> str:
 
 class PendulumRig:
     """Batched closed-loop episodes of the MuJoCo pendulum: every policy of a population
-    through one episode, step by step, actions of all policies computed together."""
+    through one episode, step by step, actions of all policies computed together and all
+    episodes advanced by one call of MuJoCo's ``rollout`` per control step (about half the time
+    of stepping one MjData per episode from Python)."""
 
     def __init__(self, rig: RigParameters = RigParameters(), policy: Policy | None = None):
         import mujoco
@@ -125,12 +127,23 @@ class PendulumRig:
         velocity and current of every step (P, T) for viewers."""
         import mujoco
 
+        from mujoco import rollout
+
         rig, thetas = self.rig, self.policy.check(thetas)
         count = len(thetas)
-        datas = [mujoco.MjData(self.model) for _ in range(count)]
-        controls = [d.ctrl for d in datas]
-        positions = [d.qpos for d in datas]
-        velocities = [d.qvel for d in datas]
+        model = self.model
+        # All episodes advance together, one control step per call of MuJoCo's rollout (C,
+        # no Python per episode): the full physics state (time, qpos, qvel) goes in and out.
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        scratch = mujoco.MjData(model)
+        state = np.zeros((count, mujoco.mj_stateSize(model, spec)))
+        mujoco.mj_getState(model, scratch, state[0], spec)
+        state[:] = state[0]
+        position = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)  # qpos follows time, then qvel
+        stepped = np.zeros((count, 1, state.shape[1]))
+        no_sensors = np.zeros((count, 1, model.nsensordata))
+        control = np.zeros((count, 1, model.nu))
+        models = [model] * count
         unpacked = self.policy.unpack(thetas)
         rng = np.random.default_rng(seed)
         history = np.zeros((count, 2 * HISTORY))  # (q, q') pairs, newest first
@@ -138,9 +151,7 @@ class PendulumRig:
         pending = np.zeros((rig.delay + 1, count))  # commands not yet applied (actuation delay)
         cost = np.zeros(count)
         unstable = np.zeros(count, bool)
-        phi, velocity = np.zeros(count), np.zeros(count)
         trace = {name: np.zeros((count, rig.steps)) for name in ("angle", "velocity", "current")} if record else None
-        step, model = mujoco.mj_step, self.model
         with np.errstate(invalid="ignore", over="ignore"):
             for t in range(rig.steps):
                 seen = history
@@ -153,17 +164,19 @@ class PendulumRig:
                 if rig.delay:
                     pending[:-1], pending[-1] = pending[1:].copy(), command
                     command = pending[0]
-                for i in range(count):
-                    controls[i][0] = command[i]
-                    step(model, datas[i])
-                    phi[i], velocity[i] = positions[i][0], velocities[i][0]
+                control[:, 0, 0] = command
+                rollout.rollout(models, scratch, state, control, nstep=1, skip_checks=True, state=stepped,
+                                sensordata=no_sensors)
+                state[:] = stepped[:, 0]
+                phi, velocity = state[:, position], state[:, position + model.nq]
                 cost += (0.5 * rig.inertia * velocity**2 - rig.mgl * np.cos(phi)) ** 2
                 history[:, 2:] = history[:, :-2]
                 history[:, 0], history[:, 1] = phi + OBSERVED_OFFSET, velocity
                 if trace is not None:
                     trace["angle"][:, t], trace["velocity"][:, t], trace["current"][:, t] = phi, velocity, command
-        bad = mujoco.mjtWarning.mjWARN_BADQACC
-        unstable |= ~np.isfinite(cost) | np.array([d.warning[bad].number > 0 for d in datas])
+        # MuJoCo's automatic reset is off in the model, so a diverging episode shows as a
+        # non-finite state rather than a silent restart.
+        unstable |= ~np.isfinite(cost) | ~np.all(np.isfinite(state), axis=1)
         result = {"cost": np.where(unstable, -WORST_FITNESS, cost), "unstable": unstable}
         if trace is not None:
             result.update(trace)
