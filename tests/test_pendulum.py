@@ -149,3 +149,12 @@ def test_delay_and_sensor_noise():
     assert a == b != c
     landscape = pendulum.make(rig=noisy)
     assert not landscape.deterministic
+
+
+def test_float32_policy_arithmetic_changes_costs_only_in_the_last_digits():
+    thetas = moving_policies(6)
+    single = Policy.mlp(8, (64, 64), 1, dtype="float32")
+    costs64 = pendulum.PendulumRig(NO_COULOMB, POLICY).episodes(thetas)["cost"]
+    costs32 = pendulum.PendulumRig(NO_COULOMB, single).episodes(thetas)["cost"]
+    np.testing.assert_allclose(costs32, costs64, rtol=1e-4)
+    assert single.act(single.unpack(thetas), np.ones((6, 8))).dtype == np.float32

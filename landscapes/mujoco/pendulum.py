@@ -117,7 +117,7 @@ class PendulumRig:
         import mujoco
 
         self.rig = rig
-        self.policy = policy or Policy.mlp(2 * HISTORY, HIDDEN, 1)
+        self.policy = policy or Policy.mlp(2 * HISTORY, HIDDEN, 1, dtype="float32")
         if self.policy.sizes[0] != 2 * HISTORY or self.policy.sizes[-1] != 1:
             raise PolicyError(f"the pendulum's policy maps {2 * HISTORY} observations to 1 current")
         self.model = mujoco.MjModel.from_xml_string(mjcf(rig))
@@ -232,7 +232,7 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
     ``surrogate="gradient"`` (Algorithm 1) or ``"steps"`` (Algorithm 2)."""
     import jax
 
-    policy = Policy.mlp(2 * HISTORY, hidden, 1)
+    policy = Policy.mlp(2 * HISTORY, hidden, 1, dtype="float32")  # the episodes' policy arithmetic
     task = PendulumRig(rig, policy)
 
     def fitness(thetas, key=None):

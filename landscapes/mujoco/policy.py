@@ -37,6 +37,7 @@ class Policy:
     bins: int | None = None  # discretized actions: this many levels per action dimension
     action_low: float = -1.0  # the range discretized actions span
     action_high: float = 1.0
+    dtype: str = "float64"  # of ``act``'s arithmetic; float32 halves a population's policy time
 
     def __post_init__(self) -> None:
         if len(self.sizes) < 2 or any(not isinstance(s, int) or s < 1 for s in self.sizes):
@@ -74,7 +75,9 @@ class Policy:
         return thetas
 
     def unpack(self, thetas: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """[(W (P, d_l, d_{l-1}), b (P, d_l)) per layer], views into ``thetas`` (P, n)."""
+        """[(W (P, d_l, d_{l-1}), b (P, d_l)) per layer], views into ``thetas`` (P, n) cast to
+        the policy's dtype."""
+        thetas = np.asarray(thetas, dtype=self.dtype)
         result, offset = [], 0
         for fan_in, fan_out in zip(self.sizes[:-1], self.sizes[1:]):
             weights = thetas[:, offset:offset + fan_out * fan_in].reshape(-1, fan_out, fan_in)
@@ -85,7 +88,7 @@ class Policy:
 
     def act(self, unpacked: list[tuple[np.ndarray, np.ndarray]], observations: np.ndarray) -> np.ndarray:
         """Actions (P, d_L) of P policies (``unpack``ed once per rollout) on P observations."""
-        x = observations
+        x = np.asarray(observations, dtype=self.dtype)
         for index, (weights, bias) in enumerate(unpacked):
             x = (weights @ x[..., None])[..., 0] + bias  # P small matrix-vector products, row by row
             if index < len(unpacked) - 1:
