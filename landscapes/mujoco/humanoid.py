@@ -24,6 +24,7 @@ MuJoCo's bad-acceleration warning is flagged and given ``WORST_FITNESS``.
 
 from __future__ import annotations
 
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -57,6 +58,17 @@ class Episodes:
     recording: dict | None = None  # per env step of episode 0: qpos, xpos, xquat, action, reward
 
 
+class _Views:
+    """The arrays of one MjData that an env step reads and writes (views, no copies)."""
+
+    def __init__(self, data):
+        self.ctrl, self.qpos, self.qacc = data.ctrl, data.qpos, data.qacc
+        self.xipos_x = data.xipos[:, 0]
+        self.contact = data.cfrc_ext.reshape(-1)
+        self.observed = (data.qpos[2:], data.qvel, data.cinert[1:].reshape(-1), data.cvel[1:].reshape(-1),
+                         data.qfrc_actuator[6:], data.cfrc_ext[1:].reshape(-1))
+
+
 class HumanoidTask:
     """Batched Humanoid-v5 episodes of many policies."""
 
@@ -84,9 +96,6 @@ class HumanoidTask:
     def observe(data) -> np.ndarray:
         return np.concatenate([data.qpos[2:], data.qvel, data.cinert[1:].ravel(), data.cvel[1:].ravel(),
                                data.qfrc_actuator[6:], data.cfrc_ext[1:].ravel()])
-
-    def mass_centre(self, data) -> np.ndarray:
-        return self.model.body_mass @ data.xipos / self.total_mass
 
     def episodes(self, thetas, seeds, normalization: tuple[np.ndarray, np.ndarray] | None = None,
                  keep_observations: float = 0.0, record: bool = False) -> Episodes:
@@ -116,25 +125,29 @@ class HumanoidTask:
         bad = mujoco.mjtWarning.mjWARN_BADQACC
         chunks = [np.arange(k, count, self.threads) for k in range(self.threads)]
 
+        # Views into each MjData, made once: MuJoCo's buffers do not move, and building views
+        # every step costs as much as a third of the step's Python time.
+        views = [_Views(data) for data in datas]
+        body_mass, step_time, model = self.model.body_mass, self.model.opt.timestep * FRAME_SKIP, self.model
+
         def advance(indices, actions):
             for i in indices:
                 if not alive[i]:
                     continue
-                data = datas[i]
-                before = self.mass_centre(data)
-                data.ctrl[:] = actions[i]
-                mujoco.mj_step(self.model, data, nstep=FRAME_SKIP)
-                mujoco.mj_rnePostConstraint(self.model, data)
-                after = self.mass_centre(data)
-                if data.warning[bad].number > 0 or not np.all(np.isfinite(data.qacc)):
+                data, view = datas[i], views[i]
+                before = body_mass @ view.xipos_x / self.total_mass
+                view.ctrl[:] = actions[i]
+                mujoco.mj_step(model, data, nstep=FRAME_SKIP)
+                mujoco.mj_rnePostConstraint(model, data)
+                after = body_mass @ view.xipos_x / self.total_mass
+                if data.warning[bad].number > 0 or not math.isfinite(float(view.qacc.sum())):
                     unstable[i], alive[i] = True, False
                     continue
-                velocity = (after[0] - before[0]) / (self.model.opt.timestep * FRAME_SKIP)
-                healthy = HEALTHY_Z[0] < data.qpos[2] < HEALTHY_Z[1]
-                contact = min(CONTACT_WEIGHT * float(np.sum(data.cfrc_ext**2)), CONTACT_MAX)
-                rewards[i] = (FORWARD_WEIGHT * velocity + HEALTHY_REWARD * healthy
-                              - CONTROL_WEIGHT * float(np.sum(data.ctrl**2)) - contact)
-                observations[i] = self.observe(data)
+                healthy = HEALTHY_Z[0] < view.qpos[2] < HEALTHY_Z[1]
+                contact = min(CONTACT_WEIGHT * float(view.contact @ view.contact), CONTACT_MAX)
+                rewards[i] = (FORWARD_WEIGHT * (after - before) / step_time + HEALTHY_REWARD * healthy
+                              - CONTROL_WEIGHT * float(view.ctrl @ view.ctrl) - contact)
+                np.concatenate(view.observed, out=observations[i])
                 lengths[i] += 1
                 if not healthy or lengths[i] >= self.episode_steps:
                     alive[i] = False
