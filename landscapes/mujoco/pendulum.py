@@ -149,18 +149,20 @@ class PendulumRig:
         history = np.zeros((count, 2 * HISTORY))  # (q, q') pairs, newest first
         history[:, 0::2] = OBSERVED_OFFSET  # hanging at rest
         pending = np.zeros((rig.delay + 1, count))  # commands not yet applied (actuation delay)
-        cost = np.zeros(count)
         unstable = np.zeros(count, bool)
-        trace = {name: np.zeros((count, rig.steps)) for name in ("angle", "velocity", "current")} if record else None
+        # Every step's angle, velocity and current, kept (for records, and for the cost, which
+        # is computed once at the end rather than step by step: small numpy calls add up).
+        angles, velocities, currents = (np.zeros((rig.steps, count)) for _ in range(3))
         with np.errstate(invalid="ignore", over="ignore"):
             for t in range(rig.steps):
                 seen = history
                 if rig.sensor_noise:
                     seen = history + rig.sensor_noise * rng.standard_normal(history.shape)
                 command = self.policy.act(unpacked, seen)[:, 0]
-                finite = np.isfinite(command)
-                unstable |= ~finite
-                command = np.clip(np.where(finite, command, 0.0), -rig.current_limit, rig.current_limit)
+                if not np.isfinite(command).all():  # rare: only then the slower path
+                    unstable |= ~np.isfinite(command)
+                    command = np.where(np.isfinite(command), command, 0.0)
+                command = np.clip(command, -rig.current_limit, rig.current_limit)
                 if rig.delay:
                     pending[:-1], pending[-1] = pending[1:].copy(), command
                     command = pending[0]
@@ -168,14 +170,11 @@ class PendulumRig:
                 rollout.rollout(models, scratch, state, control, nstep=1, skip_checks=True, state=stepped,
                                 sensordata=no_sensors)
                 state[:] = stepped[:, 0]
-                phi, velocity = state[:, position], state[:, position + model.nq]
-                cost += (0.5 * rig.inertia * velocity**2 - rig.mgl * np.cos(phi)) ** 2
+                angles[t], velocities[t], currents[t] = state[:, position], state[:, position + model.nq], command
                 history[:, 2:] = history[:, :-2]
-                history[:, 0], history[:, 1] = phi + OBSERVED_OFFSET, velocity
-                if trace is not None:
-                    trace["angle"][:, t], trace["velocity"][:, t], trace["current"][:, t] = phi, velocity, command
-        # MuJoCo's automatic reset is off in the model, so a diverging episode shows as a
-        # non-finite state rather than a silent restart.
+                history[:, 0], history[:, 1] = angles[t] + OBSERVED_OFFSET, velocities[t]
+        cost = np.sum((0.5 * rig.inertia * velocities**2 - rig.mgl * np.cos(angles)) ** 2, axis=0)
+        trace = {"angle": angles.T, "velocity": velocities.T, "current": currents.T} if record else None
         unstable |= ~np.isfinite(cost) | ~np.all(np.isfinite(state), axis=1)
         result = {"cost": np.where(unstable, -WORST_FITNESS, cost), "unstable": unstable}
         if trace is not None:
