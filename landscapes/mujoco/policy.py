@@ -23,12 +23,15 @@ from typing import Sequence
 
 import numpy as np
 
+from landscapes.base import LandscapeError
+
 OBSERVATION_CLIP = 5.0  # Salimans et al. 2017: normalized observations clipped to +-5
 VARIANCE_FLOOR = 1e-2  # their RunningStat: std = sqrt(max(var, 1e-2))
 
 
-class PolicyError(ValueError):
-    """A parameter vector or observation of the wrong size, or an impossible policy."""
+class PolicyError(LandscapeError):
+    """A parameter vector or observation of the wrong size, or an impossible policy (a
+    landscape error: the command line reports it in one line, exit 2)."""
 
 
 @dataclass(frozen=True)
