@@ -89,6 +89,8 @@ import sys
 import time
 from pathlib import Path
 
+from harness import take_turns
+
 STARTED = time.perf_counter()  # in a worker: before any library is imported
 ROOT = Path(__file__).resolve().parent.parent
 N = 4801
@@ -477,13 +479,7 @@ def main(argv=None):
             parts = tuple(p for p in parts if p in {SHORT[w] for w in wanted})
         iterations = chosen[name] or (quick if args.quick else default)
         print(f"\n{name} (CMA_diagonal={diagonal}), {iterations} iterations", flush=True)
-        runs = {part: [] for part in parts}
-        for repeat in range(repeats):
-            order = parts[repeat % len(parts):] + parts[:repeat % len(parts)]
-            for part in order:
-                runs[part].append(run_worker(part, diagonal, iterations, words))
-                r = runs[part][-1]
-                print(f"  repetition {repeat + 1}: {part:22s} {r['seconds']:7.2f} s", flush=True)
+        runs = take_turns(parts, repeats, lambda part: run_worker(part, diagonal, iterations, words))
         failures += check_agreement(name, runs, parts)
         headlines[name] = report(name, runs, parts, iterations)
     print(f"\nload average after: {', '.join(f'{v:.2f}' for v in os.getloadavg())}")

@@ -44,7 +44,7 @@ import statistics
 import sys
 import time
 
-from harness import CompileClock, peak_rss_mib, run_worker, start_jax
+from harness import CompileClock, peak_rss_mib, run_worker, start_jax, take_turns
 
 STARTED = time.perf_counter()  # in a worker: before any library is imported
 PARTS = ("sigmascope", "evosax")
@@ -205,11 +205,8 @@ def main(argv=None):
     seeds, iterations = (2, 500) if args.quick else (args.seeds, recipe.ITERATIONS)
     print(f"Guided-ES demo: {len(ES_SLUGS)} configurations x {seeds} seeds x {iterations} iterations, "
           f"{args.repeats} repetitions per part, each in a fresh process")
-    runs = {part: [] for part in PARTS}
-    for repeat in range(args.repeats):
-        for part in PARTS[repeat % 2:] + PARTS[:repeat % 2]:
-            runs[part].append(run_worker(__file__, part, "--seeds", str(seeds), "--iterations", str(iterations)))
-            print(f"  repetition {repeat + 1}: {part:10s} {runs[part][-1]['seconds']:7.2f} s", flush=True)
+    runs = take_turns(PARTS, args.repeats,
+                      lambda part: run_worker(__file__, part, "--seeds", str(seeds), "--iterations", str(iterations)))
 
     failures = compare_gaps({part: results[0] for part, results in runs.items()})
     print(f"dtypes: sigmascope {runs['sigmascope'][0]['dtype']}, evosax {runs['evosax'][0]['dtype']}")

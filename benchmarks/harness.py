@@ -68,3 +68,18 @@ def run_worker(script: str, part: str, *arguments: str) -> dict:
     untimed = sum(result.get("phases", {}).get(name, 0.0) for name in result.get("extra_phases", ()))
     result["startup"] = time.perf_counter() - began - result["seconds"] - untimed
     return result
+
+
+def take_turns(parts, repeats: int, run_part, note=lambda result: "") -> dict[str, list[dict]]:
+    """Every part ``repeats`` times, ``run_part(part)`` each time (a fresh process), the order
+    rotated between repetitions so that a noisy neighbour hurts all parts alike; prints each
+    timing (and ``note(result)`` after it) as it comes."""
+    runs = {part: [] for part in parts}
+    width = max(map(len, parts))
+    for repeat in range(repeats):
+        first = repeat % len(parts)
+        for part in parts[first:] + parts[:first]:
+            runs[part].append(run_part(part))
+            result = runs[part][-1]
+            print(f"  repetition {repeat + 1}: {part:{width}s} {result['seconds']:7.2f} s{note(result)}", flush=True)
+    return runs

@@ -29,7 +29,7 @@ import statistics
 import sys
 import time
 
-from harness import peak_rss_mib, run_worker
+from harness import peak_rss_mib, run_worker, take_turns
 
 PARTS = ("sigmascope", "gymnasium", "async")
 TARGETS = {"gymnasium": 1.8, "async": 4.0}  # sigmascope's steps/s over theirs, at least
@@ -132,12 +132,8 @@ def main(argv=None):
         print(json.dumps(WORKERS[args.worker](args.policies)))
         return
     count, repeats = (20, 1) if args.quick else (args.policies, args.repeats)
-    runs = {part: [] for part in PARTS}
-    for repeat in range(repeats):
-        for part in PARTS[repeat % 3:] + PARTS[:repeat % 3]:
-            runs[part].append(run_worker(__file__, part, "--policies", str(count)))
-            r = runs[part][-1]
-            print(f"  repetition {repeat + 1}: {part:10s} {r['seconds']:6.2f} s, {sum(r['lengths'])} env steps", flush=True)
+    runs = take_turns(PARTS, repeats, lambda part: run_worker(__file__, part, "--policies", str(count)),
+                      note=lambda result: f", {sum(result['lengths'])} env steps")
 
     import numpy as np
 

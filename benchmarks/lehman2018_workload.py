@@ -62,7 +62,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness import CompileClock, peak_rss_mib, start_jax
+from harness import CompileClock, peak_rss_mib, start_jax, take_turns
 from harness import run_worker as run_part
 
 STARTED = time.perf_counter()  # in a worker: before any library is imported
@@ -351,12 +351,7 @@ def main(argv=None):
     seeds, iterations = (3, 300) if args.quick else (len(lehman2018.DEFAULT_SEEDS), lehman2018.ITERATIONS)
     print(f"lehman2018 workload: {len(lehman2018.configurations())} configurations x {seeds} seeds x {iterations} iterations, "
           f"{args.repeats} repetitions per part, each in a fresh process")
-    runs = {part: [] for part in PARTS}
-    for repeat in range(args.repeats):
-        order = PARTS[repeat % 3:] + PARTS[:repeat % 3]
-        for part in order:
-            runs[part].append(run_worker(part, seeds, iterations))
-            print(f"  repetition {repeat + 1}: {part:10s} {runs[part][-1]['seconds']:7.2f} s", flush=True)
+    runs = take_turns(PARTS, args.repeats, lambda part: run_worker(part, seeds, iterations))
 
     failures = check_agreement({part: results[0] for part, results in runs.items()})
     print(f"final-mean dtypes: sigmascope {runs['sigmascope'][0]['dtypes']}, numpy float64, "

@@ -32,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness import peak_rss_mib, run_worker, start_jax
+from harness import peak_rss_mib, run_worker, start_jax, take_turns
 
 STARTED = time.perf_counter()
 PARTS = ("study", "report")
@@ -117,11 +117,8 @@ def main(argv=None):
         return
 
     runs, iterations = (40, 200) if args.quick else (200, 1000)
-    results = {part: [] for part in PARTS}
-    for repeat in range(args.repeats):
-        for part in PARTS[repeat % 2:] + PARTS[:repeat % 2]:
-            results[part].append(run_worker(__file__, part, "--runs", str(runs), "--iterations", str(iterations)))
-            print(f"  repetition {repeat + 1}: {part:7s} {results[part][-1]['seconds']:7.2f} s", flush=True)
+    results = take_turns(PARTS, args.repeats,
+                         lambda part: run_worker(__file__, part, "--runs", str(runs), "--iterations", str(iterations)))
 
     def med(part, key):
         return statistics.median(r[key] for r in results[part])

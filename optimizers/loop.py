@@ -346,20 +346,11 @@ def _evaluator(landscape: Landscape, eval_key):
         return evaluate
 
     def evaluate(mean, candidates, t):
-        if isinstance(candidates, np.ndarray):  # a numpy engine (pycma): batch on the host, one transfer
-            batch = np.concatenate([np.asarray(mean)[None], candidates])
-            values = np.asarray(_evaluate_batch(landscape.fitness_fn, eval_key, batch, t))
-            return values[0], values[1:]
         return _evaluate_step(landscape.fitness_fn, eval_key, mean, candidates, t)
     return evaluate
 
 
 _fold_in = jax.jit(jax.random.fold_in)
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _evaluate_batch(fitness_fn, eval_key, batch, t):
-    return fitness_fn(batch, jax.random.fold_in(eval_key, t))
 
 
 @functools.partial(jax.jit, static_argnums=0)

@@ -25,11 +25,10 @@ CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 
 def require(ready: bool, what: str, remedy: str) -> None:
     """Browser tests fail in CI when their tools are missing; elsewhere they skip, loudly."""
-    if ready:
-        return
-    if os.environ.get("CI"):
+    if not ready and os.environ.get("CI"):
         pytest.fail(f"{what} is missing in CI: {remedy} (.ci/run must install it)")
-    pytest.skip(f"SKIPPED LOUDLY: {what} is missing ({remedy}); in CI this test fails")
+    elif not ready:
+        pytest.skip(f"SKIPPED LOUDLY: {what} is missing ({remedy}); in CI this test fails")
 
 
 @pytest.fixture(scope="module")

@@ -59,7 +59,8 @@ class Episodes:
 
 
 class _Views:
-    """The arrays of one MjData that an env step reads and writes (views, no copies)."""
+    """The arrays of one MjData that an env step reads and writes (views, no copies);
+    ``observed`` is Humanoid-v5's observation, in its order."""
 
     def __init__(self, data):
         self.ctrl, self.qpos, self.qacc = data.ctrl, data.qpos, data.qacc
@@ -92,11 +93,6 @@ class HumanoidTask:
         data.qvel[:] = rng.uniform(-RESET_NOISE, RESET_NOISE, self.model.nv)
         mujoco.mj_forward(self.model, data)
 
-    @staticmethod
-    def observe(data) -> np.ndarray:
-        return np.concatenate([data.qpos[2:], data.qvel, data.cinert[1:].ravel(), data.cvel[1:].ravel(),
-                               data.qfrc_actuator[6:], data.cfrc_ext[1:].ravel()])
-
     def episodes(self, thetas, seeds, normalization: tuple[np.ndarray, np.ndarray] | None = None,
                  keep_observations: float = 0.0, record: bool = False) -> Episodes:
         """One episode per policy, policy i from reset seed ``seeds[i]``. ``normalization``
@@ -114,7 +110,6 @@ class HumanoidTask:
         for data, seed in zip(datas, seeds):
             self.reset(data, int(seed))
         unpacked = self.policy.unpack(thetas)
-        observations = np.stack([self.observe(d) for d in datas])
         returns, lengths = np.zeros(count), np.zeros(count, dtype=np.int64)
         alive, unstable = np.ones(count, bool), np.zeros(count, bool)
         rewards = np.zeros(count)
@@ -125,9 +120,9 @@ class HumanoidTask:
         bad = mujoco.mjtWarning.mjWARN_BADQACC
         chunks = [np.arange(k, count, self.threads) for k in range(self.threads)]
 
-        # Views into each MjData, made once: MuJoCo's buffers do not move, and building views
-        # every step costs as much as a third of the step's Python time.
+        # Views into each MjData, made once (MuJoCo's buffers do not move).
         views = [_Views(data) for data in datas]
+        observations = np.stack([np.concatenate(view.observed) for view in views])
         body_mass, step_time, model = self.model.body_mass, self.model.opt.timestep * FRAME_SKIP, self.model
 
         def advance(indices, actions):
