@@ -46,6 +46,11 @@ class Landscape:
             surrogates that are gradient oracles rather than functions (e.g. a biased gradient
             with fresh noise each call); by default ``jax.grad(surrogate)``.
         constants: the formula's constants, recorded in run records and shown in docs.
+        state_fn: for a *stateful* landscape, ``() -> dict``: what it has learned while being
+            evaluated (a policy task's observation statistics, Salimans et al. 2017), as JSON.
+            The runner stores it in the run record.
+        frozen_fn: ``(state) -> Landscape``: the same landscape evaluating with that state and
+            never changing it (robustness studies, viewers, reports of a finished run).
     """
 
     name: str
@@ -60,6 +65,8 @@ class Landscape:
     surrogate: Callable[[Any], Any] | None = None
     surrogate_gradient_fn: Callable[[Any, Any], Any] | None = None
     constants: Mapping[str, Any] = field(default_factory=dict)
+    state_fn: Callable[[], dict] | None = None
+    frozen_fn: Callable[[dict], "Landscape"] | None = None
 
     def __post_init__(self) -> None:
         if len(self.start) != self.dimension:
@@ -81,6 +88,17 @@ class Landscape:
         if not self.deterministic and key is None:
             raise LandscapeError(f"landscape {self.name!r} is stochastic: pass a random key")
         return self.fitness_fn(thetas, key)
+
+    def state(self) -> dict | None:
+        """The landscape's evolving state (JSON), None when it has none."""
+        return self.state_fn() if self.state_fn is not None else None
+
+    def frozen(self, state: dict | None) -> "Landscape":
+        """This landscape fixed at ``state`` (a run record's ``landscape_state``); a stateless
+        landscape, or no state, returns itself."""
+        if state is None or self.frozen_fn is None:
+            return self
+        return self.frozen_fn(state)
 
     @property
     def has_surrogate(self) -> bool:

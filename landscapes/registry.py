@@ -85,6 +85,20 @@ def from_config(config: dict) -> Landscape:
 _FROM_CONFIG: dict[str, Landscape] = {}
 
 
+def for_record(record) -> Landscape:
+    """The landscape a run record ran on, as it was at the run's end: ``from_config`` of its
+    landscape config, frozen at its ``landscape_state`` (observation statistics) if it has one.
+    This is what every study, report and viewer of a record's solutions evaluates with."""
+    landscape = from_config(record.landscape)
+    state = getattr(record, "landscape_state", None)
+    if state is None:
+        return landscape
+    try:
+        return landscape.frozen(state)
+    except (KeyError, TypeError, ValueError) as error:
+        raise LandscapeError(f"the record's landscape state cannot be restored ({error})") from None
+
+
 def _comparable(config: dict) -> str:
     """Configs as JSON, the way a record stores them (tuples as lists, tags ignored: they are
     labels, not maths)."""

@@ -76,8 +76,11 @@ def run(
     history: dict[str, list] = {k: [] for k in PER_ITERATION}
     kept: dict[str, list] = {"population": [], "population_fitness": [], "population_iterations": []}
     began = time.perf_counter()
+    landscape_state = None
     for t in range(iterations + 1):
         candidates, state = ask(state)
+        if t == iterations:  # a stateful landscape's state as the final mean is measured with it
+            landscape_state = landscape.state()
         at_mean, fitness = evaluate(state.mean, candidates, t)
         if t == iterations:  # as in the fused runner: this step only evaluates the final mean
             final_fitness = float(at_mean)
@@ -117,6 +120,7 @@ def run(
         final_fitness=final_fitness,
         final_expected_fitness=final_expected,
         run={"runner": "ask-tell", "wall_time": "measured per iteration", **_versions()},
+        landscape_state=landscape_state,
     )
 
 

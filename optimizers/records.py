@@ -12,7 +12,9 @@ Per iteration t = 0 .. T-1 (the state *before* that iteration's update):
 ``mean`` (T, n), ``fitness`` at the mean (T,), ``expected_fitness`` = the population's mean
 fitness (T,) -- the quantity ES maximizes --, ``sigma`` (T,), ``evaluations`` cumulative
 after the iteration (T,), ``wall_time`` seconds since the run started, cumulative (T,),
-``nonfinite`` fitness values seen (T,). Then ``final_mean`` (n,) after all T updates,
+``nonfinite`` fitness values seen (T,). A stateful landscape (one that normalizes observations
+with running statistics) leaves ``landscape_state`` in record.json: the state ``final_fitness``
+was measured with, which studies of the final mean restore. Then ``final_mean`` (n,) after all T updates,
 ``final_fitness`` at it and ``final_expected_fitness`` of a population sampled around it. Optionally ``population`` (K, P, n) and ``population_fitness`` (K, P)
 at iterations ``population_iterations`` (K,); and for large n, ``mean`` may keep only the
 iterations ``mean_iterations`` (J,) instead of every one.
@@ -75,6 +77,9 @@ class RunRecord:
     final_fitness: float  # at final_mean
     final_expected_fitness: float  # mean fitness of a population sampled around final_mean
     run: dict[str, Any] = field(default_factory=dict)  # runner, wall-time kind, versions ...
+    # What a stateful landscape had learned by the end (e.g. observation statistics), with which
+    # final_fitness was measured; None for the stateless ones. ``landscapes.for_record`` restores it.
+    landscape_state: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         self.arrays = {k: np.asarray(v) for k, v in self.arrays.items()}
@@ -144,6 +149,8 @@ class RunRecord:
                 raise RecordError("population_iterations must index iterations of the run")
         if not isinstance(self.seed, int):
             raise RecordError(f"seed must be an int, got {self.seed!r}")
+        if self.landscape_state is not None and not isinstance(self.landscape_state, dict):
+            raise RecordError("landscape_state must be a JSON object or absent")
 
     def summary(self) -> dict[str, Any]:
         """The JSON summary ``sigmascope inspect --json`` prints."""
@@ -191,6 +198,7 @@ class RunRecord:
             "final_fitness": _jsonable(self.final_fitness),
             "final_expected_fitness": _jsonable(self.final_expected_fitness),
             "run": self.run,
+            "landscape_state": self.landscape_state,
             "arrays": {
                 k: {"shape": list(v.shape), "dtype": str(v.dtype), "description": ARRAY_DESCRIPTIONS[k]}
                 for k, v in self.arrays.items()
@@ -244,6 +252,7 @@ class RunRecord:
                     final_fitness=_float(header["final_fitness"]),
                     final_expected_fitness=_float(header["final_expected_fitness"]),
                     run=header.get("run", {}),
+                    landscape_state=header.get("landscape_state"),
                 )
         except RecordError:
             raise

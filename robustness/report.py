@@ -179,7 +179,7 @@ def export_pngs(report: Report, folder: Path) -> list[Path]:
 
 
 def _section(report: Report, name: str, group: list[tuple[str, RunRecord]], settings: dict):
-    landscape = landscapes.from_config(group[0][1].landscape)
+    landscape = landscapes.for_record(group[0][1])  # the 2-D map and expected curves; studies restore each run's own
     labels = list(dict.fromkeys(record.label for _, record in group))
     colours = {label: figures.colour(i) for i, label in enumerate(labels)}
     baseline = _baseline(settings["baseline"], [record for _, record in group])

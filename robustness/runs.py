@@ -44,12 +44,14 @@ def study_runs(loaded: Sequence[tuple[str, RunRecord]], sigmas: Sequence[float],
     ``per_layer`` scales perturbations per layer of a policy (the landscape's ``layers``
     constant, which policy landscapes carry), relative to each layer's magnitude."""
     result: list[list] = [[None] * len(sigmas) for _ in loaded]
+    # Runs on one landscape share a batch; a stateful landscape's runs each bring their own state
+    # (observation statistics), so those are batched per state.
     by_landscape: dict[str, list[int]] = defaultdict(list)
     for i, (_, record) in enumerate(loaded):
-        by_landscape[json.dumps(record.landscape, sort_keys=True, default=str)].append(i)
+        by_landscape[json.dumps([record.landscape, record.landscape_state], sort_keys=True, default=str)].append(i)
     for members in by_landscape.values():
         try:
-            landscape = landscapes.from_config(loaded[members[0]][1].landscape)
+            landscape = landscapes.for_record(loaded[members[0]][1])
         except landscapes.LandscapeError as error:
             raise landscapes.LandscapeError(f"{loaded[members[0]][0] or 'run'}: {error}") from None
         layers = None

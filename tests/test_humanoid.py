@@ -56,3 +56,39 @@ def test_broken_policies_are_flagged_not_nan():
     thetas[1, 0] = np.nan
     result = HumanoidTask(POLICY).episodes(thetas, [0, 0])
     assert list(result.unstable) == [False, True] and np.all(np.isfinite(result.returns))
+
+
+def test_the_humanoid_landscape_keeps_its_observation_statistics_in_the_record(tmp_path):
+    """Salimans normalization: statistics frozen within a generation, updated after it, saved
+    with the run, and restored (frozen) for whoever evaluates the solution later."""
+    import jax
+
+    import landscapes
+    from landscapes.mujoco import humanoid
+    from optimizers import OpenES, RunRecord, run
+
+    landscape = humanoid.make(episode_steps=20, name="humanoid-200")  # a short task for the test
+    assert landscape.state()["normalizer"]["count"] == pytest.approx(1e-2)
+    record = run(OpenES(sigma=0.02, population_size=4, learning_rate=0.01), landscape, 2, seed=0)
+    count = record.landscape_state["normalizer"]["count"]
+    # Two generations of 5 episodes (mean + 4) fed the statistics with at least one episode each.
+    assert count > 2 * 1 and landscape.state()["normalizer"]["count"] > count  # the final step fed it too
+    loaded = RunRecord.load(record.save(tmp_path / "run"))
+    assert loaded.landscape_state == record.landscape_state
+    frozen = landscape.frozen(loaded.landscape_state)
+    key = jax.random.key(3)
+    twice = [frozen.fitness(np.stack([loaded.final_mean] * 2), key) for _ in range(2)]
+    assert np.array_equal(twice[0], twice[1])  # frozen: evaluating changes nothing
+    assert frozen.state() == loaded.landscape_state
+    other = landscape.frozen({"normalizer": landscape.state()["normalizer"]})
+    assert not np.array_equal(other.fitness(np.stack([loaded.final_mean] * 2), key), twice[0])
+    assert landscapes.get("humanoid").dimension == POLICY.size
+
+
+def test_a_record_without_its_landscape_state_restores_nothing_and_bad_state_is_one_error():
+    from landscapes.mujoco import humanoid
+
+    landscape = humanoid.make(episode_steps=5)
+    assert landscape.frozen(None) is landscape
+    with pytest.raises(ValueError):
+        landscape.frozen({"normalizer": {"count": 1, "total": [0.0] * 3, "total_squares": [1.0] * 3}})

@@ -158,3 +158,48 @@ def test_float32_policy_arithmetic_changes_costs_only_in_the_last_digits():
     costs32 = pendulum.PendulumRig(NO_COULOMB, single).episodes(thetas)["cost"]
     np.testing.assert_allclose(costs32, costs64, rtol=1e-4)
     assert single.act(single.unpack(thetas), np.ones((6, 8))).dtype == np.float32
+
+
+def test_squashed_policies_are_tanh_of_the_linear_output_in_numpy_and_jax():
+    import jax.numpy as jnp
+
+    plain, squashed = Policy.mlp(8, (16,), 1), Policy.mlp(8, (16,), 1, squash=True)
+    rng = np.random.default_rng(0)
+    thetas, observations = 3 * rng.standard_normal((4, plain.size)), rng.standard_normal((4, 8))
+    linear = plain.act(plain.unpack(thetas), observations)
+    assert np.allclose(squashed.act(squashed.unpack(thetas), observations), np.tanh(linear))
+    assert np.allclose(squashed.act_jax(jnp.asarray(thetas[1]), jnp.asarray(observations[1])), np.tanh(linear[1]),
+                       atol=1e-6)
+    with pytest.raises(PolicyError):
+        Policy.mlp(8, (16,), 1, squash=True, bins=3)
+
+
+def test_initial_hidden_biases_are_drawn_only_when_asked():
+    policy = Policy.mlp(8, (64, 64), 1)
+    zero, drawn = policy.initial(seed=1), policy.initial(seed=1, hidden_bias=1.0)
+    layout = np.cumsum([0] + policy.layers)
+    first_bias = slice(layout[0] + 8 * 64, layout[1])
+    output_bias = slice(layout[3] - 1, layout[3])
+    assert not zero[first_bias].any() and 0.7 < drawn[first_bias].std() < 1.3
+    assert not drawn[output_bias].any()
+
+
+def test_the_energy_pumping_controller_sets_the_floor_of_the_cost():
+    """Its cost on the MuJoCo rig equals a plain semi-implicit Euler simulation of the same
+    controller (written here, independently of the MJCF) to a few percent, and no policy near
+    the start does better."""
+    rig = pendulum.RigParameters(coulomb_friction=0.0)
+    angle = velocity = cost = 0.0
+    for _ in range(rig.steps):
+        energy = 0.5 * rig.inertia * velocity**2 - rig.mgl * np.cos(angle)
+        current = -np.sign(energy * (velocity or 1.0))
+        acceleration = (rig.torque_constant * current - rig.mgl * np.sin(angle) - rig.viscous_friction * velocity)
+        velocity += rig.dt * acceleration / rig.inertia
+        angle += rig.dt * velocity
+        cost += (0.5 * rig.inertia * velocity**2 - rig.mgl * np.cos(angle)) ** 2
+    floor = pendulum.energy_pumping_cost(rig)
+    assert floor == pytest.approx(cost, rel=0.05)
+    assert 1.5 < pendulum.energy_pumping_cost() < 2.5  # 1.9 J^2 with the bearing's Coulomb friction
+    task = pendulum.PendulumRig()
+    thetas = np.stack([task.policy.initial(seed=s, output_scale=1.0) for s in range(8)])
+    assert task.episodes(thetas)["cost"].min() > floor

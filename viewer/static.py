@@ -116,6 +116,35 @@ def curves_png(
     return _save(figure, path)
 
 
+def bands_png(
+    series: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    path: str | Path,
+    xlabel: str,
+    ylabel: str,
+    threshold: float | None = None,
+    log: bool = False,
+    title: str | None = None,
+) -> Path:
+    """Per (label, x (K,), values (seeds, K)): the median over seeds as a line and the
+    interquartile range as a band (Kurenkov & Maksudov's Figure 1), and a dashed threshold."""
+    figure, axes = plt.subplots(figsize=(7.5, 4.8), dpi=110)
+    colours = plt.get_cmap("tab10")
+    for index, (label, x, values) in enumerate(series):
+        low, median, high = np.quantile(np.asarray(values, dtype=float), [0.25, 0.5, 0.75], axis=0)
+        axes.fill_between(x, low, high, color=colours(index % 10), alpha=0.2, lw=0)
+        axes.plot(x, median, color=colours(index % 10), lw=1.6, label=f"{label} (median, IQR)")
+    if threshold is not None:
+        axes.axhline(threshold, color="0.3", lw=0.8, ls="--", label=f"threshold {threshold:.3g}")
+    if log:
+        axes.set_yscale("log")
+    axes.set_xlabel(xlabel)
+    axes.set_ylabel(ylabel)
+    if title:
+        axes.set_title(title, fontsize=9)
+    axes.legend(fontsize=8)
+    return _save(figure, path)
+
+
 def _thinned(points: np.ndarray, most: int = MAX_LINE_POINTS) -> np.ndarray:
     """Every k-th point (and the last) so a line has at most about ``most`` points."""
     step = max(1, -(-len(points) // most))

@@ -5,7 +5,7 @@
 ``humanoid`` batched episodes of gymnasium's Humanoid-v5, return for return.
 """
 
-from landscapes.mujoco import pendulum
+from landscapes.mujoco import humanoid, pendulum
 from landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError
 from landscapes.registry import register
 
@@ -20,4 +20,15 @@ register(
     {"mujoco", "paper:kurenkov2021"},
 )(lambda: pendulum.make("steps"))
 
-__all__ = ["ObservationNormalizer", "Policy", "PolicyError", "pendulum"]
+register(
+    "humanoid",
+    "gymnasium's Humanoid-v5 (1000 steps), linear policy on normalized observations, fitness = return",
+    {"mujoco", "paper:lehman2018", "paper:salimans2017"},
+)(lambda: humanoid.make())
+register(
+    "humanoid-200",
+    "Humanoid-v5 cut to 200 steps (3 s), linear policy: the scaled-down task of lehman2018-humanoid",
+    {"mujoco", "paper:lehman2018"},
+)(lambda: humanoid.make(episode_steps=200, name="humanoid-200"))
+
+__all__ = ["ObservationNormalizer", "Policy", "PolicyError", "humanoid", "pendulum"]

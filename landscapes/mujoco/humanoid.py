@@ -31,7 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landscapes.mujoco.policy import Policy, PolicyError, normalize
+from landscapes.base import Landscape
+from landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError, normalize
 
 FRAME_SKIP = 5
 EPISODE_STEPS = 1000
@@ -172,3 +173,75 @@ class HumanoidTask:
             recording["dt"] = self.model.opt.timestep * FRAME_SKIP
         observed = np.concatenate(kept) if kept else None
         return Episodes(returns, lengths, unstable, observed, recording)
+
+
+NORMALIZE_FRACTION = 0.1  # of a generation's episodes (at least one) feed the observation statistics
+
+
+def _episode_seeds(key, count: int) -> np.ndarray:
+    """Reset seeds of one generation's episodes, from the evaluation key (the runner folds in
+    the iteration), so a run is reproducible and every generation sees fresh reset noise."""
+    import jax
+
+    if key is None:
+        return np.arange(count, dtype=np.int64)
+    words = np.asarray(jax.random.key_data(key), dtype=np.uint64).ravel()
+    base = int(words[-1] ^ (words[0] << np.uint64(32))) % 2**62
+    return (base + np.arange(count, dtype=np.int64)) % 2**62
+
+
+def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name: str = "humanoid",
+         normalize: bool = True, threads: int | None = None) -> Landscape:
+    """Humanoid-v5 over a policy's parameters, fitness = episode return (maximized).
+
+    ``hidden`` () is a linear policy (348 x 17 + 17 = 5933 parameters); Salimans et al. use
+    (256, 256). With ``normalize`` (Salimans et al. 2017) the policy sees observations
+    normalized by running statistics, frozen during each call of the fitness (one generation:
+    mean and candidates) and updated after it from ``NORMALIZE_FRACTION`` of its episodes. The
+    statistics are the landscape's state: the runner keeps it in the run record and
+    ``landscapes.for_record`` restores it, frozen, for studies of the solutions."""
+    policy = Policy.mlp(OBSERVATIONS, hidden, ACTIONS) if hidden else Policy.linear(OBSERVATIONS, ACTIONS)
+    task = HumanoidTask(policy, episode_steps, threads)
+
+    def build(normalizer: ObservationNormalizer | None, learning: bool) -> Landscape:
+        def fitness(thetas, key=None):
+            thetas = np.asarray(thetas, dtype=float)
+            flat = thetas.reshape(-1, policy.size)
+            frozen = normalizer.frozen() if normalizer is not None else None
+            keep = max(NORMALIZE_FRACTION, 1 / len(flat)) if (learning and normalizer is not None) else 0.0
+            episodes = task.episodes(flat, _episode_seeds(key, len(flat)), frozen, keep_observations=keep)
+            if keep and episodes.observations is not None and episodes.observations.size:
+                normalizer.include(episodes.observations[np.all(np.isfinite(episodes.observations), axis=1)])
+            return episodes.returns.reshape(thetas.shape[:-1])
+
+        def frozen_at(state: dict) -> Landscape:
+            restored = ObservationNormalizer.from_state(state["normalizer"])
+            if restored.size != OBSERVATIONS:
+                raise ValueError(f"observation statistics of size {restored.size}, the humanoid has {OBSERVATIONS}")
+            return build(restored, learning=False)
+
+        return Landscape(
+            name=name,
+            description=f"Humanoid-v5 (gymnasium's model, return for return), {episode_steps} steps, "
+                        f"{'linear' if not hidden else 'MLP ' + '-'.join(map(str, hidden))} policy"
+                        f"{', observation normalization' if normalize else ''}",
+            dimension=policy.size,
+            start=tuple(np.zeros(policy.size)),
+            fitness_fn=fitness,
+            deterministic=False,
+            pure_jax=False,
+            constants={
+                "policy_sizes": list(policy.sizes),
+                "layers": policy.layers,
+                "episode_steps": episode_steps,
+                "frame_skip": FRAME_SKIP,
+                "observation_normalization": normalize,
+                "normalize_fraction": NORMALIZE_FRACTION,
+                "worst_fitness": WORST_FITNESS,
+                "reward": "1.25 forward velocity + 5 healthy - 0.1 |action|^2 - min(5e-7 |cfrc_ext|^2, 10)",
+            },
+            state_fn=(lambda: {"normalizer": normalizer.state()}) if normalizer is not None else None,
+            frozen_fn=frozen_at if normalizer is not None else None,
+        )
+
+    return build(ObservationNormalizer(OBSERVATIONS) if normalize else None, learning=True)

@@ -5,7 +5,9 @@ Layout of the parameter vector (documented here because robustness studies pertu
 layer and people read it): for layer sizes (d_0, d_1, ..., d_L) the vector holds, layer after
 layer, W_l as d_l rows of d_{l-1} (row-major, so W_l[i, j] = theta[offset + i d_{l-1} + j]) and
 then b_l (d_l values). A linear policy is the MLP with no hidden layer. Hidden layers apply
-tanh; the output layer is linear (tasks clip it to their action range). The pendulum's
+tanh; the output layer is linear (tasks clip it to their action range), or tanh-squashed into
+(-1, 1) with ``squash`` (Kurenkov & Maksudov's ``--smooth``: a clipped output has zero gradient
+once it saturates, a squashed one keeps a small one). The pendulum's
 8 -> 64 -> 64 -> 1 network has 8*64+64 + 64*64+64 + 64+1 = 4801 parameters (Kurenkov &
 Maksudov 2021).
 
@@ -41,12 +43,15 @@ class Policy:
     action_low: float = -1.0  # the range discretized actions span
     action_high: float = 1.0
     dtype: str = "float64"  # of ``act``'s arithmetic; float32 halves a population's policy time
+    squash: bool = False  # tanh on the output layer: actions in (-1, 1)
 
     def __post_init__(self) -> None:
         if len(self.sizes) < 2 or any(not isinstance(s, int) or s < 1 for s in self.sizes):
             raise PolicyError(f"layer sizes must be at least (inputs, outputs), all >= 1, got {self.sizes}")
         if self.bins is not None and self.bins < 2:
             raise PolicyError(f"discretized actions need at least 2 bins, got {self.bins}")
+        if self.bins is not None and self.squash:
+            raise PolicyError("discretized actions are already squashed; choose bins or squash, not both")
 
     @classmethod
     def linear(cls, observations: int, actions: int, **options) -> "Policy":
@@ -94,7 +99,7 @@ class Policy:
         x = np.asarray(observations, dtype=self.dtype)
         for index, (weights, bias) in enumerate(unpacked):
             x = (weights @ x[..., None])[..., 0] + bias  # P small matrix-vector products, row by row
-            if index < len(unpacked) - 1:
+            if index < len(unpacked) - 1 or self.squash:
                 x = np.tanh(x)
         return self._discretize(x, np) if self.bins else x
 
@@ -109,7 +114,7 @@ class Policy:
             offset += fan_out * fan_in
             x = weights @ x + theta[offset:offset + fan_out]
             offset += fan_out
-            if index < count - 1:
+            if index < count - 1 or self.squash:
                 x = jnp.tanh(x)
         return self._discretize(x, jnp) if self.bins else x
 
@@ -119,14 +124,22 @@ class Policy:
         level = xp.round((xp.tanh(x) + 1) / 2 * (self.bins - 1)) / (self.bins - 1)
         return self.action_low + (self.action_high - self.action_low) * level
 
-    def initial(self, seed: int = 0, scale: float = 1.0) -> np.ndarray:
+    def initial(self, seed: int = 0, scale: float = 1.0, hidden_bias: float = 0.0,
+                output_scale: float = 0.01) -> np.ndarray:
         """A starting vector: each weight matrix N(0, scale^2 / fan_in) (variance-preserving
-        for tanh), biases zero; the output layer scaled by 0.01 so the first actions are small."""
+        for tanh), the output layer's times ``output_scale`` so the first actions are small;
+        hidden biases N(0, hidden_bias^2) (Kurenkov & Maksudov draw them N(0, 1): where the
+        observation is zero at rest, zero biases would make rest a fixed point of every
+        policy and of its gradient), the output bias zero."""
         rng = np.random.default_rng(seed)
         pieces = []
         for index, (fan_in, fan_out) in enumerate(zip(self.sizes[:-1], self.sizes[1:])):
-            gain = scale / np.sqrt(fan_in) * (0.01 if index == len(self.sizes) - 2 else 1.0)
-            pieces += [gain * rng.standard_normal(fan_out * fan_in), np.zeros(fan_out)]
+            output = index == len(self.sizes) - 2
+            gain = scale / np.sqrt(fan_in) * (output_scale if output else 1.0)
+            weights = gain * rng.standard_normal(fan_out * fan_in)
+            # Drawn only when asked, so the default start stays what older records hold.
+            bias = hidden_bias * rng.standard_normal(fan_out) if hidden_bias and not output else np.zeros(fan_out)
+            pieces += [weights, bias]
         return np.concatenate(pieces)
 
 
