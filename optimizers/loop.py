@@ -42,9 +42,14 @@ def run(
     progress: ProgressFn | None = None,
     dtype=None,
     mean_every: int = 1,
+    stop_at: float | None = None,
     **swept,
 ) -> RunRecord:
     """``iterations`` of ask/tell from ``start`` (default: the landscape's), as a run record.
+
+    ``stop_at``: end the run early, at the first iteration t >= 1 whose mean has a fitness of at
+    least this (methods "trained to a common return", Lehman et al. 2018): that mean becomes the
+    final mean, with the fitness just measured, and the record has t iterations.
 
     ``population_every`` k > 0 keeps the population of iterations 0, k, 2k, ...
     ``progress(done, total)`` is called after each iteration. ``dtype`` (float32 or float64)
@@ -76,13 +81,12 @@ def run(
     history: dict[str, list] = {k: [] for k in PER_ITERATION}
     kept: dict[str, list] = {"population": [], "population_fitness": [], "population_iterations": []}
     began = time.perf_counter()
-    landscape_state = None
     for t in range(iterations + 1):
         candidates, state = ask(state)
-        if t == iterations:  # a stateful landscape's state as the final mean is measured with it
-            landscape_state = landscape.state()
+        landscape_state = landscape.state()  # of a stateful landscape, as this evaluation sees it
         at_mean, fitness = evaluate(state.mean, candidates, t)
-        if t == iterations:  # as in the fused runner: this step only evaluates the final mean
+        stopping = stop_at is not None and t > 0 and float(at_mean) >= stop_at
+        if t == iterations or stopping:  # as in the fused runner: this step only evaluates the final mean
             final_fitness = float(at_mean)
             if optimizer.jittable:  # a pure tell: its Info is the fused runner's number
                 final_expected = float(tell(state, candidates, fitness)[1].expected_fitness)
@@ -109,7 +113,7 @@ def run(
     arrays = {k: np.stack(v) if k == "mean" else np.asarray(v) for k, v in history.items()}
     arrays["final_mean"] = np.asarray(state.mean)
     if mean_every > 1:
-        arrays["mean_iterations"] = np.arange(0, iterations, mean_every)
+        arrays["mean_iterations"] = np.arange(0, t, mean_every)
     if population_every:
         arrays.update({k: np.asarray(v) for k, v in kept.items()})
     return RunRecord(
@@ -119,7 +123,8 @@ def run(
         arrays=arrays,
         final_fitness=final_fitness,
         final_expected_fitness=final_expected,
-        run={"runner": "ask-tell", "wall_time": "measured per iteration", **_versions()},
+        run={"runner": "ask-tell", "wall_time": "measured per iteration", **_versions(),
+             **({"stop_at": float(stop_at), "stopped_early": t < iterations} if stop_at is not None else {})},
         landscape_state=landscape_state,
     )
 

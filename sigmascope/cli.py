@@ -128,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("paper", help="paper name: lehman2018 or maheswaranathan2019")
     reproduce.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
     reproduce.add_argument("--seeds", type=parse_seeds, help="seeds (default: the recipe's)")
-    reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's iterations")
+    reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's budget (iterations; real episodes per run for kurenkov2021)")
     return parser
 
 
@@ -349,7 +349,8 @@ def cmd_reproduce(args) -> int:
     iterations = args.iterations or recipe.ITERATIONS
     console.print(f"[bold]{recipe.TITLE}[/bold]")
     console.print(
-        f"{len(recipe.configurations())} configurations x {len(seeds)} seeds, {iterations} iterations"
+        f"{len(recipe.configurations())} configurations x {len(seeds)} seeds, "
+        f"{iterations} {getattr(recipe, 'BUDGET', 'iterations')}"
     )
     columns = (
         TextColumn("{task.description:44s}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),

@@ -78,7 +78,8 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
         (["run", "--landscape", "donut", "--optimizer", "es", "--seeds", "9-3", "--out", "x"], "seeds must look like"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--iterations", "0", "--out", "x"], "expected an integer >= 1"),
         (["run", "--landscape", "donut", "--optimizer", "es"], "--out"),
-        (["reproduce", "lehman2019", "--out", "x"], "unknown paper 'lehman2019'; valid: lehman2018"),
+        (["reproduce", "lehman2019", "--out", "x"],
+         "unknown paper 'lehman2019'; valid: kurenkov2021, lehman2018, lehman2018-humanoid, maheswaranathan2019"),
         (["frobnicate"], "invalid choice"),
         (["run", "--landscape", "donut", "--optimizer", "ga", "--learning-rate", "0.1", "--out", "x"], "--learning-rate does not apply to ga"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--epsilon", "0.1", "--out", "x"],
@@ -195,3 +196,35 @@ def test_every_optimizer_runs_on_every_landscape_from_the_cli(tmp_path, capsys):
     capsys.readouterr()
     assert len(landscapes.names("synthetic")) >= 6 and len(optimizers.names()) >= 7
     assert not failures, failures
+
+
+def test_reproduce_kurenkov2021_writes_records_the_curves_and_a_report(tmp_path):
+    out = tmp_path / "k21"
+    code, stdout, err = sigmascope("reproduce", "kurenkov2021", "--out", str(out), "--seeds", "0", "--iterations", "30")
+    assert code == 0, err
+    assert "30 real episodes per run" in stdout
+    assert len(list((out / "pendulum").glob("*.run.npz"))) == 3
+    assert (out / "fig1-pendulum.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "report.html").stat().st_size > 100_000
+    summary = json.loads((out / "summary.json").read_text())
+    assert [row["slug"] for row in summary["methods"]] == ["guided-es", "vanilla-es", "cma-es"]
+
+
+def test_reproduce_lehman2018_humanoid_trains_es_and_ga_and_compares_their_robustness(tmp_path, monkeypatch):
+    from sigmascope.recipes import lehman2018_humanoid as recipe
+
+    monkeypatch.setattr(recipe, "STUDY_PERTURBATIONS", 8)
+    monkeypatch.setattr(recipe, "REPORT", {"sigma": recipe.ES_SIGMA, "perturbations": 8})
+    out = tmp_path / "lh"
+    assert cli.main(["reproduce", "lehman2018-humanoid", "--out", str(out), "--seeds", "0-1", "--iterations", "2"]) == 0
+    records = sorted((out / "humanoid-200").glob("*.run.npz"))
+    assert [p.name for p in records] == ["es_seed0.run.npz", "es_seed1.run.npz", "ga_seed0.run.npz", "ga_seed1.run.npz"]
+    from optimizers import RunRecord
+
+    loaded = RunRecord.load(records[0])
+    assert loaded.landscape_state["normalizer"]["count"] > 1  # the observation statistics travel with the run
+    summary = json.loads((out / "summary.json").read_text())
+    assert [block["sigma"] for block in summary["robustness"]] == [recipe.ES_SIGMA, recipe.GA_SIGMA]
+    comparison = summary["robustness"][0]["comparisons"][0]
+    assert {comparison["a"], comparison["b"]} == {"ES", "GA"} and 0 <= comparison["mann_whitney_p"] <= 1
+    assert (out / "report.html").exists()

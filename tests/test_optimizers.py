@@ -10,7 +10,7 @@ from scipy import stats
 
 import landscapes
 import optimizers
-from optimizers import FiniteDifference, OpenES, OptimizerError, shaping
+from optimizers import FiniteDifference, OpenES, OptimizerError, run, shaping
 
 ALL = [optimizers.resolve(name) for name in optimizers.names()]
 DONUT = landscapes.get("donut")
@@ -322,3 +322,20 @@ def test_swept_small_epsilon_forces_float64():
     record = optimizers.run_fused(fd, DONUT, 3, epsilon=[1e-7], dtype="float32", population_every=1)[0]
     assert record.mean.dtype == np.float64 and record.population.dtype == np.float64
     np.testing.assert_allclose(record.population[0, 0] - record.mean[0], [1e-7, 0.0], rtol=1e-6, atol=1e-15)
+
+
+def test_a_run_can_stop_at_a_target_fitness():
+    """stop_at ends the run at the first mean (after the start) that reaches the target: that
+    mean is the final one, measured once, and the record holds the iterations before it."""
+    landscape = landscapes.get("donut")
+    full = run(OpenES(sigma=0.05, population_size=20, learning_rate=0.01), landscape, 200, seed=0)
+    fitness = np.append(full.fitness, full.final_fitness)
+    target = float(np.quantile(fitness, 0.5))
+    first = 1 + int(np.argmax(fitness[1:] >= target))
+    stopped = run(OpenES(sigma=0.05, population_size=20, learning_rate=0.01), landscape, 200, seed=0, stop_at=target)
+    assert stopped.iterations == first and stopped.final_fitness >= target
+    assert np.all(stopped.fitness[1:] < target)
+    assert np.allclose(stopped.final_mean, full.mean_trajectory[first])
+    assert stopped.run["stopped_early"] and stopped.optimizer["iterations"] == 200
+    never = run(OpenES(sigma=0.05, population_size=20, learning_rate=0.01), landscape, 5, seed=0, stop_at=1e9)
+    assert never.iterations == 5 and not never.run["stopped_early"]

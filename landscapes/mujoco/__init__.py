@@ -19,6 +19,16 @@ register(
     "the same, surrogate: 10 Adam steps in the JAX twin (Kurenkov & Maksudov's Algorithm 2)",
     {"mujoco", "paper:kurenkov2021"},
 )(lambda: pendulum.make("steps"))
+register(
+    "pendulum-swingup-tanh",
+    "pendulum swing-up, the policy's output squashed by tanh (the paper's --smooth); surrogate: the twin's gradient",
+    {"mujoco", "paper:kurenkov2021"},
+)(lambda: pendulum.make("gradient", squash=True))
+register(
+    "pendulum-swingup-steps-tanh",
+    "pendulum swing-up with tanh output; surrogate: 10 Adam steps in the JAX twin (Algorithm 2)",
+    {"mujoco", "paper:kurenkov2021"},
+)(lambda: pendulum.make("steps", squash=True))
 
 register(
     "humanoid",

@@ -271,10 +271,11 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
     else:
         raise ValueError(f"surrogate must be 'gradient' or 'steps', got {surrogate!r}")
 
-    name = "pendulum-swingup" if surrogate == "gradient" else "pendulum-swingup-steps"
+    name = "pendulum-swingup" + ("-steps" if surrogate == "steps" else "") + ("-tanh" if squash else "")
     return Landscape(
         name=name,
-        description=f"MuJoCo pendulum swing-up (Kurenkov & Maksudov 2021), MLP {'-'.join(map(str, hidden))}, "
+        description=f"MuJoCo pendulum swing-up (Kurenkov & Maksudov 2021), MLP {'-'.join(map(str, hidden))}"
+                    f"{' with tanh output' if squash else ''}, "
                     f"JAX-twin surrogate ({'Algorithm 1' if surrogate == 'gradient' else 'Algorithm 2'})",
         dimension=policy.size,
         start=tuple(policy.initial(seed=0)),

@@ -10,9 +10,11 @@ from __future__ import annotations
 from types import ModuleType
 
 from landscapes.registry import UnknownNameError
-from sigmascope.recipes import lehman2018, maheswaranathan2019
+from sigmascope.recipes import kurenkov2021, lehman2018, lehman2018_humanoid, maheswaranathan2019
 
-RECIPES: dict[str, ModuleType] = {module.NAME: module for module in (lehman2018, maheswaranathan2019)}
+RECIPES: dict[str, ModuleType] = {
+    module.NAME: module for module in (kurenkov2021, lehman2018, lehman2018_humanoid, maheswaranathan2019)
+}
 
 
 def get(name: str) -> ModuleType:

@@ -1,0 +1,107 @@
+"""Random hyperparameter search for the kurenkov2021 recipe, as Kurenkov & Maksudov picked
+theirs (their hyperparams_search.py: 500-episode budget, 5 seeds, learning rate log-uniform in
+[1e-4, 1], 1 to 12 pairs, Adam / SGD / Fromage, sigma log-uniform in [1e-3, 1], smooth output or
+not, 0 to 40 simulator steps). Each trial runs one method on a few seeds of the recipe's task
+and appends a JSON line: the hyperparameters, the episodes each seed needed to reach the
+recipe's threshold (the budget if never) and the final costs.
+
+    python benchmarks/kurenkov2021_search.py guided-es --trials 30 --out search.jsonl
+    python benchmarks/kurenkov2021_search.py --best search.jsonl
+
+Scaled to this machine: 3 seeds per trial (the paper's 5 are the recipe's), the policy's
+output squashed (the recipe's one task for all methods), Guided-ES's surrogate either the raw
+simulator gradient (Algorithm 1) or 10 simulator steps (Algorithm 2), alpha in {0.1, 0.25, 0.5}
+and k in {1, 2, 4} (the paper fixed 0.5 and 4). Vanilla ES is OpenAI-ES with per-coordinate
+sigma in [1e-4, 0.1] and centred ranks or raw costs; CMA-ES searches sigma and the population.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import landscapes  # noqa: E402
+from optimizers import run  # noqa: E402
+from sigmascope.recipes import kurenkov2021  # noqa: E402
+
+SEEDS = (100, 101, 102)  # not the recipe's seeds: hyperparameters are not chosen on the runs reported
+METHODS = ("guided-es", "vanilla-es", "cma-es")
+
+
+def sample(method: str, rng: np.random.Generator) -> dict:
+    def log_uniform(low, high):
+        return float(np.exp(rng.uniform(np.log(low), np.log(high))))
+
+    trial = {"method": method, "pairs": int(rng.integers(1, 13))}
+    if method == "cma-es":
+        trial["hyperparameters"] = {"sigma": log_uniform(1e-3, 1.0)}
+    elif method == "vanilla-es":
+        trial["hyperparameters"] = {"sigma": log_uniform(1e-4, 0.1), "lr": log_uniform(1e-4, 1.0),
+                                    "update": str(rng.choice(["adam", "sgd", "fromage"])),
+                                    "shaping": str(rng.choice(["centered_ranks", "none"]))}
+    else:
+        trial["hyperparameters"] = {"sigma": log_uniform(1e-3, 1.0), "lr": log_uniform(1e-4, 1.0),
+                                    "update": str(rng.choice(["adam", "sgd", "fromage"])),
+                                    "alpha": float(rng.choice([0.1, 0.25, 0.5])), "k": int(rng.choice([1, 2, 4]))}
+        trial["surrogate"] = str(rng.choice(["gradient", "steps"]))
+    return trial
+
+
+def evaluate(trial: dict, seeds=SEEDS) -> dict:
+    method = kurenkov2021.Method(trial["method"], trial["method"], trial["pairs"], trial["hyperparameters"])
+    task = landscapes.get("pendulum-swingup-steps-tanh" if trial.get("surrogate", "steps") == "steps"
+                          else "pendulum-swingup-tanh")
+    steps = kurenkov2021.ITERATIONS // method.episodes_per_iteration
+    level, hits, finals, began = kurenkov2021.threshold(), [], [], time.perf_counter()
+    for seed in seeds:
+        record = run(method.optimizer(), task, steps, seed=seed, start=kurenkov2021.start(seed), mean_every=steps)
+        record.run.update({"episodes_per_iteration": method.episodes_per_iteration,
+                           "budget": kurenkov2021.ITERATIONS})
+        hits.append(kurenkov2021.episodes_to(record, level))
+        finals.append(-record.final_fitness)
+    return {**trial, "seeds": list(seeds), "episodes_to_threshold": hits, "final_costs": finals,
+            "median_episodes": float(np.median(hits)), "median_final_cost": float(np.median(finals)),
+            "seconds": time.perf_counter() - began}
+
+
+def best(path: Path, count: int = 3) -> None:
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    for method in METHODS:
+        ranked = sorted((r for r in rows if r["method"] == method),
+                        key=lambda r: (r["median_episodes"], r["median_final_cost"]))
+        for row in ranked[:count]:
+            print(method, row["median_episodes"], row["episodes_to_threshold"],
+                  [round(c, 2) for c in row["final_costs"]], row["pairs"], row.get("surrogate", ""),
+                  row["hyperparameters"])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("method", nargs="?", choices=METHODS)
+    parser.add_argument("--trials", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=0, help="of the search's own sampling")
+    parser.add_argument("--out", type=Path, default=Path("kurenkov2021-search.jsonl"))
+    parser.add_argument("--best", type=Path, help="print the best trials of a search file and stop")
+    args = parser.parse_args(argv)
+    if args.best:
+        best(args.best)
+        return 0
+    if args.method is None:
+        parser.error("name a method, or --best FILE")
+    rng = np.random.default_rng([args.seed, METHODS.index(args.method)])
+    with args.out.open("a") as out:
+        for _ in range(args.trials):
+            out.write(json.dumps(evaluate(sample(args.method, rng))) + "\n")
+            out.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

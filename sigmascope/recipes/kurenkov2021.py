@@ -1,0 +1,193 @@
+"""Recipe: Kurenkov & Maksudov (2021), "Guiding evolutionary strategies by differentiable robot
+simulators", section 3.1 and Figure 1: the pendulum swing-up learned on "the real system" with a
+500-episode budget, Guided-ES steered by a differentiable simulator against vanilla ES and
+CMA-ES.
+
+Here the real system is the MuJoCo rig (``pendulum-swingup``: the paper's rig model plus a
+Coulomb friction of 1 mN m) and the differentiable simulator its JAX twin with the sim-to-real
+gap of ``pendulum.SURROGATE_DEFAULTS`` (torque constant 0.045 instead of 0.065 N m/A, no
+Coulomb friction). Every method starts each seed from the same policy (``Policy.initial(seed)``,
+MLP 8-64-64-1, 4801 parameters) and may spend 500 real episodes; every episode counts: the 2P
+candidates of an iteration *and* the evaluation of its mean (the learning curve's point), so an
+iteration costs 2P + 1 episodes.
+
+Hyperparameters: the paper picked each method's by a random search on the budget (their
+hyperparams_search.py: learning rate, pairs, optimizer, sigma, smooth output, simulator steps).
+``benchmarks/kurenkov2021_search.py`` runs the same kind of search here, and ``METHODS`` below
+holds the configuration it found best for each method (fewest median episodes to the
+threshold, then lowest median final cost), with its numbers in benchmarks/RESULTS.md.
+
+Threshold: the paper's real rig went from cost 18 to below 1. On this rig no policy can: the
+energy-pumping controller, which adds energy as fast as the 1 A current limit allows, costs
+``pendulum.energy_pumping_cost()`` = 1.94 J^2. The threshold is that floor plus the paper's 1
+(2.94): "within 1 of the best this rig allows". A run that never reaches it counts the budget.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+import landscapes
+from landscapes.mujoco import pendulum
+from optimizers import CMAES, GuidedES, OpenES, Optimizer, RunRecord, run
+from viewer import static
+
+NAME = "kurenkov2021"
+TITLE = "Kurenkov & Maksudov 2021: Guided-ES by a differentiable simulator, MuJoCo pendulum swing-up"
+ITERATIONS = 500  # for this recipe the budget is in real episodes per run (--iterations overrides it)
+BUDGET = "real episodes per run"
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+Progress = Callable[[str, int], None]
+
+# The report at the end: robustness of each run's final policy to perturbation of its
+# parameters. sigma 0.002 per coordinate is about 0.14 in length over 4801 parameters, a few
+# percent of a trained policy's norm; costs are negative fitness, so scores are against each
+# run's start (the share of the improvement kept). 200 perturbations per run keep it to minutes.
+REPORT = {"sigma": 0.002, "perturbations": 200, "baseline": "start"}
+
+
+# One task for every method, so that their robustness compares on one landscape: the policy's
+# output squashed by tanh (the paper's --smooth; the search preferred it for both ES methods) and
+# Algorithm 2's simulator steps as Guided-ES's surrogate (the other methods never ask for it).
+LANDSCAPE = "pendulum-swingup-steps-tanh"
+
+
+@dataclass(frozen=True)
+class Method:
+    label: str
+    slug: str
+    pairs: int  # P: an iteration evaluates 2P candidates and the mean
+    hyperparameters: dict = field(default_factory=dict)
+
+    def optimizer(self) -> Optimizer:
+        h = self.hyperparameters
+        if self.slug == "guided-es":
+            return GuidedES(sigma=h["sigma"], alpha=h["alpha"], beta=2.0, subspace=h["k"],
+                            population_size=2 * self.pairs, learning_rate=h["lr"], update=h["update"])
+        if self.slug == "vanilla-es":
+            return OpenES(sigma=h["sigma"], population_size=2 * self.pairs, shaping=h["shaping"],
+                          learning_rate=h["lr"], update=h["update"])
+        return CMAES(sigma=h["sigma"], population_size=2 * self.pairs)
+
+    @property
+    def episodes_per_iteration(self) -> int:
+        return 2 * self.pairs + 1
+
+
+# Found by benchmarks/kurenkov2021_search.py (see the module docstring).
+METHODS = (
+    Method("Guided-ES (simulator, Algorithm 2)", "guided-es", pairs=6,
+           hyperparameters={"sigma": 0.0662, "alpha": 0.5, "k": 1, "lr": 0.0156, "update": "adam"}),
+    Method("vanilla ES", "vanilla-es", pairs=8,
+           hyperparameters={"sigma": 0.0007, "shaping": "centered_ranks", "lr": 0.0596, "update": "adam"}),
+    Method("CMA-ES", "cma-es", pairs=10, hyperparameters={"sigma": 0.01}),
+)
+
+
+def configurations() -> list[Method]:
+    return list(METHODS)
+
+
+def threshold() -> float:
+    return pendulum.energy_pumping_cost() + 1.0
+
+
+def work_units(seeds: Sequence[int]) -> int:
+    return len(METHODS) * len(seeds) + 1
+
+
+def start(seed: int) -> np.ndarray:
+    """Seed ``seed``'s initial policy, shared by every method."""
+    return pendulum.PendulumRig().policy.initial(seed=seed)
+
+
+def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None):
+    """Every method on every seed, each within ``iterations`` real episodes."""
+    task = landscapes.get(LANDSCAPE)
+    results = []
+    for method in METHODS:
+        steps = max(1, iterations // method.episodes_per_iteration)
+        for seed in seeds:
+            if progress:
+                progress(f"{method.label}, seed {seed}: {steps} iterations", 0)
+            record = run(method.optimizer(), task, steps, seed=int(seed), start=start(int(seed)),
+                         mean_every=max(1, steps // 20))
+            record.run.update({"recipe": NAME, "label": method.label, "slug": method.slug,
+                               "episodes_per_iteration": method.episodes_per_iteration, "budget": iterations})
+            results.append((method, record))
+            if progress:
+                progress("", 1)
+    return results
+
+
+def learning_curve(record: RunRecord) -> tuple[np.ndarray, np.ndarray]:
+    """(real episodes spent, cost of the mean then): the mean of iteration t is measured with
+    its candidates, so (t + 1)(2P + 1) episodes have been spent; the final mean is one more."""
+    per = int(record.run["episodes_per_iteration"])
+    steps = record.iterations
+    episodes = np.append((np.arange(steps) + 1) * per, steps * per + 1)
+    return episodes, -np.append(record.fitness, record.final_fitness)
+
+
+def episodes_to(record: RunRecord, level: float) -> int:
+    """Real episodes spent when the mean's cost first fell below ``level``; the budget if never."""
+    episodes, cost = learning_curve(record)
+    below = np.nonzero(cost < level)[0]
+    return int(episodes[below[0]]) if below.size else int(record.run["budget"])
+
+
+def _curves_on_a_grid(records: list[RunRecord], budget: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each run's cost as a step function of episodes (the last measured cost holds until the
+    next), on one grid so medians over seeds are taken at equal spending."""
+    grid = np.arange(1, budget + 1)
+    rows = []
+    for record in records:
+        episodes, cost = learning_curve(record)
+        index = np.searchsorted(episodes, grid, side="right") - 1
+        rows.append(np.where(index >= 0, cost[np.maximum(index, 0)], cost[0]))
+    return grid, np.asarray(rows)
+
+
+def write(results, out: Path, progress: Progress | None = None) -> dict[str, list[Path]]:
+    written: dict[str, list[Path]] = {"records": [], "pictures": []}
+    if progress:
+        progress(f"writing {len(results)} run records", 0)
+    for method, record in results:
+        written["records"].append(record.save(out / "pendulum" / f"{method.slug}_seed{record.seed}"))
+    budget = int(results[0][1].run["budget"])
+    series = [(method.label, *_curves_on_a_grid([r for m, r in results if m == method], budget))
+              for method in METHODS if any(m == method for m, _ in results)]
+    written["pictures"].append(static.bands_png(
+        series, out / "fig1-pendulum.png", xlabel="real episodes", ylabel="cost of the mean (J^2)",
+        threshold=threshold(), log=True, title=TITLE))
+    if progress:
+        progress("", 1)
+    return written
+
+
+def summarize(results) -> dict:
+    level = threshold()
+    rows = []
+    for method in METHODS:
+        records = [r for m, r in results if m == method]
+        if not records:
+            continue
+        hits = [episodes_to(r, level) for r in records]
+        grid, costs = _curves_on_a_grid(records, int(records[0].run["budget"]))
+        at = {str(e): float(np.median(costs[:, e - 1])) for e in (100, 150, 200, 500) if e <= len(grid)}
+        rows.append({
+            "label": method.label, "slug": method.slug, "seeds": [r.seed for r in records],
+            "pairs": method.pairs, "hyperparameters": method.hyperparameters,
+            "episodes_to_threshold": hits, "median_episodes_to_threshold": float(np.median(hits)),
+            "median_cost_at_episodes": at, "final_costs": [-r.final_fitness for r in records],
+        })
+    guided = next((row for row in rows if row["slug"] == "guided-es"), None)
+    for row in rows:
+        if guided is not None:
+            row["episodes_ratio_to_guided_es"] = row["median_episodes_to_threshold"] / guided["median_episodes_to_threshold"]
+    return {"recipe": NAME, "title": TITLE, "budget_episodes": int(results[0][1].run["budget"]),
+            "threshold": level, "floor": level - 1.0, "methods": rows}

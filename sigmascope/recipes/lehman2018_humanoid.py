@@ -1,0 +1,133 @@
+"""Recipe: Lehman, Chen, Clune & Stanley (2018), section 4 ("ES is more than a finite-difference
+approximator"): on the humanoid, ES finds policies more robust to parameter perturbation than
+a GA's of the same return. Scaled down to fit two cores:
+
+- the task is gymnasium's Humanoid-v5 cut to 200 steps (3 s; ``humanoid-200``) with a linear
+  policy on Salimans-normalized observations (5933 parameters), instead of 1000 steps and a
+  256-256 MLP (167k parameters);
+- populations of 40 instead of thousands: OpenAI-ES (20 antithetic pairs, sigma 0.02, centred
+  ranks, Adam at 0.005) and the GA of Such et al. (40 individuals, the best 8 as parents,
+  mutation sigma ``GA_SIGMA``, elitism);
+- "trained to a common return": every run stops at the first iteration whose mean (the GA's
+  elite) returns at least ``COMMON_RETURN``, or after ``ITERATIONS``. The zero policy returns
+  about 200 (it falls after about 40 steps); ``COMMON_RETURN`` asks for clearly more.
+
+Robustness is then studied at each method's sigma (ES's 0.02 and the GA's), every run's final
+policy perturbed with isotropic Gaussian noise, scores = median perturbed return / unperturbed
+return, and the two methods compared (Mann-Whitney U, Welch, effect sizes) in ``summary.json``;
+the report shows the study at ES's sigma with its sweep.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+import landscapes
+from optimizers import GeneticAlgorithm, OpenES, Optimizer, run
+from robustness import runs as robust
+from viewer import static
+
+NAME = "lehman2018-humanoid"
+TITLE = "Lehman et al. 2018, section 4, scaled down: ES vs GA policies on Humanoid-v5 (200 steps), robustness"
+ITERATIONS = 150  # at most, per run
+DEFAULT_SEEDS = (0, 1, 2, 3)
+LANDSCAPE = "humanoid-200"
+COMMON_RETURN = 300.0
+ES_SIGMA = 0.02
+GA_SIGMA = 0.00224  # Lehman et al.'s (and Such et al.'s) humanoid mutation sigma
+POPULATION = 40
+STUDY_PERTURBATIONS = 100
+Progress = Callable[[str, int], None]
+
+# The report: the study at ES's sigma (and its 0.25x-4x sweep), fewer perturbations than the
+# default so that it takes minutes, not an hour, on two cores.
+REPORT = {"sigma": ES_SIGMA, "perturbations": 60}
+
+
+@dataclass(frozen=True)
+class Method:
+    label: str
+    slug: str
+    sigma: float
+
+    def optimizer(self) -> Optimizer:
+        if self.slug == "es":
+            return OpenES(sigma=self.sigma, population_size=POPULATION, learning_rate=0.005, update="adam")
+        return GeneticAlgorithm(sigma=self.sigma, population_size=POPULATION, truncation=8)
+
+
+METHODS = (Method("ES", "es", ES_SIGMA), Method("GA", "ga", GA_SIGMA))
+
+
+def configurations() -> list[Method]:
+    return list(METHODS)
+
+
+def work_units(seeds: Sequence[int]) -> int:
+    return len(METHODS) * len(seeds) + 1
+
+
+def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None):
+    results = []
+    for method in METHODS:
+        for seed in seeds:
+            if progress:
+                progress(f"{method.label}, seed {seed}: to a return of {COMMON_RETURN:g}", 0)
+            # A fresh landscape per run: its observation statistics are the run's own.
+            record = run(method.optimizer(), landscapes.get(LANDSCAPE), iterations, seed=int(seed),
+                         stop_at=COMMON_RETURN)
+            record.run.update({"recipe": NAME, "label": method.label, "slug": method.slug})
+            results.append((method, record))
+            if progress:
+                progress("", 1)
+    return results
+
+
+def write(results, out: Path, progress: Progress | None = None) -> dict[str, list[Path]]:
+    written: dict[str, list[Path]] = {"records": [], "pictures": []}
+    if progress:
+        progress(f"writing {len(results)} run records", 0)
+    for method, record in results:
+        written["records"].append(record.save(out / LANDSCAPE / f"{method.slug}_seed{record.seed}"))
+    curves = [(method.label, np.append(record.fitness, record.final_fitness)) for method, record in results]
+    written["pictures"].append(static.curves_png(curves, out / "training-returns.png",
+                                                 ylabel="return of the mean (ES) or elite (GA)", title=TITLE))
+    if progress:
+        progress("", 1)
+    return written
+
+
+def summarize(results) -> dict:
+    """Training (iterations and episodes to the common return) and robustness at each method's
+    sigma with the statistical comparison."""
+    loaded = [(f"{method.slug}_seed{record.seed}", record) for method, record in results]
+    training = []
+    for method in METHODS:
+        records = [r for m, r in results if m == method]
+        training.append({
+            "label": method.label, "sigma": method.sigma, "seeds": [r.seed for r in records],
+            "reached_common_return": [bool(r.final_fitness >= COMMON_RETURN) for r in records],
+            "iterations": [r.iterations for r in records],
+            "episodes": [int(r.evaluations[-1]) for r in records],
+            "final_returns": [r.final_fitness for r in records],
+        })
+    robustness = []
+    sigmas = [method.sigma for method in METHODS]
+    studied = robust.study_runs(loaded, sigmas, perturbations=STUDY_PERTURBATIONS)
+    for k, sigma in enumerate(sigmas):
+        entries = [per_sigma[k][0] for per_sigma in studied]
+        rows = robust.methods(entries)
+        robustness.append({"sigma": sigma, "methods": rows, "comparisons": robust.comparisons(rows)})
+    return {"recipe": NAME, "title": TITLE, "landscape": LANDSCAPE, "common_return": COMMON_RETURN,
+            "training": training, "robustness": robustness}
+
+
+def scores(summary: dict, sigma: float) -> dict[str, list[float]]:
+    """Per method label, the runs' robustness scores at ``sigma`` (for tests and notebooks)."""
+    block = next(b for b in summary["robustness"] if b["sigma"] == sigma)
+    return {row["label"]: row["scores"] for row in block["methods"]}
+

@@ -1,0 +1,40 @@
+"""The kurenkov2021 recipe's bookkeeping: every real episode counted, thresholds and curves."""
+
+import numpy as np
+import pytest
+
+from optimizers import run
+from sigmascope.recipes import kurenkov2021
+
+
+def test_the_threshold_is_the_rigs_floor_plus_the_papers_one():
+    assert kurenkov2021.threshold() - 1.0 == pytest.approx(1.944, abs=0.01)
+
+
+def test_learning_curves_count_candidates_and_the_mean_of_every_iteration():
+    import landscapes
+
+    method = kurenkov2021.Method("vanilla ES", "vanilla-es", 2,
+                                 {"sigma": 0.001, "shaping": "centered_ranks", "lr": 0.01, "update": "adam"})
+    record = run(method.optimizer(), landscapes.get(kurenkov2021.LANDSCAPE), 3, seed=0, start=kurenkov2021.start(0))
+    record.run.update({"episodes_per_iteration": method.episodes_per_iteration, "budget": 20})
+    episodes, cost = kurenkov2021.learning_curve(record)
+    assert episodes.tolist() == [5, 10, 15, 16]  # 2 P + 1 per iteration, then the final mean
+    assert cost[0] == pytest.approx(18.0, abs=0.1)  # hanging at rest: the paper's initial cost
+    assert kurenkov2021.episodes_to(record, 100.0) == 5
+    assert kurenkov2021.episodes_to(record, 0.0) == 20  # never reached: the budget
+    grid, steps = kurenkov2021._curves_on_a_grid([record], 20)
+    assert steps.shape == (1, 20) and steps[0, 4] == cost[0] and steps[0, 19] == cost[-1]
+
+
+def test_the_recipe_runs_every_method_within_a_tiny_budget(tmp_path):
+    results = kurenkov2021.run_all(seeds=[0], iterations=30)
+    assert [m.slug for m, _ in results] == ["guided-es", "vanilla-es", "cma-es"]
+    for method, record in results:
+        assert int(record.evaluations[-1]) + record.iterations <= 30  # candidates + means within budget
+        assert np.isfinite(record.final_fitness)
+    written = kurenkov2021.write(results, tmp_path)
+    assert len(written["records"]) == 3 and written["pictures"][0].stat().st_size > 0
+    summary = kurenkov2021.summarize(results)
+    assert {row["slug"] for row in summary["methods"]} == {"guided-es", "vanilla-es", "cma-es"}
+    assert all(row["episodes_to_threshold"] == [30] for row in summary["methods"])  # too small a budget
