@@ -6,7 +6,14 @@ and appends a JSON line: the hyperparameters, the episodes each seed needed to r
 recipe's threshold (the budget if never) and the final costs.
 
     python benchmarks/kurenkov2021_search.py guided-es --trials 30 --out search.jsonl
+    python benchmarks/kurenkov2021_search.py guided-es --stage focus --trials 16 --out search.jsonl
     python benchmarks/kurenkov2021_search.py --best search.jsonl
+    python benchmarks/kurenkov2021_search.py --trial '{"method": "guided-es", "pairs": 1, "surrogate":
+        "gradient", "hyperparameters": {...}}' --torque-constant 0.06499 --out ablation.jsonl
+
+``--trial`` evaluates one given configuration by the same protocol; ``--torque-constant``
+gives the simulator another torque constant than the recipe's (0.045 N m/A; the rig's is
+0.06499), to measure what the sim-to-real gap costs.
 
 Scaled to this machine: 3 seeds per trial (the paper's 5 are the recipe's), the policy's
 output squashed (the recipe's one task for all methods), Guided-ES's surrogate either the raw
@@ -27,18 +34,23 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import dataclasses  # noqa: E402
+
 import landscapes  # noqa: E402
-from optimizers import run  # noqa: E402
+from landscapes.mujoco import pendulum  # noqa: E402
+from optimizers import OptimizerError, run  # noqa: E402
 from sigmascope.recipes import kurenkov2021  # noqa: E402
 
 SEEDS = (100, 101, 102)  # not the recipe's seeds: hyperparameters are not chosen on the runs reported
 METHODS = ("guided-es", "vanilla-es", "cma-es")
 
 
-def sample(method: str, rng: np.random.Generator) -> dict:
+def sample(method: str, rng: np.random.Generator, stage: str = "broad") -> dict:
     def log_uniform(low, high):
         return float(np.exp(rng.uniform(np.log(low), np.log(high))))
 
+    if stage == "focus":
+        return sample_near_the_best(method, rng, log_uniform)
     trial = {"method": method, "pairs": int(rng.integers(1, 13))}
     if method == "cma-es":
         trial["hyperparameters"] = {"sigma": log_uniform(1e-3, 1.0)}
@@ -54,14 +66,41 @@ def sample(method: str, rng: np.random.Generator) -> dict:
     return trial
 
 
-def evaluate(trial: dict, seeds=SEEDS) -> dict:
+def sample_near_the_best(method: str, rng: np.random.Generator, log_uniform) -> dict:
+    """The second stage: each method's ranges narrowed around its best trials of the broad
+    stage (benchmarks/RESULTS.md lists both stages): the same number of trials per method."""
+    trial = {"method": method, "pairs": int(rng.integers(1, 7))}
+    if method == "cma-es":
+        trial.update(pairs=int(rng.integers(2, 13)), hyperparameters={"sigma": log_uniform(0.005, 0.05)})
+    elif method == "vanilla-es":
+        trial["hyperparameters"] = {"sigma": log_uniform(0.005, 0.1), "lr": log_uniform(0.01, 0.1),
+                                    "update": str(rng.choice(["adam", "fromage"])), "shaping": "centered_ranks"}
+    else:
+        trial["hyperparameters"] = {"sigma": log_uniform(1e-3, 3e-2), "lr": log_uniform(0.01, 0.1),
+                                    "update": "fromage", "alpha": float(rng.choice([0.1, 0.25])),
+                                    "k": int(rng.choice([1, 2]))}
+        trial["surrogate"] = str(rng.choice(["gradient", "steps"]))
+    return trial
+
+
+def evaluate(trial: dict, seeds=SEEDS, torque_constant: float | None = None) -> dict:
     method = kurenkov2021.Method(trial["method"], trial["method"], trial["pairs"], trial["hyperparameters"])
-    task = landscapes.get("pendulum-swingup-steps-tanh" if trial.get("surrogate", "steps") == "steps"
-                          else "pendulum-swingup-tanh")
+    surrogate = trial.get("surrogate", "steps")
+    if torque_constant is None:
+        task = landscapes.get("pendulum-swingup-steps-tanh" if surrogate == "steps" else "pendulum-swingup-tanh")
+    else:
+        simulator = dataclasses.replace(pendulum.SURROGATE_DEFAULTS, torque_constant=torque_constant)
+        task = pendulum.make(surrogate, squash=True, simulator=simulator)
+        trial = {**trial, "simulator_torque_constant": torque_constant}
     steps = kurenkov2021.ITERATIONS // method.episodes_per_iteration
     level, hits, finals, began = kurenkov2021.threshold(), [], [], time.perf_counter()
     for seed in seeds:
-        record = run(method.optimizer(), task, steps, seed=seed, start=kurenkov2021.start(seed), mean_every=steps)
+        try:
+            record = run(method.optimizer(), task, steps, seed=seed, start=kurenkov2021.start(seed), mean_every=steps)
+        except OptimizerError as error:  # a setting the optimizer refuses (pycma at population 2): a failed trial
+            return {**trial, "seeds": list(seeds), "error": str(error), "episodes_to_threshold": [],
+                    "final_costs": [], "median_episodes": float(kurenkov2021.ITERATIONS),
+                    "median_final_cost": float("inf"), "seconds": time.perf_counter() - began}
         record.run.update({"episodes_per_iteration": method.episodes_per_iteration,
                            "budget": kurenkov2021.ITERATIONS})
         hits.append(kurenkov2021.episodes_to(record, level))
@@ -87,18 +126,27 @@ def main(argv=None) -> int:
     parser.add_argument("method", nargs="?", choices=METHODS)
     parser.add_argument("--trials", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0, help="of the search's own sampling")
+    parser.add_argument("--stage", choices=("broad", "focus"), default="broad",
+                        help="broad: the paper's ranges; focus: narrowed around the broad stage's best")
     parser.add_argument("--out", type=Path, default=Path("kurenkov2021-search.jsonl"))
     parser.add_argument("--best", type=Path, help="print the best trials of a search file and stop")
+    parser.add_argument("--trial", type=json.loads, help="evaluate this one configuration (JSON) instead")
+    parser.add_argument("--torque-constant", type=float, help="the simulator's (N m/A; default the recipe's)")
     args = parser.parse_args(argv)
     if args.best:
         best(args.best)
         return 0
+    if args.trial:
+        with args.out.open("a") as out:
+            out.write(json.dumps(evaluate(args.trial, torque_constant=args.torque_constant)) + "\n")
+        return 0
     if args.method is None:
         parser.error("name a method, or --best FILE")
-    rng = np.random.default_rng([args.seed, METHODS.index(args.method)])
+    rng = np.random.default_rng([args.seed, METHODS.index(args.method), ("broad", "focus").index(args.stage)])
     with args.out.open("a") as out:
         for _ in range(args.trials):
-            out.write(json.dumps(evaluate(sample(args.method, rng))) + "\n")
+            trial = {**sample(args.method, rng, args.stage), "stage": args.stage}
+            out.write(json.dumps(evaluate(trial, torque_constant=args.torque_constant)) + "\n")
             out.flush()
     return 0
 

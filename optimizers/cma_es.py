@@ -20,6 +20,8 @@ size, which CMA-ES adapts: records show it per iteration.
 
 from __future__ import annotations
 
+import contextlib
+
 import dataclasses
 import math
 from typing import ClassVar
@@ -110,7 +112,8 @@ class CMAES(Optimizer):
     def ask(self, state: State, surrogate_grad=None):
         if surrogate_grad is not None:
             raise OptimizerError(f"{self.name} does not use a surrogate gradient")
-        candidates = np.asarray(state.memory.strategy.ask(), dtype=float)
+        with _pycma_refusals(self):
+            candidates = np.asarray(state.memory.strategy.ask(), dtype=float)
         return candidates, state._replace(pending=candidates)
 
     def tell(self, state: State, candidates, fitness):
@@ -126,7 +129,8 @@ class CMAES(Optimizer):
         info_nan = not finite.any()
         if not info_nan:
             clean = np.where(finite, fitness, fitness[finite].min())
-            state.memory.strategy.tell(list(candidates), list(-clean))
+            with _pycma_refusals(self):
+                state.memory.strategy.tell(list(candidates), list(-clean))
         ranked = np.where(finite, fitness, -np.inf)
         best = int(np.argmax(ranked))
         improved = ranked[best] > state.best_fitness
@@ -145,3 +149,16 @@ class CMAES(Optimizer):
             best_fitness=float(ranked[best]) if improved else state.best_fitness,
         )
         return state, info
+
+
+@contextlib.contextmanager
+def _pycma_refusals(optimizer: CMAES):
+    """pycma's ValueErrors as OptimizerErrors: they come from settings pycma cannot work with
+    (e.g. its selective mirroring at population 2 in thousands of dimensions), which the user
+    chose and can change."""
+    try:
+        yield
+    except ValueError as error:
+        first = " ".join(str(error).split())[:200]
+        raise OptimizerError(f"pycma refuses population_size={optimizer.population_size} here ({first}); "
+                             "try a population of at least 4") from None

@@ -5,7 +5,7 @@ import pytest
 
 import landscapes
 import optimizers
-from optimizers import CMAES
+from optimizers import CMAES, OptimizerError
 
 
 def bowl():
@@ -57,3 +57,13 @@ def test_bad_values():
         CMAES(sigma=0.0)
     with pytest.raises(optimizers.OptimizerError, match="population_size"):
         CMAES(population_size=1)
+
+
+def test_a_population_pycma_cannot_work_with_is_one_clear_error():
+    """pycma's selective mirroring fails at population 2 in thousands of dimensions: an
+    OptimizerError naming the setting, not pycma's traceback."""
+    import landscapes
+
+    big = landscapes.get("least-squares")  # 1000 dimensions
+    with pytest.raises(OptimizerError, match="population_size=2"):
+        optimizers.run(CMAES(sigma=0.01, population_size=2), big, 5, seed=0)
