@@ -43,13 +43,16 @@ def run(
     dtype=None,
     mean_every: int = 1,
     stop_at: float | None = None,
+    stop_patience: int = 1,
     **swept,
 ) -> RunRecord:
     """``iterations`` of ask/tell from ``start`` (default: the landscape's), as a run record.
 
     ``stop_at``: end the run early, at the first iteration t >= 1 whose mean has a fitness of at
     least this (methods "trained to a common return", Lehman et al. 2018): that mean becomes the
-    final mean, with the fitness just measured, and the record has t iterations.
+    final mean, with the fitness just measured, and the record has t iterations. On a noisy
+    landscape ``stop_patience`` k > 1 asks for the means of k iterations in a row to reach it,
+    so that one lucky episode does not end the run.
 
     ``population_every`` k > 0 keeps the population of iterations 0, k, 2k, ...
     ``progress(done, total)`` is called after each iteration. ``dtype`` (float32 or float64)
@@ -59,6 +62,8 @@ def run(
     40 MB); everything else is still recorded per iteration.
     """
     _check_iterations(iterations, population_every, mean_every)
+    if not isinstance(stop_patience, int) or stop_patience < 1:
+        raise OptimizerError(f"stop_patience must be an integer >= 1, got {stop_patience!r}")
     _check_seed(seed)
     optimizer.check_overrides(swept)
     dtype = optimizer.parameter_dtype(_dtype(dtype), _epsilons(swept))
@@ -81,11 +86,13 @@ def run(
     history: dict[str, list] = {k: [] for k in PER_ITERATION}
     kept: dict[str, list] = {"population": [], "population_fitness": [], "population_iterations": []}
     began = time.perf_counter()
+    reached = 0  # iterations in a row whose mean reached stop_at
     for t in range(iterations + 1):
         candidates, state = ask(state)
         landscape_state = landscape.state()  # of a stateful landscape, as this evaluation sees it
         at_mean, fitness = evaluate(state.mean, candidates, t)
-        stopping = stop_at is not None and t > 0 and float(at_mean) >= stop_at
+        reached = reached + 1 if stop_at is not None and t > 0 and float(at_mean) >= stop_at else 0
+        stopping = reached >= stop_patience
         if t == iterations or stopping:  # as in the fused runner: this step only evaluates the final mean
             final_fitness = float(at_mean)
             if optimizer.jittable:  # a pure tell: its Info is the fused runner's number

@@ -41,22 +41,20 @@ def test_the_recipe_runs_every_method_within_a_tiny_budget(tmp_path):
 
 
 @pytest.mark.slow
-def test_guided_es_by_an_accurate_simulator_beats_vanilla_es_on_a_small_budget():
-    """Kurenkov & Maksudov's claim on a reduced budget (150 real episodes, 3 seeds, the same
-    start per seed), with a simulator whose torque constant is the rig's: Guided-ES's median
-    final cost is lower than vanilla ES's. (With the recipe's default 30 % torque-constant gap
-    it is not: benchmarks/RESULTS.md has both.)"""
-    import dataclasses
+def test_guided_es_beats_vanilla_es_on_a_small_budget():
+    """Kurenkov & Maksudov's claim on a reduced budget: 150 real episodes, 3 seeds, the same start
+    per seed, each method with the recipe's hyperparameters on the recipe's task (the simulator
+    30 % off in torque constant): Guided-ES's median final cost is below vanilla ES's."""
+    import landscapes
 
-    from landscapes.mujoco import pendulum
-    from optimizers import GuidedES, OpenES
-
-    accurate = dataclasses.replace(pendulum.SURROGATE_DEFAULTS, torque_constant=pendulum.RigParameters().torque_constant)
-    task = pendulum.make("gradient", squash=True, simulator=accurate)
+    task = landscapes.get(kurenkov2021.LANDSCAPE)
+    methods = {method.slug: method for method in kurenkov2021.METHODS}
     budget, seeds = 150, (0, 1, 2)
-    guided = GuidedES(sigma=0.01, alpha=0.1, subspace=1, population_size=2, learning_rate=0.003, update="adam")
-    vanilla = OpenES(sigma=0.015, population_size=8, learning_rate=0.03, update="adam")
-    guided_costs = [-run(guided, task, budget // 3, seed=s, start=kurenkov2021.start(s)).final_fitness for s in seeds]
-    vanilla_costs = [-run(vanilla, task, budget // 9, seed=s, start=kurenkov2021.start(s)).final_fitness for s in seeds]
-    assert max(guided_costs + vanilla_costs) < 18.0  # both learn something from the hanging start
-    assert np.median(guided_costs) < np.median(vanilla_costs)
+    costs = {}
+    for slug in ("guided-es", "vanilla-es"):
+        method = methods[slug]
+        steps = budget // method.episodes_per_iteration
+        costs[slug] = [-run(method.optimizer(), task, steps, seed=s, start=kurenkov2021.start(s)).final_fitness
+                       for s in seeds]
+    assert max(costs["guided-es"] + costs["vanilla-es"]) < 18.0  # both learn from the hanging start
+    assert np.median(costs["guided-es"]) < np.median(costs["vanilla-es"]), costs

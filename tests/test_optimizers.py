@@ -339,3 +339,17 @@ def test_a_run_can_stop_at_a_target_fitness():
     assert stopped.run["stopped_early"] and stopped.optimizer["iterations"] == 200
     never = run(OpenES(sigma=0.05, population_size=20, learning_rate=0.01), landscape, 5, seed=0, stop_at=1e9)
     assert never.iterations == 5 and not never.run["stopped_early"]
+
+
+def test_stop_patience_asks_for_several_iterations_in_a_row():
+    landscape = landscapes.get("donut")
+    full = run(OpenES(sigma=0.05, population_size=20, learning_rate=0.01), landscape, 200, seed=0)
+    fitness = np.append(full.fitness, full.final_fitness)
+    target = float(np.quantile(fitness, 0.5))
+    above = fitness >= target
+    third = next(t for t in range(3, len(fitness)) if t >= 3 and above[t - 2:t + 1].all())
+    stopped = run(OpenES(sigma=0.05, population_size=20, learning_rate=0.01), landscape, 200, seed=0,
+                  stop_at=target, stop_patience=3)
+    assert stopped.iterations == third
+    with pytest.raises(OptimizerError, match="stop_patience"):
+        run(OpenES(sigma=0.05, population_size=20), landscape, 5, stop_at=0.0, stop_patience=0)

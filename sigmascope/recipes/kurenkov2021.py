@@ -13,9 +13,15 @@ iteration costs 2P + 1 episodes.
 
 Hyperparameters: the paper picked each method's by a random search on the budget (their
 hyperparams_search.py: learning rate, pairs, optimizer, sigma, smooth output, simulator steps).
-``benchmarks/kurenkov2021_search.py`` runs the same kind of search here, and ``METHODS`` below
-holds the configuration it found best for each method (fewest median episodes to the
-threshold, then lowest median final cost), with its numbers in benchmarks/RESULTS.md.
+``benchmarks/kurenkov2021_search.py`` runs the same kind of search here, in two stages of equal
+size per method (the paper's ranges, then ranges narrowed around each method's best), on seeds
+100-102, which the recipe does not report. ``METHODS`` holds each method's best trial (fewest
+median episodes to the threshold, then lowest median final cost); benchmarks/RESULTS.md has the
+numbers. What the search found: Guided-ES wants Fromage (steps of a fixed fraction of the
+parameters' norm; here the whole vector is one layer), one antithetic pair and alpha 0.1, i.e.
+almost all of its sampling along the simulator's gradient; with Adam it collapses, like the
+other methods at large steps, into a saturated constant current (cost 15.02, where every
+perturbation returns the same cost and learning stops).
 
 Threshold: the paper's real rig went from cost 18 to below 1. On this rig no policy can: the
 energy-pumping controller, which adds energy as fast as the 1 A current limit allows, costs
@@ -51,9 +57,10 @@ REPORT = {"sigma": 0.002, "perturbations": 200, "baseline": "start"}
 
 
 # One task for every method, so that their robustness compares on one landscape: the policy's
-# output squashed by tanh (the paper's --smooth; the search preferred it for both ES methods) and
-# Algorithm 2's simulator steps as Guided-ES's surrogate (the other methods never ask for it).
-LANDSCAPE = "pendulum-swingup-steps-tanh"
+# output squashed by tanh (the paper's --smooth; the broad search preferred it for both ES
+# methods) and Algorithm 1's raw simulator gradient as Guided-ES's surrogate (its best trial;
+# the other methods never ask for it).
+LANDSCAPE = "pendulum-swingup-tanh"
 
 
 @dataclass(frozen=True)
@@ -78,13 +85,14 @@ class Method:
         return 2 * self.pairs + 1
 
 
-# Found by benchmarks/kurenkov2021_search.py (see the module docstring).
+# Found by benchmarks/kurenkov2021_search.py, broad then focused stage (benchmarks/RESULTS.md):
+# each method's trial with the fewest median episodes to the threshold over seeds 100-102.
 METHODS = (
-    Method("Guided-ES (simulator, Algorithm 2)", "guided-es", pairs=6,
-           hyperparameters={"sigma": 0.0662, "alpha": 0.5, "k": 1, "lr": 0.0156, "update": "adam"}),
-    Method("vanilla ES", "vanilla-es", pairs=8,
-           hyperparameters={"sigma": 0.0007, "shaping": "centered_ranks", "lr": 0.0596, "update": "adam"}),
-    Method("CMA-ES", "cma-es", pairs=10, hyperparameters={"sigma": 0.01}),
+    Method("Guided-ES (simulator gradient)", "guided-es", pairs=1,
+           hyperparameters={"sigma": 0.00189, "alpha": 0.1, "k": 1, "lr": 0.0225, "update": "fromage"}),
+    Method("vanilla ES", "vanilla-es", pairs=5,
+           hyperparameters={"sigma": 0.0734, "shaping": "centered_ranks", "lr": 0.0439, "update": "adam"}),
+    Method("CMA-ES", "cma-es", pairs=4, hyperparameters={"sigma": 0.0477}),
 )
 
 

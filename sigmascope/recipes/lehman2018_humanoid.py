@@ -8,9 +8,10 @@ a GA's of the same return. Scaled down to fit two cores:
 - populations of 40 instead of thousands: OpenAI-ES (20 antithetic pairs, sigma 0.02, centred
   ranks, Adam at 0.005) and the GA of Such et al. (40 individuals, the best 8 as parents,
   mutation sigma ``GA_SIGMA``, elitism);
-- "trained to a common return": every run stops at the first iteration whose mean (the GA's
-  elite) returns at least ``COMMON_RETURN``, or after ``ITERATIONS``. The zero policy returns
-  about 200 (it falls after about 40 steps); ``COMMON_RETURN`` asks for clearly more.
+- "trained to a common return": every run stops once its mean (the GA's elite) has returned at
+  least ``COMMON_RETURN`` in ``PATIENCE`` iterations in a row (returns vary with the reset noise:
+  a single lucky episode would otherwise end a GA run within a few generations), or after
+  ``ITERATIONS``. The zero policy returns about 200 (it falls after about 40 steps).
 
 Robustness is then studied at each method's sigma (ES's 0.02 and the GA's), every run's final
 policy perturbed with isotropic Gaussian noise, scores = median perturbed return / unperturbed
@@ -37,6 +38,7 @@ ITERATIONS = 150  # at most, per run
 DEFAULT_SEEDS = (0, 1, 2, 3)
 LANDSCAPE = "humanoid-200"
 COMMON_RETURN = 300.0
+PATIENCE = 3  # iterations in a row at the common return: one lucky reset must not end a run
 ES_SIGMA = 0.02
 GA_SIGMA = 0.00224  # Lehman et al.'s (and Such et al.'s) humanoid mutation sigma
 POPULATION = 40
@@ -79,7 +81,7 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, 
                 progress(f"{method.label}, seed {seed}: to a return of {COMMON_RETURN:g}", 0)
             # A fresh landscape per run: its observation statistics are the run's own.
             record = run(method.optimizer(), landscapes.get(LANDSCAPE), iterations, seed=int(seed),
-                         stop_at=COMMON_RETURN)
+                         stop_at=COMMON_RETURN, stop_patience=PATIENCE)
             record.run.update({"recipe": NAME, "label": method.label, "slug": method.slug})
             results.append((method, record))
             if progress:
