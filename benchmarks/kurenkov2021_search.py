@@ -15,6 +15,10 @@ recipe's threshold (the budget if never) and the final costs.
 gives the simulator another torque constant than the recipe's (0.045 N m/A; the rig's is
 0.06499), to measure what the sim-to-real gap costs.
 
+Stages: ``broad`` (the paper's ranges), ``focus`` (narrowed around each method's best), and
+``wide-sigma`` for the two baselines, whose best sigmas lay at the top of the ranges first
+searched. benchmarks/RESULTS.md says how many trials each method had in each stage.
+
 Scaled to this machine: 3 seeds per trial (the paper's 5 are the recipe's), the policy's
 output squashed (the recipe's one task for all methods), Guided-ES's surrogate either the raw
 simulator gradient (Algorithm 1) or 10 simulator steps (Algorithm 2), alpha in {0.1, 0.25, 0.5}
@@ -43,6 +47,7 @@ from sigmascope.recipes import kurenkov2021  # noqa: E402
 
 SEEDS = (100, 101, 102)  # not the recipe's seeds: hyperparameters are not chosen on the runs reported
 METHODS = ("guided-es", "vanilla-es", "cma-es")
+STAGES = ("broad", "focus", "wide-sigma")
 
 
 def sample(method: str, rng: np.random.Generator, stage: str = "broad") -> dict:
@@ -51,6 +56,8 @@ def sample(method: str, rng: np.random.Generator, stage: str = "broad") -> dict:
 
     if stage == "focus":
         return sample_near_the_best(method, rng, log_uniform)
+    if stage == "wide-sigma":
+        return sample_wide_sigma(method, rng, log_uniform)
     trial = {"method": method, "pairs": int(rng.integers(1, 13))}
     if method == "cma-es":
         trial["hyperparameters"] = {"sigma": log_uniform(1e-3, 1.0)}
@@ -81,6 +88,20 @@ def sample_near_the_best(method: str, rng: np.random.Generator, log_uniform) -> 
                                     "k": int(rng.choice([1, 2]))}
         trial["surrogate"] = str(rng.choice(["gradient", "steps"]))
     return trial
+
+
+def sample_wide_sigma(method: str, rng: np.random.Generator, log_uniform) -> dict:
+    """A third stage for the baselines, after their best sigmas came out at the top of the
+    ranges searched (vanilla ES's broad range stopped at 0.1; CMA-ES's focused one at 0.05
+    while its broad trials did best near 1): the paper's sigma range [1e-3, 1] (to 2 for
+    CMA-ES, whose sigma is only its start), the rest as in the focused stage."""
+    if method == "cma-es":
+        return {"method": method, "pairs": int(rng.integers(1, 7)), "hyperparameters": {"sigma": log_uniform(0.1, 2.0)}}
+    if method == "vanilla-es":
+        return {"method": method, "pairs": int(rng.integers(1, 7)),
+                "hyperparameters": {"sigma": log_uniform(0.03, 1.0), "lr": log_uniform(0.01, 0.1),
+                                    "update": str(rng.choice(["adam", "fromage"])), "shaping": "centered_ranks"}}
+    raise SystemExit("the wide-sigma stage is for the baselines (Guided-ES's best sigma lay inside its range)")
 
 
 def evaluate(trial: dict, seeds=SEEDS, torque_constant: float | None = None) -> dict:
@@ -126,8 +147,9 @@ def main(argv=None) -> int:
     parser.add_argument("method", nargs="?", choices=METHODS)
     parser.add_argument("--trials", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0, help="of the search's own sampling")
-    parser.add_argument("--stage", choices=("broad", "focus"), default="broad",
-                        help="broad: the paper's ranges; focus: narrowed around the broad stage's best")
+    parser.add_argument("--stage", choices=STAGES, default="broad",
+                        help="broad: the paper's ranges; focus: narrowed around the broad stage's best; "
+                             "wide-sigma: the baselines' sigma up to the paper's 1")
     parser.add_argument("--out", type=Path, default=Path("kurenkov2021-search.jsonl"))
     parser.add_argument("--best", type=Path, help="print the best trials of a search file and stop")
     parser.add_argument("--trial", type=json.loads, help="evaluate this one configuration (JSON) instead")
@@ -142,7 +164,7 @@ def main(argv=None) -> int:
         return 0
     if args.method is None:
         parser.error("name a method, or --best FILE")
-    rng = np.random.default_rng([args.seed, METHODS.index(args.method), ("broad", "focus").index(args.stage)])
+    rng = np.random.default_rng([args.seed, METHODS.index(args.method), STAGES.index(args.stage)])
     with args.out.open("a") as out:
         for _ in range(args.trials):
             trial = {**sample(args.method, rng, args.stage), "stage": args.stage}

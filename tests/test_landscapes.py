@@ -17,7 +17,9 @@ def f(name, points):
 
 def test_registry_lists_the_five_with_tags():
     assert set(LEHMAN) <= set(landscapes.names())
-    assert set(landscapes.names("paper:lehman2018")) == set(LEHMAN)
+    synthetic = set(landscapes.names("synthetic"))
+    assert set(landscapes.names("paper:lehman2018")) & synthetic == set(LEHMAN)
+    assert set(landscapes.names("paper:lehman2018")) - synthetic == {"humanoid", "humanoid-200"}  # section 4
     for name in LEHMAN:
         landscape = landscapes.get(name)
         assert {"synthetic", "paper:lehman2018"} <= landscape.tags

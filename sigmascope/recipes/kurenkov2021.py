@@ -85,14 +85,15 @@ class Method:
         return 2 * self.pairs + 1
 
 
-# Found by benchmarks/kurenkov2021_search.py, broad then focused stage (benchmarks/RESULTS.md):
-# each method's trial with the fewest median episodes to the threshold over seeds 100-102.
+# Found by benchmarks/kurenkov2021_search.py (broad, focused and, for the baselines, wide-sigma
+# stages; benchmarks/RESULTS.md): each method's trial with the fewest median episodes to the
+# threshold over seeds 100-102. CMA-ES's sigma is only its start: it adapts it.
 METHODS = (
     Method("Guided-ES (simulator gradient)", "guided-es", pairs=1,
            hyperparameters={"sigma": 0.00189, "alpha": 0.1, "k": 1, "lr": 0.0225, "update": "fromage"}),
     Method("vanilla ES", "vanilla-es", pairs=5,
            hyperparameters={"sigma": 0.0734, "shaping": "centered_ranks", "lr": 0.0439, "update": "adam"}),
-    Method("CMA-ES", "cma-es", pairs=4, hyperparameters={"sigma": 0.0477}),
+    Method("CMA-ES", "cma-es", pairs=3, hyperparameters={"sigma": 0.92}),
 )
 
 
