@@ -20,6 +20,11 @@ so a policy's actions never depend on its neighbours), then each environment's p
 in a pool of threads (MuJoCo's bindings release the GIL while it steps), so episodes are the
 same whatever the thread count. An episode whose state turns non-finite or that triggers
 MuJoCo's bad-acceleration warning is flagged and given ``WORST_FITNESS``.
+
+``make`` turns the task into a landscape (registered as ``humanoid`` and ``humanoid-200``):
+fitness = return, reset noise drawn from the evaluation key, observations normalized with
+Salimans et al.'s running statistics, which are the landscape's state and travel with the run
+record (``landscapes.for_record``).
 """
 
 from __future__ import annotations
