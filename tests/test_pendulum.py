@@ -203,3 +203,26 @@ def test_the_energy_pumping_controller_sets_the_floor_of_the_cost():
     task = pendulum.PendulumRig()
     thetas = np.stack([task.policy.initial(seed=s, output_scale=1.0) for s in range(8)])
     assert task.episodes(thetas)["cost"].min() > floor
+
+
+def test_a_recorded_episode_has_what_viewers_draw():
+    """Angles, actions and rewards per step, and the arm's pose as MuJoCo places it: its centre
+    of mass l from the axis, straight down at angle 0 and to the side at a quarter turn."""
+    thetas = moving_policies(2)
+    rig = pendulum.PendulumRig(NO_COULOMB, POLICY)
+    trace = rig.episodes(thetas, record=True)
+    steps = NO_COULOMB.steps
+    assert trace["angle"].shape == trace["current"].shape == trace["reward"].shape == (2, steps)
+    assert np.allclose(-trace["reward"].sum(axis=1), trace["cost"])
+    assert trace["xpos"].shape == (steps, 2, 3) and trace["xquat"].shape == (steps, 2, 4)
+    import mujoco
+
+    poses = rig.body_poses([0.0, np.pi / 2])
+    arm = rig.model.body("arm").id
+    centre_in_arm = rig.model.body_ipos[arm]  # the centre of mass in the arm's frame
+    for angle, quaternion in zip([0.0, np.pi / 2], poses["xquat"][:, arm]):
+        rotation = np.zeros(9)
+        mujoco.mju_quat2Mat(rotation, quaternion)
+        centre = rotation.reshape(3, 3) @ centre_in_arm
+        assert np.linalg.norm(centre) == pytest.approx(NO_COULOMB.length)
+        assert centre[2] == pytest.approx(-NO_COULOMB.length * np.cos(angle), abs=1e-9)

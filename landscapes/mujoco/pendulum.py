@@ -122,9 +122,16 @@ class PendulumRig:
             raise PolicyError(f"the pendulum's policy maps {2 * HISTORY} observations to 1 current")
         self.model = mujoco.MjModel.from_xml_string(mjcf(rig))
 
+    def body_poses(self, angles) -> dict:
+        """``xpos`` (T, bodies, 3) and ``xquat`` (T, bodies, 4) of every body (the world and
+        the arm) at hinge angles ``angles`` (T,), by MuJoCo's forward kinematics."""
+        return _body_poses(self.model, np.asarray(angles, dtype=float))
+
     def episodes(self, thetas, seed: int = 0, record: bool = False) -> dict:
-        """Costs (P,) and unstable flags (P,) of P policies; with ``record``, also the angle,
-        velocity and current of every step (P, T) for viewers."""
+        """Costs (P,) and unstable flags (P,) of P policies; with ``record``, also for viewers
+        the angle (the hinge's qpos), velocity, current (the action) and reward (-(E_t)^2, the
+        step's share of the cost) of every step (P, T), and the first episode's body poses
+        ``xpos`` (T, bodies, 3) and ``xquat`` (T, bodies, 4) as MuJoCo places them, with ``dt``."""
         import mujoco
 
         from mujoco import rollout
@@ -173,8 +180,12 @@ class PendulumRig:
                 angles[t], velocities[t], currents[t] = state[:, position], state[:, position + model.nq], command
                 history[:, 2:] = history[:, :-2]
                 history[:, 0], history[:, 1] = angles[t] + OBSERVED_OFFSET, velocities[t]
-        cost = np.sum((0.5 * rig.inertia * velocities**2 - rig.mgl * np.cos(angles)) ** 2, axis=0)
-        trace = {"angle": angles.T, "velocity": velocities.T, "current": currents.T} if record else None
+        squared_error = (0.5 * rig.inertia * velocities**2 - rig.mgl * np.cos(angles)) ** 2
+        cost = np.sum(squared_error, axis=0)
+        trace = None
+        if record:
+            trace = {"angle": angles.T, "velocity": velocities.T, "current": currents.T, "reward": -squared_error.T,
+                     "dt": rig.dt, **self.body_poses(angles[:, 0])}
         unstable |= ~np.isfinite(cost) | ~np.all(np.isfinite(state), axis=1)
         result = {"cost": np.where(unstable, -WORST_FITNESS, cost), "unstable": unstable}
         if trace is not None:
@@ -201,6 +212,18 @@ def energy_pumping_cost(rig: RigParameters = RigParameters()) -> float:
         angle, velocity = float(data.qpos[0]), float(data.qvel[0])
         cost += (0.5 * rig.inertia * velocity**2 - rig.mgl * np.cos(angle)) ** 2
     return cost
+
+
+def _body_poses(model, angles: np.ndarray) -> dict:
+    import mujoco
+
+    data = mujoco.MjData(model)
+    xpos, xquat = np.zeros((len(angles), model.nbody, 3)), np.zeros((len(angles), model.nbody, 4))
+    for t, angle in enumerate(angles):
+        data.qpos[0] = angle if np.isfinite(angle) else 0.0
+        mujoco.mj_kinematics(model, data)
+        xpos[t], xquat[t] = data.xpos, data.xquat
+    return {"xpos": xpos, "xquat": xquat}
 
 
 def surrogate_cost(theta, policy: Policy, rig: RigParameters = SURROGATE_DEFAULTS):
