@@ -3,8 +3,8 @@ simulators", section 3.1 and Figure 1: the pendulum swing-up learned on "the rea
 500-episode budget, Guided-ES steered by a differentiable simulator against vanilla ES and
 CMA-ES.
 
-Here the real system is the MuJoCo rig (``pendulum-swingup``: the paper's rig model plus a
-Coulomb friction of 1 mN m) and the differentiable simulator its JAX twin with the sim-to-real
+Here the real system is the MuJoCo rig (``pendulum-swingup-tanh``: the paper's rig model plus
+a Coulomb friction of 1 mN m, the policy's output squashed by tanh) and the differentiable simulator its JAX twin with the sim-to-real
 gap of ``pendulum.SURROGATE_DEFAULTS`` (torque constant 0.045 instead of 0.065 N m/A, no
 Coulomb friction). Every method starts each seed from the same policy (``Policy.initial(seed)``,
 MLP 8-64-64-1, 4801 parameters) and may spend 500 real episodes; every episode counts: the 2P
@@ -13,9 +13,9 @@ iteration costs 2P + 1 episodes.
 
 Hyperparameters: the paper picked each method's by a random search on the budget (their
 hyperparams_search.py: learning rate, pairs, optimizer, sigma, smooth output, simulator steps).
-``benchmarks/kurenkov2021_search.py`` runs the same kind of search here, in two stages of equal
-size per method (the paper's ranges, then ranges narrowed around each method's best), on seeds
-100-102, which the recipe does not report. ``METHODS`` holds each method's best trial (fewest
+``benchmarks/kurenkov2021_search.py`` runs the same kind of search here, in stages (the paper's
+ranges, then ranges narrowed around each method's best, then for the two baselines a wider
+sigma), on seeds 100-102, which the recipe does not report. ``METHODS`` holds each method's best trial (fewest
 median episodes to the threshold, then lowest median final cost); benchmarks/RESULTS.md has the
 numbers. What the search found: Guided-ES wants Fromage (steps of a fixed fraction of the
 parameters' norm; here the whole vector is one layer), one antithetic pair and alpha 0.1, i.e.
@@ -50,14 +50,14 @@ DEFAULT_SEEDS = (0, 1, 2, 3, 4)
 Progress = Callable[[str, int], None]
 
 # The report at the end: robustness of each run's final policy to perturbation of its
-# parameters. sigma 0.002 per coordinate is about 0.14 in length over 4801 parameters, a few
-# percent of a trained policy's norm; costs are negative fitness, so scores are against each
+# parameters. sigma 0.002 per coordinate is about 0.14 in length over 4801 parameters, about
+# 1 % of a policy's norm; costs are negative fitness, so scores are against each
 # run's start (the share of the improvement kept). 200 perturbations per run keep it to minutes.
 REPORT = {"sigma": 0.002, "perturbations": 200, "baseline": "start"}
 
 
 # One task for every method, so that their robustness compares on one landscape: the policy's
-# output squashed by tanh (the paper's --smooth; the broad search preferred it for both ES
+# output squashed by tanh (the paper's --smooth; an exploratory search preferred it for both ES
 # methods) and Algorithm 1's raw simulator gradient as Guided-ES's surrogate (its best trial;
 # the other methods never ask for it).
 LANDSCAPE = "pendulum-swingup-tanh"
