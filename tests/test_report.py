@@ -25,9 +25,10 @@ CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 
 def require(ready: bool, what: str, remedy: str) -> None:
     """Browser tests fail in CI when their tools are missing; elsewhere they skip, loudly."""
-    if not ready and os.environ.get("CI"):
+    in_ci = bool(os.environ.get("CI"))
+    if not ready and in_ci:
         pytest.fail(f"{what} is missing in CI: {remedy} (.ci/run must install it)")
-    elif not ready:
+    if not ready and not in_ci:
         pytest.skip(f"SKIPPED LOUDLY: {what} is missing ({remedy}); in CI this test fails")
 
 

@@ -196,11 +196,11 @@ def _episode_seeds(key, count: int) -> np.ndarray:
 
 
 def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name: str = "humanoid",
-         normalize: bool = True, threads: int | None = None) -> Landscape:
+         normalize_observations: bool = True, threads: int | None = None) -> Landscape:
     """Humanoid-v5 over a policy's parameters, fitness = episode return (maximized).
 
     ``hidden`` () is a linear policy (348 x 17 + 17 = 5933 parameters); Salimans et al. use
-    (256, 256). With ``normalize`` (Salimans et al. 2017) the policy sees observations
+    (256, 256). With ``normalize_observations`` (Salimans et al. 2017) the policy sees observations
     normalized by running statistics, frozen during each call of the fitness (one generation:
     mean and candidates) and updated after it from ``NORMALIZE_FRACTION`` of its episodes. The
     statistics are the landscape's state: the runner keeps it in the run record and
@@ -229,7 +229,7 @@ def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name:
             name=name,
             description=f"Humanoid-v5 (gymnasium's model, return for return), {episode_steps} steps, "
                         f"{'linear' if not hidden else 'MLP ' + '-'.join(map(str, hidden))} policy"
-                        f"{', observation normalization' if normalize else ''}",
+                        f"{', observation normalization' if normalize_observations else ''}",
             dimension=policy.size,
             start=tuple(np.zeros(policy.size)),
             fitness_fn=fitness,
@@ -240,7 +240,7 @@ def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name:
                 "layers": policy.layers,
                 "episode_steps": episode_steps,
                 "frame_skip": FRAME_SKIP,
-                "observation_normalization": normalize,
+                "observation_normalization": normalize_observations,
                 "normalize_fraction": NORMALIZE_FRACTION,
                 "worst_fitness": WORST_FITNESS,
                 "reward": "1.25 forward velocity + 5 healthy - 0.1 |action|^2 - min(5e-7 |cfrc_ext|^2, 10)",
@@ -249,4 +249,4 @@ def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name:
             frozen_fn=frozen_at if normalizer is not None else None,
         )
 
-    return build(ObservationNormalizer(OBSERVATIONS) if normalize else None, learning=True)
+    return build(ObservationNormalizer(OBSERVATIONS) if normalize_observations else None, learning=True)

@@ -125,7 +125,16 @@ class PendulumRig:
     def body_poses(self, angles) -> dict:
         """``xpos`` (T, bodies, 3) and ``xquat`` (T, bodies, 4) of every body (the world and
         the arm) at hinge angles ``angles`` (T,), by MuJoCo's forward kinematics."""
-        return _body_poses(self.model, np.asarray(angles, dtype=float))
+        import mujoco
+
+        data = mujoco.MjData(self.model)
+        angles = np.asarray(angles, dtype=float)
+        xpos, xquat = np.zeros((len(angles), self.model.nbody, 3)), np.zeros((len(angles), self.model.nbody, 4))
+        for t, angle in enumerate(angles):
+            data.qpos[0] = angle if np.isfinite(angle) else 0.0
+            mujoco.mj_kinematics(self.model, data)
+            xpos[t], xquat[t] = data.xpos, data.xquat
+        return {"xpos": xpos, "xquat": xquat}
 
     def episodes(self, thetas, seed: int = 0, record: bool = False) -> dict:
         """Costs (P,) and unstable flags (P,) of P policies; with ``record``, also for viewers
@@ -212,18 +221,6 @@ def energy_pumping_cost(rig: RigParameters = RigParameters()) -> float:
         angle, velocity = float(data.qpos[0]), float(data.qvel[0])
         cost += (0.5 * rig.inertia * velocity**2 - rig.mgl * np.cos(angle)) ** 2
     return cost
-
-
-def _body_poses(model, angles: np.ndarray) -> dict:
-    import mujoco
-
-    data = mujoco.MjData(model)
-    xpos, xquat = np.zeros((len(angles), model.nbody, 3)), np.zeros((len(angles), model.nbody, 4))
-    for t, angle in enumerate(angles):
-        data.qpos[0] = angle if np.isfinite(angle) else 0.0
-        mujoco.mj_kinematics(model, data)
-        xpos[t], xquat[t] = data.xpos, data.xquat
-    return {"xpos": xpos, "xquat": xquat}
 
 
 def surrogate_cost(theta, policy: Policy, rig: RigParameters = SURROGATE_DEFAULTS):
