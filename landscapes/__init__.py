@@ -10,6 +10,7 @@ The registry finds landscapes by name and tag (``landscapes.names("synthetic")``
 from landscapes.base import Landscape, LandscapeError
 from landscapes.registry import UnknownNameError, describe, for_record, from_config, get, names, register, tags
 from landscapes import least_squares  # noqa: F401  (registers the Guided-ES demo)
+from landscapes import massspring  # noqa: F401  (registers the mass-spring robot)
 from landscapes import mujoco  # noqa: F401  (registers the MuJoCo tasks; the engine loads on first use)
 from landscapes import synthetic  # noqa: F401  (registers the five Lehman landscapes)
 from landscapes.synthetic import (

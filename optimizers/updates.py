@@ -12,6 +12,10 @@ descent convention applies unchanged.
   Salimans et al. (2017) use it for OpenAI-ES.
 - ``fromage``: Bernstein et al. (2020), per-layer steps of relative size lr
   (``optimizers/fromage.py``); the whole parameter vector is one layer here.
+- ``normalized``: a step of length lr along the gradient, lr g / (|g| + 1e-6): the update of
+  DiffTaichi's mass-spring example and of Kurenkov & Maksudov's runs on it (lr 0.2), for
+  gradient descent and both ES alike. It ignores the gradient's scale, so it is insensitive to
+  beta and to fitness shaping.
 """
 
 from __future__ import annotations
@@ -21,7 +25,8 @@ import optax
 
 from optimizers.fromage import fromage
 
-UPDATE_RULES = ("sgd", "momentum", "adam", "fromage")
+UPDATE_RULES = ("sgd", "momentum", "adam", "fromage", "normalized")
+NORMALIZED_EPSILON = 1e-6  # the reference's guard against a zero gradient
 WITH_MOMENTUM = ("sgd", "momentum")
 
 
@@ -33,7 +38,19 @@ def make_rule(name: str) -> optax.GradientTransformation:
         return optax.inject_hyperparams(optax.adam)(learning_rate=0.0)
     if name == "fromage":
         return optax.inject_hyperparams(fromage)(learning_rate=0.0)
+    if name == "normalized":
+        return optax.inject_hyperparams(normalized)(learning_rate=0.0)
     raise ValueError(f"unknown update rule {name!r}; valid: {', '.join(UPDATE_RULES)}")
+
+
+def normalized(learning_rate: float) -> optax.GradientTransformation:
+    """Steps of length ``learning_rate`` (one global norm over the whole vector)."""
+
+    def update(gradients, state, params=None):
+        scale = learning_rate / (jnp.linalg.norm(gradients) + NORMALIZED_EPSILON)
+        return -scale * gradients, state
+
+    return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
 
 
 def init(rule: optax.GradientTransformation, params, **hyperparameters):

@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--momentum", type=_number, help="heavy-ball momentum of the sgd rule, in [0, 1)")
     run.add_argument("--population", type=_positive_int, help="ES: candidates per iteration (even)")
     run.add_argument("--iterations", type=_positive_int, default=1000, help="iterations (default 1000)")
-    run.add_argument("--update", choices=("sgd", "momentum", "adam", "fromage"), help="update rule (default sgd)")
+    run.add_argument("--update", choices=("sgd", "momentum", "adam", "fromage", "normalized"), help="update rule (default sgd)")
     run.add_argument("--shaping", choices=("none", "centered_ranks", "z_score"), help="ES fitness shaping")
     run.add_argument("--weight-decay", type=_number, help="ES: L2 coefficient (Salimans 2017: 0.005)")
     run.add_argument("--epsilon", type=_number, help="finite differences: step (default 1e-7)")

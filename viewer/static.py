@@ -6,6 +6,10 @@
 - ``expected_vs_mean_png``: fitness at the mean against expected fitness along runs
   (Lehman et al. 2018, Figure 3).
 - ``curves_png``: any per-iteration quantity, one line per run (e.g. loss - loss*).
+- ``bands_png``: median and interquartile band over seeds against what was spent
+  (Kurenkov & Maksudov 2021, Figures 1 and 2).
+- ``mass_spring_png``: a mass-spring robot's episode as a strip of instants, one row per
+  controller (DiffTaichi's drawing: masses as dots, actuated springs thicker).
 
 Viewers read run records and landscapes only; they never train.
 """
@@ -142,6 +146,31 @@ def bands_png(
     if title:
         axes.set_title(title, fontsize=9)
     axes.legend(fontsize=8)
+    return _save(figure, path)
+
+
+def mass_spring_png(rows: Sequence[tuple[str, np.ndarray]], springs: np.ndarray, actuated: np.ndarray,
+                    ground: float, path: str | Path, instants: int = 6) -> Path:
+    """Per (label, positions (T, M, 2)): the robot at ``instants`` evenly spaced times, later
+    instants darker, the head (mass 0) red, on the ground line; one row per controller."""
+    figure, axes = plt.subplots(len(rows), 1, figsize=(9, 1.5 * len(rows) + 0.6), dpi=110, squeeze=False,
+                                sharex=True, constrained_layout=True)  # one x scale: distances compare
+    for axis, (label, positions) in zip(axes[:, 0], rows):
+        times = np.linspace(0, len(positions) - 1, instants).round().astype(int)
+        for order, t in enumerate(times):
+            shade = 0.75 - 0.65 * order / max(1, instants - 1)
+            x = positions[t]
+            for (a, b), active in zip(springs, actuated):
+                axis.plot(x[[a, b], 0], x[[a, b], 1], color=("tab:blue" if active else str(shade)),
+                          lw=1.8 if active else 0.7, alpha=1.0 if order == instants - 1 else 0.6)
+            axis.scatter(x[1:, 0], x[1:, 1], s=6, color=str(shade), zorder=3)
+            axis.scatter(x[:1, 0], x[:1, 1], s=12, color="tab:red", zorder=4)
+        axis.plot(positions[:, 0, 0], positions[:, 0, 1], color="tab:red", lw=0.6, alpha=0.5)
+        axis.axhline(ground, color="0.2", lw=1.0)
+        axis.set_aspect("equal")
+        axis.set_title(label, fontsize=8, loc="left")
+        axis.tick_params(labelsize=7)
+    axes[-1, 0].set_xlabel("x (grid units); instants from light to dark, the head in red", fontsize=8)
     return _save(figure, path)
 
 

@@ -10,10 +10,17 @@ from __future__ import annotations
 from types import ModuleType
 
 from landscapes.registry import UnknownNameError
-from sigmascope.recipes import kurenkov2021, lehman2018, lehman2018_humanoid, maheswaranathan2019
+from sigmascope.recipes import (
+    kurenkov2021,
+    kurenkov2021_massspring,
+    lehman2018,
+    lehman2018_humanoid,
+    maheswaranathan2019,
+)
 
 RECIPES: dict[str, ModuleType] = {
-    module.NAME: module for module in (kurenkov2021, lehman2018, lehman2018_humanoid, maheswaranathan2019)
+    module.NAME: module
+    for module in (kurenkov2021, kurenkov2021_massspring, lehman2018, lehman2018_humanoid, maheswaranathan2019)
 }
 
 

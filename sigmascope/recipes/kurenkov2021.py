@@ -40,6 +40,7 @@ import numpy as np
 import landscapes
 from landscapes.mujoco import pendulum
 from optimizers import CMAES, GuidedES, OpenES, Optimizer, RunRecord, run
+from sigmascope.recipes import curves
 from viewer import static
 
 NAME = "kurenkov2021"
@@ -145,20 +146,12 @@ def learning_curve(record: RunRecord) -> tuple[np.ndarray, np.ndarray]:
 def episodes_to(record: RunRecord, level: float) -> int:
     """Real episodes spent when the mean's cost first fell below ``level``; the budget if never."""
     episodes, cost = learning_curve(record)
-    below = np.nonzero(cost < level)[0]
-    return int(episodes[below[0]]) if below.size else int(record.run["budget"])
+    return curves.first_spent(episodes, cost < level, int(record.run["budget"]))
 
 
 def _curves_on_a_grid(records: list[RunRecord], budget: int) -> tuple[np.ndarray, np.ndarray]:
-    """Each run's cost as a step function of episodes (the last measured cost holds until the
-    next), on one grid so medians over seeds are taken at equal spending."""
-    grid = np.arange(1, budget + 1)
-    rows = []
-    for record in records:
-        episodes, cost = learning_curve(record)
-        index = np.searchsorted(episodes, grid, side="right") - 1
-        rows.append(np.where(index >= 0, cost[np.maximum(index, 0)], cost[0]))
-    return grid, np.asarray(rows)
+    """Each run's cost as a step function of real episodes, on one grid (``curves.on_a_grid``)."""
+    return curves.on_a_grid([learning_curve(record) for record in records], budget)
 
 
 def write(results, out: Path, progress: Progress | None = None) -> dict[str, list[Path]]:
