@@ -82,7 +82,7 @@ class Robot:
     def spring_count(self) -> int:
         return len(self.springs)
 
-    def lifted(self, height: float) -> "Robot":
+    def lifted(self, height: float) -> Robot:
         """The same robot ``height`` higher (for tests of flight before any contact)."""
         return dataclasses.replace(self, positions=self.positions + np.array([0.0, height]))
 
@@ -180,7 +180,7 @@ class Controller:
     outputs: int
 
     @classmethod
-    def for_robot(cls, robot: Robot, constants: Constants = Constants()) -> "Controller":
+    def for_robot(cls, robot: Robot, constants: Constants = Constants()) -> Controller:
         return cls(constants.sine_waves + 4 * robot.masses + 2, constants.hidden, robot.spring_count)
 
     @property
@@ -263,7 +263,7 @@ def simulate(theta, collision: str = "naive", robot: Robot | None = None, consta
         return (x_new, v_new), ((x_new, v_new, act) if record else None)
 
     x0 = as_array(robot.positions)
-    (x, v), trace = jax.lax.scan(step, (x0, jnp.zeros_like(x0)), jnp.arange(c.steps, dtype=dtype))
+    (x, _), trace = jax.lax.scan(step, (x0, jnp.zeros_like(x0)), jnp.arange(c.steps, dtype=dtype))
     if not record:
         return x
     return {

@@ -79,7 +79,7 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
         (["run", "--landscape", "donut", "--optimizer", "es", "--iterations", "0", "--out", "x"], "expected an integer >= 1"),
         (["run", "--landscape", "donut", "--optimizer", "es"], "--out"),
         (["reproduce", "lehman2019", "--out", "x"],
-         "unknown paper 'lehman2019'; valid: kurenkov2021, lehman2018, lehman2018-humanoid, maheswaranathan2019"),
+         "unknown paper 'lehman2019'; valid: kurenkov2021, kurenkov2021-massspring, lehman2018, lehman2018-humanoid, maheswaranathan2019"),
         (["frobnicate"], "invalid choice"),
         (["run", "--landscape", "donut", "--optimizer", "ga", "--learning-rate", "0.1", "--out", "x"], "--learning-rate does not apply to ga"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--epsilon", "0.1", "--out", "x"],
@@ -208,6 +208,22 @@ def test_reproduce_kurenkov2021_writes_records_the_curves_and_a_report(tmp_path)
     assert (out / "report.html").stat().st_size > 100_000
     summary = json.loads((out / "summary.json").read_text())
     assert [row["slug"] for row in summary["methods"]] == ["guided-es", "vanilla-es", "cma-es"]
+
+
+def test_reproduce_kurenkov2021_massspring_writes_records_curves_gaits_and_a_report(tmp_path):
+    out = tmp_path / "ms"
+    code, stdout, err = sigmascope("reproduce", "kurenkov2021-massspring", "--out", str(out), "--seeds", "0",
+                                   "--iterations", "60")
+    assert code == 0, err
+    assert "60 simulations per run" in stdout
+    names = sorted(p.name for p in (out / "massspring").glob("*.run.npz"))
+    assert names == ["gd-naive_seed0.run.npz", "gd-toi_seed0.run.npz", "guided-es_seed0.run.npz",
+                     "vanilla-es_seed0.run.npz"]
+    for picture in ("fig2-massspring.png", "massspring-gaits.png"):
+        assert (out / picture).read_bytes()[:4] == b"\x89PNG"
+    assert (out / "report.html").stat().st_size > 100_000
+    summary = json.loads((out / "summary.json").read_text())
+    assert [row["iterations"] for row in summary["methods"]] == [60, 60, 3, 2]  # 1, 1, 20 and 21 per iteration
 
 
 def test_reproduce_lehman2018_humanoid_trains_es_and_ga_and_compares_their_robustness(tmp_path, monkeypatch):

@@ -49,3 +49,25 @@ def test_momentum_rule_needs_a_momentum():
         OpenES(update="momentum")
     with pytest.raises(OptimizerError, match="momentum applies to the sgd"):
         OpenES(update="fromage", momentum=0.5)
+
+
+def test_the_normalized_rule_steps_a_fixed_length_whatever_the_gradients_scale():
+    """DiffTaichi's and Kurenkov & Maksudov's update: theta <- theta + lr g / (|g| + 1e-6)."""
+    rule = updates.make_rule("normalized")
+    params = jnp.zeros(4)
+    state = updates.init(rule, params, learning_rate=0.2)
+    for scale in (1e-3, 1.0, 1e4):
+        gradient = scale * jnp.array([3.0, 0.0, -4.0, 0.0])  # optax convention: a loss gradient
+        step, _ = rule.update(gradient, state, params)
+        np.testing.assert_allclose(step, -0.2 * gradient / (5 * scale + updates.NORMALIZED_EPSILON), rtol=1e-12)
+    step, _ = rule.update(jnp.zeros(4), state, params)
+    assert np.all(step == 0)  # a zero gradient: no step, no NaN
+
+
+def test_the_command_line_offers_every_update_rule():
+    from sigmascope import cli
+
+    parser = cli.build_parser()
+    action = next(a for sub in parser._subparsers._group_actions for name, p in sub.choices.items() if name == "run"
+                  for a in p._actions if "--update" in a.option_strings)
+    assert tuple(action.choices) == updates.UPDATE_RULES

@@ -38,7 +38,14 @@ import numpy as np
 
 import landscapes
 from landscapes import massspring
-from optimizers import GuidedES, OpenES, Optimizer, RunRecord, SurrogateDescent, run_fused
+from optimizers import (
+    GuidedES,
+    OpenES,
+    Optimizer,
+    RunRecord,
+    SurrogateDescent,
+    run_fused,
+)
 from sigmascope.recipes import curves
 from viewer import static
 

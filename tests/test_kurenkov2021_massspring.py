@@ -1,0 +1,87 @@
+"""The kurenkov2021-massspring recipe: simulations counted as the reference counts them, the
+threshold, the summary, and (slow) the paper's qualitative result on a reduced budget."""
+
+import numpy as np
+import pytest
+
+from optimizers import RunRecord
+from sigmascope.recipes import kurenkov2021_massspring as recipe
+
+METHODS = {method.slug: method for method in recipe.METHODS}
+
+
+def _record(fitness, per, budget=100):
+    """A stand-in run record whose means walked ``fitness`` (the last one is the final mean)."""
+    fitness = np.asarray(fitness, dtype=float)
+    steps = len(fitness) - 1
+    record = RunRecord(
+        landscape={"name": "massspring"}, optimizer={"name": "x"}, seed=0,
+        arrays={"fitness": fitness[:-1], "expected_fitness": fitness[:-1], "sigma": np.zeros(steps),
+                "evaluations": np.arange(1, steps + 1) * per, "nonfinite": np.zeros(steps, int),
+                "wall_time": np.arange(steps, dtype=float), "mean": np.zeros((steps, 2)),
+                "final_mean": np.zeros(2)},
+        final_fitness=float(fitness[-1]), final_expected_fitness=float(fitness[-1]),
+        run={"simulations_per_iteration": per, "budget": budget},
+    )
+    return record
+
+
+def test_simulations_are_counted_per_iteration_as_the_reference_counts_them():
+    assert [m.simulations_per_iteration for m in recipe.METHODS] == [1, 1, 20, 21]
+    assert METHODS["guided-es"].iterations(10_000) == 476 and METHODS["vanilla-es"].iterations(10_000) == 500
+    assert METHODS["gd-naive"].iterations(10_000) == recipe.GD_ITERATIONS == 2000
+    record = _record([0.0, 0.1, 0.17, 0.12], per=21)
+    spent, distance = recipe.learning_curve(record)
+    assert spent.tolist() == [0, 21, 42, 63] and distance.tolist() == [0.0, 0.1, 0.17, 0.12]
+    assert recipe.simulations_to(record) == 42  # the first mean at or beyond 0.16
+    assert recipe.simulations_to(_record([0.0, 0.1], per=20)) == 100  # never: the budget
+    assert recipe.last_fifth(_record(np.linspace(0, 0.9, 10), per=1)) == pytest.approx(0.85)  # 0.8 and 0.9
+
+
+def test_the_threshold_is_the_papers_solved_reward_less_the_heads_start():
+    from landscapes import massspring
+
+    assert recipe.THRESHOLD == pytest.approx(0.385 - massspring.robot_b().positions[massspring.HEAD, 0])
+
+
+def test_a_run_that_never_reaches_the_threshold_counts_as_slower_than_any_that_does():
+    assert recipe._median_or_none([10, None, 30]) == 30
+    assert recipe._median_or_none([10, None, None]) is None
+    assert recipe._median_or_none([10, 20]) == 15
+
+
+def test_the_recipe_runs_every_method_within_a_tiny_budget(tmp_path, monkeypatch):
+    monkeypatch.setattr(recipe, "GD_ITERATIONS", 30)
+    results = recipe.run_all(seeds=[0, 1], iterations=100)
+    assert [m.slug for m, _ in results] == ["gd-naive"] * 2 + ["gd-toi"] * 2 + ["vanilla-es"] * 2 + ["guided-es"] * 2
+    for method, record in results:
+        assert record.landscape["name"] == method.landscape
+        assert record.iterations * method.simulations_per_iteration <= 100
+        if method.slug in ("vanilla-es", "guided-es"):
+            assert int(record.evaluations[-1]) == 20 * record.iterations  # 2P candidates per iteration
+        assert np.isfinite(record.final_fitness)
+    written = recipe.write(results, tmp_path)
+    assert len(written["records"]) == 8 and all(p.stat().st_size > 0 for p in written["pictures"])
+    summary = recipe.summarize(results)
+    assert [row["iterations"] for row in summary["methods"]] == [30, 30, 5, 4]
+    assert 0 <= summary["guided_vs_vanilla"]["p_one_sided"] <= 1
+
+
+@pytest.mark.slow
+def test_gradient_descent_stalls_on_the_naive_gradient_and_guided_es_uses_it_anyway():
+    """The paper's Figure 2 on a reduced budget, with the recipe's hyperparameters: over seeds
+    0-5, gradient descent on the naive gradient gets nowhere near the threshold that the
+    time-of-impact gradient reaches, and Guided-ES, steered by the same naive gradient, has
+    walked further than vanilla ES after the same 1000 simulations (median over seeds)."""
+    seeds = range(6)
+    reduced = {"gd-naive": 60, "gd-toi": 60, "vanilla-es": 1000, "guided-es": 1000}
+    best, at_budget = {}, {}
+    for slug, budget in reduced.items():
+        method = METHODS[slug]
+        records = recipe.run_fused(method.optimizer(), recipe.landscapes.get(method.landscape),
+                                   method.iterations(budget), seeds=list(seeds),
+                                   starts=[recipe.start(s) for s in seeds])
+        best[slug] = np.median([max(r.fitness.max(), r.final_fitness) for r in records])
+        at_budget[slug] = np.median([r.final_fitness for r in records])
+    assert best["gd-naive"] < 0.6 * recipe.THRESHOLD <= best["gd-toi"], best
+    assert at_budget["guided-es"] > at_budget["vanilla-es"], at_budget
