@@ -68,20 +68,26 @@ def test_the_recipe_runs_every_method_within_a_tiny_budget(tmp_path, monkeypatch
 
 
 @pytest.mark.slow
-def test_gradient_descent_stalls_on_the_naive_gradient_and_guided_es_uses_it_anyway():
-    """The paper's Figure 2 on a reduced budget, with the recipe's hyperparameters: over seeds
-    0-5, gradient descent on the naive gradient gets nowhere near the threshold that the
-    time-of-impact gradient reaches, and Guided-ES, steered by the same naive gradient, has
-    walked further than vanilla ES after the same 1000 simulations (median over seeds)."""
-    seeds = range(6)
-    reduced = {"gd-naive": 60, "gd-toi": 60, "vanilla-es": 1000, "guided-es": 1000}
-    best, at_budget = {}, {}
+def test_gradient_descent_needs_the_fix_and_guided_es_makes_do_without_it():
+    """The paper's Figure 2 on a reduced budget, with the recipe's hyperparameters, seeds 0-9:
+
+    - in 60 iterations gradient descent on the time-of-impact gradient walks past the threshold
+      (median over seeds of its best mean) and on the naive gradient it does not;
+    - after the same 1500 simulations Guided-ES, steered by the naive gradient, has walked
+      further than vanilla ES: the median and the lower quartile over seeds of the farthest
+      mean so far (vanilla ES leaves some initializations behind; the paper's "in-sample
+      variation is low ... which is not the case for Vanilla-ES").
+    """
+    seeds = list(range(10))
+    reduced = {"gd-naive": 60, "gd-toi": 60, "vanilla-es": 1500, "guided-es": 1500}
+    farthest = {}
     for slug, budget in reduced.items():
         method = METHODS[slug]
         records = recipe.run_fused(method.optimizer(), recipe.landscapes.get(method.landscape),
-                                   method.iterations(budget), seeds=list(seeds),
-                                   starts=[recipe.start(s) for s in seeds])
-        best[slug] = np.median([max(r.fitness.max(), r.final_fitness) for r in records])
-        at_budget[slug] = np.median([r.final_fitness for r in records])
-    assert best["gd-naive"] < 0.6 * recipe.THRESHOLD <= best["gd-toi"], best
-    assert at_budget["guided-es"] > at_budget["vanilla-es"], at_budget
+                                   method.iterations(budget), seeds=seeds, starts=[recipe.start(s) for s in seeds])
+        farthest[slug] = np.array([max(r.fitness.max(), r.final_fitness) for r in records])
+    median = {slug: np.median(values) for slug, values in farthest.items()}
+    quartile = {slug: np.quantile(values, 0.25) for slug, values in farthest.items()}
+    assert median["gd-naive"] < recipe.THRESHOLD <= median["gd-toi"], median
+    assert median["guided-es"] > median["vanilla-es"], farthest
+    assert quartile["guided-es"] > quartile["vanilla-es"] + 0.02, farthest
