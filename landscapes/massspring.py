@@ -61,6 +61,7 @@ COLLISIONS = ("naive", "toi")
 GRID_PITCH = 0.05
 GRID_ORIGIN = (0.1, 0.1)
 HEAD = 0  # the mass whose x position is the fitness
+BATCH_CHUNK = 25  # controllers simulated side by side (benchmarks/massspring_throughput.py)
 
 
 @dataclass(frozen=True)
@@ -338,7 +339,15 @@ def make(collision: str = "naive", robot: Robot | None = None, constants: Consta
     def fitness(thetas, key=None):
         thetas = jnp.asarray(thetas)
         flat = thetas.reshape(-1, controller.size)
-        return batched(flat).reshape(thetas.shape[:-1])
+        count = flat.shape[0]
+        if count <= BATCH_CHUNK:
+            return batched(flat).reshape(thetas.shape[:-1])
+        # A large population in chunks, one after another: a chunk's 25 controllers (0.4 MB of
+        # weights, read at every step) stay in the CPU's cache; 200 at once run at half the speed.
+        padded = -(-count // BATCH_CHUNK) * BATCH_CHUNK
+        flat = jnp.concatenate([flat, jnp.broadcast_to(flat[:1], (padded - count, controller.size))])
+        values = jax.lax.map(batched, flat.reshape(-1, BATCH_CHUNK, controller.size)).reshape(-1)
+        return values[:count].reshape(thetas.shape[:-1])
 
     name = "massspring" if collision == "naive" else "massspring-toi"
     return Landscape(

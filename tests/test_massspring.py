@@ -145,3 +145,11 @@ def test_the_landscapes_are_registered_batched_and_recorded():
         json.dumps(task.config())  # what a run record stores
     with pytest.raises(landscapes.LandscapeError, match="collision must be one of naive, toi"):
         ms.make("soft")
+
+
+def test_a_population_larger_than_a_chunk_gets_every_fitness_in_order():
+    task = landscapes.get("massspring")
+    count = ms.BATCH_CHUNK + 2  # one full chunk and a padded one
+    thetas = np.stack([CONTROLLER.initial(seed) for seed in range(count)])
+    expected = ms.simulate_numpy(thetas, "naive")[:, ms.HEAD, 0] - 0.225
+    np.testing.assert_allclose(np.asarray(task.fitness(thetas)), expected, atol=1e-9)
