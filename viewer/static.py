@@ -128,9 +128,11 @@ def bands_png(
     threshold: float | None = None,
     log: bool = False,
     title: str | None = None,
+    log_x: bool = False,
 ) -> Path:
     """Per (label, x (K,), values (seeds, K)): the median over seeds as a line and the
-    interquartile range as a band (Kurenkov & Maksudov's Figure 1), and a dashed threshold."""
+    interquartile range as a band (Kurenkov & Maksudov's Figure 1), and a dashed threshold.
+    ``log`` and ``log_x`` put the values' and the spending's axis on a log scale."""
     figure, axes = plt.subplots(figsize=(7.5, 4.8), dpi=110)
     colours = plt.get_cmap("tab10")
     for index, (label, x, values) in enumerate(series):
@@ -141,6 +143,8 @@ def bands_png(
         axes.axhline(threshold, color="0.3", lw=0.8, ls="--", label=f"threshold {threshold:.3g}")
     if log:
         axes.set_yscale("log")
+    if log_x:
+        axes.set_xscale("log")
     axes.set_xlabel(xlabel)
     axes.set_ylabel(ylabel)
     if title:

@@ -175,8 +175,8 @@ def write(results, out: Path, progress: Progress | None = None) -> dict[str, lis
             reach = min(budget, max(int(learning_curve(r)[0][-1]) for r in records))
             series.append((method.label, grid[:reach], values[:, :reach]))
     written["pictures"].append(static.bands_png(
-        series, out / "fig2-massspring.png", xlabel="simulations", ylabel="distance walked by the head",
-        threshold=THRESHOLD, title=TITLE))
+        series, out / "fig2-massspring.png", xlabel="simulations (log scale)", ylabel="distance walked by the head",
+        threshold=THRESHOLD, title=TITLE, log_x=True))  # gradient descent acts in its first hundred
     written["pictures"].append(_gaits_png(results, out / "massspring-gaits.png"))
     if progress:
         progress("", 1)
