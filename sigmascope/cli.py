@@ -124,12 +124,28 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--title", help="the report's title")
     _study_flags(report, sigma_required=False)
 
+    view = commands.add_parser("view", help="the browser viewer of runs (viser), on this machine only unless --host")
+    view.add_argument("runs", nargs="+", type=Path, metavar="RUN_OR_DIR", help="run records or folders of them")
+    view.add_argument("--port", type=_port, default=8080, help="port (default 8080; the next free one if taken; 0: any)")
+    view.add_argument("--host", default="127.0.0.1",
+                      help="interface to listen on (default 127.0.0.1; 0.0.0.0 shows the viewer to your network)")
+
     reproduce = commands.add_parser("reproduce", help="reproduce a paper's figures")
-    reproduce.add_argument("paper", help="paper name: lehman2018 or maheswaranathan2019")
+    reproduce.add_argument("paper", help="paper name (see the error for the list): lehman2018, kurenkov2021, ...")
     reproduce.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
     reproduce.add_argument("--seeds", type=parse_seeds, help="seeds (default: the recipe's)")
     reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's budget (iterations; real episodes per run for kurenkov2021)")
     return parser
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number in 0..65535, got {text!r}")
+    return port
 
 
 def _baseline(text: str):
@@ -199,9 +215,10 @@ def _exit_code(error: Exception) -> int | None:
 
     from robustness import RobustnessError
     from robustness.report import ReportError
+    from viewer.server import ViewerError
 
     if isinstance(error, (UsageError, UnknownNameError, OptimizerError, LandscapeError, RecordError, RobustnessError,
-                          ReportError)):
+                          ReportError, ViewerError)):
         return EXIT_USAGE
     if isinstance(error, OSError):
         return EXIT_DATA
@@ -401,6 +418,32 @@ def _load_runs(paths: list[Path]):
     return [(path, RunRecord.load(path)) for path in files]
 
 
+def _interrupt(*_signal) -> None:
+    raise KeyboardInterrupt
+
+
+def cmd_view(args) -> int:
+    """Serve the runs to a browser until Ctrl-C (or SIGTERM)."""
+    import signal
+
+    from viewer.server import view_runs
+
+    viewer = view_runs(_load_runs(args.runs), host=args.host, port=args.port)
+    try:
+        print(f"sigmascope viewer: {viewer.url}  ({', '.join(viewer.views)}; Ctrl-C to stop)", flush=True)
+        # Ctrl-C and a service manager's stop both end it, even where a shell started it with
+        # SIGINT ignored (a background job).
+        signal.signal(signal.SIGINT, _interrupt)
+        signal.signal(signal.SIGTERM, _interrupt)
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:  # the way to stop a server: not an error
+        print("sigmascope viewer: stopped", flush=True)
+        return 0
+    finally:
+        viewer.close()
+
+
 def cmd_robustness(args) -> int:
     from robustness import runs as robust
 
@@ -544,4 +587,5 @@ COMMANDS = {
     "robustness": cmd_robustness,
     "report": cmd_report,
     "reproduce": cmd_reproduce,
+    "view": cmd_view,
 }

@@ -1,4 +1,6 @@
 """Viewers read run records and landscapes, and never train.
 
-``viewer.static``: a picture per landscape (fitness heatmap with every run's mean trajectory).
+- ``viewer.static``: pictures as PNG files (heatmaps with trajectories, bands, robots).
+- ``viewer.server`` and ``viewer.landscape_view``: the browser viewer (viser) of 2-D runs,
+  ``sigmascope view``.
 """

@@ -1,0 +1,196 @@
+"""The browser viewer (viser) without a browser: what the server holds, what a websocket client
+receives, and the slider moved from that client; the ``sigmascope view`` command."""
+
+import asyncio
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import landscapes
+from optimizers import OpenES, run
+from viewer import landscape_view
+from viewer.server import view_runs
+
+
+@pytest.fixture(scope="module")
+def donut_runs():
+    """Two seeds of ES on the donut and one on the narrowing path, populations every 10th."""
+    es = OpenES(sigma=0.16, population_size=20, learning_rate=0.05)
+    runs = [(f"donut{s}", run(es, landscapes.get("donut"), 60, seed=s, population_every=10)) for s in (0, 1)]
+    runs.append(("path", run(es, landscapes.get("narrowing-path"), 40, seed=0, population_every=10)))
+    return runs
+
+
+@pytest.fixture
+def viewer(donut_runs):
+    started = view_runs(donut_runs, port=0)
+    yield started
+    started.close()
+
+
+def test_the_server_listens_on_loopback_only(viewer):
+    import psutil
+
+    listening = [c.laddr for c in psutil.Process().net_connections(kind="tcp")
+                 if c.status == psutil.CONN_LISTEN and c.laddr.port == viewer.port]
+    assert listening and {address.ip for address in listening} == {"127.0.0.1"}
+    assert viewer.url == f"http://127.0.0.1:{viewer.port}"
+
+
+def test_the_scene_holds_the_surface_every_trajectory_and_the_population(viewer, donut_runs):
+    nodes = viewer.server.scene._handle_from_node_name
+    view = viewer.views["donut"]
+    assert set(viewer.views) == {"donut", "narrowing-path"}
+    assert "/donut/surface" in nodes and "/narrowing-path/surface" in nodes
+    for index, (_, record) in enumerate(donut_runs[:2]):
+        line = nodes[f"/donut/runs/{index}/trajectory"]
+        segments = np.asarray(line.points)
+        assert segments.shape == (record.iterations, 2, 3)
+        np.testing.assert_allclose(segments[:, 0, :2], record.mean_trajectory[:-1], atol=1e-6)  # the mean's path
+        np.testing.assert_allclose(segments[-1, 1, :2], record.final_mean, atol=1e-6)
+    assert [layer.label for layer in view.layers] == ["openai-es sigma 0.16 seed 0", "openai-es sigma 0.16 seed 1"]
+    assert view.layers[0].colour != view.layers[1].colour
+
+
+def test_moving_the_timeline_moves_means_rings_and_populations(viewer, donut_runs):
+    view = viewer.views["donut"]
+    record = donut_runs[0][1]
+    view.set_iteration(25)
+    assert int(view.slider.value) == 25
+    layer = view.layers[0]
+    np.testing.assert_allclose(layer.handles["mean"].position[:2], record.mean_trajectory[25], atol=1e-9)
+    cloud = np.asarray(layer.handles["population"].points)
+    np.testing.assert_allclose(cloud[:, :2], record.population[2], atol=1e-6)  # kept at 0, 10, 20: 20 <= 25
+    assert layer.handles["population"].visible
+    ring = np.asarray(layer.handles["ring"].points)[:, 0, :2]
+    np.testing.assert_allclose(np.linalg.norm(ring - record.mean_trajectory[25], axis=1), record.sigma[25], rtol=1e-5)
+    assert f"{record.fitness[25]:.4g}" in view.readout.content and "iteration 25 / 60" in view.readout.content
+    view.slider.value = 60  # as a user's slider: the final mean
+    np.testing.assert_allclose(layer.handles["mean"].position[:2], record.final_mean, atol=1e-9)
+
+
+def test_hiding_a_run_and_the_heatmap_mode(viewer):
+    view = viewer.views["donut"]
+    layer = view.layers[1]
+    layer.toggle.value = False
+    assert not any(layer.handles[name].visible for name in ("line", "mean", "ring", "population"))
+    assert layer.label not in view.readout.content
+    view.mode.value = "heatmap"
+    flat = np.asarray(viewer.server.scene._handle_from_node_name["/donut/runs/0/trajectory"].points)
+    np.testing.assert_allclose(flat[..., 2], 0.01 * view.width, atol=1e-6)  # just above the flat map
+    viewer.show("narrowing-path")
+    assert not view.frame.visible and viewer.views["narrowing-path"].frame.visible
+
+
+def test_play_advances_the_timeline_by_itself(viewer):
+    view = viewer.views["donut"]
+    view.set_iteration(0)
+    view.speed.value = 100
+    view.playing.value = True
+    deadline = time.monotonic() + 5
+    while view.iteration < 10 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    view.playing.value = False
+    assert view.iteration >= 10
+
+
+def _frames(raw: bytes) -> list[dict]:
+    """viser's server-to-client frame: 8-byte lengths of the msgpack and of its zstd, then zstd."""
+    import msgspec
+    import zstandard
+
+    size, packed = int.from_bytes(raw[:8], "little"), int.from_bytes(raw[8:16], "little")
+    body = zstandard.ZstdDecompressor().decompress(raw[16:16 + packed], max_output_size=size)
+    return msgspec.msgpack.decode(body)["messages"]
+
+
+def test_a_websocket_client_receives_the_scene_and_moves_the_slider(viewer):
+    """A plain Python client, as the browser would: the initial scene, then a slider move that
+    the server applies and answers with the mean's new position."""
+    import msgspec
+    import viser
+    from websockets.asyncio.client import connect
+
+    view = viewer.views["donut"]
+    view.set_iteration(0)
+    seen: set[str] = set()
+    sliders: dict[str, str] = {}
+    moved: list[dict] = []
+
+    async def session():
+        async with connect(f"ws://127.0.0.1:{viewer.port}", subprotocols=[f"viser-v{viser.__version__}"]) as socket:
+            while True:
+                messages = _frames(await asyncio.wait_for(socket.recv(), 10))
+                for message in messages:
+                    seen.add(message["type"])
+                    if message["type"] == "GuiSliderMessage":
+                        sliders.setdefault(message["props"]["label"], message["uuid"])
+                if any(m["type"] == "ReplayDoneMessage" for m in messages):
+                    break
+            send = lambda message: socket.send(msgspec.msgpack.encode(message))  # noqa: E731
+            # viser treats a client as connected (and runs callbacks for it) once it reports a camera.
+            await send({"type": "ViewerCameraMessage", "wxyz": [1, 0, 0, 0], "position": [0, 0, 3], "fov": 1.0,
+                        "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640,
+                        "look_at": [0, 0, 0], "up_direction": [0, 0, 1]})
+            await send({"type": "GuiUpdateMessage", "uuid": sliders["iteration"], "updates": {"value": 30}})
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and not moved:
+                for message in _frames(await asyncio.wait_for(socket.recv(), 10)):
+                    if message["type"] == "SetPositionMessage" and message["name"] == "/donut/runs/0/mean":
+                        moved.append(message)
+
+    asyncio.run(session())
+    assert {"ReplayDoneMessage", "LineSegmentsMessage", "PointCloudMessage", "IcosphereMessage"} <= seen
+    assert view.iteration == 30
+    record = view.layers[0].record
+    np.testing.assert_allclose(moved[0]["position"][:2], record.mean_trajectory[30], atol=1e-6)
+
+
+def test_trajectories_hold_kept_means_between_iterations():
+    record = run(OpenES(sigma=0.1, population_size=4), landscapes.get("donut"), 10, mean_every=5)
+    path = landscape_view.trajectory(record)
+    assert path.shape == (11, 2)
+    np.testing.assert_array_equal(path[:5], np.repeat(record.mean[:1], 5, axis=0))
+    np.testing.assert_array_equal(path[-1], record.final_mean)
+
+
+def test_the_view_command_serves_until_interrupted(tmp_path, donut_runs):
+    import urllib.request
+
+    donut_runs[0][1].save(tmp_path / "run")
+    process = subprocess.Popen([sys.executable, "-m", "sigmascope", "view", str(tmp_path), "--port", "0"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "COLUMNS": "200"})
+    try:
+        url = None
+        deadline = time.monotonic() + 120
+        while url is None and time.monotonic() < deadline:
+            line = process.stdout.readline()
+            if line.startswith("sigmascope viewer: http://127.0.0.1:"):
+                url = line.split()[2]
+            elif not line and process.poll() is not None:
+                break
+        assert url, process.stderr.read()
+        with urllib.request.urlopen(url, timeout=10) as page:
+            assert page.status == 200 and b"<html" in page.read(2000).lower()
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=20) == 0
+        assert "stopped" in process.stdout.read()
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def test_the_view_command_refuses_runs_it_cannot_show(tmp_path):
+    record = run(OpenES(sigma=0.1, population_size=4), landscapes.get("least-squares"), 2)
+    record.save(tmp_path / "ls")
+    result = subprocess.run([sys.executable, "-m", "sigmascope", "view", str(tmp_path), "--port", "0"],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert "none of these runs is on a 2-D landscape" in result.stderr and "Traceback" not in result.stderr

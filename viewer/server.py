@@ -1,0 +1,90 @@
+"""The browser viewer's server: a viser server on loopback holding one view per landscape.
+
+viser listens on every interface unless told otherwise (its default host is 0.0.0.0), so
+``start`` always passes a host, 127.0.0.1 unless the user asks for another. viser also takes the
+next free port when the asked one is busy, without saying so: the URL printed is the port
+actually bound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+from landscapes.registry import for_record
+from optimizers.records import RunRecord
+from viewer.landscape_view import LandscapeView
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8080
+
+
+class ViewerError(ValueError):
+    """Runs the viewer cannot show (the command line reports it in one line)."""
+
+
+def start(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT):
+    """A viser server bound to ``host`` (port 0: any free port), z up, quiet."""
+    import viser
+
+    server = viser.ViserServer(host=host, port=port, verbose=False)
+    server.scene.set_up_direction("+z")
+    return server
+
+
+@dataclass
+class Viewer:
+    """A running server and its views; ``url`` is where a browser finds it."""
+
+    server: object
+    host: str
+    views: dict[str, LandscapeView] = field(default_factory=dict)
+
+    @property
+    def port(self) -> int:
+        return int(self.server.get_port())
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    def show(self, name: str) -> None:
+        """Show the landscape ``name``'s view and hide the others."""
+        if name not in self.views:
+            raise ViewerError(f"no view of {name!r}; views: {', '.join(self.views)}")
+        for view_name, view in self.views.items():
+            view.set_visible(view_name == name)
+
+    def close(self) -> None:
+        for view in self.views.values():
+            view.close()
+        self.server.stop()
+
+
+def view_runs(runs: Sequence[tuple[str, RunRecord]], host: str = DEFAULT_HOST, port: int = DEFAULT_PORT) -> Viewer:
+    """Start a server showing ``(source, record)`` runs: one view per 2-D landscape, the first
+    shown, a dropdown to switch when there are several."""
+    by_landscape: dict[str, list[tuple[str, RunRecord]]] = {}
+    landscapes = {}
+    for source, record in runs:
+        landscape = for_record(record)
+        if landscape.dimension != 2 or landscape.box is None:
+            continue
+        by_landscape.setdefault(landscape.name, []).append((source, record))
+        landscapes[landscape.name] = landscape
+    if not by_landscape:
+        raise ViewerError("none of these runs is on a 2-D landscape; the landscape view shows 2-D runs only")
+    server = start(host, port)
+    viewer = Viewer(server, host)
+    try:
+        for name, group in by_landscape.items():
+            viewer.views[name] = LandscapeView(server, landscapes[name], group)
+        names = list(viewer.views)
+        if len(names) > 1:
+            chooser = server.gui.add_dropdown("landscape", tuple(names), initial_value=names[0])
+            chooser.on_update(lambda _event: viewer.show(chooser.value))
+        viewer.show(names[0])
+    except BaseException:
+        viewer.close()
+        raise
+    return viewer
