@@ -51,6 +51,8 @@ class Landscape:
             The runner stores it in the run record.
         frozen_fn: ``(state) -> Landscape``: the same landscape evaluating with that state and
             never changing it (robustness studies, viewers, reports of a finished run).
+        rollout_fn: for a simulated task, ``(theta[n], seed) -> dict``: one episode of theta
+            recorded for viewers (``rollout``).
     """
 
     name: str
@@ -67,6 +69,7 @@ class Landscape:
     constants: Mapping[str, Any] = field(default_factory=dict)
     state_fn: Callable[[], dict] | None = None
     frozen_fn: Callable[[dict], "Landscape"] | None = None
+    rollout_fn: Callable[[Any, int], dict] | None = None
 
     def __post_init__(self) -> None:
         if len(self.start) != self.dimension:
@@ -99,6 +102,18 @@ class Landscape:
         if state is None or self.frozen_fn is None:
             return self
         return self.frozen_fn(state)
+
+    def rollout(self, theta, seed: int = 0) -> dict:
+        """One recorded episode of ``theta`` (a MuJoCo task's), for viewers: ``model`` (the
+        MjModel, whose geoms draw the bodies), ``body_names`` [B], ``dt`` (s per step),
+        ``xpos`` (T, B, 3) in m and ``xquat`` (T, B, 4) as (w, x, y, z), each body's pose after
+        every step (row 0: the start), and ``reward`` (T - 1,) of each step."""
+        if self.rollout_fn is None:
+            raise LandscapeError(f"landscape {self.name!r} has no episodes to replay")
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (self.dimension,):
+            raise LandscapeError(f"landscape {self.name!r} replays one parameter vector of {self.dimension} values")
+        return self.rollout_fn(theta, int(seed))
 
     @property
     def has_surrogate(self) -> bool:

@@ -105,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     seeds.add_argument("--seed", type=int, help="one seed (default 0)")
     seeds.add_argument("--seeds", type=parse_seeds, help="several seeds: 0-9 or 0,2,5-7")
     run.add_argument("--out", required=True, type=Path, help="folder for the run records")
+    run.add_argument("--rerun", type=Path, metavar="FILE.rrd", help="also write the runs as a rerun recording")
 
     inspect = commands.add_parser("inspect", help="summarize a run record")
     inspect.add_argument("record", type=Path)
@@ -123,6 +124,13 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--png", type=Path, metavar="DIR", help="also every figure as PNG in DIR (kaleido, Chromium)")
     report.add_argument("--title", help="the report's title")
     _study_flags(report, sigma_required=False)
+
+    rerun = commands.add_parser("rerun", help="write runs as a rerun recording (.rrd), no viewer needed")
+    rerun.add_argument("runs", nargs="+", type=Path, metavar="RUN_OR_DIR", help="run records or folders of them")
+    rerun.add_argument("--out", required=True, type=Path, metavar="FILE.rrd", help="the recording")
+    rerun.add_argument("--connect", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
+                       help="also stream to a rerun viewer already running there (default: the local one)")
+    rerun.add_argument("--no-episodes", action="store_true", help="do not replay MuJoCo runs' final policies")
 
     view = commands.add_parser("view", help="the browser viewer of runs (viser), on this machine only unless --host")
     view.add_argument("runs", nargs="+", type=Path, metavar="RUN_OR_DIR", help="run records or folders of them")
@@ -215,10 +223,11 @@ def _exit_code(error: Exception) -> int | None:
 
     from robustness import RobustnessError
     from robustness.report import ReportError
+    from viewer.rerun_log import RerunError
     from viewer.server import ViewerError
 
     if isinstance(error, (UsageError, UnknownNameError, OptimizerError, LandscapeError, RecordError, RobustnessError,
-                          ReportError, ViewerError)):
+                          ReportError, ViewerError, RerunError)):
         return EXIT_USAGE
     if isinstance(error, OSError):
         return EXIT_DATA
@@ -325,6 +334,19 @@ def cmd_run(args) -> int:
             f"  at {_point(record.final_mean)}"
         )
     print(f"wrote {len(records)} run record(s) to {args.out} in {time.perf_counter() - began:.1f} s")
+    if args.rerun:
+        from viewer import rerun_log
+
+        print(f"rerun recording {rerun_log.write(records, args.rerun)}")
+    return 0
+
+
+def cmd_rerun(args) -> int:
+    from viewer import rerun_log
+
+    runs = [record for _, record in _load_runs(args.runs)]
+    path = rerun_log.write(runs, args.out, connect=args.connect, episodes=not args.no_episodes)
+    print(f"wrote {path} ({len(runs)} runs{', streamed to ' + args.connect if args.connect else ''})")
     return 0
 
 
@@ -588,4 +610,5 @@ COMMANDS = {
     "report": cmd_report,
     "reproduce": cmd_reproduce,
     "view": cmd_view,
+    "rerun": cmd_rerun,
 }

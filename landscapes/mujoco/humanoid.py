@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from landscapes.base import Landscape
+from landscapes.mujoco import bodies
 from landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError, normalize
 
 FRAME_SKIP = 5
@@ -219,6 +220,11 @@ def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name:
                 normalizer.include(episodes.observations[np.all(np.isfinite(episodes.observations), axis=1)])
             return episodes.returns.reshape(thetas.shape[:-1])
 
+        def replay(theta, seed=0):
+            frozen = normalizer.frozen() if normalizer is not None else None
+            recording = task.episodes(theta[None], np.array([seed], dtype=np.int64), frozen, record=True).recording
+            return bodies.rollout(task.model, recording["dt"], recording["xpos"], recording["xquat"], recording["reward"])
+
         def frozen_at(state: dict) -> Landscape:
             restored = ObservationNormalizer.from_state(state["normalizer"])
             if restored.size != OBSERVATIONS:
@@ -247,6 +253,7 @@ def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name:
             },
             state_fn=(lambda: {"normalizer": normalizer.state()}) if normalizer is not None else None,
             frozen_fn=frozen_at if normalizer is not None else None,
+            rollout_fn=replay,
         )
 
     return build(ObservationNormalizer(OBSERVATIONS) if normalize_observations else None, learning=True)

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from landscapes.base import Landscape
+from landscapes.mujoco import bodies
 from landscapes.mujoco.policy import Policy, PolicyError
 
 HISTORY = 4  # (q, q') pairs the policy sees
@@ -291,6 +292,11 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
     else:
         raise ValueError(f"surrogate must be 'gradient' or 'steps', got {surrogate!r}")
 
+    def replay(theta, seed=0):
+        trace = task.episodes(theta[None], seed=seed, record=True)
+        poses = task.body_poses(np.concatenate([[0.0], trace["angle"][0]]))  # hanging at rest, then each step
+        return bodies.rollout(task.model, trace["dt"], poses["xpos"], poses["xquat"], trace["reward"][0])
+
     name = "pendulum-swingup" + ("-steps" if surrogate == "steps" else "") + ("-tanh" if squash else "")
     return Landscape(
         name=name,
@@ -303,6 +309,7 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
         deterministic=rig.sensor_noise == 0,
         pure_jax=False,
         surrogate_gradient_fn=guide,
+        rollout_fn=replay,
         constants={
             "rig": dataclasses.asdict(rig),
             "simulator": dataclasses.asdict(simulator),
