@@ -137,6 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--port", type=_port, default=8080, help="port (default 8080; the next free one if taken; 0: any)")
     view.add_argument("--host", default="127.0.0.1",
                       help="interface to listen on (default 127.0.0.1; 0.0.0.0 shows the viewer to your network)")
+    view.add_argument("--copies", type=int, default=4, choices=range(0, 9), metavar="K",
+                      help="MuJoCo runs: perturbed copies of the policy beside it (0-8, default 4)")
 
     reproduce = commands.add_parser("reproduce", help="reproduce a paper's figures")
     reproduce.add_argument("paper", help="paper name (see the error for the list): lehman2018, kurenkov2021, ...")
@@ -450,8 +452,10 @@ def cmd_view(args) -> int:
 
     from viewer.server import view_runs
 
-    viewer = view_runs(_load_runs(args.runs), host=args.host, port=args.port)
+    viewer = view_runs(_load_runs(args.runs), host=args.host, port=args.port, copies=args.copies)
     try:
+        if viewer.skipped:
+            print(f"not shown (neither 2-D nor MuJoCo): {', '.join(viewer.skipped)}", flush=True)
         print(f"sigmascope viewer: {viewer.url}  ({', '.join(viewer.views)}; Ctrl-C to stop)", flush=True)
         # Ctrl-C and a service manager's stop both end it, even where a shell started it with
         # SIGINT ignored (a background job).

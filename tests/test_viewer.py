@@ -193,4 +193,34 @@ def test_the_view_command_refuses_runs_it_cannot_show(tmp_path):
     result = subprocess.run([sys.executable, "-m", "sigmascope", "view", str(tmp_path), "--port", "0"],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
-    assert "none of these runs is on a 2-D landscape" in result.stderr and "Traceback" not in result.stderr
+    assert "none of these runs can be shown (least-squares)" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_a_mujoco_run_plays_with_perturbed_copies_beside_it():
+    """The pendulum's final policy and two perturbed copies: each a robot built from the model's
+    geoms, its bodies where MuJoCo put them at the scrubbed step, the copies side by side."""
+    from viewer import mujoco_view
+
+    task = landscapes.get("pendulum-swingup-tanh")
+    record = run(OpenES(sigma=0.01, population_size=4), task, 2, seed=0)
+    viewer = view_runs([("pendulum", record)], port=0, copies=2)
+    try:
+        view = viewer.views["pendulum-swingup-tanh"]
+        assert isinstance(view, mujoco_view.MujocoView) and len(view.episodes) == 3
+        nodes = viewer.server.scene._handle_from_node_name
+        for copy in range(3):
+            assert f"/pendulum-swingup-tanh/copy{copy}/arm/geom0" in nodes  # the rod, a capsule
+        episode = task.rollout(record.final_mean, seed=0)
+        view.scrubber.value = 250  # as a user scrubs
+        np.testing.assert_allclose(view.bodies[0][1].position, episode["xpos"][250, 1], atol=1e-9)
+        np.testing.assert_allclose(view.bodies[0][1].wxyz, episode["xquat"][250, 1], atol=1e-9)
+        assert nodes["/pendulum-swingup-tanh/copy2"].position[1] == pytest.approx(2 * mujoco_view.SPACING)
+        perturbed = view.thetas()
+        np.testing.assert_array_equal(perturbed[0], record.final_mean)
+        assert np.std(perturbed[1] - perturbed[0]) == pytest.approx(view.sigma.value, rel=0.1)
+        assert not np.allclose(view.episodes[1]["xquat"], view.episodes[0]["xquat"])  # perturbed: it swings otherwise
+        assert "return so far" in view.readout.content and "perturbed 2" in view.readout.content
+        view.copies.value = 0
+        assert len(view.episodes) == 1 and "/pendulum-swingup-tanh/copy1" not in nodes
+    finally:
+        viewer.close()

@@ -1,4 +1,5 @@
-"""The browser viewer's server: a viser server on loopback holding one view per landscape.
+"""The browser viewer's server: a viser server on loopback holding one view per landscape (a
+2-D landscape's runs, ``viewer.landscape_view``; a MuJoCo task's, ``viewer.mujoco_view``).
 
 viser listens on every interface unless told otherwise (its default host is 0.0.0.0), so
 ``start`` always passes a host, 127.0.0.1 unless the user asks for another. viser also takes the
@@ -14,6 +15,7 @@ from typing import Sequence
 from landscapes.registry import for_record
 from optimizers.records import RunRecord
 from viewer.landscape_view import LandscapeView
+from viewer.mujoco_view import MujocoView
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8080
@@ -38,7 +40,8 @@ class Viewer:
 
     server: object
     host: str
-    views: dict[str, LandscapeView] = field(default_factory=dict)
+    views: dict[str, LandscapeView | MujocoView] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)  # landscapes of runs it cannot draw
 
     @property
     def port(self) -> int:
@@ -61,24 +64,34 @@ class Viewer:
         self.server.stop()
 
 
-def view_runs(runs: Sequence[tuple[str, RunRecord]], host: str = DEFAULT_HOST, port: int = DEFAULT_PORT) -> Viewer:
-    """Start a server showing ``(source, record)`` runs: one view per 2-D landscape, the first
+def view_runs(runs: Sequence[tuple[str, RunRecord]], host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+              copies: int = 4) -> Viewer:
+    """Start a server showing ``(source, record)`` runs: one view per landscape (2-D landscapes:
+    ``LandscapeView``; MuJoCo tasks: ``MujocoView`` with ``copies`` perturbed copies), the first
     shown, a dropdown to switch when there are several."""
-    by_landscape: dict[str, list[tuple[str, RunRecord]]] = {}
+    groups: dict[str, list[tuple[str, RunRecord]]] = {}
     landscapes = {}
+    skipped = set()
     for source, record in runs:
         landscape = for_record(record)
-        if landscape.dimension != 2 or landscape.box is None:
+        drawable = (landscape.dimension == 2 and landscape.box is not None) or landscape.rollout_fn is not None
+        if not drawable:
+            skipped.add(landscape.name)
             continue
-        by_landscape.setdefault(landscape.name, []).append((source, record))
-        landscapes[landscape.name] = landscape
-    if not by_landscape:
-        raise ViewerError("none of these runs is on a 2-D landscape; the landscape view shows 2-D runs only")
+        groups.setdefault(landscape.name, []).append((source, record))
+        landscapes.setdefault(landscape.name, landscape)
+    if not groups:
+        raise ViewerError(f"none of these runs can be shown ({', '.join(sorted(skipped))}): the viewer shows "
+                          "runs on 2-D landscapes and on MuJoCo tasks")
     server = start(host, port)
-    viewer = Viewer(server, host)
+    viewer = Viewer(server, host, skipped=sorted(skipped))
     try:
-        for name, group in by_landscape.items():
-            viewer.views[name] = LandscapeView(server, landscapes[name], group)
+        for name, group in groups.items():
+            landscape = landscapes[name]
+            if landscape.dimension == 2 and landscape.box is not None:
+                viewer.views[name] = LandscapeView(server, landscape, group)
+            else:
+                viewer.views[name] = MujocoView(server, landscape, group, copies=copies)
         names = list(viewer.views)
         if len(names) > 1:
             chooser = server.gui.add_dropdown("landscape", tuple(names), initial_value=names[0])
