@@ -19,17 +19,7 @@ from optimizers import OpenES, run_fused
 from robustness import report as report_module
 from sigmascope import cli
 
-ROOT = Path(__file__).resolve().parent.parent
-CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
-
-
-def require(ready: bool, what: str, remedy: str) -> None:
-    """Browser tests fail in CI when their tools are missing; elsewhere they skip, loudly."""
-    in_ci = bool(os.environ.get("CI"))
-    if not ready and in_ci:
-        pytest.fail(f"{what} is missing in CI: {remedy} (.ci/run must install it)")
-    if not ready and not in_ci:
-        pytest.skip(f"SKIPPED LOUDLY: {what} is missing ({remedy}); in CI this test fails")
+from browser_tools import CHROMIUM, ROOT, require, require_playwright
 
 
 @pytest.fixture(scope="module")
@@ -177,13 +167,10 @@ def _drawn(pixels: np.ndarray) -> bool:
 
 
 def test_report_in_headless_chromium_draws_every_figure_offline(lehman_report, tmp_path):
-    node = shutil.which("node")
-    require(node is not None, "node", "apt-get install nodejs")
-    require((ROOT / "node_modules" / "playwright-core").is_dir(), "playwright-core", "npm ci")
-    require(Path(CHROMIUM).exists(), "Chromium", "apt-get install chromium")
+    require_playwright()
     from PIL import Image
 
-    done = subprocess.run([node, str(ROOT / "tests" / "browser" / "check_report.mjs"), str(lehman_report), str(tmp_path)],
+    done = subprocess.run([shutil.which("node"), str(ROOT / "tests" / "browser" / "check_report.mjs"), str(lehman_report), str(tmp_path)],
                           capture_output=True, text=True, timeout=240, cwd=ROOT, env={**os.environ, "CHROMIUM": CHROMIUM})
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     result = json.loads(done.stdout.splitlines()[-1])

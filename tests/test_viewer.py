@@ -224,3 +224,37 @@ def test_a_mujoco_run_plays_with_perturbed_copies_beside_it():
         assert len(view.episodes) == 1 and "/pendulum-swingup-tanh/copy1" not in nodes
     finally:
         viewer.close()
+
+
+def test_the_viewer_in_headless_chromium_draws_and_follows_the_slider(viewer, tmp_path):
+    """Debian's Chromium (no network but loopback) opens the viewer: the canvas shows the
+    surface and the trajectories, and typing an iteration into the slider's box moves the
+    scene (the server's timeline and the picture both change)."""
+    from browser_tools import CHROMIUM, ROOT, require_playwright
+
+    require_playwright()
+    from PIL import Image
+
+    view = viewer.views["donut"]
+    view.set_iteration(0)
+    done = subprocess.run(["node", str(ROOT / "tests" / "browser" / "check_viewer.mjs"), viewer.url, str(tmp_path), "40"],
+                          capture_output=True, text=True, timeout=240, cwd=ROOT, env={**os.environ, "CHROMIUM": CHROMIUM})
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    import json
+
+    result = json.loads(done.stdout.splitlines()[-1])
+    assert "error" not in result, result
+    assert result["outside"] == [] and result["pageErrors"] == [], result
+    before = np.asarray(Image.open(tmp_path / "before.png").convert("RGB"), dtype=float)
+    after = np.asarray(Image.open(tmp_path / "after.png").convert("RGB"), dtype=float)
+    background = before[-1, -1]  # a corner: the empty scene behind the surface
+    rows, columns = before.shape[:2]
+    middle = (slice(rows // 4, rows * 7 // 8), slice(columns * 3 // 10, columns * 2 // 3))  # clear of the GUI panel
+    before, after = before[middle], after[middle]
+    drawn = np.any(np.abs(before - background) > 30, axis=-1)
+    assert drawn.mean() > 0.1, drawn.mean()  # not a blank canvas: the surface is there
+    assert len(np.unique(before.reshape(-1, 3), axis=0)) > 1000  # and shaded, not a flat fill
+    run_blue = np.all(np.abs(after - np.array([31, 119, 180])) < 40, axis=-1)  # tab10's first: seed 0's colour
+    assert run_blue.sum() > 200, run_blue.sum()  # its trajectory and population are drawn
+    assert view.iteration == 40  # the browser's slider reached the server
+    assert np.abs(after - before).mean() > 0.5  # and the picture moved

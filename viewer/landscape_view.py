@@ -255,6 +255,12 @@ class LandscapeView:
                 following = self.iteration + whole
                 self.set_iteration(0 if following > self.iterations else following)
 
+    def camera(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(position, look_at) of a camera in front of the box, a little above its relief."""
+        (x0, x1), (y0, y1) = self.landscape.box
+        centre = ((x0 + x1) / 2, (y0 + y1) / 2, HEIGHT * self.width / 3)
+        return (centre[0], y0 - 0.9 * self.width, centre[2] + 0.8 * self.width), centre
+
     def set_visible(self, visible: bool) -> None:
         """Show or hide this landscape's scene and GUI (one landscape at a time)."""
         self.frame.visible = visible

@@ -168,6 +168,11 @@ class MujocoView:
                 following = self.step + whole
                 self.set_step(0 if following >= self.steps else following)
 
+    def camera(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(position, look_at): the row of copies seen from the front and above."""
+        middle = SPACING * (len(self.episodes) - 1) / 2
+        return (3.0 + middle, middle - 0.5, 1.8), (0.0, middle, 0.8)
+
     def set_visible(self, visible: bool) -> None:
         self.frame.visible = visible
         self.folder.visible = visible

@@ -57,6 +57,10 @@ class Viewer:
             raise ViewerError(f"no view of {name!r}; views: {', '.join(self.views)}")
         for view_name, view in self.views.items():
             view.set_visible(view_name == name)
+        position, look_at = self.views[name].camera()
+        self.server.initial_camera.position, self.server.initial_camera.look_at = position, look_at
+        for client in self.server.get_clients().values():  # and those already watching
+            client.camera.position, client.camera.look_at = position, look_at
 
     def close(self) -> None:
         for view in self.views.values():
