@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import functools
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -30,6 +30,18 @@ from optimizers.base import Optimizer, OptimizerError
 from optimizers.records import PER_ITERATION, RunRecord
 
 ProgressFn = Callable[[int, int], None]
+
+
+class Iteration(NamedTuple):
+    """What ``run``'s ``watch`` sees of iteration t, as numpy (a live viewer draws it)."""
+
+    t: int
+    mean: np.ndarray  # (n,) the mean evaluated at t
+    sigma: float
+    candidates: np.ndarray  # (P, n)
+    fitness: np.ndarray  # (P,)
+    fitness_at_mean: float
+    expected_fitness: float
 
 
 def run(
@@ -44,6 +56,7 @@ def run(
     mean_every: int = 1,
     stop_at: float | None = None,
     stop_patience: int = 1,
+    watch: Callable[[Iteration], None] | None = None,
     **swept,
 ) -> RunRecord:
     """``iterations`` of ask/tell from ``start`` (default: the landscape's), as a run record.
@@ -55,7 +68,8 @@ def run(
     so that one lucky episode does not end the run.
 
     ``population_every`` k > 0 keeps the population of iterations 0, k, 2k, ...
-    ``progress(done, total)`` is called after each iteration. ``dtype`` (float32 or float64)
+    ``progress(done, total)`` is called after each iteration, and ``watch(Iteration)`` with what
+    it evaluated (``sigmascope run --view`` streams it to the browser). ``dtype`` (float32 or float64)
     is the parameters' precision, by default float64 when JAX's x64 mode is on; finite
     differences with a small epsilon always run in float64. ``mean_every`` k > 1 keeps only
     the means of iterations 0, k, 2k, ... (for large n: 10,000 means of 1000 parameters are
@@ -102,6 +116,7 @@ def run(
                 finite = finite[np.isfinite(finite)]
                 final_expected = float(finite.mean()) if finite.size else float("nan")
             break
+        evaluated_mean = state.mean
         if t % mean_every == 0:
             history["mean"].append(np.asarray(state.mean))
         history["sigma"].append(np.asarray(optimizer.sigma_of(state)))
@@ -115,6 +130,9 @@ def run(
             kept["population"].append(np.asarray(candidates))
             kept["population_fitness"].append(np.asarray(fitness))
             kept["population_iterations"].append(t)
+        if watch is not None:
+            watch(Iteration(t, np.asarray(evaluated_mean), float(history["sigma"][-1]), np.asarray(candidates),
+                            np.asarray(fitness), float(at_mean), float(info.expected_fitness)))
         if progress is not None:
             progress(t + 1, iterations)
     arrays = {k: np.stack(v) if k == "mean" else np.asarray(v) for k, v in history.items()}

@@ -106,6 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
     seeds.add_argument("--seeds", type=parse_seeds, help="several seeds: 0-9 or 0,2,5-7")
     run.add_argument("--out", required=True, type=Path, help="folder for the run records")
     run.add_argument("--rerun", type=Path, metavar="FILE.rrd", help="also write the runs as a rerun recording")
+    run.add_argument("--view", action="store_true",
+                     help="stream the runs into the browser viewer while they run (2-D landscapes), then serve them")
+    run.add_argument("--view-port", type=_port, default=8080, help="the viewer's port (default 8080)")
+    run.add_argument("--view-host", default="127.0.0.1", help="the viewer's interface (default 127.0.0.1)")
 
     inspect = commands.add_parser("inspect", help="summarize a run record")
     inspect.add_argument("record", type=Path)
@@ -308,7 +312,9 @@ def cmd_run(args) -> int:
     _check_writable(args.out)
     console = _console()
     began = time.perf_counter()
-    if landscape.pure_jax and optimizer.jittable:
+    if args.view:
+        records, live_port = _run_live(args, optimizer, landscape, seeds)
+    elif landscape.pure_jax and optimizer.jittable:
         with console.status(
             f"{len(seeds)} run(s) of {optimizer.name} on {landscape.name}, {args.iterations} "
             "iterations, as one compiled call"
@@ -340,7 +346,45 @@ def cmd_run(args) -> int:
         from viewer import rerun_log
 
         print(f"rerun recording {rerun_log.write(records, args.rerun)}")
+    if args.view:  # the runs are over: their whole timelines, until Ctrl-C
+        from viewer.server import view_runs
+
+        # On the live view's port, so that the open page reconnects to it.
+        return _serve(view_runs([(str(r.seed), r) for r in records], host=args.view_host, port=live_port))
     return 0
+
+
+LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
+
+
+def _run_live(args, optimizer, landscape, seeds):
+    """The runs one after another through the ask/tell runner, each iteration sent to the browser."""
+    import optimizers
+    from viewer.live_view import LiveView
+    from viewer.server import start
+
+    if landscape.dimension != 2 or landscape.box is None:
+        raise UsageError(f"--view streams runs on 2-D landscapes; {landscape.name} is not one "
+                         "(run without --view, then `sigmascope view` the records)")
+    server = start(args.view_host, args.view_port)
+    port = server.get_port()
+    try:
+        live = LiveView(server, landscape)
+        print(f"sigmascope viewer: http://{args.view_host}:{port}  (live; waiting up to "
+              f"{LIVE_WAIT:.0f} s for a browser)", flush=True)
+        deadline = time.monotonic() + LIVE_WAIT
+        while not server.get_clients() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        records = []
+        for seed in seeds:
+            live.begin(f"seed {seed}")
+            records.append(optimizers.run(optimizer, landscape, args.iterations, seed=seed,
+                                          population_every=args.population_every, mean_every=args.mean_every,
+                                          watch=live))
+            live.end()
+    finally:
+        server.stop()  # the port goes to the viewer of the finished runs
+    return records, port
 
 
 def cmd_rerun(args) -> int:
@@ -448,14 +492,19 @@ def _interrupt(*_signal) -> None:
 
 def cmd_view(args) -> int:
     """Serve the runs to a browser until Ctrl-C (or SIGTERM)."""
-    import signal
-
     from viewer.server import view_runs
 
     viewer = view_runs(_load_runs(args.runs), host=args.host, port=args.port, copies=args.copies)
+    if viewer.skipped:
+        print(f"not shown (neither 2-D nor MuJoCo): {', '.join(viewer.skipped)}", flush=True)
+    return _serve(viewer)
+
+
+def _serve(viewer) -> int:
+    """Print the viewer's URL and keep it up until Ctrl-C or SIGTERM; then close it."""
+    import signal
+
     try:
-        if viewer.skipped:
-            print(f"not shown (neither 2-D nor MuJoCo): {', '.join(viewer.skipped)}", flush=True)
         print(f"sigmascope viewer: {viewer.url}  ({', '.join(viewer.views)}; Ctrl-C to stop)", flush=True)
         # Ctrl-C and a service manager's stop both end it, even where a shell started it with
         # SIGINT ignored (a background job).

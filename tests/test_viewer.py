@@ -258,3 +258,65 @@ def test_the_viewer_in_headless_chromium_draws_and_follows_the_slider(viewer, tm
     assert run_blue.sum() > 200, run_blue.sum()  # its trajectory and population are drawn
     assert view.iteration == 40  # the browser's slider reached the server
     assert np.abs(after - before).mean() > 0.5  # and the picture moved
+
+
+def test_run_view_streams_the_optimization_while_it_runs(tmp_path):
+    """``sigmascope run --view``: a client that connects sees the mean move iteration after
+    iteration (scene updates while the run is going), then the finished runs are served on the
+    same port until Ctrl-C."""
+    import queue
+    import threading
+
+    import msgspec
+    import viser
+    from websockets.asyncio.client import connect
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sigmascope", "run", "--landscape", "donut", "--optimizer", "es", "--sigma", "0.16",
+         "--iterations", "1500", "--population-every", "50", "--view", "--view-port", "0", "--out", str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "COLUMNS": "200"})
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in process.stdout], daemon=True).start()
+
+    def next_line(prefix, timeout=120):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = lines.get(timeout=1)
+            except queue.Empty:
+                assert process.poll() is None, process.stderr.read()
+                continue
+            if line.startswith(prefix):
+                return line
+        raise AssertionError(f"no line starting with {prefix!r}")
+
+    positions = []
+    try:
+        url = next_line("sigmascope viewer: http://127.0.0.1:").split()[2]
+        port = url.rsplit(":", 1)[1]
+
+        async def watch():
+            async with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"]) as socket:
+                await socket.send(msgspec.msgpack.encode({
+                    "type": "ViewerCameraMessage", "wxyz": [1, 0, 0, 0], "position": [0, 0, 3], "fov": 1.0,
+                    "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0, 0, 0],
+                    "up_direction": [0, 0, 1]}))
+                try:
+                    while True:
+                        for message in _frames(await asyncio.wait_for(socket.recv(), 30)):
+                            if message["type"] == "SetPositionMessage" and message["name"] == "/live/runs/0/mean":
+                                positions.append(tuple(message["position"]))
+                except Exception:  # the live server closes when the run ends
+                    return
+
+        asyncio.run(watch())
+        next_line("wrote 1 run record")
+        final = next_line("sigmascope viewer: http://127.0.0.1:")
+        assert final.split()[2] == url  # the finished run, where the page already is
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=20) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert len(set(positions)) >= 5, positions  # the mean was seen moving during the run

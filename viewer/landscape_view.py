@@ -77,21 +77,73 @@ def trajectory(record: RunRecord) -> np.ndarray:
     return means[np.maximum(index, 0)]
 
 
-class LandscapeView:
-    """The scene and GUI of one 2-D landscape's runs, under the scene node ``/<name>``."""
+class Relief:
+    """A 2-D landscape's fitness as scene geometry: the grid, heights, the coloured mesh."""
 
-    def __init__(self, server, landscape: Landscape, runs: list[tuple[str, RunRecord]]):
+    def __init__(self, landscape: Landscape):
         if landscape.dimension != 2 or landscape.box is None:
             raise ValueError(f"{landscape.name!r} is not a 2-D landscape with a plotting box")
-        self.server, self.landscape = server, landscape
-        self.root = f"/{landscape.name}"
-        self.iterations = max(record.iterations for _, record in runs)
+        self.landscape = landscape
         self.xs, self.ys, self.values = landscape.grid(GRID)
         finite = self.values[np.isfinite(self.values)]
         self.low, self.high = float(finite.min()), float(finite.max())
         (x0, x1), _ = landscape.box
         self.width = x1 - x0
-        self.flat = False
+        self.flat = False  # heatmap mode: everything at height 0
+
+    def height(self, fitness) -> np.ndarray:
+        """Scene height of fitness values (0 everywhere in heatmap mode)."""
+        fitness = np.asarray(fitness, dtype=float)
+        if self.flat:
+            return np.zeros_like(fitness)
+        span = self.high - self.low if self.high > self.low else 1.0
+        scaled = (np.clip(np.nan_to_num(fitness, nan=self.low), self.low, self.high) - self.low) / span
+        return HEIGHT * self.width * scaled
+
+    def mesh(self):
+        import trimesh
+        from matplotlib import colormaps
+
+        gx, gy = np.meshgrid(self.xs, self.ys)
+        z = self.height(self.values)
+        vertices = np.stack([gx.ravel(), gy.ravel(), z.ravel()], axis=1)
+        n = len(self.xs)
+        i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1))
+        a = (j * n + i).ravel()
+        faces = np.concatenate([np.stack([a, a + 1, a + n + 1], 1), np.stack([a, a + n + 1, a + n], 1)])
+        span = self.high - self.low if self.high > self.low else 1.0
+        shade = (np.nan_to_num(self.values, nan=self.low).ravel() - self.low) / span
+        colours = (255 * np.asarray(colormaps["viridis"](shade))).astype(np.uint8)
+        return trimesh.Trimesh(vertices, faces, vertex_colors=colours, process=False)
+
+    def lifted(self, xy: np.ndarray, fitness: np.ndarray) -> np.ndarray:
+        """Points a little above the surface, so lines are not buried in it."""
+        return np.column_stack([xy, self.height(fitness) + 0.01 * self.width]).astype(np.float32)
+
+    def camera(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(position, look_at) of a camera in front of the box, a little above its relief."""
+        (x0, x1), (y0, y1) = self.landscape.box
+        centre = ((x0 + x1) / 2, (y0 + y1) / 2, HEIGHT * self.width / 3)
+        return (centre[0], y0 - 0.9 * self.width, centre[2] + 0.8 * self.width), centre
+
+
+def ring(centre: np.ndarray, sigma: float) -> np.ndarray:
+    """Segments (RING_POINTS, 2, 3) of a circle of radius sigma around centre, at its height."""
+    angles = np.linspace(0, 2 * np.pi, RING_POINTS + 1)
+    points = np.column_stack([centre[0] + sigma * np.cos(angles), centre[1] + sigma * np.sin(angles),
+                              np.full_like(angles, centre[2])]).astype(np.float32)
+    return np.stack([points[:-1], points[1:]], axis=1)
+
+
+class LandscapeView:
+    """The scene and GUI of one 2-D landscape's runs, under the scene node ``/<name>``."""
+
+    def __init__(self, server, landscape: Landscape, runs: list[tuple[str, RunRecord]]):
+        self.relief = Relief(landscape)
+        self.server, self.landscape = server, landscape
+        self.root = f"/{landscape.name}"
+        self.iterations = max(record.iterations for _, record in runs)
+        self.width = self.relief.width
         self.iteration = 0
         self._lock = threading.Lock()
         records = [record for _, record in runs]
@@ -110,44 +162,13 @@ class LandscapeView:
     def _seeds(records, record) -> bool:
         return sum(r.label == record.label for r in records) > 1
 
-    # -- geometry ------------------------------------------------------------------------------
-
-    def height(self, fitness) -> np.ndarray:
-        """Scene height of fitness values (0 everywhere in heatmap mode)."""
-        fitness = np.asarray(fitness, dtype=float)
-        if self.flat:
-            return np.zeros_like(fitness)
-        span = self.high - self.low if self.high > self.low else 1.0
-        scaled = (np.clip(np.nan_to_num(fitness, nan=self.low), self.low, self.high) - self.low) / span
-        return HEIGHT * self.width * scaled
-
-    def _surface_mesh(self):
-        import trimesh
-        from matplotlib import colormaps
-
-        gx, gy = np.meshgrid(self.xs, self.ys)
-        z = self.height(self.values)
-        vertices = np.stack([gx.ravel(), gy.ravel(), z.ravel()], axis=1)
-        n = len(self.xs)
-        i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1))
-        a = (j * n + i).ravel()
-        faces = np.concatenate([np.stack([a, a + 1, a + n + 1], 1), np.stack([a, a + n + 1, a + n], 1)])
-        span = self.high - self.low if self.high > self.low else 1.0
-        shade = (np.nan_to_num(self.values, nan=self.low).ravel() - self.low) / span
-        colours = (255 * np.asarray(colormaps["viridis"](shade))).astype(np.uint8)
-        return trimesh.Trimesh(vertices, faces, vertex_colors=colours, process=False)
-
-    def _lifted(self, xy: np.ndarray, fitness: np.ndarray) -> np.ndarray:
-        """Points a little above the surface, so lines are not buried in it."""
-        return np.column_stack([xy, self.height(fitness) + 0.01 * self.width]).astype(np.float32)
-
     def _draw_static(self) -> None:
         scene = self.server.scene
-        self.surface = scene.add_mesh_trimesh(f"{self.root}/surface", self._surface_mesh())
+        self.surface = scene.add_mesh_trimesh(f"{self.root}/surface", self.relief.mesh())
         for index, layer in enumerate(self.layers):
             record = layer.record
             fitness = np.append(record.fitness, record.final_fitness)[: len(layer.path)]
-            points = self._lifted(layer.path, fitness)
+            points = self.relief.lifted(layer.path, fitness)
             segments = np.stack([points[:-1], points[1:]], axis=1)
             name = f"{self.root}/runs/{index}"
             layer.handles["line"] = scene.add_line_segments(
@@ -179,23 +200,19 @@ class LandscapeView:
         """Move every run's mean, ring and population to iteration ``t`` (clipped per run)."""
         with self._lock:
             self.iteration = int(np.clip(t, 0, self.iterations))
-            angles = np.linspace(0, 2 * np.pi, RING_POINTS + 1)
             for layer in self.layers:
                 record, handles = layer.record, layer.handles
                 step = min(self.iteration, len(layer.path) - 1)
                 fitness = record.final_fitness if step >= record.iterations else float(record.fitness[step])
-                centre = self._lifted(layer.path[step][None], np.array([fitness]))[0]
+                centre = self.relief.lifted(layer.path[step][None], np.array([fitness]))[0]
                 handles["mean"].position = tuple(float(c) for c in centre)
-                sigma = float(record.sigma[min(step, record.iterations - 1)])
-                ring = np.column_stack([centre[0] + sigma * np.cos(angles), centre[1] + sigma * np.sin(angles),
-                                        np.full_like(angles, centre[2])]).astype(np.float32)
-                handles["ring"].points = np.stack([ring[:-1], ring[1:]], axis=1)
+                handles["ring"].points = ring(centre, float(record.sigma[min(step, record.iterations - 1)]))
                 population = self.population_at(record, step)
                 cloud = handles["population"]
                 if population is None:
                     cloud.visible = False
                 else:
-                    cloud.points = self._lifted(population[1], population[2])
+                    cloud.points = self.relief.lifted(population[1], population[2])
                     cloud.visible = layer.visible
             self._update_readout()
             if int(self.slider.value) != self.iteration:
@@ -237,7 +254,7 @@ class LandscapeView:
         self.set_iteration(self.iteration)
 
     def _set_mode(self, mode: str) -> None:
-        self.flat = mode == "heatmap"
+        self.relief.flat = mode == "heatmap"
         self._draw_static()
         self.set_iteration(self.iteration)
 
@@ -256,10 +273,7 @@ class LandscapeView:
                 self.set_iteration(0 if following > self.iterations else following)
 
     def camera(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """(position, look_at) of a camera in front of the box, a little above its relief."""
-        (x0, x1), (y0, y1) = self.landscape.box
-        centre = ((x0 + x1) / 2, (y0 + y1) / 2, HEIGHT * self.width / 3)
-        return (centre[0], y0 - 0.9 * self.width, centre[2] + 0.8 * self.width), centre
+        return self.relief.camera()
 
     def set_visible(self, visible: bool) -> None:
         """Show or hide this landscape's scene and GUI (one landscape at a time)."""
