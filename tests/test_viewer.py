@@ -69,7 +69,9 @@ def test_moving_the_timeline_moves_means_rings_and_populations(viewer, donut_run
     assert layer.handles["population"].visible
     ring = np.asarray(layer.handles["ring"].points)[:, 0, :2]
     np.testing.assert_allclose(np.linalg.norm(ring - record.mean_trajectory[25], axis=1), record.sigma[25], rtol=1e-5)
-    assert f"{record.fitness[25]:.4g}" in view.readout.content and "iteration 25 / 60" in view.readout.content
+    both = np.median([r.fitness[25] for _, r in donut_runs[:2]])  # the configuration's median over its seeds
+    assert f"| openai-es sigma 0.16 | 2 | {both:.4g} |" in view.readout.content
+    assert "iteration 25 / 60" in view.readout.content
     view.slider.value = 60  # as a user's slider: the final mean
     np.testing.assert_allclose(layer.handles["mean"].position[:2], record.final_mean, atol=1e-9)
 
@@ -79,7 +81,7 @@ def test_hiding_a_run_and_the_heatmap_mode(viewer):
     layer = view.layers[1]
     layer.toggle.value = False
     assert not any(layer.handles[name].visible for name in ("line", "mean", "ring", "population"))
-    assert layer.label not in view.readout.content
+    assert "| openai-es sigma 0.16 | 1 |" in view.readout.content  # one seed of two shown
     view.mode.value = "heatmap"
     flat = np.asarray(viewer.server.scene._handle_from_node_name["/donut/runs/0/trajectory"].points)
     np.testing.assert_allclose(flat[..., 2], 0.01 * view.width, atol=1e-6)  # just above the flat map

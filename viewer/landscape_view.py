@@ -219,17 +219,22 @@ class LandscapeView:
                 self.slider.value = self.iteration
 
     def _update_readout(self) -> None:
+        """Per configuration (seeds shown): the medians over its seeds of the fitness at the mean
+        and of the expected fitness at this iteration."""
         rows = [f"**iteration {self.iteration} / {self.iterations}**", "",
-                "| run | fitness at the mean | expected fitness |", "|---|---:|---:|"]
+                "| configuration | seeds | fitness at the mean | expected fitness |", "|---|---:|---:|---:|"]
+        groups: dict[str, list[tuple[float, float]]] = defaultdict(list)
         for layer in self.layers:
-            if not layer.visible:
-                continue
-            record = layer.record
-            if self.iteration >= record.iterations:
-                at_mean, expected = record.final_fitness, record.final_expected_fitness
-            else:
-                at_mean, expected = float(record.fitness[self.iteration]), float(record.expected_fitness[self.iteration])
-            rows.append(f"| {layer.label} | {at_mean:.4g} | {expected:.4g} |")
+            if layer.visible:
+                record = layer.record
+                if self.iteration >= record.iterations:
+                    pair = (record.final_fitness, record.final_expected_fitness)
+                else:
+                    pair = (float(record.fitness[self.iteration]), float(record.expected_fitness[self.iteration]))
+                groups[record.label].append(pair)
+        for label, pairs in groups.items():
+            at_mean, expected = np.median(np.array(pairs), axis=0)
+            rows.append(f"| {label} | {len(pairs)} | {at_mean:.4g} | {expected:.4g} |")
         self.readout.content = "\n".join(rows)
 
     def _build_gui(self) -> None:

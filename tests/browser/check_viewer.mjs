@@ -2,8 +2,8 @@
 //
 //   node tests/browser/check_viewer.mjs URL OUT_DIR VALUE
 //
-// Waits until the page has connected and drawn, saves a screenshot of the 3-D canvas
-// (OUT_DIR/before.png), types VALUE into the first slider's number box (the timeline's
+// Waits until the page has connected and drawn, saves a screenshot of the page, which the 3-D
+// canvas fills (OUT_DIR/before.png), types VALUE into the first slider's number box (the timeline's
 // iteration) and presses Enter, waits, and saves OUT_DIR/after.png. Prints one JSON line: the
 // requests the page made outside loopback, console errors and page errors. The browser is the
 // system's Chromium (CHROMIUM, default /usr/bin/chromium); --host-resolver-rules leaves it no
@@ -42,12 +42,12 @@ try {
   const canvas = page.locator("canvas").first();
   await canvas.waitFor({ timeout: 60000 });
   await page.waitForTimeout(Number(process.env.DRAW_WAIT_MS || 8000));  // software WebGL: the first frames are slow
-  await canvas.screenshot({ path: join(outDir, "before.png") });
+  await page.screenshot({ path: join(outDir, "before.png"), timeout: 60000 });
   const box = page.locator('input[inputmode], input[type="number"], input[type="text"]').first();
   await box.fill(String(value));
   await box.press("Enter");
   await page.waitForTimeout(3000);
-  await canvas.screenshot({ path: join(outDir, "after.png") });
+  await page.screenshot({ path: join(outDir, "after.png"), timeout: 60000 });
   result.inputs = await page.locator("input").count();
 } catch (error) {
   result.error = String(error);
