@@ -145,7 +145,7 @@ class LandscapeView:
         self.iterations = max(record.iterations for _, record in runs)
         self.width = self.relief.width
         self.iteration = 0
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entrant: setting the slider from here runs its callback here
         records = [record for _, record in runs]
         self.layers = [RunLayer(record.label + (f" seed {record.seed}" if self._seeds(records, record) else ""),
                                 record, colour, trajectory(record))
@@ -259,9 +259,10 @@ class LandscapeView:
         self.set_iteration(self.iteration)
 
     def _set_mode(self, mode: str) -> None:
-        self.relief.flat = mode == "heatmap"
-        self._draw_static()
-        self.set_iteration(self.iteration)
+        with self._lock:  # not while the player moves the handles being replaced
+            self.relief.flat = mode == "heatmap"
+            self._draw_static()
+            self.set_iteration(self.iteration)
 
     def _play_loop(self) -> None:
         """While "play" is ticked, advance the slider at the chosen speed; wrap at the end."""

@@ -64,7 +64,7 @@ class MujocoView:
         self.labels = [f"{record.label} seed {record.seed}" for _, record in runs]
         default_sigma = sigma if sigma is not None else float(runs[0][1].optimizer.get("sigma") or 0.02)
         self.step = 0
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entrant: setting a slider from here runs its callback here
         self.frame = server.scene.add_frame(self.root, show_axes=False)
         self._build_gui(copies, default_sigma)
         self.replay()
@@ -85,13 +85,14 @@ class MujocoView:
     def replay(self) -> None:
         """Run the episodes of the current choice and rebuild the robots."""
         record = self.runs[self.labels.index(self.run_choice.value)][1]
+        episodes = [self.landscape.rollout(theta, seed=record.seed) for theta in self.thetas()]
         with self._lock:
-            self.episodes = [self.landscape.rollout(theta, seed=record.seed) for theta in self.thetas()]
-            self.steps = max(len(e["xpos"]) for e in self.episodes)
-            self.returns = [np.concatenate([[0.0], np.cumsum(e["reward"])]) for e in self.episodes]
-            self.scrubber.max = self.steps - 1
+            self.episodes = episodes
+            self.steps = max(len(e["xpos"]) for e in episodes)
+            self.returns = [np.concatenate([[0.0], np.cumsum(e["reward"])]) for e in episodes]
             self._draw_robots()
-        self.set_step(0)
+            self.scrubber.max = self.steps - 1
+            self.set_step(min(self.step, self.steps - 1))
 
     def _draw_robots(self) -> None:
         scene = self.server.scene
