@@ -365,7 +365,7 @@ def _run_live(args, optimizer, landscape, seeds):
 
     if landscape.dimension != 2 or landscape.box is None:
         raise UsageError(f"--view streams runs on 2-D landscapes; {landscape.name} is not one "
-                         "(run without --view, then `sigmascope view` the records)")
+                         "(run without it; `sigmascope view` replays the records of MuJoCo tasks)")
     server = start(args.view_host, args.view_port)
     port = server.get_port()
     try:
