@@ -144,12 +144,34 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--copies", type=int, default=4, choices=range(0, 9), metavar="K",
                       help="MuJoCo runs: perturbed copies of the policy beside it (0-8, default 4)")
 
+    hardware = commands.add_parser("hardware", help="the physical pendulum: emulate a rig, check one")
+    rig_commands = hardware.add_subparsers(dest="hardware_command", metavar="ACTION", required=True)
+    emulate = rig_commands.add_parser("emulate", help="an emulated rig on a pseudo-terminal, until Ctrl-C")
+    emulate.add_argument("--corrupt-rate", type=_fraction, default=0.0, help="probability a sent byte is altered")
+    emulate.add_argument("--drop-rate", type=_fraction, default=0.0, help="probability a sent frame is lost")
+    emulate.add_argument("--stall-at", type=_number, help="the firmware stops reading at this time (s)")
+    emulate.add_argument("--stall-for", type=_number, default=0.2, help="for this long (s, default 0.2)")
+    emulate.add_argument("--unplug-at", type=_number, help="the line goes dead at this time (s)")
+    emulate.add_argument("--reboot-at", type=_number, help="the firmware reboots at this time (s)")
+    emulate.add_argument("--seed", type=int, default=0, help="seed of the faults and the sensor noise")
+    check = rig_commands.add_parser("check", help="INFO, sensor sanity and round-trip latency of a rig")
+    check.add_argument("--port", required=True, help="the serial port (e.g. /dev/ttyACM0, or an emulator's)")
+    check.add_argument("--pings", type=_positive_int, default=200, help="round trips to time (default 200)")
+    check.add_argument("--json", action="store_true", help="print one JSON object")
+
     reproduce = commands.add_parser("reproduce", help="reproduce a paper's figures")
     reproduce.add_argument("paper", help="paper name (see the error for the list): lehman2018, kurenkov2021, ...")
     reproduce.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
     reproduce.add_argument("--seeds", type=parse_seeds, help="seeds (default: the recipe's)")
     reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's budget (iterations; real episodes per run for kurenkov2021)")
     return parser
+
+
+def _fraction(text: str) -> float:
+    value = _number(text)
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text!r}")
+    return value
 
 
 def _port(text: str) -> int:
@@ -229,11 +251,12 @@ def _exit_code(error: Exception) -> int | None:
 
     from robustness import RobustnessError
     from robustness.report import ReportError
+    from hardware.driver import RigError
     from viewer.rerun_log import RerunError
     from viewer.server import ViewerError
 
     if isinstance(error, (UsageError, UnknownNameError, OptimizerError, LandscapeError, RecordError, RobustnessError,
-                          ReportError, ViewerError, RerunError)):
+                          ReportError, ViewerError, RerunError, RigError)):
         return EXIT_USAGE
     if isinstance(error, OSError):
         return EXIT_DATA
@@ -490,6 +513,17 @@ def _interrupt(*_signal) -> None:
     raise KeyboardInterrupt
 
 
+def _until_interrupted() -> None:
+    """Sleep until Ctrl-C or SIGTERM (raised as KeyboardInterrupt), even where a shell started
+    the process with SIGINT ignored (a background job): how a server is stopped."""
+    import signal
+
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    while True:
+        time.sleep(3600)
+
+
 def cmd_view(args) -> int:
     """Serve the runs to a browser until Ctrl-C (or SIGTERM)."""
     from viewer.server import view_runs
@@ -502,21 +536,63 @@ def cmd_view(args) -> int:
 
 def _serve(viewer) -> int:
     """Print the viewer's URL and keep it up until Ctrl-C or SIGTERM; then close it."""
-    import signal
-
     try:
         print(f"sigmascope viewer: {viewer.url}  ({', '.join(viewer.views)}; Ctrl-C to stop)", flush=True)
-        # Ctrl-C and a service manager's stop both end it, even where a shell started it with
-        # SIGINT ignored (a background job).
-        signal.signal(signal.SIGINT, _interrupt)
-        signal.signal(signal.SIGTERM, _interrupt)
-        while True:
-            time.sleep(3600)
+        _until_interrupted()
     except KeyboardInterrupt:  # the way to stop a server: not an error
         print("sigmascope viewer: stopped", flush=True)
         return 0
     finally:
         viewer.close()
+
+
+def cmd_hardware(args) -> int:
+    if args.hardware_command == "emulate":
+        return _hardware_emulate(args)
+    return _hardware_check(args)
+
+
+def _hardware_emulate(args) -> int:
+    """Run an emulated rig until Ctrl-C or SIGTERM; on the way out, one JSON line of what happened."""
+    from hardware.emulator import Emulator, EmulatorOptions
+
+    options = EmulatorOptions(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate, stall_at=args.stall_at,
+                              stall_for=args.stall_for, unplug_at=args.unplug_at, reboot_at=args.reboot_at,
+                              seed=args.seed)
+    emulator = Emulator(options)
+    path = emulator.start()
+    try:
+        print(f"emulated rig on {path}  (boot id {emulator.device.boot_id:08x}; Ctrl-C to stop)", flush=True)
+        _until_interrupted()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        emulator.stop()
+        print(json.dumps({"events": emulator.events[:1000], "event_count": len(emulator.events),
+                          "last_received_us": emulator.last_received_us, "zero_current_us": emulator.zero_current_us,
+                          "device_time_us": emulator.now_us, "rejected_frames": emulator.receiver.rejected_total}),
+              flush=True)
+
+
+def _hardware_check(args) -> int:
+    from hardware.check import check
+
+    result = check(args.port, pings=args.pings)
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return 0
+    info = result["info"]
+    print(f"rig on {args.port}: protocol {info['protocol']}, firmware {info['firmware'] >> 8}.{info['firmware'] & 0xFF}, "
+          f"boot id {info['boot_id']:08x}")
+    print(f"  encoder {info['counts_per_rev']} counts/rev, current limit {info['current_limit_ma']} mA, "
+          f"tick {info['tick_rate_hz']} Hz, watchdog {info['watchdog_ms']} ms")
+    sensors = result["sensors"]
+    print(f"  at rest: position {sensors['position']} counts, velocity {sensors['velocity']} counts/s, "
+          f"current {sensors['measured_ma']} mA: {'ok' if sensors['sane'] else 'NOT SANE: ' + sensors['why']}")
+    latency = result["round_trip_ms"]
+    print(f"  round trip over {args.pings} pings: median {latency['median']:.2f} ms, p99 {latency['p99']:.2f} ms, "
+          f"max {latency['max']:.2f} ms; {result['rejected_frames']} corrupt frames")
+    return 0 if sensors["sane"] else 1
 
 
 def cmd_robustness(args) -> int:
@@ -664,4 +740,5 @@ COMMANDS = {
     "reproduce": cmd_reproduce,
     "view": cmd_view,
     "rerun": cmd_rerun,
+    "hardware": cmd_hardware,
 }

@@ -1,0 +1,238 @@
+"""An emulated rig on a pseudo-terminal: the firmware's side of the protocol (``hardware.device``)
+over a physics model of the pendulum, with what a real rig has.
+
+The physics is the MuJoCo pendulum's rig model (``landscapes.mujoco.pendulum.RigParameters``:
+J phi'' = k i - m g l sin phi - b phi' - c sign phi', phi = 0 hanging, in SI units) integrated
+by RK4 at the tick rate (1 kHz), and around it:
+
+- a 14-bit encoder: positions quantized to 16384 counts per revolution, velocity as counts per
+  second over the last ``velocity_window`` ticks;
+- current-sensor noise (``current_noise_ma``), and a delay of ``delay_ticks`` between the
+  current the firmware drives and the torque;
+- the firmware's current limit, slew and watchdog (50 ms by default, latched).
+
+The clock is the wall clock: ticks are run as real time passes, so a host driving it at 500 Hz
+must keep up. Faults, each from a seed so a test is repeatable:
+
+- ``corrupt_rate``: each byte of a sent frame's body is altered with this probability (the
+  delimiter never is);
+- ``drop_rate``: a sent frame is lost;
+- ``stall_at`` and ``stall_for``: the firmware stops reading (seconds of device time);
+- ``unplug_at``: the line goes dead (the pseudo-terminal is closed);
+- ``reboot_at``: a new boot id, disarmed, the zero lost.
+
+``events`` records what happened, with the device time.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hardware import protocol as p
+from hardware.device import Device, Sensors
+from landscapes.mujoco.pendulum import RigParameters
+
+
+@dataclass(frozen=True)
+class EmulatorOptions:
+    rig: RigParameters = field(default_factory=RigParameters)
+    counts_per_rev: int = 16384
+    board_limit_ma: int = 1000
+    tick_rate_hz: int = 1000
+    current_noise_ma: float = 5.0
+    delay_ticks: int = 1
+    velocity_window: int = 10
+    coulomb_smoothing: float = 1e-2  # rad/s: tanh(phi' / this) for Coulomb friction's sign
+    corrupt_rate: float = 0.0
+    drop_rate: float = 0.0
+    stall_at: float | None = None
+    stall_for: float = 0.0
+    unplug_at: float | None = None
+    reboot_at: float | None = None
+    seed: int = 0
+
+
+class Pendulum:
+    """The arm's state (phi rad, phi' rad/s) and an RK4 step of dt seconds at a current in A."""
+
+    def __init__(self, rig: RigParameters, smoothing: float):
+        self.rig, self.smoothing = rig, smoothing
+        self.phi = self.omega = 0.0
+
+    def _acceleration(self, phi: float, omega: float, current: float) -> float:
+        r = self.rig
+        friction = r.viscous_friction * omega + r.coulomb_friction * math.tanh(omega / self.smoothing)
+        return (r.torque_constant * current - r.mgl * math.sin(phi) - friction) / r.inertia
+
+    def step(self, current: float, dt: float) -> None:
+        phi, omega = self.phi, self.omega
+        k1p, k1v = omega, self._acceleration(phi, omega, current)
+        k2p, k2v = omega + dt / 2 * k1v, self._acceleration(phi + dt / 2 * k1p, omega + dt / 2 * k1v, current)
+        k3p, k3v = omega + dt / 2 * k2v, self._acceleration(phi + dt / 2 * k2p, omega + dt / 2 * k2v, current)
+        k4p, k4v = omega + dt * k3v, self._acceleration(phi + dt * k3p, omega + dt * k3v, current)
+        self.phi = phi + dt / 6 * (k1p + 2 * k2p + 2 * k3p + k4p)
+        self.omega = omega + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+
+
+class Emulator:
+    """``start()`` opens the pseudo-terminal and runs the rig in a thread; ``path`` is the port."""
+
+    def __init__(self, options: EmulatorOptions = EmulatorOptions()):
+        self.options = options
+        self.rng = np.random.default_rng(options.seed)
+        self.pendulum = Pendulum(options.rig, options.coulomb_smoothing)
+        self.device = self._boot()
+        self.receiver = p.Decoder()
+        self.events: list[tuple[str, int]] = []  # (what, device time in us)
+        self.path: str | None = None
+        self._counts_history = [0] * (options.velocity_window + 1)
+        self._delay = [0] * max(1, options.delay_ticks + 1)
+        self._master = self._slave = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._began = 0.0
+        self._tick = 0
+        self.unplugged = False
+        self.last_received_us: int | None = None
+        self.zero_current_us: int | None = None  # when the driven current last became zero
+
+    def _boot(self) -> Device:
+        boot_id = int(self.rng.integers(1, 2**32))
+        return Device(boot_id, self.options.counts_per_rev, self.options.board_limit_ma, self.options.tick_rate_hz)
+
+    # -- the pseudo-terminal -------------------------------------------------------------------
+
+    def start(self) -> str:
+        import tty
+
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo, no line discipline: bytes pass as they are
+        tty.setraw(self._master)
+        os.set_blocking(self._master, False)
+        self.path = os.ttyname(self._slave)
+        self._began = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="rig-emulator", daemon=True)
+        self._thread.start()
+        return self.path
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2)
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
+
+    def __enter__(self) -> "Emulator":
+        self.start()
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.stop()
+
+    # -- the rig ---------------------------------------------------------------------------------
+
+    @property
+    def now_us(self) -> int:
+        return self._tick * 1_000_000 // self.options.tick_rate_hz
+
+    def sensors(self) -> Sensors:
+        counts = self._counts_history[-1]
+        window = self.options.velocity_window
+        velocity = (counts - self._counts_history[0]) * self.options.tick_rate_hz // window
+        measured = self._delay[0] + self.rng.normal(0.0, self.options.current_noise_ma)
+        return Sensors(position=counts, velocity=velocity, measured_ma=int(round(measured)))
+
+    def _run_tick(self) -> None:
+        o = self.options
+        now = self.now_us
+        if o.reboot_at is not None and now >= o.reboot_at * 1e6 and not any(e == "reboot" for e, _ in self.events):
+            self.device = self._boot()
+            self.events.append(("reboot", now))
+        was_tripped = self.device.status & p.WATCHDOG
+        driven = self.device.tick(now)
+        if self.device.status & p.WATCHDOG and not was_tripped:
+            self.events.append(("watchdog", now))
+        self._delay = self._delay[1:] + [driven]
+        if driven == 0 and self.zero_current_us is None:
+            self.zero_current_us = now
+        elif driven != 0:
+            self.zero_current_us = None
+        self.pendulum.step(self._delay[0] / 1000.0, 1.0 / o.tick_rate_hz)
+        counts = int(round(self.pendulum.phi / (2 * math.pi) * o.counts_per_rev))
+        self._counts_history = self._counts_history[1:] + [counts]
+        self._tick += 1
+
+    def _stalled(self) -> bool:
+        o = self.options
+        return o.stall_at is not None and o.stall_at * 1e6 <= self.now_us < (o.stall_at + o.stall_for) * 1e6
+
+    def _send(self, frame: bytes) -> None:
+        o = self.options
+        if o.drop_rate and self.rng.random() < o.drop_rate:
+            self.events.append(("dropped frame", self.now_us))
+            return
+        data = bytearray(frame)
+        if o.corrupt_rate:
+            # Bytes of the frame's body are altered (never into a zero, and the delimiter is
+            # left alone), so each corrupted frame is one frame the host must reject.
+            hits = np.nonzero(self.rng.random(len(data) - 1) < o.corrupt_rate)[0]
+            for i in hits:
+                data[i] = (data[i] ^ int(self.rng.integers(1, 256))) or 1
+            if len(hits):
+                self.events.append(("corrupted frame", self.now_us))
+        try:
+            os.write(self._master, bytes(data))
+        except OSError:
+            pass
+
+    def _unplug(self) -> None:
+        self.unplugged = True
+        self.events.append(("unplugged", self.now_us))
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._master = self._slave = None
+
+    def _run(self) -> None:
+        o = self.options
+        period = 1.0 / o.tick_rate_hz
+        while not self._stop.is_set():
+            # Catch up with the wall clock (the device time is the number of ticks run).
+            due = int((time.monotonic() - self._began) / period)
+            while self._tick < due:
+                self._run_tick()
+            if o.unplug_at is not None and not self.unplugged and self.now_us >= o.unplug_at * 1e6:
+                self._unplug()
+            if self.unplugged:  # the line is dead; the firmware goes on (its watchdog too)
+                time.sleep(period)
+                continue
+            wait = max(0.0, self._began + (self._tick + 1) * period - time.monotonic())
+            if self._stalled():
+                time.sleep(wait)
+                continue
+            ready, _, _ = select.select([self._master], [], [], wait)
+            if not ready:
+                continue
+            try:
+                data = os.read(self._master, 4096)
+            except OSError:  # nobody has the port open: nothing to read
+                time.sleep(period)
+                continue
+            for message in self.receiver.feed(data):
+                self.last_received_us = self.now_us
+                self._send(self.device.handle(message, self.now_us, self.sensors()))
+            self.device.rejected = self.receiver.rejected_total
