@@ -1,10 +1,12 @@
-"""Hardware: the physical pendulum rig.
+"""Hardware: the physical pendulum rig (docs/hardware.md).
 
 - ``hardware.protocol``: the serial protocol's framing (COBS, CRC-16/CCITT-FALSE) and messages
   (docs/hardware-protocol.md);
 - ``hardware/firmware/``: the reference device side in C, unit-tested with gcc on the same
-  vectors (``hardware/test_vectors.txt``).
+  vectors (``hardware/test_vectors.txt``); ``hardware.device``: the same device logic in Python;
+- ``hardware.emulator``: an emulated rig on a pseudo-terminal, faults included;
+- ``hardware.driver``: the host's driver (fixed-rate loop, journal, safety, reconnection);
+- ``hardware.check``: ``sigmascope hardware check``.
 
-The host driver, the emulator and the rig as a landscape are still to come (the hardware
-issue).
+The rig as a landscape and ``sigmascope hardware train`` are still to come (the hardware issue).
 """
