@@ -160,10 +160,12 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--json", action="store_true", help="print one JSON object")
 
     reproduce = commands.add_parser("reproduce", help="reproduce a paper's figures")
-    reproduce.add_argument("paper", help="paper name (see the error for the list): lehman2018, kurenkov2021, ...")
+    reproduce.add_argument("paper", help="paper: kurenkov2021, kurenkov2021-massspring, lehman2018, "
+                                         "lehman2018-humanoid or maheswaranathan2019")
     reproduce.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
     reproduce.add_argument("--seeds", type=parse_seeds, help="seeds (default: the recipe's)")
-    reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's budget (iterations; real episodes per run for kurenkov2021)")
+    reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's budget (iterations; real episodes per run for kurenkov2021, "
+                                "simulations per ES run for kurenkov2021-massspring)")
     return parser
 
 

@@ -244,3 +244,12 @@ def test_reproduce_lehman2018_humanoid_trains_es_and_ga_and_compares_their_robus
     comparison = summary["robustness"][0]["comparisons"][0]
     assert {comparison["a"], comparison["b"]} == {"ES", "GA"} and 0 <= comparison["mann_whitney_p"] <= 1
     assert (out / "report.html").exists()
+
+
+def test_reproduce_names_every_recipe_in_its_help():
+    from sigmascope import recipes
+
+    reproduce = next(p for a in cli.build_parser()._subparsers._group_actions for n, p in a.choices.items()
+                     if n == "reproduce")
+    paper = next(a for a in reproduce._actions if a.dest == "paper")
+    assert all(name in paper.help for name in recipes.RECIPES), paper.help
