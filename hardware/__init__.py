@@ -6,7 +6,8 @@
   vectors (``hardware/test_vectors.txt``); ``hardware.device``: the same device logic in Python;
 - ``hardware.emulator``: an emulated rig on a pseudo-terminal, faults included;
 - ``hardware.driver``: the host's driver (fixed-rate loop, journal, safety, reconnection);
-- ``hardware.check``: ``sigmascope hardware check``.
-
-The rig as a landscape and ``sigmascope hardware train`` are still to come (the hardware issue).
+- ``hardware.check``: ``sigmascope hardware check``;
+- ``hardware.rig``: the rig as a landscape (the MuJoCo pendulum's task, one real episode per
+  evaluation); ``hardware.train``: ask/tell checkpointed after every episode
+  (``sigmascope hardware train``).
 """

@@ -158,6 +158,20 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--port", required=True, help="the serial port (e.g. /dev/ttyACM0, or an emulator's)")
     check.add_argument("--pings", type=_positive_int, default=200, help="round trips to time (default 200)")
     check.add_argument("--json", action="store_true", help="print one JSON object")
+    train = rig_commands.add_parser("train", help="train the swing-up on a rig, checkpointed after every episode")
+    where = train.add_mutually_exclusive_group(required=True)
+    where.add_argument("--port", help="the rig's serial port")
+    where.add_argument("--emulate", action="store_true", help="on an emulated rig started for the purpose")
+    train.add_argument("--optimizer", choices=("guided-es", "vanilla-es"), default="guided-es",
+                       help="kurenkov2021's Guided-ES (JAX twin surrogate) or vanilla ES, with its hyperparameters")
+    train.add_argument("--surrogate", choices=("steps", "gradient"), default="steps",
+                       help="Guided-ES's surrogate: 10 Adam steps in the twin (Algorithm 2) or its raw gradient")
+    train.add_argument("--iterations", type=_positive_int, default=50, help="iterations (default 50)")
+    train.add_argument("--episode-steps", type=_positive_int, default=500, help="control steps per episode (default 500)")
+    train.add_argument("--rate", type=_number, default=100.0, help="control rate, Hz (default 100)")
+    train.add_argument("--current-limit", type=_positive_int, default=1000, help="host's current limit, mA")
+    train.add_argument("--seed", type=int, default=0, help="seed of the start policy and the optimizer")
+    train.add_argument("--out", required=True, type=Path, help="folder for the checkpoint, the log and the journal")
 
     reproduce = commands.add_parser("reproduce", help="reproduce a paper's figures")
     reproduce.add_argument("paper", help="paper: kurenkov2021, kurenkov2021-massspring, lehman2018, "
@@ -551,7 +565,41 @@ def _serve(viewer) -> int:
 def cmd_hardware(args) -> int:
     if args.hardware_command == "emulate":
         return _hardware_emulate(args)
+    if args.hardware_command == "train":
+        return _hardware_train(args)
     return _hardware_check(args)
+
+
+def _hardware_train(args) -> int:
+    """Guided-ES (or vanilla ES) on a rig, one episode at a time; resumes from --out."""
+    import contextlib
+
+    from hardware import rig as rig_task
+    from hardware.driver import Rig
+    from hardware.emulator import Emulator
+    from hardware.train import train
+    from landscapes.mujoco import pendulum
+    from landscapes.mujoco.policy import Policy
+    from sigmascope.recipes import kurenkov2021
+
+    method = next(m for m in kurenkov2021.METHODS if m.slug == args.optimizer)
+    _check_writable(args.out)
+    with contextlib.ExitStack() as stack:
+        port = args.port
+        if args.emulate:
+            port = stack.enter_context(Emulator()).path
+            print(f"emulated rig on {port}", flush=True)
+        rig = stack.enter_context(Rig(port, args.out / "journal", current_limit_ma=args.current_limit).session())
+        rig.reset(rest_time=0.5)
+        rig.zero()  # hanging at rest is phi = 0, the task's frame
+        policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)
+        task = rig_task.RigTask(rig, policy, steps=args.episode_steps, rate_hz=args.rate)
+        landscape = rig_task.make(task, surrogate=args.surrogate)
+        costs = train(landscape, method.optimizer(), args.iterations, args.out, seed=args.seed,
+                      start=policy.initial(seed=args.seed), progress=lambda line: print(line, flush=True))
+    print(f"cost of the mean by iteration: {', '.join(f'{c:.4g}' for c in costs)}")
+    print(f"{task.episodes} episodes this session; checkpoint and log in {args.out}")
+    return 0
 
 
 def _hardware_emulate(args) -> int:

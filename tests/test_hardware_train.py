@@ -1,0 +1,93 @@
+"""``sigmascope hardware train`` against the emulated rig: Guided-ES with the JAX twin's surrogate
+(Algorithm 2) improves the cost in a few real episodes, and a run killed mid-iteration resumes
+from its checkpoint without running an episode twice."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+TRAIN = [sys.executable, "-m", "sigmascope", "hardware", "train", "--emulate", "--iterations", "3",
+         "--episode-steps", "100"]
+
+
+def _episodes(folder):
+    path = folder / "episodes.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+@pytest.mark.slow
+def test_a_short_training_on_the_emulated_rig_improves_the_cost(tmp_path):
+    result = subprocess.run([*TRAIN, "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    episodes = _episodes(tmp_path)
+    assert len(episodes) == 9  # 3 iterations x (the mean and 2 candidates)
+    means = [row["cost"] for row in episodes if row["episode"] == 0]
+    assert means[0] == pytest.approx(100 * 0.125**2 * 9.8**2 * 0.155**2, rel=0.01)  # hanging at rest, 100 steps
+    assert means[-1] < means[0] - 0.02, means  # the swing has begun
+    assert "cost of the mean by iteration" in result.stdout
+    journal = tmp_path / "journal"
+    assert (journal / "bytes.log").stat().st_size > 0 and (journal / "samples.jsonl").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_a_killed_training_resumes_where_it_stopped(tmp_path):
+    process = subprocess.Popen([*TRAIN, "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    try:
+        deadline = time.monotonic() + 200
+        while len(_episodes(tmp_path)) < 4 and time.monotonic() < deadline:  # into iteration 1
+            assert process.poll() is None, process.stderr.read()[-2000:]
+            time.sleep(0.1)
+        os.kill(process.pid, signal.SIGKILL)  # no chance to clean up
+        process.wait(timeout=20)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    before = _episodes(tmp_path)
+    assert len(before) >= 4 and (tmp_path / "checkpoint.npz").exists()
+    resumed = subprocess.run([*TRAIN, "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "resuming at iteration 1, episode" in resumed.stdout
+    after = _episodes(tmp_path)
+    pairs = [(row["iteration"], row["episode"]) for row in after]
+    assert pairs == [(i, j) for i in range(3) for j in range(3)]  # every episode once, in order
+    assert after[:len(before)] == before  # nothing before the kill was redone or lost
+
+
+def test_resuming_asks_for_the_same_candidates_and_repairs_the_log(tmp_path):
+    """On a toy landscape (deterministic, instant): a run interrupted in iteration 1, whose last log
+    line was lost as if killed between the checkpoint and the log, resumes to exactly the episodes
+    and costs of a run that was never interrupted."""
+    import numpy as np
+
+    from hardware.train import train
+    from landscapes import Landscape
+    from optimizers import OpenES
+
+    calls = {"count": 0, "stop_at": None}
+
+    def fitness(thetas, key=None):
+        calls["count"] += 1
+        if calls["count"] == calls["stop_at"]:
+            raise KeyboardInterrupt
+        return -np.sum((np.asarray(thetas) - 0.5) ** 2, axis=-1)
+
+    toy = Landscape(name="toy", description="a bowl", dimension=3, start=(0.0, 0.0, 0.0), fitness_fn=fitness,
+                    deterministic=False, pure_jax=False)
+    es = OpenES(sigma=0.1, population_size=4, learning_rate=0.1)
+    whole = train(toy, es, 3, tmp_path / "whole", seed=4)
+    calls.update(count=0, stop_at=8)  # iteration 1's third episode
+    with pytest.raises(KeyboardInterrupt):
+        train(toy, es, 3, tmp_path / "cut", seed=4)
+    log = tmp_path / "cut" / "episodes.jsonl"
+    log.write_text("\n".join(log.read_text().splitlines()[:-1]) + "\n")  # the last line never made it
+    calls.update(count=0, stop_at=None)
+    resumed = train(toy, es, 3, tmp_path / "cut", seed=4)
+    assert resumed == whole and len(whole) == 3 and whole[-1] < whole[0]
+    assert _episodes(tmp_path / "cut") == _episodes(tmp_path / "whole")
