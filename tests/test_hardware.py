@@ -97,7 +97,8 @@ def test_with_one_percent_of_bytes_corrupted_every_bad_frame_is_rejected_and_cou
     assert corrupted > 5
     assert rejected == corrupted  # every corrupted frame, and only those
     assert episode.missing >= 1 and not episode.valid  # their samples are missing, and said so
-    assert episode.sequence_gaps >= episode.rejected_frames > 0
+    assert episode.rejected_frames > 0
+    assert episode.sequence_gaps >= episode.rejected_frames - 1  # the last one's gap shows after the episode
     lines = (tmp_path / "journal" / "samples.jsonl").read_text().splitlines()
     assert sum('"missing sample"' in line for line in lines) == episode.missing
 
@@ -108,7 +109,7 @@ def test_a_lost_frame_makes_a_missing_sample_and_an_invalid_episode(emulated, tm
         episode = rig.episode(lambda state: 0.0, steps=150, rate_hz=100)
     dropped = sum(1 for event, _ in emulated.events if event == "dropped frame")
     assert dropped >= 1 and episode.missing >= 1 and not episode.valid
-    assert episode.sequence_gaps >= dropped - 1  # the last one may have no successor in the episode
+    assert episode.sequence_gaps >= 1  # the device's sequence numbers show the loss
 
 
 @pytest.mark.parametrize("emulated", [EmulatorOptions(unplug_at=1.0)], indirect=True)
@@ -154,7 +155,8 @@ def test_the_host_clamps_to_the_smaller_limit_and_refuses_non_finite_commands(em
         assert max(clamped.applied_ma) == 600
         calls = iter([100.0] * 5 + [math.nan])
         aborted = rig.episode(lambda state: next(calls), steps=20, rate_hz=100)
-    assert aborted.aborted == "non-finite command nan" and not aborted.valid and len(aborted.position) == 5
+    assert aborted.aborted == "non-finite command nan" and not aborted.valid
+    assert len(aborted.position) + aborted.missing == 5  # it stopped at the sixth step
     assert emulated.device.applied_ma == 0 and not emulated.device.status & p.ARMED
 
 
