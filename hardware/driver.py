@@ -52,6 +52,17 @@ class LinkLost(RigError):
     pass
 
 
+class Refused(RigError):
+    """The device answered NACK; ``reason`` is its code (protocol.NACK_REASONS)."""
+
+    def __init__(self, kind: str, reason: int):
+        self.kind, self.reason = kind, reason
+        super().__init__(f"the rig refused {kind}: {p.NACK_REASONS.get(reason, str(reason))}")
+
+
+LATCHED_REASON = 6  # NACK: the watchdog (or a fault) latched
+
+
 class RigRebooted(RigError):
     pass
 
@@ -292,8 +303,7 @@ class Rig:
                 self.journal.note(event="no answer", kind=kind, seq=seq)
                 continue
             if reply.kind == "NACK":
-                reason = p.NACK_REASONS.get(reply["reason"], str(reply["reason"]))
-                raise RigError(f"the rig refused {kind}: {reason}")
+                raise Refused(kind, reply["reason"])
             return reply
         raise RigError(f"{self.port}: no answer to {kind} in {attempts} attempts of {timeout:.2f} s")
 
@@ -424,15 +434,15 @@ class Rig:
             result.aborted = str(error)
             raise
         finally:
+            if self._lost is None:  # first: an fsync can outlast the watchdog while still armed
+                with contextlib.suppress(RigError):
+                    self.disarm()
             result.sequence_gaps = self.sequence_gaps - gaps0
             result.rejected_frames = self.decoder.rejected_total - rejected0
             self.journal.note(event="episode", steps=steps, rate_hz=rate_hz, missing=result.missing,
                               sequence_gaps=result.sequence_gaps, rejected_frames=result.rejected_frames,
                               missed_deadlines=result.missed_deadlines, aborted=result.aborted, valid=result.valid)
             self.journal.sync()
-            if self._lost is None:
-                with contextlib.suppress(RigError):
-                    self.disarm()
         return result
 
     def reset(self, gain_ma_per_rad_s: float = 300.0, rest_speed: float = 0.05, rest_time: float = 0.5,
@@ -462,9 +472,7 @@ class Rig:
                 seq = self.send("CMD", current_ma=self.command(-gain_ma_per_rad_s * velocity)[0])
                 reply = self.wait_for(lambda m, seq=seq: _answers(m, seq), began + (step + 1) / rate_hz)
                 if reply is not None and reply.kind == "NACK":
-                    reason = p.NACK_REASONS.get(reply["reason"], reply["reason"])
-                    raise RigError(f"the rig refused the reset's CMD ({reason}): the host may have stalled "
-                                   f"past the {self.watchdog_ms} ms watchdog; CLEAR and reset again")
+                    raise Refused("the reset's CMD", reply["reason"])
                 step += 1
                 time.sleep(max(0.0, began + step / rate_hz - time.monotonic()))
         finally:

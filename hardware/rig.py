@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hardware.driver import Rig, RigError
+from hardware.driver import LATCHED_REASON, Refused, Rig, RigError
 from landscapes.base import Landscape
 from landscapes.mujoco import pendulum
 from landscapes.mujoco.policy import Policy
@@ -39,10 +39,21 @@ class RigTask:
     episodes: int = 0  # run so far, repeats included
 
     def cost(self, theta: np.ndarray) -> float:
-        """One valid episode's cost (J^2); ``RigError`` after ``retries`` invalid ones."""
+        """One valid episode's cost (J^2); ``RigError`` after ``retries`` invalid ones.
+
+        A watchdog that tripped because this host stalled (the device refuses with "latched")
+        is cleared, noted in the journal, and the episode run again: the stall was the host's,
+        and the arm was stopped by the watchdog as it should be."""
         for _ in range(self.retries + 1):
-            self.rig.reset(rest_time=self.rest_time)
-            episode = self._episode(theta)
+            try:
+                self.rig.reset(rest_time=self.rest_time)
+                episode = self._episode(theta)
+            except Refused as refusal:
+                if refusal.reason != LATCHED_REASON:
+                    raise
+                self.rig.journal.note(event="watchdog latched; cleared", refused=refusal.kind)
+                self.rig.clear()
+                continue
             self.episodes += 1
             if episode.valid:
                 cpr = self.rig.info.counts_per_rev

@@ -199,3 +199,21 @@ def test_hardware_check_from_the_command_line(emulator_process):
                              capture_output=True, text=True, timeout=60)
     assert missing.returncode == 2 and "cannot open /dev/no-rig-here" in missing.stderr
     assert "Traceback" not in missing.stderr
+
+
+def test_a_watchdog_tripped_by_a_host_stall_is_cleared_and_the_episode_run_again(emulated, tmp_path):
+    from hardware.rig import RigTask
+    from landscapes.mujoco import pendulum
+    from landscapes.mujoco.policy import Policy
+
+    with _rig(emulated, tmp_path).session() as rig:
+        rig.zero()
+        rig.arm()
+        time.sleep(0.15)  # the host stalls while armed: the device's watchdog trips and latches
+        assert emulated.device.status & p.WATCHDOG and not emulated.device.status & p.ARMED
+        policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)
+        task = RigTask(rig, policy, steps=20, rest_time=0.1)
+        cost = task.cost(policy.initial(seed=0))
+    assert cost == pytest.approx(20 * pendulum.RigParameters().mgl ** 2, rel=0.02)  # hanging, 20 steps
+    assert task.episodes == 1
+    assert '"watchdog latched; cleared"' in (tmp_path / "journal" / "samples.jsonl").read_text()
