@@ -217,3 +217,16 @@ def test_a_watchdog_tripped_by_a_host_stall_is_cleared_and_the_episode_run_again
     assert cost == pytest.approx(20 * pendulum.RigParameters().mgl ** 2, rel=0.02)  # hanging, 20 steps
     assert task.episodes == 1
     assert '"watchdog latched; cleared"' in (tmp_path / "journal" / "samples.jsonl").read_text()
+
+
+@pytest.mark.parametrize("emulated", [EmulatorOptions(stall_at=0.5, stall_for=0.2)], indirect=True)
+def test_a_stalled_firmware_trips_its_watchdog_and_the_episode_says_so(emulated, tmp_path):
+    """The firmware stops reading for 200 ms mid-episode: no CMD reaches it, so its watchdog
+    stops the motor after 50 ms; the host counts the unanswered steps as missing, and once the
+    firmware reads again its refusals (latched) end the episode, invalid."""
+    with _rig(emulated, tmp_path).session() as rig:
+        episode = rig.episode(lambda state: 200.0, steps=150, rate_hz=100)
+    watchdog = [at for event, at in emulated.events if event == "watchdog"]
+    assert watchdog and 0.5e6 < watchdog[0] <= 0.5e6 + 61_000  # 50 ms after the last CMD before the stall
+    assert episode.missing >= 10 and not episode.valid
+    assert episode.aborted == "the rig refused CMD: watchdog latched"
