@@ -20,7 +20,6 @@ from typing import Callable
 import numpy as np
 
 from landscapes.base import Landscape
-from optimizers.base import Optimizer
 
 CHECKPOINT = "checkpoint.npz"
 LOG = "episodes.jsonl"
@@ -58,10 +57,11 @@ def _load(path: Path, fresh):
     return jax.tree_util.tree_unflatten(treedef, restored), int(data["iteration"]), data["done"].tolist()
 
 
-def train(landscape: Landscape, optimizer: Optimizer, iterations: int, out: Path, seed: int = 0, start=None,
+def train(landscape: Landscape, optimizer, iterations: int, out: Path, seed: int = 0, start=None,
           progress: Callable[[str], None] | None = None) -> list[float]:
-    """``iterations`` of ask/tell on ``landscape`` from ``start``, resuming from ``out`` if it
-    holds a checkpoint; returns the cost of the mean at each iteration."""
+    """``iterations`` of ask/tell of ``optimizer`` (an ``optimizers.Optimizer``: pure ask and tell,
+    a JAX state) on ``landscape`` from ``start``, resuming from ``out`` if it holds a checkpoint;
+    returns the cost of the mean at each iteration."""
     import jax
     import jax.numpy as jnp
 
@@ -75,10 +75,11 @@ def train(landscape: Landscape, optimizer: Optimizer, iterations: int, out: Path
         if progress:
             progress(f"resuming at iteration {iteration}, episode {len(done)} of it")
     key = jax.random.key(seed)
-    costs = _logged_costs(out / LOG)
+    rows = _rows(out / LOG)
+    costs = {int(row["iteration"]): float(row["cost"]) for row in rows if row.get("episode") == 0}
     with open(out / LOG, "a", buffering=1) as log:
         # A kill between the checkpoint and its log line: the checkpoint is the truth.
-        logged = _logged_episodes(out / LOG, iteration)
+        logged = sum(1 for row in rows if row.get("iteration") == iteration)
         for index in range(logged, len(done)):
             log.write(json.dumps({"iteration": iteration, "episode": index, "cost": -done[index]}) + "\n")
             if index == 0:
@@ -104,11 +105,6 @@ def train(landscape: Landscape, optimizer: Optimizer, iterations: int, out: Path
     return [costs[i] for i in sorted(costs)]
 
 
-def _logged_episodes(path: Path, iteration: int) -> int:
-    """How many episodes of ``iteration`` the log holds."""
-    return sum(1 for row in _rows(path) if row.get("iteration") == iteration)
-
-
 def _rows(path: Path) -> list[dict]:
     rows = []
     if path.exists():
@@ -119,7 +115,3 @@ def _rows(path: Path) -> list[dict]:
                 continue
     return rows
 
-
-def _logged_costs(path: Path) -> dict[int, float]:
-    """The mean's cost of each iteration already in the log (a resumed run's earlier ones)."""
-    return {int(row["iteration"]): float(row["cost"]) for row in _rows(path) if row.get("episode") == 0}

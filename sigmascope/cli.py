@@ -51,14 +51,19 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def _positive_int(text: str) -> int:
+def _integer_in(text: str, low: int, high: int | None, expected: str) -> int:
+    """An integer in [low, high] (no upper bound if None), else argparse's usage error."""
     try:
         value = int(text)
     except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+        value = None
+    if value is None or value < low or (high is not None and value > high):
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
     return value
+
+
+def _positive_int(text: str) -> int:
+    return _integer_in(text, 1, None, "an integer >= 1")
 
 
 def _number(text: str) -> float:
@@ -191,13 +196,7 @@ def _fraction(text: str) -> float:
 
 
 def _port(text: str) -> int:
-    try:
-        port = int(text)
-    except ValueError:
-        port = -1
-    if not 0 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"expected a port number in 0..65535, got {text!r}")
-    return port
+    return _integer_in(text, 0, 65535, "a port number in 0..65535")
 
 
 def _baseline(text: str):

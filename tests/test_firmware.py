@@ -1,12 +1,11 @@
 """The reference firmware's protocol core and device logic (hardware/firmware/, C99), compiled with
 gcc and run on this machine against the same test vectors as the Python side."""
 
-import os
 import shutil
 import subprocess
 from pathlib import Path
 
-import pytest
+from needed_tools import require
 
 FIRMWARE = Path(__file__).resolve().parent.parent / "hardware" / "firmware"
 FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -14,10 +13,7 @@ FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 
 def gcc() -> str:
     found = shutil.which("gcc")
-    if found is None and os.environ.get("CI"):
-        pytest.fail("gcc is missing in CI: apt-get install gcc (.ci/run must install it)")
-    if found is None:
-        pytest.skip("SKIPPED LOUDLY: gcc is missing (apt-get install gcc); in CI this test fails")
+    require(found is not None, "gcc", "apt-get install gcc libc6-dev")
     return found
 
 

@@ -19,7 +19,7 @@ from optimizers import OpenES, run_fused
 from robustness import report as report_module
 from sigmascope import cli
 
-from browser_tools import CHROMIUM, ROOT, require, require_playwright
+from needed_tools import CHROMIUM, ROOT, require, require_playwright
 
 
 @pytest.fixture(scope="module")

@@ -232,7 +232,7 @@ def test_the_viewer_in_headless_chromium_draws_and_follows_the_slider(viewer, tm
     """Debian's Chromium (no network but loopback) opens the viewer: the canvas shows the
     surface and the trajectories, and typing an iteration into the slider's box moves the
     scene (the server's timeline and the picture both change)."""
-    from browser_tools import CHROMIUM, ROOT, require_playwright
+    from needed_tools import CHROMIUM, ROOT, require_playwright
 
     require_playwright()
     from PIL import Image

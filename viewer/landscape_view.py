@@ -20,7 +20,6 @@ landscapes only; they never train.
 from __future__ import annotations
 
 import threading
-import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 
@@ -28,11 +27,11 @@ import numpy as np
 
 from landscapes.base import Landscape
 from optimizers.records import RunRecord
+from viewer.player import Player, View
 
 GRID = 120  # surface resolution per axis: 14k vertices, smooth enough, quick to send
 HEIGHT = 0.35  # relief as a share of the box's width
 RING_POINTS = 48
-TICK = 1 / 30  # s between playback steps
 
 
 @dataclass
@@ -135,7 +134,7 @@ def ring(centre: np.ndarray, sigma: float) -> np.ndarray:
     return np.stack([points[:-1], points[1:]], axis=1)
 
 
-class LandscapeView:
+class LandscapeView(View):
     """The scene and GUI of one 2-D landscape's runs, under the scene node ``/<name>``."""
 
     def __init__(self, server, landscape: Landscape, runs: list[tuple[str, RunRecord]]):
@@ -154,9 +153,8 @@ class LandscapeView:
         self._build_gui()
         self._draw_static()
         self.set_iteration(0)
-        self._playing_thread = threading.Thread(target=self._play_loop, daemon=True)
-        self._stop = threading.Event()
-        self._playing_thread.start()
+        self.player = Player(self.playing, rate=lambda: float(self.speed.value), position=lambda: self.iteration,
+                             last=lambda: self.iterations, move=self.set_iteration)
 
     @staticmethod
     def _seeds(records, record) -> bool:
@@ -264,28 +262,5 @@ class LandscapeView:
             self._draw_static()
             self.set_iteration(self.iteration)
 
-    def _play_loop(self) -> None:
-        """While "play" is ticked, advance the slider at the chosen speed; wrap at the end."""
-        carried = 0.0
-        while not self._stop.wait(TICK):
-            if not self.playing.value:
-                carried = 0.0
-                continue
-            carried += float(self.speed.value) * TICK
-            whole = int(carried)
-            if whole:
-                carried -= whole
-                following = self.iteration + whole
-                self.set_iteration(0 if following > self.iterations else following)
-
     def camera(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         return self.relief.camera()
-
-    def set_visible(self, visible: bool) -> None:
-        """Show or hide this landscape's scene and GUI (one landscape at a time)."""
-        self.frame.visible = visible
-        self.folder.visible = visible
-
-    def close(self) -> None:
-        self._stop.set()
-        self._playing_thread.join(timeout=1)

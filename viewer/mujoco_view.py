@@ -18,9 +18,9 @@ import numpy as np
 
 from landscapes.base import Landscape
 from optimizers.records import RunRecord
+from viewer.player import Player, View
 
 SPACING = 1.5  # m between copies, along y
-TICK = 1 / 30  # s between playback steps
 PERTURBATION_SEED = 0
 
 
@@ -52,7 +52,7 @@ def geom_meshes(model) -> list[tuple[int, object, np.ndarray, np.ndarray]]:
     return out
 
 
-class MujocoView:
+class MujocoView(View):
     """The scene and GUI of one MuJoCo landscape's runs, under the scene node ``/<name>``."""
 
     def __init__(self, server, landscape: Landscape, runs: list[tuple[str, RunRecord]], copies: int = 4,
@@ -68,9 +68,9 @@ class MujocoView:
         self.frame = server.scene.add_frame(self.root, show_axes=False)
         self._build_gui(copies, default_sigma)
         self.replay()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._play_loop, daemon=True)
-        self._thread.start()
+        # speed is in units of real time: steps per second = speed / dt
+        self.player = Player(self.playing, rate=lambda: float(self.speed.value) / self.episodes[0]["dt"],
+                             position=lambda: self.step, last=lambda: self.steps - 1, move=self.set_step)
 
     # -- episodes --------------------------------------------------------------------------
 
@@ -156,28 +156,7 @@ class MujocoView:
         for control in (self.run_choice, self.sigma, self.copies):
             control.on_update(lambda _event: self.replay())
 
-    def _play_loop(self) -> None:
-        carried = 0.0
-        while not self._stop.wait(TICK):
-            if not self.playing.value:
-                carried = 0.0
-                continue
-            carried += float(self.speed.value) * TICK / self.episodes[0]["dt"]
-            whole = int(carried)
-            if whole:
-                carried -= whole
-                following = self.step + whole
-                self.set_step(0 if following >= self.steps else following)
-
     def camera(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """(position, look_at): the row of copies seen from the front and above."""
         middle = SPACING * (len(self.episodes) - 1) / 2
         return (3.0 + middle, middle - 0.5, 1.8), (0.0, middle, 0.8)
-
-    def set_visible(self, visible: bool) -> None:
-        self.frame.visible = visible
-        self.folder.visible = visible
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1)

@@ -4,32 +4,18 @@
 //
 // Waits until every plotly figure has drawn, saves a screenshot of the page and one of each
 // figure (OUT_DIR/page.png, OUT_DIR/<figure id>.png), and prints one JSON line: the figure ids,
-// every request the page made, console errors and page errors. The browser is the system's
-// Chromium (CHROMIUM, default /usr/bin/chromium); --host-resolver-rules leaves it no host to
-// reach but loopback, so a report that needs the network shows up as failed requests.
-import { chromium } from "playwright-core";
-import { mkdtempSync, rmSync } from "node:fs";
-import { tmpdir } from "node:os";
+// every request the page made, console errors and page errors. The browser: chromium.mjs.
 import { join, resolve } from "node:path";
 import { pathToFileURL } from "node:url";
+
+import { launch } from "./chromium.mjs";
 
 const [report, outDir] = process.argv.slice(2);
 if (!report || !outDir) {
   console.error("usage: node check_report.mjs REPORT.html OUT_DIR");
   process.exit(2);
 }
-const profile = mkdtempSync(join(tmpdir(), "sigmascope-chromium-"));
-// A persistent context is how playwright takes a fresh --user-data-dir.
-const browser = await chromium.launchPersistentContext(profile, {
-  executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
-  headless: true,
-  viewport: { width: 1200, height: 900 },
-  args: [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
-  ],
-});
+const { browser, close } = await launch({ width: 1200, height: 900 }, ["--disable-gpu"]);
 const result = { requests: [], consoleErrors: [], pageErrors: [], figures: [] };
 try {
   const page = browser.pages()[0] || (await browser.newPage());
@@ -60,8 +46,7 @@ try {
       (divs) => divs.filter((d) => !d.querySelector(".main-svg")).map((d) => d.id));
   } catch {}
 } finally {
-  await browser.close();
-  rmSync(profile, { recursive: true, force: true });
+  await close();
 }
 console.log(JSON.stringify(result));
 process.exit(result.error ? 1 : 0);

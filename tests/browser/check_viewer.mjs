@@ -5,30 +5,18 @@
 // Waits until the page has connected and drawn, saves a screenshot of the page, which the 3-D
 // canvas fills (OUT_DIR/before.png), types VALUE into the first slider's number box (the timeline's
 // iteration) and presses Enter, waits, and saves OUT_DIR/after.png. Prints one JSON line: the
-// requests the page made outside loopback, console errors and page errors. The browser is the
-// system's Chromium (CHROMIUM, default /usr/bin/chromium); --host-resolver-rules leaves it no
-// host to reach but loopback.
-import { chromium } from "playwright-core";
-import { mkdtempSync, rmSync } from "node:fs";
-import { tmpdir } from "node:os";
+// requests the page made outside loopback, console errors and page errors. The browser:
+// chromium.mjs.
 import { join } from "node:path";
+
+import { launch } from "./chromium.mjs";
 
 const [url, outDir, value] = process.argv.slice(2);
 if (!url || !outDir || value === undefined) {
   console.error("usage: node check_viewer.mjs URL OUT_DIR VALUE");
   process.exit(2);
 }
-const profile = mkdtempSync(join(tmpdir(), "sigmascope-chromium-"));
-const browser = await chromium.launchPersistentContext(profile, {
-  executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
-  headless: true,
-  viewport: { width: 1100, height: 800 },
-  args: [
-    "--no-sandbox", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
-  ],
-});
+const { browser, close } = await launch({ width: 1100, height: 800 });
 const result = { outside: [], consoleErrors: [], pageErrors: [] };
 try {
   const page = browser.pages()[0] || (await browser.newPage());
@@ -52,7 +40,6 @@ try {
 } catch (error) {
   result.error = String(error);
 } finally {
-  await browser.close();
-  rmSync(profile, { recursive: true, force: true });
+  await close();
 }
 console.log(JSON.stringify(result));

@@ -1,5 +1,5 @@
-"""What the browser tests share: where Chromium and playwright-core are, and the rule that a
-missing tool fails the test in CI and skips it, loudly, elsewhere."""
+"""What tests that need outside tools share: where Chromium and playwright-core are, and the rule
+that a missing tool fails the test in CI and skips it, loudly, only outside CI."""
 
 import os
 import shutil
@@ -12,11 +12,10 @@ CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 
 
 def require(ready: bool, what: str, remedy: str) -> None:
-    """Browser tests fail in CI when their tools are missing; elsewhere they skip, loudly."""
-    in_ci = bool(os.environ.get("CI"))
-    if not ready and in_ci:
+    """Fail in CI when ``what`` is missing; outside CI, skip loudly."""
+    if not ready and os.environ.get("CI"):
         pytest.fail(f"{what} is missing in CI: {remedy} (.ci/run must install it)")
-    if not ready and not in_ci:
+    if not ready and not os.environ.get("CI"):
         pytest.skip(f"SKIPPED LOUDLY: {what} is missing ({remedy}); in CI this test fails")
 
 
