@@ -15,7 +15,7 @@ gradient is correlated with the true fitness gradient (possibly biased). Guided-
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, NamedTuple
 
 import numpy as np
 
@@ -24,6 +24,25 @@ FitnessFn = Callable[[Any, Any], Any]
 
 class LandscapeError(ValueError):
     """Raised for a call that does not fit a landscape (wrong shape, missing key)."""
+
+
+class Parts(NamedTuple):
+    """How a landscape evaluates one batch in parts, possibly on other processes (Ray actors,
+    Salimans et al. 2017, Algorithm 2), with exactly the numbers of the whole call.
+
+    - ``begin(key, size) -> context`` on the driver, once per batch: what every part needs to
+      know of the whole (a stochastic landscape's seeds, frozen observation statistics). Small
+      and picklable: it is sent to every worker.
+    - ``evaluate(context, thetas (m, n), first) -> (fitness (m,), extra)`` anywhere: positions
+      ``first .. first + m - 1`` of the batch. ``extra`` is what a stateful landscape learns from
+      them (observation sums), None otherwise.
+    - ``finish(context, extras)`` on the driver, with every part's extra in batch order: updates
+      the landscape's state.
+    """
+
+    begin: Callable[[Any, int], Any]
+    evaluate: Callable[[Any, Any, int], tuple[Any, Any]]
+    finish: Callable[[Any, list], None]
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,6 +72,12 @@ class Landscape:
             never changing it (robustness studies, viewers, reports of a finished run).
         rollout_fn: for a simulated task, ``(theta[n], seed) -> dict``: one episode of theta
             recorded for viewers (``rollout``).
+        parts_fn: for a stochastic or stateful landscape that can be evaluated in parts (``Parts``);
+            deterministic stateless landscapes need none (``parts``).
+        load_state_fn: for a stateful landscape, ``(state) -> None``: go on learning from ``state``
+            (a checkpoint's), the inverse of ``state_fn``.
+        rebuild: a picklable ``() -> Landscape`` that makes this landscape afresh in another
+            process (the registry sets it); workers of the Ray backend build theirs with it.
     """
 
     name: str
@@ -70,6 +95,9 @@ class Landscape:
     state_fn: Callable[[], dict] | None = None
     frozen_fn: Callable[[dict], "Landscape"] | None = None
     rollout_fn: Callable[[Any, int], dict] | None = None
+    parts_fn: Callable[[], Parts] | None = None
+    load_state_fn: Callable[[dict], None] | None = None
+    rebuild: Callable[[], "Landscape"] | None = None
 
     def __post_init__(self) -> None:
         if len(self.start) != self.dimension:
@@ -95,6 +123,28 @@ class Landscape:
     def state(self) -> dict | None:
         """The landscape's evolving state (JSON), None when it has none."""
         return self.state_fn() if self.state_fn is not None else None
+
+    def load_state(self, state: dict | None) -> None:
+        """Continue from ``state`` (what ``state()`` returned), e.g. when a run resumes."""
+        if state is None:
+            return
+        if self.load_state_fn is None:
+            raise LandscapeError(f"landscape {self.name!r} keeps no state to restore")
+        self.load_state_fn(state)
+
+    def parts(self) -> Parts:
+        """How to evaluate a batch in parts (see ``Parts``). A deterministic landscape with no
+        state of its own is evaluated part by part as it is whole."""
+        if self.parts_fn is not None:
+            return self.parts_fn()
+        if not self.deterministic or self.state_fn is not None:
+            raise LandscapeError(f"landscape {self.name!r} is stochastic or stateful and cannot be evaluated in parts")
+        fitness = self.fitness_fn
+
+        def evaluate(context, thetas, first):
+            return np.asarray(fitness(thetas, None), dtype=float), None
+
+        return Parts(begin=lambda key, size: None, evaluate=evaluate, finish=lambda context, extras: None)
 
     def frozen(self, state: dict | None) -> "Landscape":
         """This landscape fixed at ``state`` (a run record's ``landscape_state``); a stateless

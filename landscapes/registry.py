@@ -7,6 +7,7 @@ expensive landscapes (MuJoCo models, datasets) cost nothing until they are asked
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from typing import Callable
 
@@ -59,7 +60,9 @@ def get(name: str) -> Landscape:
     """A fresh landscape by name; unknown names raise ``UnknownNameError`` listing valid ones."""
     factory, registered_tags, _ = _entry(name)
     landscape = factory()
-    return dataclasses.replace(landscape, tags=landscape.tags | registered_tags)
+    # ``rebuild``: other processes (Ray workers) make the same landscape by name.
+    return dataclasses.replace(landscape, tags=landscape.tags | registered_tags,
+                               rebuild=functools.partial(get, name))
 
 
 def from_config(config: dict) -> Landscape:

@@ -141,6 +141,11 @@ class Optimizer:
         """The memory for this iteration, before sampling (Guided-ES stores the gradient)."""
         return state.memory
 
+    def noise_draws(self, state: State):
+        """For candidates that are slices of the shared noise table (OpenES): (starts, signs) of
+        the last ask's, which a Ray worker turns back into them. None: send the candidates."""
+        return None
+
     def sigma_of(self, state: State):
         """The search distribution's spread, for run records (0 where there is none)."""
         return jnp.zeros((), state.mean.dtype)

@@ -23,9 +23,16 @@ import dataclasses
 from typing import ClassVar
 
 import jax.numpy as jnp
+import numpy as np
 
 from optimizers import noise
-from optimizers.base import Optimizer, OptimizerError, State, check_nonnegative, check_positive
+from optimizers.base import (
+    Optimizer,
+    OptimizerError,
+    State,
+    check_nonnegative,
+    check_positive,
+)
 from optimizers.shaping import SHAPINGS
 
 
@@ -91,7 +98,16 @@ class OpenES(Optimizer):
         eps = noise.slices(table, starts, dimension, state.mean.dtype)
         if self.antithetic:
             eps = jnp.concatenate([eps, -eps])
-        return state.mean + state.params["sigma"] * eps, eps
+        return noise.perturbed(state.mean, state.params["sigma"], eps), eps
+
+    def noise_draws(self, state):
+        """Where the last ask's candidates lie in the noise table: (starts, signs), candidate i
+        being ``noise.perturbed(mean, sigma, signs[i] * table[starts[i]:starts[i] + n])``. The Ray
+        backend sends these instead of the candidates (Salimans et al. 2017, Algorithm 2)."""
+        dimension = state.mean.shape[0]
+        starts, signs = noise.draws(state.key, state.iteration, self.population_size,
+                                    self.noise_table_size - dimension + 1, self.antithetic)
+        return np.asarray(starts), np.asarray(signs)
 
     def _ascent_direction(self, state, candidates, fitness, finite):
         weights = SHAPINGS[self.shaping](fitness)

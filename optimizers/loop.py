@@ -17,8 +17,9 @@ discards its update. So ask/tell and fused runs agree (to rounding).
 
 from __future__ import annotations
 
-import functools
+import os
 import time
+from pathlib import Path
 from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
@@ -26,6 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from landscapes.base import Landscape
+from optimizers import checkpoint as checkpoints
+from optimizers.backends import LocalBackend
 from optimizers.base import Optimizer, OptimizerError
 from optimizers.records import PER_ITERATION, RunRecord
 
@@ -57,6 +60,9 @@ def run(
     stop_at: float | None = None,
     stop_patience: int = 1,
     watch: Callable[[Iteration], None] | None = None,
+    backend=None,
+    checkpoint: str | os.PathLike | None = None,
+    checkpoint_every: int = 20,
     **swept,
 ) -> RunRecord:
     """``iterations`` of ask/tell from ``start`` (default: the landscape's), as a run record.
@@ -74,10 +80,19 @@ def run(
     differences with a small epsilon always run in float64. ``mean_every`` k > 1 keeps only
     the means of iterations 0, k, 2k, ... (for large n: 10,000 means of 1000 parameters are
     40 MB); everything else is still recorded per iteration.
+
+    ``backend`` evaluates the populations (``optimizers.backends.LocalBackend`` by default, or
+    ``optimizers.ray_backend.RayBackend``); the record is the same, bit for bit, whichever.
+    ``checkpoint`` (a file) is written every ``checkpoint_every`` iterations and on Ctrl-C; if
+    it exists when the run starts, the run resumes from it and ends with the record an
+    uninterrupted run would have made (wall times aside). It is left in place at the end:
+    whoever saves the record removes it.
     """
     _check_iterations(iterations, population_every, mean_every)
     if not isinstance(stop_patience, int) or stop_patience < 1:
         raise OptimizerError(f"stop_patience must be an integer >= 1, got {stop_patience!r}")
+    if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
+        raise OptimizerError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
     _check_seed(seed)
     optimizer.check_overrides(swept)
     dtype = optimizer.parameter_dtype(_dtype(dtype), _epsilons(swept))
@@ -95,46 +110,87 @@ def run(
     tell = optimizer.tell
     if optimizer.jittable:
         ask, tell = jax.jit(ask), jax.jit(tell)
-    evaluate = _evaluator(landscape, eval_key)
+    evaluate = (backend or LocalBackend()).evaluator(landscape, eval_key, optimizer)
 
     history: dict[str, list] = {k: [] for k in PER_ITERATION}
     kept: dict[str, list] = {"population": [], "population_fitness": [], "population_iterations": []}
-    began = time.perf_counter()
-    reached = 0  # iterations in a row whose mean reached stop_at
-    for t in range(iterations + 1):
-        candidates, state = ask(state)
-        landscape_state = landscape.state()  # of a stateful landscape, as this evaluation sees it
-        at_mean, fitness = evaluate(state.mean, candidates, t)
-        reached = reached + 1 if stop_at is not None and t > 0 and float(at_mean) >= stop_at else 0
-        stopping = reached >= stop_patience
-        if t == iterations or stopping:  # as in the fused runner: this step only evaluates the final mean
-            final_fitness = float(at_mean)
-            if optimizer.jittable:  # a pure tell: its Info is the fused runner's number
-                final_expected = float(tell(state, candidates, fitness)[1].expected_fitness)
-            else:  # a stateful engine (pycma) must not be told a generation past the record
-                finite = np.asarray(fitness, dtype=float)
-                finite = finite[np.isfinite(finite)]
-                final_expected = float(finite.mean()) if finite.size else float("nan")
-            break
-        evaluated_mean = state.mean
-        if t % mean_every == 0:
-            history["mean"].append(np.asarray(state.mean))
-        history["sigma"].append(np.asarray(optimizer.sigma_of(state)))
-        history["fitness"].append(np.asarray(at_mean))
-        state, info = tell(state, candidates, fitness)
-        history["expected_fitness"].append(np.asarray(info.expected_fitness))
-        history["nonfinite"].append(np.asarray(info.nonfinite))
-        history["evaluations"].append(np.asarray(state.evaluations))
-        history["wall_time"].append(time.perf_counter() - began)
-        if population_every and t % population_every == 0:
-            kept["population"].append(np.asarray(candidates))
-            kept["population_fitness"].append(np.asarray(fitness))
-            kept["population_iterations"].append(t)
-        if watch is not None:
-            watch(Iteration(t, np.asarray(evaluated_mean), float(history["sigma"][-1]), np.asarray(candidates),
-                            np.asarray(fitness), float(at_mean), float(info.expected_fitness)))
-        if progress is not None:
-            progress(t + 1, iterations)
+    told: list | None = None if optimizer.jittable else []  # every population's fitness: replays a stateful engine
+    first, reached, spent = 0, 0, 0.0  # reached: iterations in a row whose mean reached stop_at
+    options = {"iterations": iterations, "population_every": population_every, "mean_every": mean_every,
+               "stop_at": stop_at, "stop_patience": stop_patience, "dtype": str(np.dtype(dtype)), "swept": swept}
+    identity = checkpoints.fingerprint(landscape.config(), optimizer.config(), seed, np.asarray(theta0), options)
+    if checkpoint is not None and Path(checkpoint).exists():
+        resumed = checkpoints.load(Path(checkpoint), state, identity, PER_ITERATION, kept)
+        state, history, kept = resumed.state, resumed.history, resumed.kept
+        first, reached, spent = resumed.meta["next"], resumed.meta["reached"], resumed.meta["seconds"]
+        evaluate.events.extend(resumed.meta["events"])
+        landscape.load_state(resumed.meta["landscape_state"])
+        if told is not None:  # replay the engine: ask and tell again what it was told
+            told = resumed.told
+            for fitness in told:
+                candidates, state = ask(state)
+                state, _ = tell(state, candidates, fitness)
+    # What a checkpoint holds: the iterations done, the state after their last tell and the
+    # stopping counter then, assigned as one tuple at the end of an iteration, so that a Ctrl-C
+    # anywhere in one saves the run as it was before it.
+    committed = (first, state, reached)
+    began = time.perf_counter() - spent
+
+    def save_checkpoint() -> None:
+        done, told_state, told_reached = committed
+        count = {k: done for k in PER_ITERATION}
+        count["mean"] = -(-done // mean_every)
+        cut = {k: v[:count[k]] for k, v in history.items()}
+        populations = sum(1 for i in kept["population_iterations"] if i < done)
+        meta = {"fingerprint": identity, "next": done, "reached": told_reached,
+                "seconds": time.perf_counter() - began, "landscape_state": landscape.state(), "events": evaluate.events}
+        checkpoints.save(Path(checkpoint), meta, told_state, cut, {k: v[:populations] for k, v in kept.items()},
+                         told[:done] if told is not None else None)
+
+    try:
+        for t in range(first, iterations + 1):
+            candidates, state = ask(state)
+            landscape_state = landscape.state()  # of a stateful landscape, as this evaluation sees it
+            at_mean, fitness = evaluate(state, candidates, t)
+            reached = reached + 1 if stop_at is not None and t > 0 and float(at_mean) >= stop_at else 0
+            stopping = reached >= stop_patience
+            if t == iterations or stopping:  # as in the fused runner: this step only evaluates the final mean
+                final_fitness = float(at_mean)
+                if optimizer.jittable:  # a pure tell: its Info is the fused runner's number
+                    final_expected = float(tell(state, candidates, fitness)[1].expected_fitness)
+                else:  # a stateful engine (pycma) must not be told a generation past the record
+                    finite = np.asarray(fitness, dtype=float)
+                    finite = finite[np.isfinite(finite)]
+                    final_expected = float(finite.mean()) if finite.size else float("nan")
+                break
+            evaluated_mean = state.mean
+            if t % mean_every == 0:
+                history["mean"].append(np.asarray(state.mean))
+            history["sigma"].append(np.asarray(optimizer.sigma_of(state)))
+            history["fitness"].append(np.asarray(at_mean))
+            state, info = tell(state, candidates, fitness)
+            if told is not None:
+                told.append(np.asarray(fitness, dtype=float))
+            history["expected_fitness"].append(np.asarray(info.expected_fitness))
+            history["nonfinite"].append(np.asarray(info.nonfinite))
+            history["evaluations"].append(np.asarray(state.evaluations))
+            history["wall_time"].append(time.perf_counter() - began)
+            if population_every and t % population_every == 0:
+                kept["population"].append(np.asarray(candidates))
+                kept["population_fitness"].append(np.asarray(fitness))
+                kept["population_iterations"].append(t)
+            if watch is not None:
+                watch(Iteration(t, np.asarray(evaluated_mean), float(history["sigma"][-1]), np.asarray(candidates),
+                                np.asarray(fitness), float(at_mean), float(info.expected_fitness)))
+            committed = (t + 1, state, reached)
+            if checkpoint is not None and (t + 1) % checkpoint_every == 0 and t + 1 < iterations:
+                save_checkpoint()
+            if progress is not None:
+                progress(t + 1, iterations)
+    except KeyboardInterrupt:  # Ctrl-C leaves a checkpoint to resume from
+        if checkpoint is not None:
+            save_checkpoint()
+        raise
     arrays = {k: np.stack(v) if k == "mean" else np.asarray(v) for k, v in history.items()}
     arrays["final_mean"] = np.asarray(state.mean)
     if mean_every > 1:
@@ -149,6 +205,7 @@ def run(
         final_fitness=final_fitness,
         final_expected_fitness=final_expected,
         run={"runner": "ask-tell", "wall_time": "measured per iteration", **_versions(),
+             "backend": evaluate.describe(), **({"resumed_at": first} if first else {}),
              **({"stop_at": float(stop_at), "stopped_early": t < iterations} if stop_at is not None else {})},
         landscape_state=landscape_state,
     )
@@ -365,32 +422,6 @@ def _keys(seed):
     (compiled: as eager ops they cost a quarter of a second per process)."""
     keys = jax.random.split(jax.random.key(seed), 3)
     return keys[0], keys[1], keys[2]
-
-
-def _evaluator(landscape: Landscape, eval_key):
-    """``evaluate(mean, candidates, t) -> (fitness at the mean, fitness of the candidates)``, the
-    mean in one batch with the candidates, with the key ``fold_in(eval_key, t)``. For a pure-JAX
-    landscape that is one compiled call per iteration: the eager concatenation, key folding and
-    slicing it replaces cost more than the fitness itself (3 ms per iteration at n = 4801)."""
-    if not landscape.pure_jax:
-        def evaluate(mean, candidates, t):
-            xp = np if isinstance(candidates, np.ndarray) else jnp
-            values = landscape.fitness(xp.concatenate([xp.asarray(mean)[None], candidates]), _fold_in(eval_key, t))
-            return values[0], values[1:]
-        return evaluate
-
-    def evaluate(mean, candidates, t):
-        return _evaluate_step(landscape.fitness_fn, eval_key, mean, candidates, t)
-    return evaluate
-
-
-_fold_in = jax.jit(jax.random.fold_in)
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _evaluate_step(fitness_fn, eval_key, mean, candidates, t):
-    values = fitness_fn(jnp.concatenate([mean[None], candidates]), jax.random.fold_in(eval_key, t))
-    return values[0], values[1:]
 
 
 def _check_seed(seed) -> None:

@@ -54,3 +54,22 @@ def offsets(key, iteration, count: int, limit: int):
 def slices(table, starts, length: int, dtype):
     """Rows ``table[s : s + length]`` for each start: shape (len(starts), length)."""
     return jnp.asarray(table)[starts[:, None] + jnp.arange(length)].astype(dtype)
+
+
+@jax.jit
+def perturbed(mean, sigma, eps):
+    """``mean + sigma * eps``: OpenES's candidates. Compiled, XLA fuses it into one multiply-add
+    per entry (one rounding, which numpy's multiply-then-add does not reproduce), so a worker
+    that rebuilds candidates from noise indices with this function gets them bit for bit."""
+    return mean + sigma * eps
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4))
+def draws(key, iteration, count: int, limit: int, antithetic: bool):
+    """(starts, signs) of OpenES's ``count`` candidates at ``iteration``: candidate i is
+    ``perturbed(mean, sigma, signs[i] * table[starts[i]:starts[i] + n])``."""
+    pairs = count // 2 if antithetic else count
+    starts = offsets(key, iteration, pairs, limit)
+    if not antithetic:
+        return starts, jnp.ones(count, jnp.int8)
+    return jnp.concatenate([starts, starts]), jnp.concatenate([jnp.ones(pairs, jnp.int8), -jnp.ones(pairs, jnp.int8)])

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landscapes.base import Landscape
+from landscapes.base import Landscape, Parts
 from landscapes.mujoco import bodies
 from landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError, normalize
 
@@ -61,7 +61,11 @@ class Episodes:
     returns: np.ndarray  # (P,) sum of rewards (WORST_FITNESS where unstable)
     lengths: np.ndarray  # (P,) env steps taken
     unstable: np.ndarray  # (P,) bool
-    observations: np.ndarray | None = None  # (S, 348) raw observations kept for the normalizer
+    # Of the first ``keep`` episodes, for the normalizer: per episode the sum of its finite
+    # observations, of their squares, and how many there were ((keep, 348), (keep, 348), (keep,)).
+    observation_sums: np.ndarray | None = None
+    observation_squares: np.ndarray | None = None
+    observation_counts: np.ndarray | None = None
     recording: dict | None = None  # per env step of episode 0: qpos, xpos, xquat, action, reward
 
 
@@ -87,7 +91,8 @@ class HumanoidTask:
         if self.policy.sizes[0] != OBSERVATIONS or self.policy.sizes[-1] != ACTIONS:
             raise PolicyError(f"the humanoid's policy maps {OBSERVATIONS} observations to {ACTIONS} actions")
         self.episode_steps = episode_steps
-        self.threads = threads or min(2, os.cpu_count() or 1)
+        # SIGMASCOPE_THREADS: a Ray actor, which is one CPU, sets it to 1.
+        self.threads = threads or int(os.environ.get("SIGMASCOPE_THREADS", "0")) or min(2, os.cpu_count() or 1)
         self.model = mujoco.MjModel.from_xml_path(model_path())
         self.total_mass = float(self.model.body_mass.sum())
 
@@ -101,11 +106,12 @@ class HumanoidTask:
         mujoco.mj_forward(self.model, data)
 
     def episodes(self, thetas, seeds, normalization: tuple[np.ndarray, np.ndarray] | None = None,
-                 keep_observations: float = 0.0, record: bool = False) -> Episodes:
+                 keep: int = 0, record: bool = False) -> Episodes:
         """One episode per policy, policy i from reset seed ``seeds[i]``. ``normalization``
         (mean, std) normalizes what the policy sees (Salimans et al. 2017; frozen for the
-        call); ``keep_observations`` keeps the raw observations of that fraction of the
-        episodes (the first ones) for updating the statistics afterwards."""
+        call); the first ``keep`` episodes sum their raw observations, step by step, for
+        updating the statistics afterwards (each episode's sums depend on that episode only,
+        so a batch evaluated in parts sums to the same numbers)."""
         import mujoco
 
         thetas = self.policy.check(thetas)
@@ -120,8 +126,9 @@ class HumanoidTask:
         returns, lengths = np.zeros(count), np.zeros(count, dtype=np.int64)
         alive, unstable = np.ones(count, bool), np.zeros(count, bool)
         rewards = np.zeros(count)
-        kept = []
-        keep = int(round(keep_observations * count))
+        keep = min(int(keep), count)
+        sums, squares = np.zeros((keep, OBSERVATIONS)), np.zeros((keep, OBSERVATIONS))
+        seen_steps = np.zeros(keep)
         recording = {"qpos": [datas[0].qpos.copy()], "xpos": [datas[0].xpos.copy()],
                      "xquat": [datas[0].xquat.copy()], "action": [], "reward": []} if record else None
         bad = mujoco.mjtWarning.mjWARN_BADQACC
@@ -157,7 +164,10 @@ class HumanoidTask:
         with ThreadPoolExecutor(self.threads) as pool, np.errstate(invalid="ignore", over="ignore"):
             while alive.any():
                 if keep:
-                    kept.append(observations[:keep][alive[:keep]].copy())
+                    rows = alive[:keep] & np.all(np.isfinite(observations[:keep]), axis=1)
+                    sums[rows] += observations[:keep][rows]
+                    squares[rows] += observations[:keep][rows] ** 2
+                    seen_steps[rows] += 1
                 seen = observations if normalization is None else normalize(observations, *normalization)
                 actions = self.policy.act(unpacked, seen)
                 broken = alive & ~np.all(np.isfinite(actions), axis=1)
@@ -177,8 +187,7 @@ class HumanoidTask:
         if recording is not None:
             recording = {k: np.asarray(v) for k, v in recording.items()}
             recording["dt"] = self.model.opt.timestep * FRAME_SKIP
-        observed = np.concatenate(kept) if kept else None
-        return Episodes(returns, lengths, unstable, observed, recording)
+        return Episodes(returns, lengths, unstable, sums, squares, seen_steps, recording)
 
 
 NORMALIZE_FRACTION = 0.1  # of a generation's episodes (at least one) feed the observation statistics
@@ -210,15 +219,38 @@ def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name:
     task = HumanoidTask(policy, episode_steps, threads)
 
     def build(normalizer: ObservationNormalizer | None, learning: bool) -> Landscape:
+        learns = learning and normalizer is not None
+
+        # A generation in parts (Parts; the Ray backend's workers evaluate some each): the reset
+        # seeds and the frozen statistics come from the whole batch, each part returns its
+        # episodes' observation sums, and they are added in batch order.
+        def begin(key, size):
+            return {"base_seeds": _episode_seeds(key, size),
+                    "normalization": normalizer.frozen() if normalizer is not None else None,
+                    "keep": max(1, round(NORMALIZE_FRACTION * size)) if learns else 0}
+
+        def evaluate(context, thetas, first):
+            thetas = np.asarray(thetas, dtype=float).reshape(-1, policy.size)
+            seeds = context["base_seeds"][first:first + len(thetas)]
+            keep = max(0, min(len(thetas), context["keep"] - first))
+            episodes = task.episodes(thetas, seeds, context["normalization"], keep=keep)
+            extra = (episodes.observation_sums, episodes.observation_squares, episodes.observation_counts) if keep else None
+            return episodes.returns, extra
+
+        def finish(context, extras):
+            extras = [extra for extra in extras if extra is not None]
+            if learns and extras:
+                normalizer.include_sums(np.concatenate([e[0] for e in extras]).sum(axis=0),
+                                        np.concatenate([e[1] for e in extras]).sum(axis=0),
+                                        float(np.concatenate([e[2] for e in extras]).sum()))
+
         def fitness(thetas, key=None):
             thetas = np.asarray(thetas, dtype=float)
             flat = thetas.reshape(-1, policy.size)
-            frozen = normalizer.frozen() if normalizer is not None else None
-            keep = max(NORMALIZE_FRACTION, 1 / len(flat)) if (learning and normalizer is not None) else 0.0
-            episodes = task.episodes(flat, _episode_seeds(key, len(flat)), frozen, keep_observations=keep)
-            if keep and episodes.observations is not None and episodes.observations.size:
-                normalizer.include(episodes.observations[np.all(np.isfinite(episodes.observations), axis=1)])
-            return episodes.returns.reshape(thetas.shape[:-1])
+            context = begin(key, len(flat))
+            returns, extra = evaluate(context, flat, 0)
+            finish(context, [extra])
+            return returns.reshape(thetas.shape[:-1])
 
         def replay(theta, seed=0):
             frozen = normalizer.frozen() if normalizer is not None else None
@@ -254,6 +286,8 @@ def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name:
             state_fn=(lambda: {"normalizer": normalizer.state()}) if normalizer is not None else None,
             frozen_fn=frozen_at if normalizer is not None else None,
             rollout_fn=replay,
+            parts_fn=lambda: Parts(begin, evaluate, finish),
+            load_state_fn=(lambda state: normalizer.load(state["normalizer"])) if learns else None,
         )
 
     return build(ObservationNormalizer(OBSERVATIONS) if normalize_observations else None, learning=True)

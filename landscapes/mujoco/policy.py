@@ -178,9 +178,20 @@ class ObservationNormalizer:
 
     def include(self, observations: np.ndarray) -> None:
         observations = np.asarray(observations, dtype=float).reshape(-1, self.size)
-        self.total = self.total + observations.sum(axis=0)
-        self.total_squares = self.total_squares + (observations**2).sum(axis=0)
-        self.count += len(observations)
+        self.include_sums(observations.sum(axis=0), (observations**2).sum(axis=0), len(observations))
+
+    def include_sums(self, total: np.ndarray, total_squares: np.ndarray, count: float) -> None:
+        """Add observations already summed (Salimans et al.'s workers send sums, not observations)."""
+        self.total = self.total + np.asarray(total, dtype=float)
+        self.total_squares = self.total_squares + np.asarray(total_squares, dtype=float)
+        self.count += count
+
+    def load(self, state: dict) -> None:
+        """Take over the statistics of ``state`` (``state()``'s), e.g. from a checkpoint."""
+        restored = ObservationNormalizer.from_state(state)
+        if restored.size != self.size:
+            raise ValueError(f"observation statistics of size {restored.size}, expected {self.size}")
+        self.count, self.total, self.total_squares = restored.count, restored.total, restored.total_squares
 
     def state(self) -> dict:
         return {"count": self.count, "total": self.total.tolist(), "total_squares": self.total_squares.tolist()}

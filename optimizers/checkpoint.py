@@ -1,0 +1,124 @@
+"""Checkpoints of an ask/tell run, so that a killed run resumes to the record it would have made.
+
+A checkpoint is one ``.npz`` file (no pickle) replaced atomically (temporary file, fsync,
+rename): a kill leaves the previous checkpoint or the new one. It holds
+
+- ``meta``: JSON with the format and version, the run it belongs to (``fingerprint``: the
+  landscape and optimizer configs, seed, start, budget and recording options; a checkpoint
+  of another run is refused), the next iteration, the stopping counter, the seconds spent so
+  far, the stateful landscape's state and the backend's events;
+- ``history.<name>``: the record's per-iteration arrays so far, and the kept populations;
+- the optimizer's state after the last ``tell``, as its pytree leaves (``leaf.<i>``; PRNG keys
+  as their key data). The leaves go back into the tree of a fresh ``init``: the same optimizer
+  always has the same tree.
+- An optimizer whose state is not a pytree (CMA-ES holds pycma's object) is resumed by replay:
+  the checkpoint keeps every population's fitness (``told``), and resuming asks and tells them
+  again without evaluating anything; pycma is deterministic, so it ends in the same state.
+
+Randomness needs nothing more: iteration t draws from ``fold_in(key, t)`` (or a hash of key and
+t), so the resumed run draws what the uninterrupted one would have.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from optimizers.base import OptimizerError
+
+FORMAT = "sigmascope-checkpoint"
+VERSION = 1
+
+
+class CheckpointError(OptimizerError):
+    """A checkpoint that is unreadable, of another version, or of another run."""
+
+
+class Resumed(NamedTuple):
+    state: Any
+    meta: dict
+    history: dict[str, list]
+    kept: dict[str, list]
+    told: list
+
+
+def fingerprint(landscape_config: dict, optimizer_config: dict, seed: int, start, options: dict) -> dict:
+    """What makes two runs the same run (JSON)."""
+    start = np.ascontiguousarray(np.asarray(start, dtype=float))
+    return {"landscape": landscape_config, "optimizer": optimizer_config, "seed": int(seed),
+            "start_sha256": hashlib.sha256(start.tobytes()).hexdigest(), **options}
+
+
+def save(path: Path, meta: dict, state, history: dict[str, list], kept: dict[str, list], told: list | None) -> None:
+    import jax
+
+    arrays: dict[str, np.ndarray] = {}
+    keys = []
+    if told is None:
+        for i, leaf in enumerate(jax.tree_util.tree_leaves(state)):
+            is_key = _is_key(leaf)
+            keys.append(is_key)
+            arrays[f"leaf.{i}"] = np.asarray(jax.random.key_data(leaf) if is_key else leaf)
+    else:
+        arrays["told"] = np.asarray(told, dtype=float)
+    for name, values in {**history, **kept}.items():
+        if values:
+            arrays[f"history.{name}"] = np.stack([np.asarray(v) for v in values])
+    meta = {"format": FORMAT, "version": VERSION, **meta, "key_leaves": keys}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(descriptor, "wb") as handle:
+            np.savez(handle, meta=np.asarray(json.dumps(meta, allow_nan=True)), **arrays)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def load(path: Path, fresh_state, expected: dict, history_names, kept_names) -> Resumed:
+    """The checkpoint at ``path``, its state put into the tree of ``fresh_state``; refused
+    unless its fingerprint is ``expected``."""
+    import jax
+    import jax.numpy as jnp
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            arrays = {name: data[name] for name in data.files if name != "meta"}
+    except (OSError, ValueError, KeyError, EOFError) as error:
+        raise CheckpointError(f"{path} is not a readable checkpoint ({error})") from None
+    if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+        raise CheckpointError(f"{path} is not a sigmascope checkpoint of version {VERSION}")
+    if _comparable(meta.get("fingerprint")) != _comparable(expected):
+        raise CheckpointError(f"{path} belongs to another run (other landscape, optimizer, seed, start or budget)")
+    history = {name: list(arrays.get(f"history.{name}", [])) for name in history_names}
+    kept = {name: list(arrays.get(f"history.{name}", [])) for name in kept_names}
+    if "told" in arrays:
+        return Resumed(fresh_state, meta, history, kept, list(arrays["told"]))
+    leaves, treedef = jax.tree_util.tree_flatten(fresh_state)
+    if len(leaves) != len(meta["key_leaves"]):
+        raise CheckpointError(f"{path} holds a state of another shape")
+    restored = [jax.random.wrap_key_data(jnp.asarray(arrays[f"leaf.{i}"])) if is_key
+                else jnp.asarray(arrays[f"leaf.{i}"], dtype=leaf.dtype)
+                for i, (leaf, is_key) in enumerate(zip(leaves, meta["key_leaves"]))]
+    return Resumed(jax.tree_util.tree_unflatten(treedef, restored), meta, history, kept, [])
+
+
+def _is_key(leaf) -> bool:
+    import jax
+
+    return hasattr(leaf, "dtype") and jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key)
+
+
+def _comparable(value) -> str:
+    return json.dumps(value, sort_keys=True, default=str)
