@@ -139,8 +139,8 @@ class RayBackend:
         return _RayEvaluator(self, landscape, eval_key, optimizer, self._actors(landscape, size, x64))
 
     def _actors(self, landscape: Landscape, table_size: int | None, x64: bool) -> list:
-        """The pool for this landscape (by its config) and noise table: kept across runs."""
-        wanted = (landscape.name, repr(sorted(landscape.config().items())), table_size, x64)
+        """The pool for this landscape (by how it is rebuilt) and noise table: kept across runs."""
+        wanted = (_ray().cloudpickle.dumps(landscape.rebuild), table_size, x64)
         if self._pool is not None and self._pool[0] == wanted:
             return self._pool[1]
         self._kill_pool()
@@ -251,29 +251,27 @@ class _RayEvaluator(Evaluator):
 
     def _dispatch(self, pieces, submit, t):
         """Every piece evaluated once: handed to idle actors in order, a dead actor replaced and
-        its piece handed out again; an error of the landscape ends the run, naming the member."""
+        its piece handed out again. If the landscape raises, the pieces before the failing one
+        are still evaluated, so that the error names the first failing member of the batch, as
+        the local backend's does, whichever worker happened to fail first."""
         ray = _ray()
         waiting = list(pieces)
         running: dict[Any, tuple[int, tuple[int, int]]] = {}  # ref -> (actor index, piece)
         idle = list(range(len(self.actors)))
-        results, replaced = {}, 0
+        results, failures, replaced = {}, {}, 0
         while waiting or running:
             while waiting and idle:
                 index, piece = idle.pop(0), waiting.pop(0)
                 running[submit(self.actors[index], *piece)] = (index, piece)
             done, _ = ray.wait(list(running), num_returns=1)
-            ref = done[0]
-            index, piece = running.pop(ref)
+            index, piece = running.pop(done[0])
             try:
-                results[piece] = ray.get(ref)
+                results[piece] = ray.get(done[0])
                 idle.append(index)
             except ray.exceptions.RayTaskError as error:
-                cause = error.cause if isinstance(error.cause, Exception) else error
-                self._cancel(running)
-                if isinstance(cause, EvaluationError):
-                    raise EvaluationError(f"landscape {self.landscape.name!r}, iteration {t}: {cause}") from None
-                raise EvaluationError(f"landscape {self.landscape.name!r}, iteration {t}, positions "
-                                      f"{piece[0]}-{piece[1] - 1} ({member(piece[0])} ...): {cause}") from None
+                failures[piece] = error.cause if isinstance(error.cause, Exception) else error
+                waiting = [other for other in waiting if other < min(failures)]
+                idle.append(index)
             except ray.exceptions.RayActorError as error:
                 replaced += 1
                 if replaced > MAX_REPLACEMENTS:
@@ -286,6 +284,13 @@ class _RayEvaluator(Evaluator):
                 self.backend.replace(self.actors, index)
                 waiting.insert(0, piece)
                 idle.append(index)
+        if failures:
+            piece = min(failures)
+            cause = failures[piece]
+            if isinstance(cause, EvaluationError):
+                raise EvaluationError(f"landscape {self.landscape.name!r}, iteration {t}: {cause}") from None
+            raise EvaluationError(f"landscape {self.landscape.name!r}, iteration {t}, positions "
+                                  f"{piece[0]}-{piece[1] - 1} ({member(piece[0])} ...): {cause}") from None
         return results
 
     def _cancel(self, running) -> None:

@@ -10,6 +10,8 @@ traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import inspect
 import json
 import sys
 import time
@@ -81,8 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     commands.add_parser("list", help="list every registered landscape and optimizer")
 
     run = commands.add_parser("run", help="run one optimizer on one landscape, one record per seed")
-    run.add_argument("--landscape", required=True, help="landscape name (see `sigmascope list`)")
-    run.add_argument("--optimizer", required=True, help="optimizer name (see `sigmascope list`)")
+    run.add_argument("--landscape", help="landscape name (see `sigmascope list`); required unless --resume")
+    run.add_argument("--optimizer", help="optimizer name (see `sigmascope list`); required unless --resume")
     run.add_argument("--sigma", type=_number, help="ES: search distribution spread (parameter units)")
     run.add_argument("--learning-rate", type=_number, help="step size of the update rule")
     run.add_argument("--momentum", type=_number, help="heavy-ball momentum of the sgd rule, in [0, 1)")
@@ -109,7 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     seeds = run.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=int, help="one seed (default 0)")
     seeds.add_argument("--seeds", type=parse_seeds, help="several seeds: 0-9 or 0,2,5-7")
-    run.add_argument("--out", required=True, type=Path, help="folder for the run records")
+    run.add_argument("--out", type=Path, help="folder for the run records (and run.json, checkpoints/)")
+    run.add_argument("--resume", type=Path, metavar="DIR",
+                     help="continue the runs of an earlier `run --out DIR` from their checkpoints")
+    run.add_argument("--checkpoint-every", type=_positive_int, default=20, metavar="N",
+                     help="ask/tell runs: a checkpoint every N iterations, and on Ctrl-C (default 20)")
+    _backend_flags(run)
     run.add_argument("--rerun", type=Path, metavar="FILE.rrd", help="also write the runs as a rerun recording")
     run.add_argument("--view", action="store_true",
                      help="stream the runs into the browser viewer while they run (2-D landscapes), then serve them")
@@ -183,9 +190,33 @@ def build_parser() -> argparse.ArgumentParser:
                                          "lehman2018-humanoid or maheswaranathan2019")
     reproduce.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
     reproduce.add_argument("--seeds", type=parse_seeds, help="seeds (default: the recipe's)")
+    _backend_flags(reproduce)
     reproduce.add_argument("--iterations", type=_positive_int, help="override the recipe's budget (iterations; real episodes per run for kurenkov2021, "
                                 "simulations per ES run for kurenkov2021-massspring)")
     return parser
+
+
+def _backend_flags(parser) -> None:
+    parser.add_argument("--backend", choices=("local", "ray"), default=None,
+                        help="who evaluates the populations: this process (default) or Ray actors")
+    parser.add_argument("--address", metavar="ADDR",
+                        help="Ray: join this cluster (auto, or the head's host:port); default a local Ray")
+    parser.add_argument("--workers", type=_positive_int, metavar="N",
+                        help="Ray: actors of one CPU each (default: every CPU Ray has)")
+
+
+def _backend(args):
+    """The backend the flags ask for (a context manager); Ray flags without --backend ray mean Ray."""
+    from optimizers.backends import LocalBackend
+
+    wants_ray = args.backend == "ray" or (args.backend is None and (args.address or args.workers))
+    if args.backend == "local" and (args.address or args.workers):
+        raise UsageError("--address and --workers apply to --backend ray")
+    if not wants_ray:
+        return LocalBackend()
+    from optimizers.ray_backend import RayBackend
+
+    return RayBackend(address=args.address, workers=args.workers)
 
 
 def _fraction(text: str) -> float:
@@ -335,10 +366,46 @@ def _hyperparameters(args, optimizer_class) -> dict:
     return chosen
 
 
+RUN_FILE = "run.json"  # in --out: what `run --resume` needs to run the same runs again
+RESUMABLE = ("landscape", "optimizer", *RUN_FLAGS.values(), "--iterations", "--population-every", "--mean-every",
+             "--seed", "--seeds")
+
+
+def _run_arguments(args) -> dict:
+    keys = [flag.lstrip("-").replace("-", "_") for flag in RESUMABLE]
+    return {key: getattr(args, key) for key in keys}
+
+
+def _resumed(args):
+    """``args`` with the runs' own arguments read from --resume DIR's run.json; the backend and
+    the checkpoint interval may change (the records do not depend on them)."""
+    if args.resume is None:
+        if not args.landscape or not args.optimizer or args.out is None:
+            raise UsageError("run needs --landscape, --optimizer and --out (or --resume DIR)")
+        return args
+    given = [flag for flag in ("--landscape", "--optimizer", "--out")
+             if getattr(args, flag[2:]) is not None]
+    if given:
+        raise UsageError(f"--resume takes the runs from {args.resume / RUN_FILE}; drop {', '.join(given)}")
+    try:
+        saved = json.loads((args.resume / RUN_FILE).read_text())
+    except FileNotFoundError:
+        raise UsageError(f"{args.resume} holds no {RUN_FILE}: not the --out of a `sigmascope run`") from None
+    except (OSError, ValueError) as error:
+        raise UsageError(f"cannot read {args.resume / RUN_FILE}: {error}") from None
+    expected = set(_run_arguments(args))
+    if not isinstance(saved, dict) or set(saved) != expected:
+        raise UsageError(f"{args.resume / RUN_FILE} is not a run file of this version of sigmascope")
+    vars(args).update(saved, out=args.resume)
+    return args
+
+
 def cmd_run(args) -> int:
     import landscapes
     import optimizers
+    from optimizers.records import RecordError, RunRecord, find_records
 
+    args = _resumed(args)
     landscape = landscapes.get(args.landscape)
     optimizer_class = optimizers.resolve(args.optimizer)
     optimizer = optimizer_class(**_hyperparameters(args, optimizer_class))
@@ -348,37 +415,74 @@ def cmd_run(args) -> int:
     if args.population_every < 0:
         raise UsageError("--population-every must be >= 0")
     _check_writable(args.out)
+    if args.view and args.resume:
+        raise UsageError("--view streams fresh runs; resume without it, then `sigmascope view` the records")
+    _write_atomically(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
+    done = set()
+    if args.resume:  # seeds whose record is written are finished
+        for path in find_records([args.out]):
+            try:
+                record = RunRecord.load(path)
+            except RecordError:
+                continue
+            if record.landscape["name"] == landscape.name and record.optimizer["name"] == optimizer.name:
+                done.add(record.seed)
+    todo = [seed for seed in seeds if seed not in done]
+    if done:
+        print(f"resuming: {len(done)} of {len(seeds)} run(s) already finished")
     console = _console()
     began = time.perf_counter()
-    if args.view:
-        records, live_port = _run_live(args, optimizer, landscape, seeds)
-    elif landscape.pure_jax and optimizer.jittable:
-        with console.status(
-            f"{len(seeds)} run(s) of {optimizer.name} on {landscape.name}, {args.iterations} "
-            "iterations, as one compiled call"
-        ):
-            records = optimizers.run_fused(
-                optimizer, landscape, args.iterations, seeds=seeds,
-                population_every=args.population_every, mean_every=args.mean_every,
-            )
-    else:
-        records = []
-        with _progress(console) as progress:
-            for seed in seeds:
-                task = progress.add_task(f"seed {seed}", total=args.iterations)
-                records.append(
-                    optimizers.run(
-                        optimizer, landscape, args.iterations, seed=seed,
-                        population_every=args.population_every, mean_every=args.mean_every,
-                        progress=lambda done, total, task=task: progress.update(task, completed=done),
-                    )
-                )
-    for record in records:
+    backend = _backend(args)
+    # Pure JAX on both sides: one compiled call (seconds; no checkpoints), unless Ray is asked for.
+    fused = landscape.pure_jax and optimizer.jittable and backend.name == "local"
+    records = []
+
+    def finished(record):
         path = record.save(args.out / _record_name(record))
-        print(
-            f"{path}  final fitness {record.final_fitness:.6g}  expected {record.final_expected_fitness:.6g}"
-            f"  at {_point(record.final_mean)}"
-        )
+        checkpoint = _checkpoint_path(args.out, record.seed)
+        checkpoint.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # the folder goes when its last checkpoint does
+            checkpoint.parent.rmdir()
+        records.append(record)
+        print(f"{path}  final fitness {record.final_fitness:.6g}  expected {record.final_expected_fitness:.6g}"
+              f"  at {_point(record.final_mean)}")
+        for event in record.run.get("backend", {}).get("events", []):
+            print(f"  iteration {event['iteration']}: {event['event']}")
+
+    with backend:
+        if not todo:
+            print("every run is finished already")
+        elif args.view:
+            live_records, live_port = _run_live(args, optimizer, landscape, todo, backend)
+            for record in live_records:
+                finished(record)
+        elif fused:
+            with console.status(
+                f"{len(todo)} run(s) of {optimizer.name} on {landscape.name}, {args.iterations} "
+                "iterations, as one compiled call"
+            ):
+                fused_records = optimizers.run_fused(
+                    optimizer, landscape, args.iterations, seeds=todo,
+                    population_every=args.population_every, mean_every=args.mean_every,
+                )
+            for record in fused_records:
+                finished(record)
+        else:
+            with _progress(console) as progress:
+                for seed in todo:
+                    task = progress.add_task(f"seed {seed}", total=args.iterations)
+                    checkpoint = _checkpoint_path(args.out, seed)
+                    try:
+                        record = optimizers.run(  # a fresh landscape: a stateful one's state is the run's own
+                            optimizer, landscapes.get(args.landscape), args.iterations, seed=seed,
+                            population_every=args.population_every, mean_every=args.mean_every,
+                            progress=lambda done, total, task=task: progress.update(task, completed=done),
+                            backend=backend, checkpoint=checkpoint, checkpoint_every=args.checkpoint_every,
+                        )
+                    except KeyboardInterrupt:
+                        print(f"interrupted; continue with: sigmascope run --resume {args.out}", file=sys.stderr)
+                        raise
+                    finished(record)
     print(f"wrote {len(records)} run record(s) to {args.out} in {time.perf_counter() - began:.1f} s")
     if args.rerun:
         from viewer import rerun_log
@@ -392,10 +496,14 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _checkpoint_path(out: Path, seed: int) -> Path:
+    return out / "checkpoints" / f"seed{seed}.ckpt.npz"
+
+
 LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
 
 
-def _run_live(args, optimizer, landscape, seeds):
+def _run_live(args, optimizer, landscape, seeds, backend):
     """The runs one after another through the ask/tell runner, each iteration sent to the browser."""
     import optimizers
     from viewer.live_view import LiveView
@@ -418,7 +526,7 @@ def _run_live(args, optimizer, landscape, seeds):
             live.begin(f"seed {seed}")
             records.append(optimizers.run(optimizer, landscape, args.iterations, seed=seed,
                                           population_every=args.population_every, mean_every=args.mean_every,
-                                          watch=live))
+                                          watch=live, backend=backend))
             live.end()
     finally:
         server.stop()  # the port goes to the viewer of the finished runs
@@ -465,6 +573,11 @@ def cmd_reproduce(args) -> int:
     from sigmascope import recipes
 
     recipe = recipes.get(args.paper)
+    # Recipes of ask/tell runs take a backend; the others are compiled JAX calls in this process.
+    takes_backend = "backend" in inspect.signature(recipe.run_all).parameters
+    if not takes_backend and (args.backend == "ray" or args.address or args.workers):
+        raise UsageError(f"{args.paper} runs as compiled JAX calls in this process; --backend ray applies to "
+                         "the recipes of MuJoCo tasks (lehman2018-humanoid, kurenkov2021)")
     _check_writable(args.out)
     console = _console()
     began = time.perf_counter()
@@ -489,7 +602,9 @@ def cmd_reproduce(args) -> int:
                 bar.update(task, description=message)
             bar.advance(task, done)
 
-        results = recipe.run_all(seeds=seeds, iterations=iterations, progress=progress)
+        with _backend(args) as backend:
+            backend_option = {"backend": backend} if takes_backend else {}
+            results = recipe.run_all(seeds=seeds, iterations=iterations, progress=progress, **backend_option)
         written = recipe.write(results, args.out, progress=progress)
     summary = args.out / "summary.json"
     summary.write_text(json.dumps(recipe.summarize(results), indent=1))

@@ -191,7 +191,9 @@ class PendulumRig:
                 history[:, 2:] = history[:, :-2]
                 history[:, 0], history[:, 1] = angles[t] + OBSERVED_OFFSET, velocities[t]
         squared_error = (0.5 * rig.inertia * velocities**2 - rig.mgl * np.cos(angles)) ** 2
-        cost = np.sum(squared_error, axis=0)
+        # Each episode's sum in the same order whatever the batch size (numpy sums a lone column
+        # pairwise but several columns row by row), so a batch evaluated in parts costs the same.
+        cost = np.ascontiguousarray(squared_error.T).sum(axis=1)
         trace = None
         if record:
             trace = {"angle": angles.T, "velocity": velocities.T, "current": currents.T, "reward": -squared_error.T,

@@ -115,7 +115,8 @@ def start(seed: int) -> np.ndarray:
     return pendulum.PendulumRig().policy.initial(seed=seed)
 
 
-def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None):
+def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None,
+            backend=None):
     """Every method on every seed, each within ``iterations`` real episodes."""
     task = landscapes.get(LANDSCAPE)
     results = []
@@ -125,7 +126,7 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, 
             if progress:
                 progress(f"{method.label}, seed {seed}: {steps} iterations", 0)
             record = run(method.optimizer(), task, steps, seed=int(seed), start=start(int(seed)),
-                         mean_every=max(1, steps // 20))
+                         mean_every=max(1, steps // 20), backend=backend)
             record.run.update({"recipe": NAME, "label": method.label, "slug": method.slug,
                                "episodes_per_iteration": method.episodes_per_iteration, "budget": iterations})
             results.append((method, record))

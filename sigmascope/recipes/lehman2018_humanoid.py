@@ -73,7 +73,8 @@ def work_units(seeds: Sequence[int]) -> int:
     return len(METHODS) * len(seeds) + 1
 
 
-def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None):
+def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None,
+            backend=None):
     results = []
     for method in METHODS:
         for seed in seeds:
@@ -81,7 +82,7 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, 
                 progress(f"{method.label}, seed {seed}: to a return of {COMMON_RETURN:g}", 0)
             # A fresh landscape per run: its observation statistics are the run's own.
             record = run(method.optimizer(), landscapes.get(LANDSCAPE), iterations, seed=int(seed),
-                         stop_at=COMMON_RETURN, stop_patience=PATIENCE)
+                         stop_at=COMMON_RETURN, stop_patience=PATIENCE, backend=backend)
             record.run.update({"recipe": NAME, "label": method.label, "slug": method.slug})
             results.append((method, record))
             if progress:
