@@ -37,6 +37,7 @@ from landscapes.base import Landscape, LandscapeError
 from optimizers.backends import EvaluationError, Evaluator, evaluate_part, member
 
 PARTS_PER_WORKER = 2  # parts per actor and generation: balances unequal episodes, costs a task each
+ACTOR_START_TIMEOUT = 120.0  # s for the actors to start (a landscape's model loaded, JAX imported)
 MAX_REPLACEMENTS = 8  # dead actors replaced per generation before the run gives up
 
 
@@ -146,7 +147,13 @@ class RayBackend:
         self._kill_pool()
         self._wanted = (landscape.rebuild, self._table(table_size), x64)
         actors = [self._new_actor() for _ in range(self.workers)]
-        _ray().get([actor.pid.remote() for actor in actors])  # built, or the error now
+        try:  # built, or the error now; never a wait for CPUs that are not there
+            _ray().get([actor.pid.remote() for actor in actors], timeout=ACTOR_START_TIMEOUT)
+        except _ray().exceptions.GetTimeoutError:
+            for actor in actors:
+                _ray().kill(actor)
+            raise RayUnavailable(f"{self.workers} workers of one CPU did not start within {ACTOR_START_TIMEOUT:g} s: "
+                                 f"Ray has {_ray().available_resources().get('CPU', 0):g} free CPUs") from None
         self._pool = (wanted, actors)
         return actors
 
