@@ -146,6 +146,20 @@ def test_a_candidate_that_raises_is_named(backend, where):
         optimizers.run(es, landscape, 2, seed=0, backend=backend if where == "ray" else None)
 
 
+@pytest.mark.parametrize("recipe", ["kurenkov2021", "lehman2018_humanoid"])
+def test_the_mujoco_recipes_run_on_ray_to_the_local_records(backend, recipe):
+    """The pendulum recipe (Guided-ES, vanilla ES, CMA-ES) and the humanoid one (ES, GA), cut short."""
+    import importlib
+
+    module = importlib.import_module(f"sigmascope.recipes.{recipe}")
+    budget = 40 if recipe == "kurenkov2021" else 2  # real episodes per run / iterations
+    local = module.run_all(seeds=[0], iterations=budget)
+    distributed = module.run_all(seeds=[0], iterations=budget, backend=backend)
+    assert [m.slug for m, _ in local] == [m.slug for m, _ in distributed]
+    for (_, a), (_, b) in zip(local, distributed):
+        same_record(a, b)
+
+
 def test_the_cli_refuses_ray_for_a_compiled_recipe(tmp_path):
     result = subprocess.run([sys.executable, "-m", "sigmascope", "reproduce", "lehman2018", "--out", str(tmp_path),
                              "--backend", "ray"], capture_output=True, text=True, timeout=120)

@@ -117,7 +117,9 @@ def start(seed: int) -> np.ndarray:
 
 def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None,
             backend=None):
-    """Every method on every seed, each within ``iterations`` real episodes."""
+    """Every method on every seed, each within ``iterations`` real episodes. ``backend``: who
+    evaluates the episodes (local, or an ``optimizers.ray_backend.RayBackend``); the records do
+    not depend on it."""
     task = landscapes.get(LANDSCAPE)
     results = []
     for method in METHODS:

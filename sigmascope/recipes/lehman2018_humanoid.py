@@ -75,6 +75,8 @@ def work_units(seeds: Sequence[int]) -> int:
 
 def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None,
             backend=None):
+    """Every method on every seed; ``backend`` evaluates the episodes (the local one by default,
+    or an ``optimizers.ray_backend.RayBackend``: the records do not depend on it)."""
     results = []
     for method in METHODS:
         for seed in seeds:
