@@ -77,7 +77,7 @@ def scaling(args, jax):
                 per_generation = np.diff(np.concatenate([[0.0], record.arrays["wall_time"]]))[1:]
                 seconds[part].append(float(np.median(per_generation)))
                 records.setdefault(part, record)
-                if not same(records[parts[0]] if parts[0] in records else record, record):
+                if not same(next(iter(records.values())), record):  # the first run's, whichever way
                     sys.exit(f"{part} gave another record than the local backend")
                 steps = int(record.arrays["evaluations"][-1])
                 print(f"  repeat {repeat}  {part:18s} {seconds[part][-1]:.3f} s per generation "

@@ -99,7 +99,7 @@ class _LocalEvaluator(Evaluator):
     def __call__(self, state, candidates, t):
         landscape, mean = self.landscape, state.mean
         if landscape.pure_jax:
-            return _evaluate_step(landscape.fitness_fn, self.eval_key, mean, candidates, t)
+            return compiled_batch(landscape.fitness_fn, self.eval_key, mean, candidates, t)
         xp = np if isinstance(candidates, np.ndarray) else jnp
         batch = xp.concatenate([xp.asarray(mean)[None], candidates])
         key = _fold_in(self.eval_key, t)
@@ -130,6 +130,8 @@ _fold_in = jax.jit(jax.random.fold_in)
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _evaluate_step(fitness_fn, eval_key, mean, candidates, t):
+def compiled_batch(fitness_fn, eval_key, mean, candidates, t):
+    """(fitness at the mean, of the candidates) of a pure-JAX landscape, as one program (the Ray
+    backend's actor runs this very program, for the same roundings)."""
     values = fitness_fn(jnp.concatenate([mean[None], candidates]), jax.random.fold_in(eval_key, t))
     return values[0], values[1:]

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from landscapes.base import Landscape, LandscapeError
-from optimizers.backends import EvaluationError, Evaluator, evaluate_part, member
+from optimizers.backends import EvaluationError, Evaluator, compiled_batch, evaluate_part, member
 
 PARTS_PER_WORKER = 2  # parts per actor and generation: balances unequal episodes, costs a task each
 ACTOR_START_TIMEOUT = 120.0  # s for the actors to start (a landscape's model loaded, JAX imported)
@@ -91,6 +91,19 @@ class _Worker:
         thetas = np.array(noise.perturbed(mean, sigma, eps))  # a writable copy
         thetas[signs == 0] = mean
         return evaluate_part(self.parts, context, thetas, first)
+
+    def evaluate_compiled(self, mean, candidates, sigma, starts, signs, key_data, t):
+        """A pure-JAX landscape's whole batch, by the local backend's compiled program."""
+        import jax
+
+        from optimizers import noise
+
+        if candidates is None:
+            eps = np.stack([self.table[s:s + mean.shape[0]] for s in starts]).astype(mean.dtype) * signs[:, None]
+            candidates = noise.perturbed(mean, sigma, eps)
+        key = jax.random.wrap_key_data(key_data)
+        at_mean, fitness = compiled_batch(self.landscape.fitness_fn, key, mean, candidates, t)
+        return np.concatenate([np.asarray(at_mean)[None], np.asarray(fitness)]), None
 
     def evaluate_thetas(self, batch, low, high, context):
         return evaluate_part(self.parts, context, batch[low:high], low)
@@ -229,7 +242,20 @@ class _RayEvaluator(Evaluator):
         bounds = np.linspace(0, size, count + 1).round().astype(int)
         pieces = [(int(a), int(b)) for a, b in itertools.pairwise(bounds) if b > a]
         draws = self.optimizer.noise_draws(state)
-        if draws is not None:
+        if self.landscape.pure_jax:
+            # The whole batch on one actor, by the local backend's own compiled program: XLA
+            # splits a compiled loop across threads and vector lanes by the batch's shape, so a
+            # part, or another program, can differ in the last bit; and a pure-JAX batch costs
+            # microseconds, so cutting it would buy nothing.
+            key_data = np.asarray(jax.random.key_data(self.eval_key))
+            args = (mean, candidates if draws is None else None, np.asarray(state.params.get("sigma", 0.0)),
+                    *(draws if draws is not None else (None, None)), key_data, int(t))
+            traffic["tasks"] += len(ray.cloudpickle.dumps(args))
+            pieces = [(0, size)]
+
+            def submit(actor, low, high):
+                return actor.evaluate_compiled.remote(*args)
+        elif draws is not None:
             starts = np.concatenate([[0], draws[0]]).astype(np.int64)
             signs = np.concatenate([[0], draws[1]]).astype(np.int8)  # sign 0: the mean itself
             mean_ref, sigma = ray.put(mean), np.asarray(state.params["sigma"])

@@ -439,7 +439,7 @@ def cmd_run(args) -> int:
 
     def finished(record):
         path = record.save(args.out / _record_name(record))
-        checkpoint = _checkpoint_path(args.out, record.seed)
+        checkpoint = _checkpoint_path(args, record.seed)
         checkpoint.unlink(missing_ok=True)
         with contextlib.suppress(OSError):  # the folder goes when its last checkpoint does
             checkpoint.parent.rmdir()
@@ -471,7 +471,7 @@ def cmd_run(args) -> int:
             with _progress(console) as progress:
                 for seed in todo:
                     task = progress.add_task(f"seed {seed}", total=args.iterations)
-                    checkpoint = _checkpoint_path(args.out, seed)
+                    checkpoint = _checkpoint_path(args, seed)
                     try:
                         record = optimizers.run(  # a fresh landscape: a stateful one's state is the run's own
                             optimizer, landscapes.get(args.landscape), args.iterations, seed=seed,
@@ -496,8 +496,14 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _checkpoint_path(out: Path, seed: int) -> Path:
-    return out / "checkpoints" / f"seed{seed}.ckpt.npz"
+def _checkpoint_path(args, seed: int) -> Path:
+    """``OUT/checkpoints/<run>-seed<S>.ckpt.npz``: named by the run's arguments too, so that
+    another run into the same folder neither trips over this one's checkpoints nor takes them."""
+    import hashlib
+
+    arguments = {k: v for k, v in _run_arguments(args).items() if k not in ("seed", "seeds")}
+    run = hashlib.sha256(json.dumps(arguments, sort_keys=True).encode()).hexdigest()[:8]
+    return args.out / "checkpoints" / f"{run}-seed{seed}.ckpt.npz"
 
 
 LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start

@@ -9,20 +9,12 @@ import time
 
 import numpy as np
 import pytest
+from record_checks import assert_same_record
 
 import landscapes
 import optimizers
 from landscapes.mujoco import humanoid
 from optimizers.checkpoint import CheckpointError
-
-
-def same_record(a, b) -> None:
-    assert sorted(a.arrays) == sorted(b.arrays)
-    for name in a.arrays:
-        if name != "wall_time":
-            np.testing.assert_array_equal(a.arrays[name], b.arrays[name], err_msg=name, strict=True)
-    assert (a.final_fitness, a.final_expected_fitness) == (b.final_fitness, b.final_expected_fitness)
-    assert (a.landscape, a.optimizer, a.seed, a.landscape_state) == (b.landscape, b.optimizer, b.seed, b.landscape_state)
 
 
 def interrupt_at(iteration: int):
@@ -60,7 +52,7 @@ def test_a_run_interrupted_and_resumed_gives_the_uninterrupted_record(tmp_path, 
     assert checkpoint.exists()
     resumed = optimizers.run(make_optimizer(), make_landscape(), iterations, seed=2, checkpoint=checkpoint, **options)
     assert resumed.run["resumed_at"] == stop
-    same_record(whole, resumed)
+    assert_same_record(whole, resumed)
     assert np.all(np.diff(resumed.arrays["wall_time"]) >= 0)  # the clock goes on from the time already spent
 
 
@@ -78,7 +70,7 @@ def test_a_checkpoint_of_another_run_is_refused(tmp_path):
 
 
 def _sigmascope(*args, **kwargs):
-    return subprocess.run([sys.executable, "-m", "sigmascope", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "sigmascope", *args], capture_output=True, text=True, check=False,
                           stdin=subprocess.DEVNULL, **kwargs)
 
 
@@ -91,12 +83,11 @@ def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_record(tmp_path):
     process = subprocess.Popen([sys.executable, "-m", "sigmascope", "run", *flags, "--out", str(killed)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
     try:
-        checkpoint = killed / "checkpoints" / "seed0.ckpt.npz"
         deadline = time.monotonic() + 180
-        while time.monotonic() < deadline and not _checkpoint_at_least(checkpoint, 15):
+        while time.monotonic() < deadline and not _checkpoint_at_least(killed / "checkpoints", 15):
             assert process.poll() is None, "the run ended before it could be killed"
             time.sleep(0.05)
-        assert _checkpoint_at_least(checkpoint, 15), "no checkpoint in time"
+        assert _checkpoint_at_least(killed / "checkpoints", 15), "no checkpoint in time"
     finally:
         process.send_signal(signal.SIGKILL)
         process.wait(timeout=30)
@@ -114,7 +105,7 @@ def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_record(tmp_path):
             pairs.setdefault(record.seed, []).append(record)
     assert sorted(pairs) == [0, 1]
     for first, second in pairs.values():
-        same_record(first, second)
+        assert_same_record(first, second)
     assert pairs[0][0].run["resumed_at"] >= 15
     assert not (killed / "checkpoints").exists()  # gone with the last of them
 
@@ -134,9 +125,12 @@ def test_resume_refuses_what_it_cannot_use(tmp_path):
         assert "Traceback" not in result.stderr
 
 
-def _checkpoint_at_least(path, iteration: int) -> bool:
-    try:
-        with np.load(path) as data:
-            return json.loads(str(data["meta"]))["next"] >= iteration
-    except (OSError, ValueError, KeyError, EOFError):
-        return False  # not there yet, or being replaced
+def _checkpoint_at_least(folder, iteration: int) -> bool:
+    """Whether seed 0's checkpoint in ``folder`` has reached ``iteration``."""
+    for path in folder.glob("*-seed0.ckpt.npz"):
+        try:
+            with np.load(path) as data:
+                return json.loads(str(data["meta"]))["next"] >= iteration
+        except (OSError, ValueError, KeyError, EOFError):
+            return False  # being replaced
+    return False  # not there yet

@@ -6,18 +6,18 @@ import functools
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import psutil
 import pytest
+from needed_tools import require
+from record_checks import assert_same_record
 
 import landscapes
 import optimizers
 from landscapes.base import Landscape
 from landscapes.mujoco import humanoid
 from optimizers.backends import EvaluationError
-from needed_tools import require
 
 try:
     import ray
@@ -38,16 +38,6 @@ def backend():
     with RayBackend(workers=2) as started:
         yield started
     assert not ray.is_initialized()
-
-
-def same_record(a, b) -> None:
-    """Everything but the clock and how it was run."""
-    assert sorted(a.arrays) == sorted(b.arrays)
-    for name in a.arrays:
-        if name != "wall_time":
-            np.testing.assert_array_equal(a.arrays[name], b.arrays[name], err_msg=name, strict=True)
-    assert (a.final_fitness, a.final_expected_fitness) == (b.final_fitness, b.final_expected_fitness)
-    assert (a.landscape, a.optimizer, a.seed, a.landscape_state) == (b.landscape, b.optimizer, b.seed, b.landscape_state)
 
 
 def small_humanoid() -> Landscape:
@@ -76,7 +66,7 @@ def test_openai_es_on_the_humanoid_gives_the_local_record(backend):
     es = optimizers.OpenES(sigma=0.02, population_size=10, learning_rate=0.01, update="adam")
     local = optimizers.run(es, small_humanoid(), 4, seed=3, population_every=2)
     distributed = optimizers.run(es, small_humanoid(), 4, seed=3, population_every=2, backend=backend)
-    same_record(local, distributed)
+    assert_same_record(local, distributed)
     assert distributed.landscape_state["normalizer"]["count"] > 1  # the statistics learnt, from the workers' sums
     assert distributed.run["backend"] == {"name": "ray", "workers": 2, "address": "local", "events": []}
     assert local.run["backend"] == {"name": "local"}
@@ -117,7 +107,20 @@ def test_candidates_sent_whole_give_the_local_record_too(backend, name):
         optimizer = optimizers.CMAES(sigma=0.1, population_size=4)
     local = optimizers.run(optimizer, landscapes.get("pendulum-swingup"), 3, seed=1)
     distributed = optimizers.run(optimizer, landscapes.get("pendulum-swingup"), 3, seed=1, backend=backend)
-    same_record(local, distributed)
+    assert_same_record(local, distributed)
+
+
+@pytest.mark.parametrize("name", ["fleeting-peaks", "donut"])
+def test_pure_jax_landscapes_give_the_local_record_too(backend, name):
+    """Evaluated on one actor by the local backend's own compiled program (a part of another
+    shape could round differently): OpenES's offsets on the fleeting peaks, CMA-ES on the donut."""
+    if name == "donut":
+        optimizer = optimizers.CMAES(sigma=0.3)
+    else:
+        optimizer = optimizers.OpenES(sigma=0.1, population_size=20)
+    local = optimizers.run(optimizer, landscapes.get(name), 20, seed=0, population_every=5)
+    distributed = optimizers.run(optimizer, landscapes.get(name), 20, seed=0, population_every=5, backend=backend)
+    assert_same_record(local, distributed)
 
 
 def test_a_worker_that_dies_is_replaced_and_its_part_evaluated_again(backend, tmp_path):
@@ -126,7 +129,7 @@ def test_a_worker_that_dies_is_replaced_and_its_part_evaluated_again(backend, tm
     es = optimizers.OpenES(sigma=0.1, population_size=8)
     distributed = optimizers.run(es, landscape, 3, seed=0, backend=backend)
     local = optimizers.run(es, sphere(DIMENSION), 3, seed=0)
-    same_record(local, distributed)
+    assert_same_record(local, distributed)
     assert marker.exists()
     events = distributed.run["backend"]["events"]
     assert len(events) == 1
@@ -157,12 +160,12 @@ def test_the_mujoco_recipes_run_on_ray_to_the_local_records(backend, recipe):
     distributed = module.run_all(seeds=[0], iterations=budget, backend=backend)
     assert [m.slug for m, _ in local] == [m.slug for m, _ in distributed]
     for (_, a), (_, b) in zip(local, distributed):
-        same_record(a, b)
+        assert_same_record(a, b)
 
 
 def test_the_cli_refuses_ray_for_a_compiled_recipe(tmp_path):
     result = subprocess.run([sys.executable, "-m", "sigmascope", "reproduce", "lehman2018", "--out", str(tmp_path),
-                             "--backend", "ray"], capture_output=True, text=True, timeout=120)
+                             "--backend", "ray"], capture_output=True, text=True, check=False, timeout=120)
     assert result.returncode == 2
     assert "runs as compiled JAX calls" in result.stderr and "Traceback" not in result.stderr
 
@@ -173,10 +176,10 @@ def test_run_on_ray_from_the_command_line(tmp_path):
               "--iterations", "3"]
     for folder, extra in (("local", []), ("ray", ["--backend", "ray", "--workers", "2"])):
         result = subprocess.run([sys.executable, "-m", "sigmascope", "run", *common, "--out", str(tmp_path / folder),
-                                 *extra], capture_output=True, text=True, timeout=300, env={**os.environ})
+                                 *extra], capture_output=True, text=True, check=False, timeout=300, env={**os.environ})
         assert result.returncode == 0, result.stderr
     (local,), (distributed,) = (optimizers.find_records([tmp_path / f]) for f in ("local", "ray"))
-    same_record(optimizers.RunRecord.load(local), optimizers.RunRecord.load(distributed))
+    assert_same_record(optimizers.RunRecord.load(local), optimizers.RunRecord.load(distributed))
 
 
 # -- landscapes for the tests --------------------------------------------------------------------
