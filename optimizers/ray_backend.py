@@ -34,7 +34,13 @@ from typing import Any
 import numpy as np
 
 from landscapes.base import Landscape, LandscapeError
-from optimizers.backends import EvaluationError, Evaluator, compiled_batch, evaluate_part, member
+from optimizers.backends import (
+    EvaluationError,
+    Evaluator,
+    compiled_batch,
+    evaluate_part,
+    member,
+)
 
 PARTS_PER_WORKER = 2  # parts per actor and generation: balances unequal episodes, costs a task each
 ACTOR_START_TIMEOUT = 120.0  # s for the actors to start (a landscape's model loaded, JAX imported)
@@ -53,17 +59,20 @@ def _ray():
     return ray
 
 
-def _loopback_only() -> None:
-    """Make a local Ray listen on 127.0.0.1 only. Ray binds its servers (GCS, raylet, every
+def _loopback_only(on: bool = True) -> None:
+    """Make a local Ray listen on 127.0.0.1 only (``on``), or let Ray decide again. Ray binds its servers (GCS, raylet, every
     worker's gRPC server) to the node's address on all interfaces, and has no option to bind
     them to loopback; but a node that is not part of a cluster takes 127.0.0.1 as its address,
     and Ray decides that by ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER`` (read when Ray is imported,
     and inherited by the processes it starts). tests/test_ray_backend.py checks every listener."""
-    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    if on:
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    else:
+        os.environ.pop("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", None)
     if "ray" in sys.modules:
         from ray._private import ray_constants
 
-        ray_constants.ENABLE_RAY_CLUSTER = False
+        ray_constants.ENABLE_RAY_CLUSTER = not on  # Linux's default: a node may join a cluster
 
 
 class _Worker:
@@ -118,15 +127,16 @@ class RayBackend:
     def __init__(self, address: str | None = None, workers: int | None = None, parts_per_worker: int = PARTS_PER_WORKER):
         if workers is not None and (not isinstance(workers, int) or workers < 1):
             raise LandscapeError(f"workers must be an integer >= 1, got {workers!r}")
-        if address is None:
+        self.address, self.parts_per_worker = address, parts_per_worker
+        self._pool: tuple[Any, list] | None = None  # (what it was built for, actors)
+        self._wanted = None  # (rebuild, noise table ref, x64): what new actors are built with
+        self._tables: dict[int, Any] = {}
+        self.started = "ray" not in sys.modules or not sys.modules["ray"].is_initialized()
+        if self.started and address is None:
             _loopback_only()  # before Ray is imported, where it can be
         ray = _ray()
-        self.address, self.parts_per_worker = address, parts_per_worker
-        self.started = not ray.is_initialized()
         if self.started:
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-            if address is None:
-                _loopback_only()
             options = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
             try:
                 with warnings.catch_warnings():  # Ray starts its servers by fork and exec: no JAX state is shared
@@ -138,8 +148,6 @@ class RayBackend:
             except (ConnectionError, ValueError, RuntimeError) as error:
                 raise RayUnavailable(f"cannot start or reach Ray at {address or 'a local instance'}: {error}") from None
         self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        self._pool: tuple[Any, list] | None = None  # (what it was built for, actors)
-        self._tables: dict[int, Any] = {}
 
     def evaluator(self, landscape: Landscape, eval_key, optimizer) -> Evaluator:
         if landscape.rebuild is None:
@@ -160,13 +168,19 @@ class RayBackend:
         self._kill_pool()
         self._wanted = (landscape.rebuild, self._table(table_size), x64)
         actors = [self._new_actor() for _ in range(self.workers)]
+        ray = _ray()
         try:  # built, or the error now; never a wait for CPUs that are not there
-            _ray().get([actor.pid.remote() for actor in actors], timeout=ACTOR_START_TIMEOUT)
-        except _ray().exceptions.GetTimeoutError:
+            ray.get([actor.pid.remote() for actor in actors], timeout=ACTOR_START_TIMEOUT)
+        except (ray.exceptions.GetTimeoutError, ray.exceptions.RayActorError) as error:
+            free = ray.available_resources().get("CPU", 0)
             for actor in actors:
-                _ray().kill(actor)
-            raise RayUnavailable(f"{self.workers} workers of one CPU did not start within {ACTOR_START_TIMEOUT:g} s: "
-                                 f"Ray has {_ray().available_resources().get('CPU', 0):g} free CPUs") from None
+                with contextlib.suppress(ValueError, ray.exceptions.RayError):
+                    ray.kill(actor)
+            if isinstance(error, ray.exceptions.GetTimeoutError):
+                raise RayUnavailable(f"{self.workers} workers of one CPU did not start within "
+                                     f"{ACTOR_START_TIMEOUT:g} s: Ray has {free:g} free CPUs") from None
+            raise RayUnavailable(f"a worker could not build landscape {landscape.name!r}: "
+                                 f"{str(error).strip().splitlines()[-1]}") from None
         self._pool = (wanted, actors)
         return actors
 
@@ -204,6 +218,8 @@ class RayBackend:
             self._tables.clear()
             if self.started:
                 ray.shutdown()
+                if self.address is None:
+                    _loopback_only(False)  # a later Ray in this process may join a cluster
 
     def __enter__(self):
         return self
