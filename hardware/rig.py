@@ -83,10 +83,13 @@ class RigTask:
 
 def make(task: RigTask, surrogate: str = "steps") -> Landscape:
     """The landscape of ``task``: fitness = -cost of one episode per parameter vector, run one
-    after another; the surrogate is the JAX twin's gradient or its 10 Adam steps."""
+    after another; the surrogate is the JAX twin's gradient or its 10 Adam steps, simulating
+    the episode the rig runs (``task.steps`` steps at ``task.rate_hz``)."""
+    import dataclasses
+
     import jax
 
-    simulator = pendulum.SURROGATE_DEFAULTS
+    simulator = dataclasses.replace(pendulum.SURROGATE_DEFAULTS, steps=task.steps, dt=1.0 / task.rate_hz)
     if surrogate == "steps":
         def guide(theta, key=None):
             return pendulum.simulator_steps(theta, task.policy, simulator)
