@@ -1,7 +1,9 @@
 """Runners: drive an optimizer on a landscape and leave a run record.
 
 - ``run``: the ask/tell loop, one iteration at a time (jitted ask and tell). It works for any
-  landscape, pure JAX or not, and measures wall time per iteration.
+  landscape, pure JAX or not, and measures wall time per iteration. A backend
+  (``optimizers.backends``: this process, or Ray actors) evaluates each population, and a
+  checkpoint (``optimizers.checkpoint``) makes the run resumable; neither changes the record.
 - ``run_fused``: many runs as *one* compiled call: ``lax.scan`` over iterations, ``vmap``
   over runs, and ``lax.switch`` over landscapes, so a whole paper figure, or a whole paper,
   compiles once. Each run may have its own landscape, seed, start and swept hyperparameters

@@ -419,13 +419,15 @@ def cmd_run(args) -> int:
         raise UsageError("--view streams fresh runs; resume without it, then `sigmascope view` the records")
     _write_atomically(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
     done = set()
-    if args.resume:  # seeds whose record is written are finished
+    if args.resume:  # seeds whose record of this very run (every hyperparameter, the budget) is written
+        wanted = {**optimizer.config(), "iterations": args.iterations}
         for path in find_records([args.out]):
             try:
                 record = RunRecord.load(path)
             except RecordError:
                 continue
-            if record.landscape["name"] == landscape.name and record.optimizer["name"] == optimizer.name:
+            if record.landscape["name"] == landscape.name and all(
+                    record.optimizer.get(key) == value for key, value in wanted.items()):
                 done.add(record.seed)
     todo = [seed for seed in seeds if seed not in done]
     if done:
