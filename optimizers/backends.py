@@ -9,7 +9,7 @@ then the candidates -- to a backend's evaluator and gets the fitness back:
   et al. (2017), Algorithm 2.
 
 Both give the same fitness for the same batch, bit for bit, so a run's record does not depend
-on the backend (tests/test_backends.py). A landscape that raises gives an ``EvaluationError``
+on the backend (tests/test_ray_backend.py). A landscape that raises gives an ``EvaluationError``
 naming the iteration and the position in the batch that failed, on either backend.
 """
 
