@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from optimizers.base import OptimizerError
+from optimizers.records import write_atomically
 
 FORMAT = "sigmascope-checkpoint"
 VERSION = 1
@@ -73,16 +72,7 @@ def save(path: Path, meta: dict, state, history: dict[str, list], kept: dict[str
     meta = {"format": FORMAT, "version": VERSION, **meta, "key_leaves": keys}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(descriptor, "wb") as handle:
-            np.savez(handle, meta=np.asarray(json.dumps(meta, allow_nan=True)), **arrays)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    write_atomically(path, lambda handle: np.savez(handle, meta=np.asarray(json.dumps(meta, allow_nan=True)), **arrays))
 
 
 def load(path: Path, fresh_state, expected: dict, history_names, kept_names) -> Resumed:

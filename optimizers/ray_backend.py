@@ -91,13 +91,16 @@ class _Worker:
     def pid(self) -> int:
         return os.getpid()
 
-    def evaluate_draws(self, mean, sigma, starts, signs, first, context):
-        """Positions ``first ..``: the mean where ``signs`` is 0, else OpenES's candidate."""
+    def _candidates(self, mean, sigma, starts, signs) -> np.ndarray:
+        """OpenES's candidates from their noise-table offsets and signs, bit for bit."""
         from optimizers import noise
 
-        n = mean.shape[0]
-        eps = np.stack([self.table[s:s + n] for s in starts]).astype(mean.dtype) * signs[:, None]
-        thetas = np.array(noise.perturbed(mean, sigma, eps))  # a writable copy
+        eps = np.stack([self.table[s:s + mean.shape[0]] for s in starts]).astype(mean.dtype) * signs[:, None]
+        return np.array(noise.perturbed(mean, sigma, eps))  # a writable copy
+
+    def evaluate_draws(self, mean, sigma, starts, signs, first, context):
+        """Positions ``first ..``: the mean where ``signs`` is 0, else OpenES's candidate."""
+        thetas = self._candidates(mean, sigma, starts, signs)
         thetas[signs == 0] = mean
         return evaluate_part(self.parts, context, thetas, first)
 
@@ -105,11 +108,8 @@ class _Worker:
         """A pure-JAX landscape's whole batch, by the local backend's compiled program."""
         import jax
 
-        from optimizers import noise
-
         if candidates is None:
-            eps = np.stack([self.table[s:s + mean.shape[0]] for s in starts]).astype(mean.dtype) * signs[:, None]
-            candidates = noise.perturbed(mean, sigma, eps)
+            candidates = self._candidates(mean, sigma, starts, signs)
         key = jax.random.wrap_key_data(key_data)
         at_mean, fitness = compiled_batch(self.landscape.fitness_fn, key, mean, candidates, t)
         return np.concatenate([np.asarray(at_mean)[None], np.asarray(fitness)]), None

@@ -204,23 +204,15 @@ class RunRecord:
                 for k, v in self.arrays.items()
             },
         }
-        descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        try:
-            os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes it private; records are shared
-            with os.fdopen(descriptor, "wb") as handle:
-                with zipfile.ZipFile(handle, "w", zipfile.ZIP_STORED) as archive:
-                    archive.writestr("record.json", json.dumps(header, indent=1, allow_nan=True))
-                    for name, array in self.arrays.items():
-                        buffer = io.BytesIO()
-                        np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
-                        archive.writestr(f"{name}.npy", buffer.getvalue())
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(temporary, path)
-        except BaseException:
-            Path(temporary).unlink(missing_ok=True)
-            raise
-        _fsync_directory(path.parent)
+        def fill(handle) -> None:
+            with zipfile.ZipFile(handle, "w", zipfile.ZIP_STORED) as archive:
+                archive.writestr("record.json", json.dumps(header, indent=1, allow_nan=True))
+                for name, array in self.arrays.items():
+                    buffer = io.BytesIO()
+                    np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
+                    archive.writestr(f"{name}.npy", buffer.getvalue())
+
+        write_atomically(path, fill, mode=0o666 & ~_umask())  # records are shared, not private
         return path
 
     @classmethod
@@ -262,6 +254,25 @@ class RunRecord:
             raise RecordError(f"{path} is a folder, not a run record") from None
         except (zipfile.BadZipFile, KeyError, ValueError, TypeError, EOFError, OSError) as error:
             raise RecordError(f"{path} is not a readable run record (corrupt or truncated: {error})") from None
+
+
+def write_atomically(path: Path, fill, mode: int | None = None) -> None:
+    """Write ``path`` whole or not at all: ``fill(binary file)`` writes a temporary file in the same
+    folder, which is fsynced and renamed over ``path``; a crash leaves the old file or the new one.
+    ``mode``: the file's permissions (mkstemp makes it private)."""
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        if mode is not None:
+            os.chmod(temporary, mode)
+        with os.fdopen(descriptor, "wb") as handle:
+            fill(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    _fsync_directory(path.parent)
 
 
 def find_records(paths) -> list[Path]:

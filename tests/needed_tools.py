@@ -13,9 +13,10 @@ CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 
 def require(ready: bool, what: str, remedy: str) -> None:
     """Fail in CI when ``what`` is missing; outside CI, skip loudly."""
-    if not ready and os.environ.get("CI"):
+    in_ci = bool(os.environ.get("CI"))
+    if not ready and in_ci:
         pytest.fail(f"{what} is missing in CI: {remedy} (.ci/run must install it)")
-    if not ready and not os.environ.get("CI"):
+    if not ready and not in_ci:  # outside CI only
         pytest.skip(f"SKIPPED LOUDLY: {what} is missing ({remedy}); in CI this test fails")
 
 
