@@ -72,7 +72,12 @@ def test_an_episode_at_100_hz_acknowledges_every_command(emulated, tmp_path):
     angles = episode.angles(info.counts_per_rev)
     # 0.3 A x 0.065 N m/A = 0.0195 N m against m g l = 0.19 N m: the arm leans, about 0.1 rad.
     assert 0.02 < np.max(np.abs(angles)) < 0.3
-    assert np.all(np.diff(episode.host_time) > 0.005)  # a fixed rate, not as fast as possible
+    # A fixed rate, not as fast as possible: steps 10 ms apart, the episode about 1 s long. (Not
+    # every interval: a step sent late on a loaded VM is followed by a short one, as a clean CI
+    # run showed.)
+    intervals = np.diff(episode.host_time)
+    assert 0.009 < np.median(intervals) < 0.011
+    assert episode.host_time[-1] - episode.host_time[0] > 0.9
 
 
 def test_an_episode_at_500_hz_against_the_emulator_process(emulator_process, tmp_path):
