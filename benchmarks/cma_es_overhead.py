@@ -182,8 +182,8 @@ def work_ours_run(diagonal, iterations, words, numpy_fitness=False):
     import jax.numpy as jnp
     import numpy as np
 
-    import optimizers
-    from landscapes.base import Landscape
+    from sigmascope import optimizers
+    from sigmascope.landscapes.base import Landscape
 
     tally = count_eigendecompositions()
     imported, imports = peak_rss_mib(), time.perf_counter() - STARTED
@@ -226,7 +226,7 @@ def work_ours_asktell(diagonal, iterations, words):
     jax = start_jax()
     import numpy as np
 
-    import optimizers
+    from sigmascope import optimizers
 
     tally = count_eigendecompositions()
     imported, imports = peak_rss_mib(), time.perf_counter() - STARTED

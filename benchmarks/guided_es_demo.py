@@ -54,8 +54,8 @@ TARGET = 1.0  # sigmascope's wall time at most evosax's
 
 def work_sigmascope(seeds, iterations):
     jax = start_jax(x64=False)
-    import landscapes
-    from optimizers import run_fused
+    from sigmascope import landscapes
+    from sigmascope.optimizers import run_fused
     from sigmascope.recipes import maheswaranathan2019 as recipe
 
     imported, imports = peak_rss_mib(), time.perf_counter() - STARTED
@@ -98,7 +98,7 @@ def work_evosax(seeds, iterations):
     import optax
     from evosax.algorithms import GuidedES
 
-    import landscapes
+    from sigmascope import landscapes
     from sigmascope.recipes import maheswaranathan2019 as recipe
 
     imported, imports = peak_rss_mib(), time.perf_counter() - STARTED

@@ -38,15 +38,15 @@ TARGETS = {"gymnasium": 1.8, "async": 4.0}  # sigmascope's steps/s over theirs, 
 def policies(count):
     import numpy as np
 
-    from landscapes.mujoco import Policy
-    from landscapes.mujoco.humanoid import ACTIONS, OBSERVATIONS
+    from sigmascope.landscapes.mujoco import Policy
+    from sigmascope.landscapes.mujoco.humanoid import ACTIONS, OBSERVATIONS
 
     policy = Policy.linear(OBSERVATIONS, ACTIONS)
     return policy, 0.001 * np.random.default_rng(42).standard_normal((count, policy.size)), list(range(count))
 
 
 def work_sigmascope(count):
-    from landscapes.mujoco.humanoid import HumanoidTask
+    from sigmascope.landscapes.mujoco.humanoid import HumanoidTask
 
     policy, thetas, seeds = policies(count)
     task = HumanoidTask(policy, threads=2)

@@ -29,21 +29,17 @@ sigma in [1e-4, 0.1] and centred ranks or raw costs; CMA-ES searches sigma and t
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import dataclasses  # noqa: E402
-
-import landscapes  # noqa: E402
-from landscapes.mujoco import pendulum  # noqa: E402
-from optimizers import OptimizerError, run  # noqa: E402
-from sigmascope.recipes import kurenkov2021  # noqa: E402
+from sigmascope import landscapes
+from sigmascope.landscapes.mujoco import pendulum
+from sigmascope.optimizers import OptimizerError, run
+from sigmascope.recipes import kurenkov2021
 
 SEEDS = (100, 101, 102)  # not the recipe's seeds: hyperparameters are not chosen on the runs reported
 METHODS = ("guided-es", "vanilla-es", "cma-es")

@@ -123,7 +123,7 @@ def work_sigmascope(seeds, iterations):
 def work_numpy(seeds, iterations):
     import numpy as np
 
-    from landscapes import synthetic
+    from sigmascope.landscapes import synthetic
     from sigmascope.recipes import lehman2018
 
     imported, imports = peak_rss_mib(), time.perf_counter() - STARTED
@@ -204,7 +204,7 @@ def work_evosax(seeds, iterations):
     from evosax.algorithms import Open_ES
     from evosax.core.fitness_shaping import identity_fitness_shaping_fn
 
-    import landscapes
+    from sigmascope import landscapes
     from sigmascope.recipes import lehman2018
 
     imported, imports = peak_rss_mib(), time.perf_counter() - STARTED

@@ -46,7 +46,7 @@ def main() -> None:
     jax = harness.start_jax(x64=True)
     import jax.numpy as jnp
 
-    from landscapes import massspring
+    from sigmascope.landscapes import massspring
 
     task = massspring.make("naive")
     controller = massspring.Controller.for_robot(massspring.robot_b())

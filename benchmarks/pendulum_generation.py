@@ -29,7 +29,7 @@ def plain_generation(rig, thetas):
     """The peer: a Python loop over episodes and steps, one MjData each."""
     import mujoco
 
-    from landscapes.mujoco.pendulum import HISTORY, OBSERVED_OFFSET
+    from sigmascope.landscapes.mujoco.pendulum import HISTORY, OBSERVED_OFFSET
 
     count, params = len(thetas), rig.rig
     datas = [mujoco.MjData(rig.model) for _ in range(count)]
@@ -67,7 +67,7 @@ def main(argv=None):
     import mujoco
     from mujoco import rollout
 
-    from landscapes.mujoco import pendulum
+    from sigmascope.landscapes.mujoco import pendulum
 
     rig = pendulum.PendulumRig()
     thetas = np.stack([rig.policy.initial(seed=k) for k in range(40)])

@@ -40,7 +40,7 @@ from harness import peak_rss_mib, start_jax
 
 
 def humanoid(hidden=(), threads=None):
-    from landscapes.mujoco import humanoid as task
+    from sigmascope.landscapes.mujoco import humanoid as task
 
     make = functools.partial(task.make, hidden=hidden, threads=threads)
     return dataclasses.replace(make(), rebuild=make)
@@ -56,8 +56,8 @@ def same(a, b) -> bool:
 def scaling(args, jax):
     import numpy as np
 
-    import optimizers
-    from optimizers.ray_backend import RayBackend
+    from sigmascope import optimizers
+    from sigmascope.optimizers.ray_backend import RayBackend
 
     es = optimizers.OpenES(sigma=0.02, population_size=args.population, learning_rate=0.01, update="adam")
     parts = ("local, 1 thread", "local, 2 threads", "Ray, 1 worker", "Ray, 2 workers")
@@ -97,8 +97,8 @@ def scaling(args, jax):
 def traffic(args, jax):
     import numpy as np
 
-    import optimizers
-    from optimizers.ray_backend import RayBackend
+    from sigmascope import optimizers
+    from sigmascope.optimizers.ray_backend import RayBackend
 
     @dataclasses.dataclass(frozen=True)
     class WholeCandidates(optimizers.OpenES):

@@ -30,10 +30,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
-from hardware import protocol as p  # noqa: E402
-from hardware.driver import Rig  # noqa: E402
+from sigmascope.hardware import protocol as p
+from sigmascope.hardware.driver import Rig
 
 
 def emulator():

@@ -43,9 +43,8 @@ def work_study(runs, iterations):
     start_jax(x64=True)
     import numpy as np
 
-    import landscapes
-    import robustness
-    from landscapes import synthetic
+    from sigmascope import landscapes, robustness
+    from sigmascope.landscapes import synthetic
 
     donut = landscapes.get("donut")
     theta = np.array([0.3, 0.05])
@@ -76,9 +75,9 @@ def work_report(runs, iterations):
     start_jax(x64=True)
     import numpy as np
 
-    import landscapes
-    from optimizers import OpenES, RunRecord, find_records, run_fused
-    from robustness import report
+    from sigmascope import landscapes
+    from sigmascope.optimizers import OpenES, RunRecord, find_records, run_fused
+    from sigmascope.robustness import report
 
     donut = landscapes.get("donut")
     sigmas = [0.16, 0.08, 0.04, 0.02]

@@ -103,9 +103,9 @@ def main() -> None:
     harness.start_jax(x64=True)
     import psutil
 
-    import landscapes
-    from optimizers import OpenES, run_fused
-    from viewer.server import view_runs
+    from sigmascope import landscapes
+    from sigmascope.optimizers import OpenES, run_fused
+    from sigmascope.viewer.server import view_runs
 
     records = run_fused(OpenES(sigma=0.05, population_size=100, learning_rate=0.01), landscapes.get("donut"),
                         args.iterations, seeds=list(range(args.runs)), population_every=1)

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from hardware.driver import Rig
+from sigmascope.hardware.driver import Rig
 
 REST_VELOCITY = 2000  # counts/s: faster than this, the arm is not at rest (or the encoder is broken)
 REST_CURRENT_MA = 100  # disarmed, the current sensor should read about zero

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hardware import protocol as p
+from sigmascope.hardware import protocol as p
 
 FIRMWARE_VERSION = 0x0100  # 1.0, as the C firmware
 LATCHED = p.WATCHDOG | p.ESTOP | p.FAULT

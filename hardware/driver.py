@@ -38,8 +38,8 @@ from typing import Callable
 
 import numpy as np
 
-from hardware import protocol as p
-
+from sigmascope.extras import require
+from sigmascope.hardware import protocol as p
 
 SWITCH_INTERVAL = 2e-4  # s
 
@@ -188,6 +188,7 @@ class Rig:
     # -- the link --------------------------------------------------------------------------------
 
     def open(self) -> None:
+        require("hardware")
         import serial
 
         # The reader thread must get the interpreter within a fraction of a 2 ms control period;

@@ -35,9 +35,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hardware import protocol as p
-from hardware.device import Device, Sensors
-from landscapes.mujoco.pendulum import RigParameters
+from sigmascope.hardware import protocol as p
+from sigmascope.hardware.device import Device, Sensors
+from sigmascope.landscapes.mujoco.pendulum import RigParameters
 
 
 @dataclass(frozen=True)

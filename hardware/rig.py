@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hardware.driver import LATCHED_REASON, Refused, Rig, RigError
-from landscapes.base import Landscape
-from landscapes.mujoco import pendulum
-from landscapes.mujoco.policy import Policy
+from sigmascope.hardware.driver import LATCHED_REASON, Refused, Rig, RigError
+from sigmascope.landscapes.base import Landscape
+from sigmascope.landscapes.mujoco import pendulum
+from sigmascope.landscapes.mujoco.policy import Policy
 
 NAME = "rig-pendulum"
 

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from landscapes.base import Landscape
+from sigmascope.landscapes.base import Landscape
 
 CHECKPOINT = "checkpoint.npz"
 LOG = "episodes.jsonl"

@@ -1,19 +1,30 @@
 """Landscapes: everything that maps parameters to a fitness to be maximized.
 
-    >>> import landscapes
+    >>> from sigmascope import landscapes
     >>> donut = landscapes.get("donut")
     >>> donut.fitness([[0.3, 0.0]])
 
 The registry finds landscapes by name and tag (``landscapes.names("synthetic")``).
 """
 
-from landscapes.base import Landscape, LandscapeError
-from landscapes.registry import UnknownNameError, describe, for_record, from_config, get, names, register, tags
-from landscapes import least_squares  # noqa: F401  (registers the Guided-ES demo)
-from landscapes import massspring  # noqa: F401  (registers the mass-spring robot)
-from landscapes import mujoco  # noqa: F401  (registers the MuJoCo tasks; the engine loads on first use)
-from landscapes import synthetic  # noqa: F401  (registers the five Lehman landscapes)
-from landscapes.synthetic import (
+from sigmascope.landscapes import (
+    least_squares,  # noqa: F401  (registers the Guided-ES demo)
+    massspring,  # noqa: F401  (registers the mass-spring robot)
+    mujoco,  # noqa: F401  (registers the MuJoCo tasks; the engine loads on first use)
+    synthetic,  # noqa: F401  (registers the five Lehman landscapes)
+)
+from sigmascope.landscapes.base import Landscape, LandscapeError
+from sigmascope.landscapes.registry import (
+    UnknownNameError,
+    describe,
+    for_record,
+    from_config,
+    get,
+    names,
+    register,
+    tags,
+)
+from sigmascope.landscapes.synthetic import (
     donut,
     fleeting_peaks,
     gradient_cliff,

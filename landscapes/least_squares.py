@@ -26,8 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from landscapes.base import Landscape
-from landscapes.registry import register
+from sigmascope.landscapes.base import Landscape
+from sigmascope.landscapes.registry import register
 
 ROWS, COLUMNS = 2000, 1000  # m, n
 PROBLEM_SEED = 0

@@ -54,8 +54,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landscapes.base import Landscape, LandscapeError
-from landscapes.registry import register
+from sigmascope.landscapes.base import Landscape, LandscapeError
+from sigmascope.landscapes.registry import register
 
 COLLISIONS = ("naive", "toi")
 GRID_PITCH = 0.05

@@ -11,7 +11,7 @@ import functools
 import json
 from typing import Callable
 
-from landscapes.base import Landscape, LandscapeError
+from sigmascope.landscapes.base import Landscape, LandscapeError
 
 
 class UnknownNameError(KeyError):

@@ -25,8 +25,8 @@ from functools import partial
 
 import jax.numpy as jnp
 
-from landscapes.base import Landscape
-from landscapes.registry import register
+from sigmascope.landscapes.base import Landscape
+from sigmascope.landscapes.registry import register
 
 BOX = ((-1.0, 1.2), (-1.0, 1.0))
 START = (-0.9, 0.0)

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from landscapes.base import Landscape, LandscapeError, Parts
+from sigmascope.landscapes.base import Landscape, LandscapeError, Parts
 
 
 class EvaluationError(LandscapeError):

@@ -33,8 +33,8 @@ from typing import Any, ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from optimizers import updates
-from optimizers.shaping import tree_sum
+from sigmascope.optimizers import updates
+from sigmascope.optimizers.shaping import tree_sum
 
 
 class OptimizerError(ValueError):

@@ -28,8 +28,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from optimizers.base import OptimizerError
-from optimizers.records import write_atomically
+from sigmascope.optimizers.base import OptimizerError
+from sigmascope.optimizers.records import write_atomically
 
 FORMAT = "sigmascope-checkpoint"
 VERSION = 1

@@ -21,14 +21,13 @@ size, which CMA-ES adapts: records show it per iteration.
 from __future__ import annotations
 
 import contextlib
-
 import dataclasses
 import math
 from typing import ClassVar
 
 import numpy as np
 
-from optimizers.base import Info, Optimizer, OptimizerError, State, check_positive
+from sigmascope.optimizers.base import Info, Optimizer, OptimizerError, State, check_positive
 
 
 def _seed_words(seed):

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from optimizers.base import Optimizer, OptimizerError, State, check_nonnegative, check_positive, is_traced
+from sigmascope.optimizers.base import Optimizer, OptimizerError, State, check_nonnegative, check_positive, is_traced
 
 
 @functools.lru_cache(maxsize=16)

@@ -25,15 +25,15 @@ from typing import ClassVar
 import jax.numpy as jnp
 import numpy as np
 
-from optimizers import noise
-from optimizers.base import (
+from sigmascope.optimizers import noise
+from sigmascope.optimizers.base import (
     Optimizer,
     OptimizerError,
     State,
     check_nonnegative,
     check_positive,
 )
-from optimizers.shaping import SHAPINGS
+from sigmascope.optimizers.shaping import SHAPINGS
 
 
 @dataclasses.dataclass(frozen=True)

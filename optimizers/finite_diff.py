@@ -21,7 +21,7 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from optimizers.base import Optimizer, OptimizerError, check_positive, is_traced
+from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, is_traced
 
 SCHEMES = ("central", "forward")
 

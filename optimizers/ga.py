@@ -21,7 +21,7 @@ from typing import ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from optimizers.base import Info, Optimizer, OptimizerError, State, check_positive, tallied
+from sigmascope.optimizers.base import Info, Optimizer, OptimizerError, State, check_positive, tallied
 
 
 class Parents(NamedTuple):

@@ -38,7 +38,7 @@ from typing import ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from optimizers.base import Optimizer, OptimizerError, State, check_positive, is_traced
+from sigmascope.optimizers.base import Optimizer, OptimizerError, State, check_positive, is_traced
 
 
 class GuidedMemory(NamedTuple):

@@ -28,11 +28,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from landscapes.base import Landscape
-from optimizers import checkpoint as checkpoints
-from optimizers.backends import LocalBackend
-from optimizers.base import Optimizer, OptimizerError
-from optimizers.records import PER_ITERATION, RunRecord
+from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers import checkpoint as checkpoints
+from sigmascope.optimizers.backends import LocalBackend
+from sigmascope.optimizers.base import Optimizer, OptimizerError
+from sigmascope.optimizers.records import PER_ITERATION, RunRecord
 
 ProgressFn = Callable[[int, int], None]
 

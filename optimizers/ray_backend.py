@@ -33,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
-from landscapes.base import Landscape, LandscapeError
-from optimizers.backends import (
+from sigmascope.extras import require
+from sigmascope.landscapes.base import Landscape, LandscapeError
+from sigmascope.optimizers.backends import (
     EvaluationError,
     Evaluator,
     compiled_batch,
@@ -52,10 +53,9 @@ class RayUnavailable(LandscapeError):
 
 
 def _ray():
-    try:
-        import ray
-    except ImportError:
-        raise RayUnavailable("the Ray backend needs Ray: pip install 'sigmascope[ray]'") from None
+    require("ray")
+    import ray
+
     return ray
 
 
@@ -93,7 +93,7 @@ class _Worker:
 
     def _candidates(self, mean, sigma, starts, signs) -> np.ndarray:
         """OpenES's candidates from their noise-table offsets and signs, bit for bit."""
-        from optimizers import noise
+        from sigmascope.optimizers import noise
 
         eps = np.stack([self.table[s:s + mean.shape[0]] for s in starts]).astype(mean.dtype) * signs[:, None]
         return np.array(noise.perturbed(mean, sigma, eps))  # a writable copy
@@ -188,7 +188,7 @@ class RayBackend:
         if size is None:
             return None
         if size not in self._tables:
-            from optimizers import noise
+            from sigmascope.optimizers import noise
 
             self._tables[size] = _ray().put(noise.noise_table(size))  # once; the actors share it
         return self._tables[size]

@@ -25,7 +25,10 @@ evaluation of the fitness at the mean is not counted (ES itself never needs it).
 Records are written atomically (a temporary file in the same folder, fsync, rename): a crash
 leaves either the old file or the new one, never half of one. Loading a file that is not a
 record, is truncated, or has a version this code does not know raises ``RecordError`` with
-one clear message.
+one clear message. Members are stored uncompressed, and a loader checks every member's size and
+``.npy`` header against the shapes record.json declares (and those shapes against each other)
+before it reads a byte of data: a damaged or hostile file is refused at once, never after
+allocating what it claims to hold.
 """
 
 from __future__ import annotations
@@ -62,13 +65,14 @@ ARRAY_DESCRIPTIONS = {
 }
 PER_ITERATION = ("mean", "fitness", "expected_fitness", "sigma", "evaluations", "wall_time", "nonfinite")
 OPTIONAL = ("population", "population_fitness", "population_iterations")
+HEADER_LIMIT = 256 * 2**20  # bytes of record.json: a policy's start point and config, with room
 
 
 class RecordError(ValueError):
     """A file that is not a readable run record of a known version, or data that cannot be one."""
 
 
-@dataclass
+@dataclass(repr=False)
 class RunRecord:
     landscape: dict[str, Any]
     optimizer: dict[str, Any]
@@ -84,6 +88,10 @@ class RunRecord:
     def __post_init__(self) -> None:
         self.arrays = {k: np.asarray(v) for k, v in self.arrays.items()}
         self.validate()
+
+    def __repr__(self) -> str:  # the arrays can hold millions of numbers: name them, do not print them
+        return (f"RunRecord(landscape={self.landscape.get('name')!r}, optimizer={self.optimizer.get('name')!r}, "
+                f"seed={self.seed}, iterations={self.iterations}, final_fitness={self.final_fitness:.6g})")
 
     # -- access ------------------------------------------------------------------------------
 
@@ -120,33 +128,12 @@ class RunRecord:
 
     def validate(self) -> None:
         """Raise ``RecordError`` unless the arrays fit together (bad data never gets written)."""
-        missing = [k for k in PER_ITERATION + ("final_mean",) if k not in self.arrays]
-        if missing:
-            raise RecordError(f"run record lacks arrays: {', '.join(missing)}")
-        mean = self.arrays["mean"]
-        if mean.ndim != 2:
-            raise RecordError(f"mean must be (T, n), got shape {mean.shape}")
-        steps, dimension = self.arrays["fitness"].shape[0], mean.shape[1]
-        for k in PER_ITERATION[1:]:
-            if self.arrays[k].shape != (steps,):
-                raise RecordError(f"{k} must have shape ({steps},), got {self.arrays[k].shape}")
-        if "mean_iterations" in self.arrays:
-            at = self.arrays["mean_iterations"]
-            if at.shape != (mean.shape[0],) or (at.size and (at.min() < 0 or at.max() >= steps)):
-                raise RecordError("mean_iterations must give one iteration of the run per kept mean")
-        elif mean.shape[0] != steps:
-            raise RecordError(f"mean must have one row per iteration ({steps}), got {mean.shape[0]}")
-        if self.arrays["final_mean"].shape != (dimension,):
-            raise RecordError("final_mean must have the mean's dimension")
-        present = [k for k in OPTIONAL if k in self.arrays]
-        if present and len(present) != len(OPTIONAL):
-            raise RecordError("population, population_fitness and population_iterations go together")
-        if present:
-            pop, pop_fit, at = (self.arrays[k] for k in OPTIONAL)
-            if pop.ndim != 3 or pop.shape[2] != dimension or pop_fit.shape != pop.shape[:2]:
-                raise RecordError("population must be (K, P, n) with fitness (K, P)")
-            if at.shape != (pop.shape[0],) or (at.size and (at.min() < 0 or at.max() >= steps)):
-                raise RecordError("population_iterations must index iterations of the run")
+        check_shapes({k: v.shape for k, v in self.arrays.items()})
+        steps = self.iterations
+        for name in ("mean_iterations", "population_iterations"):
+            at = self.arrays.get(name)
+            if at is not None and at.size and (at.min() < 0 or at.max() >= steps):
+                raise RecordError(f"{name} must index iterations of the run (0 .. {steps - 1})")
         if not isinstance(self.seed, int):
             raise RecordError(f"seed must be an int, got {self.seed!r}")
         if self.landscape_state is not None and not isinstance(self.landscape_state, dict):
@@ -220,22 +207,17 @@ class RunRecord:
         path = Path(path)
         try:
             with zipfile.ZipFile(path) as archive:
-                header = json.loads(archive.read("record.json"))
-                if not isinstance(header, dict) or header.get("format") != FORMAT:
-                    raise RecordError(f"{path} is not a sigmascope run record")
-                if header.get("version") != VERSION:
-                    raise RecordError(
-                        f"{path} is a run record of version {header.get('version')!r}; "
-                        f"this sigmascope reads version {VERSION}"
-                    )
+                header = _read_header(archive, path)
+                declared = _declared_arrays(header, path)
+                try:
+                    check_shapes({name: shape for name, (shape, _) in declared.items()})
+                except RecordError as error:
+                    raise RecordError(f"{path} declares arrays that do not fit together: {error}") from None
+                room = path.stat().st_size  # what the members can hold at most, all together
                 arrays = {}
-                for name in header["arrays"]:
-                    if name not in ARRAY_DESCRIPTIONS:
-                        raise RecordError(f"{path}: unknown array {name!r}")
-                    with archive.open(f"{name}.npy") as member:
-                        arrays[name] = np.lib.format.read_array(
-                            io.BytesIO(member.read()), allow_pickle=False
-                        )
+                for name, (shape, dtype) in declared.items():
+                    arrays[name] = _read_member(archive, path, name, shape, dtype, room)
+                    room -= archive.getinfo(f"{name}.npy").compress_size
                 return cls(
                     landscape=header["landscape"],
                     optimizer=header["optimizer"],
@@ -254,6 +236,105 @@ class RunRecord:
             raise RecordError(f"{path} is a folder, not a run record") from None
         except (zipfile.BadZipFile, KeyError, ValueError, TypeError, EOFError, OSError) as error:
             raise RecordError(f"{path} is not a readable run record (corrupt or truncated: {error})") from None
+
+
+def check_shapes(shapes: dict[str, tuple[int, ...]]) -> None:
+    """Raise ``RecordError`` unless arrays of these shapes make a record: every per-iteration
+    array has one entry per iteration, the means and populations share one dimension. Used on
+    the arrays of a record, and on the shapes a file declares, before its data is read."""
+    missing = [k for k in PER_ITERATION + ("final_mean",) if k not in shapes]
+    if missing:
+        raise RecordError(f"run record lacks arrays: {', '.join(missing)}")
+    mean = shapes["mean"]
+    if len(mean) != 2:
+        raise RecordError(f"mean must be (T, n), got shape {mean}")
+    if len(shapes["fitness"]) != 1:
+        raise RecordError(f"fitness must be (T,), got shape {shapes['fitness']}")
+    steps, dimension = shapes["fitness"][0], mean[1]
+    for k in PER_ITERATION[1:]:
+        if shapes[k] != (steps,):
+            raise RecordError(f"{k} must have shape ({steps},), got {shapes[k]}")
+    if "mean_iterations" in shapes:
+        if shapes["mean_iterations"] != (mean[0],):
+            raise RecordError("mean_iterations must give one iteration of the run per kept mean")
+    elif mean[0] != steps:
+        raise RecordError(f"mean must have one row per iteration ({steps}), got {mean[0]}")
+    if shapes["final_mean"] != (dimension,):
+        raise RecordError("final_mean must have the mean's dimension")
+    present = [k for k in OPTIONAL if k in shapes]
+    if present and len(present) != len(OPTIONAL):
+        raise RecordError("population, population_fitness and population_iterations go together")
+    if present:
+        pop, pop_fit, at = (shapes[k] for k in OPTIONAL)
+        if len(pop) != 3 or pop[2] != dimension or pop_fit != pop[:2]:
+            raise RecordError("population must be (K, P, n) with fitness (K, P)")
+        if at != (pop[0],):
+            raise RecordError("population_iterations must give one iteration per kept population")
+
+
+def _read_header(archive: zipfile.ZipFile, path: Path) -> dict:
+    """record.json, checked to be a record of the version this code reads."""
+    if archive.getinfo("record.json").file_size > HEADER_LIMIT:
+        raise RecordError(f"{path}: record.json is larger than any record's description")
+    header = json.loads(archive.read("record.json"))
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        raise RecordError(f"{path} is not a sigmascope run record")
+    if header.get("version") != VERSION:
+        raise RecordError(
+            f"{path} is a run record of version {header.get('version')!r}; this sigmascope reads version {VERSION}"
+        )
+    return header
+
+
+def _declared_arrays(header: dict, path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """The arrays record.json describes: name -> (shape, dtype), each of a known name, with
+    non-negative integer extents and a plain numeric dtype (never an object one)."""
+    described = header["arrays"]
+    if not isinstance(described, dict):
+        raise RecordError(f"{path}: record.json's arrays must be an object")
+    declared = {}
+    for name, entry in described.items():
+        if name not in ARRAY_DESCRIPTIONS:
+            raise RecordError(f"{path}: unknown array {name!r}")
+        shape = entry.get("shape") if isinstance(entry, dict) else None
+        if not isinstance(shape, list) or not all(isinstance(s, int) and s >= 0 for s in shape):
+            raise RecordError(f"{path}: array {name!r} has no valid shape")
+        if not isinstance(entry.get("dtype"), str):
+            raise RecordError(f"{path}: array {name!r} has no dtype")
+        dtype = np.dtype(entry["dtype"])
+        if dtype.kind not in "biuf":
+            raise RecordError(f"{path}: array {name!r} has dtype {dtype}; records hold numbers only")
+        declared[name] = (tuple(shape), dtype)
+    return declared
+
+
+def _read_member(archive: zipfile.ZipFile, path: Path, name: str, shape, dtype, room: int) -> np.ndarray:
+    """One array, read only once its member is known to hold exactly what record.json declares:
+    stored uncompressed, no larger than the file can hold, and with a ``.npy`` header of the
+    declared shape and dtype whose data fills the member to its end."""
+    info = archive.getinfo(f"{name}.npy")
+    nbytes = math.prod(shape) * dtype.itemsize
+    if info.compress_type != zipfile.ZIP_STORED or info.compress_size != info.file_size:
+        raise RecordError(f"{path}: array {name!r} is compressed; records store their arrays uncompressed")
+    if info.file_size > room or nbytes > info.file_size:
+        raise RecordError(f"{path}: array {name!r} claims {nbytes} bytes, more than the file holds "
+                          "(corrupt or truncated)")
+    with archive.open(info) as member:
+        version = np.lib.format.read_magic(member)
+        if version == (1, 0):
+            stored_shape, fortran, stored_dtype = np.lib.format.read_array_header_1_0(member)
+        elif version == (2, 0):
+            stored_shape, fortran, stored_dtype = np.lib.format.read_array_header_2_0(member)
+        else:
+            raise RecordError(f"{path}: array {name!r} is in .npy format {version}, which records do not use")
+        if stored_shape != shape or stored_dtype != dtype:
+            raise RecordError(f"{path}: array {name!r} holds {stored_dtype}{list(stored_shape)}, but "
+                              f"record.json declares {dtype}{list(shape)}")
+        if info.file_size - member.tell() != nbytes:
+            raise RecordError(f"{path}: array {name!r} has {info.file_size - member.tell()} bytes of data "
+                              f"for {nbytes} declared (corrupt)")
+        data = member.read(nbytes)
+    return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C").copy()
 
 
 def write_atomically(path: Path, fill, mode: int | None = None) -> None:

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from landscapes.registry import UnknownNameError
-from optimizers.base import Optimizer
-from optimizers.cma_es import CMAES
-from optimizers.dgs_es import DGSES
-from optimizers.es import OpenES
-from optimizers.finite_diff import FiniteDifference
-from optimizers.ga import GeneticAlgorithm
-from optimizers.guided_es import GuidedES
-from optimizers.surrogate_descent import SurrogateDescent
+from sigmascope.landscapes.registry import UnknownNameError
+from sigmascope.optimizers.base import Optimizer
+from sigmascope.optimizers.cma_es import CMAES
+from sigmascope.optimizers.dgs_es import DGSES
+from sigmascope.optimizers.es import OpenES
+from sigmascope.optimizers.finite_diff import FiniteDifference
+from sigmascope.optimizers.ga import GeneticAlgorithm
+from sigmascope.optimizers.guided_es import GuidedES
+from sigmascope.optimizers.surrogate_descent import SurrogateDescent
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {
     cls.name: cls for cls in (OpenES, FiniteDifference, GuidedES, DGSES, CMAES, GeneticAlgorithm, SurrogateDescent)

@@ -44,7 +44,7 @@ def tree_sum(values):
 
     ``jnp.sum`` leaves the order to XLA, which picks it by how the reduction is fused and
     vectorized, so a run's sums could change in the last bit with the other runs that share
-    its compiled call. Determinism (DESIGN.md) asks for bit-identical records.
+    its compiled call. Determinism (docs/design.md) asks for bit-identical records.
     """
     size = values.shape[0]
     width = 1 << max(size - 1, 0).bit_length()

@@ -16,8 +16,8 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from optimizers import updates
-from optimizers.base import Info, Optimizer, State
+from sigmascope.optimizers import updates
+from sigmascope.optimizers.base import Info, Optimizer, State
 
 
 @dataclasses.dataclass(frozen=True)

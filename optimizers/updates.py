@@ -23,7 +23,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import optax
 
-from optimizers.fromage import fromage
+from sigmascope.optimizers.fromage import fromage
 
 UPDATE_RULES = ("sgd", "momentum", "adam", "fromage", "normalized")
 NORMALIZED_EPSILON = 1e-6  # the reference's guard against a zero gradient

@@ -1,25 +1,25 @@
 """Robustness: how good is the neighbourhood of a solution (Lehman et al. 2018, section 4).
 
-    >>> import landscapes, robustness
+    >>> from sigmascope import landscapes, robustness
     >>> study = robustness.perturbation_study(landscapes.get("donut"), [0.3, 0.0], sigma=0.05)
     >>> robustness.score(study).score
 
 ``perturb`` draws and evaluates perturbations, ``scores`` turns a study into Lehman's score and
 its relatives, ``expected`` estimates a run's expected fitness afresh (Figure 3), ``stats``
 compares methods across runs (Figure 8), and ``report`` writes the self-contained HTML report.
-The package sits above ``optimizers`` and below ``viewer`` in the layers of DESIGN.md.
+The package sits above ``optimizers`` and below ``viewer`` in the layers of docs/design.md.
 """
 
-from robustness.expected import expected_fitness_along
-from robustness.perturb import (
+from sigmascope.robustness.expected import expected_fitness_along
+from sigmascope.robustness.perturb import (
     PerturbationStudy,
     RobustnessError,
     perturbation_studies,
     perturbation_study,
     sigma_sweep,
 )
-from robustness.scores import Robustness, robustness_score, score
-from robustness.stats import compare
+from sigmascope.robustness.scores import Robustness, robustness_score, score
+from sigmascope.robustness.stats import compare
 
 __all__ = [
     "PerturbationStudy",

@@ -21,9 +21,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import optimizers
-from landscapes.base import Landscape
-from optimizers.records import RunRecord
+from sigmascope import optimizers
+from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers.records import RunRecord
 
 SAMPLES = 100
 POINTS = 200  # iterations at which to estimate, at most (a screen shows no more)

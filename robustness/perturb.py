@@ -33,8 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from landscapes.base import Landscape
-
+from sigmascope.landscapes.base import Landscape
 
 CHUNK_ELEMENTS = 1 << 24  # parameters evaluated at once (16 M: 128 MB in float64)
 

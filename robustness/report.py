@@ -39,11 +39,12 @@ from typing import Sequence
 
 import numpy as np
 
-import landscapes
-from optimizers.records import RunRecord
-from robustness import figures
-from robustness import runs as robust
-from robustness.expected import expected_fitness_along
+from sigmascope import landscapes
+from sigmascope.extras import require
+from sigmascope.optimizers.records import RunRecord
+from sigmascope.robustness import figures
+from sigmascope.robustness import runs as robust
+from sigmascope.robustness.expected import expected_fitness_along
 
 POINTS = 400
 FRAMES = 30
@@ -157,6 +158,7 @@ def render_html(report: Report) -> str:
 def export_pngs(report: Report, folder: Path) -> list[Path]:
     """Every figure as a PNG through kaleido, which drives a Chromium (Debian's ``chromium``;
     ``BROWSER_PATH`` points kaleido at another one)."""
+    require("png")
     import plotly.io as pio
 
     if "BROWSER_PATH" not in os.environ:

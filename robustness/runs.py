@@ -15,11 +15,11 @@ from typing import Sequence
 
 import numpy as np
 
-import landscapes
-from optimizers.records import RunRecord
-from robustness.perturb import RobustnessError, perturbation_studies
-from robustness.scores import score
-from robustness.stats import compare
+from sigmascope import landscapes
+from sigmascope.optimizers.records import RunRecord
+from sigmascope.robustness.perturb import RobustnessError, perturbation_studies
+from sigmascope.robustness.scores import score
+from sigmascope.robustness.stats import compare
 
 BASELINES = ("zero", "start")  # besides a number: Lehman's 0, or the run's fitness at its start
 

@@ -29,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from robustness.perturb import PerturbationStudy
+from sigmascope.robustness.perturb import PerturbationStudy
 
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 KEEPS = (0.5, 0.9)  # "fraction of perturbations keeping at least q of the performance"

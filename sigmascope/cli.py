@@ -2,9 +2,9 @@
 
 Exit codes: 0 success, 1 a file that cannot be read or written (the system's refusal), 2 bad
 usage or bad input (unknown names, impossible hyperparameters, malformed flags, a corrupt or
-unknown-version run record, a landscape that returns NaN in a robustness study), 130
-interrupted. A user mistake never prints a
-traceback.
+unknown-version run record, a landscape that returns NaN in a robustness study, an optional part
+that is not installed), 130 interrupted, 141 the reader of our output went away (``| head``),
+quietly, as git does. A user mistake never prints a traceback.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 1, 2, 130, 141
 
 
 class UsageError(Exception):
@@ -76,7 +76,10 @@ def _number(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from sigmascope import __version__
+
     parser = _Parser(prog="sigmascope", description="See what evolution strategies really do.")
+    parser.add_argument("--version", action="version", version=f"sigmascope {__version__}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     commands.required = True
 
@@ -207,14 +210,14 @@ def _backend_flags(parser) -> None:
 
 def _backend(args):
     """The backend the flags ask for (a context manager); Ray flags without --backend ray mean Ray."""
-    from optimizers.backends import LocalBackend
+    from sigmascope.optimizers.backends import LocalBackend
 
     wants_ray = args.backend == "ray" or (args.backend is None and (args.address or args.workers))
     if args.backend == "local" and (args.address or args.workers):
         raise UsageError("--address and --workers apply to --backend ray")
     if not wants_ray:
         return LocalBackend()
-    from optimizers.ray_backend import RayBackend
+    from sigmascope.optimizers.ray_backend import RayBackend
 
     return RayBackend(address=args.address, workers=args.workers)
 
@@ -257,21 +260,53 @@ def _study_flags(parser, sigma_required: bool) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        from sigmascope.extras import require
+
+        for extra in _extras_needed(args):  # before any work, not after it
+            require(extra)
         import jax
 
         # Finite differences at epsilon 1e-7 need float64; the 2-D work costs nothing more.
         jax.config.update("jax_enable_x64", True)
         _enable_compilation_cache(jax)
-        return COMMANDS[args.command](args)
+        code = COMMANDS[args.command](args)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handlers, not at exit
+        return code
     except KeyboardInterrupt:
         print("sigmascope: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
     except Exception as error:  # user-caused errors get one line, never a traceback
         code = _exit_code(error)
         if code is None:
             raise
         print(f"sigmascope: error: {error}", file=sys.stderr)
         return code
+
+
+def _extras_needed(args) -> list[str]:
+    """The optional parts a command line needs, beyond what its landscape asks for when built."""
+    needed = {"view": ["viewer"], "rerun": ["rerun"]}.get(args.command, [])
+    if args.command == "run":
+        needed += ["viewer"] * bool(args.view) + ["rerun"] * bool(args.rerun)
+    if args.command == "report" and args.png:
+        needed.append("png")
+    if args.command in ("run", "reproduce") and (args.backend == "ray" or args.address or args.workers):
+        needed.append("ray")
+    if args.command == "hardware" and args.hardware_command in ("check", "train"):
+        needed.append("hardware")
+    return needed
+
+
+def _silence_stdout() -> None:
+    """The reader closed the pipe: drop what is still buffered, so the interpreter's final
+    flush does not complain about it either."""
+    import os
+
+    with contextlib.suppress(OSError, ValueError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 def _enable_compilation_cache(jax) -> None:
@@ -292,16 +327,16 @@ def _enable_compilation_cache(jax) -> None:
 
 
 def _exit_code(error: Exception) -> int | None:
-    from landscapes import LandscapeError, UnknownNameError
-    from optimizers import OptimizerError, RecordError
+    from sigmascope.extras import MissingExtraError
+    from sigmascope.hardware.driver import RigError
+    from sigmascope.landscapes import LandscapeError, UnknownNameError
+    from sigmascope.optimizers import OptimizerError, RecordError
+    from sigmascope.robustness import RobustnessError
+    from sigmascope.robustness.report import ReportError
+    from sigmascope.viewer.rerun_log import RerunError
+    from sigmascope.viewer.server import ViewerError
 
-    from robustness import RobustnessError
-    from robustness.report import ReportError
-    from hardware.driver import RigError
-    from viewer.rerun_log import RerunError
-    from viewer.server import ViewerError
-
-    if isinstance(error, (UsageError, UnknownNameError, OptimizerError, LandscapeError, RecordError, RobustnessError,
+    if isinstance(error, (UsageError, MissingExtraError, UnknownNameError, OptimizerError, LandscapeError, RecordError, RobustnessError,
                           ReportError, ViewerError, RerunError, RigError)):
         return EXIT_USAGE
     if isinstance(error, OSError):
@@ -310,9 +345,8 @@ def _exit_code(error: Exception) -> int | None:
 
 
 def cmd_list(args) -> int:
-    import landscapes
-    import optimizers
-    from optimizers.registry import ALIASES
+    from sigmascope import landscapes, optimizers
+    from sigmascope.optimizers.registry import ALIASES
 
     print("landscapes:")
     for name in landscapes.names():
@@ -401,9 +435,8 @@ def _resumed(args):
 
 
 def cmd_run(args) -> int:
-    import landscapes
-    import optimizers
-    from optimizers.records import RecordError, RunRecord, find_records
+    from sigmascope import landscapes, optimizers
+    from sigmascope.optimizers.records import RecordError, RunRecord, find_records
 
     args = _resumed(args)
     landscape = landscapes.get(args.landscape)
@@ -487,11 +520,11 @@ def cmd_run(args) -> int:
                     finished(record)
     print(f"wrote {len(records)} run record(s) to {args.out} in {time.perf_counter() - began:.1f} s")
     if args.rerun:
-        from viewer import rerun_log
+        from sigmascope.viewer import rerun_log
 
         print(f"rerun recording {rerun_log.write(records, args.rerun)}")
     if args.view:  # the runs are over: their whole timelines, until Ctrl-C
-        from viewer.server import view_runs
+        from sigmascope.viewer.server import view_runs
 
         # On the live view's port, so that the open page reconnects to it.
         return _serve(view_runs([(str(r.seed), r) for r in records], host=args.view_host, port=live_port))
@@ -513,9 +546,9 @@ LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
 
 def _run_live(args, optimizer, landscape, seeds, backend):
     """The runs one after another through the ask/tell runner, each iteration sent to the browser."""
-    import optimizers
-    from viewer.live_view import LiveView
-    from viewer.server import start
+    from sigmascope import optimizers
+    from sigmascope.viewer.live_view import LiveView
+    from sigmascope.viewer.server import start
 
     if landscape.dimension != 2 or landscape.box is None:
         raise UsageError(f"--view streams runs on 2-D landscapes; {landscape.name} is not one "
@@ -542,7 +575,7 @@ def _run_live(args, optimizer, landscape, seeds, backend):
 
 
 def cmd_rerun(args) -> int:
-    from viewer import rerun_log
+    from sigmascope.viewer import rerun_log
 
     runs = [record for _, record in _load_runs(args.runs)]
     path = rerun_log.write(runs, args.out, connect=args.connect, episodes=not args.no_episodes)
@@ -551,7 +584,7 @@ def cmd_rerun(args) -> int:
 
 
 def cmd_inspect(args) -> int:
-    from optimizers import RunRecord
+    from sigmascope.optimizers import RunRecord
 
     if args.record.is_dir():
         raise UsageError(f"{args.record} is a folder; inspect takes one run record (*.run.npz)")
@@ -579,8 +612,11 @@ def cmd_reproduce(args) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from sigmascope import recipes
+    from sigmascope.extras import require
 
     recipe = recipes.get(args.paper)
+    for extra in getattr(recipe, "EXTRAS", ()):
+        require(extra)
     # Recipes of ask/tell runs take a backend; the others are compiled JAX calls in this process.
     takes_backend = "backend" in inspect.signature(recipe.run_all).parameters
     if not takes_backend and (args.backend == "ray" or args.address or args.workers):
@@ -621,7 +657,7 @@ def cmd_reproduce(args) -> int:
         console.print(f"picture  {picture}")
     console.print(f"summary  {summary}")
     if getattr(recipe, "REPORT", None):
-        from robustness import report
+        from sigmascope.robustness import report
 
         console.print(f"  [{time.perf_counter() - began:6.1f} s] robustness studies and the report")
         loaded = [(str(path), record) for path, (_, record) in zip(written["records"], results)]
@@ -636,7 +672,7 @@ def cmd_reproduce(args) -> int:
 
 def _load_runs(paths: list[Path]):
     """(path, record) for every record in the files and folders; one clear error otherwise."""
-    from optimizers import RunRecord, find_records
+    from sigmascope.optimizers import RunRecord, find_records
 
     for path in paths:
         if not path.exists():
@@ -664,7 +700,7 @@ def _until_interrupted() -> None:
 
 def cmd_view(args) -> int:
     """Serve the runs to a browser until Ctrl-C (or SIGTERM)."""
-    from viewer.server import view_runs
+    from sigmascope.viewer.server import view_runs
 
     viewer = view_runs(_load_runs(args.runs), host=args.host, port=args.port, copies=args.copies)
     if viewer.skipped:
@@ -696,12 +732,12 @@ def _hardware_train(args) -> int:
     """Guided-ES (or vanilla ES) on a rig, one episode at a time; resumes from --out."""
     import contextlib
 
-    from hardware import rig as rig_task
-    from hardware.driver import Rig
-    from hardware.emulator import Emulator
-    from hardware.train import train
-    from landscapes.mujoco import pendulum
-    from landscapes.mujoco.policy import Policy
+    from sigmascope.hardware import rig as rig_task
+    from sigmascope.hardware.driver import Rig
+    from sigmascope.hardware.emulator import Emulator
+    from sigmascope.hardware.train import train
+    from sigmascope.landscapes.mujoco import pendulum
+    from sigmascope.landscapes.mujoco.policy import Policy
     from sigmascope.recipes import kurenkov2021
 
     method = next(m for m in kurenkov2021.METHODS if m.slug == args.optimizer)
@@ -726,7 +762,7 @@ def _hardware_train(args) -> int:
 
 def _hardware_emulate(args) -> int:
     """Run an emulated rig until Ctrl-C or SIGTERM; on the way out, one JSON line of what happened."""
-    from hardware.emulator import Emulator, EmulatorOptions
+    from sigmascope.hardware.emulator import Emulator, EmulatorOptions
 
     options = EmulatorOptions(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate, stall_at=args.stall_at,
                               stall_for=args.stall_for, unplug_at=args.unplug_at, reboot_at=args.reboot_at,
@@ -747,7 +783,7 @@ def _hardware_emulate(args) -> int:
 
 
 def _hardware_check(args) -> int:
-    from hardware.check import check
+    from sigmascope.hardware.check import check
 
     result = check(args.port, pings=args.pings)
     if args.json:
@@ -768,7 +804,7 @@ def _hardware_check(args) -> int:
 
 
 def cmd_robustness(args) -> int:
-    from robustness import runs as robust
+    from sigmascope.robustness import runs as robust
 
     if args.sigma is not None and not args.sigma > 0:
         raise UsageError(f"--sigma must be > 0, got {args.sigma:g}")
@@ -800,7 +836,7 @@ def cmd_robustness(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from robustness import report
+    from sigmascope.robustness import report
 
     sigma = 0.05 if args.sigma is None else args.sigma
     if not sigma > 0:

@@ -11,10 +11,9 @@ import numpy as np
 import pytest
 from record_checks import assert_same_record
 
-import landscapes
-import optimizers
-from landscapes.mujoco import humanoid
-from optimizers.checkpoint import CheckpointError
+from sigmascope import landscapes, optimizers
+from sigmascope.landscapes.mujoco import humanoid
+from sigmascope.optimizers.checkpoint import CheckpointError
 
 
 def interrupt_at(iteration: int):

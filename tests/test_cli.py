@@ -170,9 +170,8 @@ def test_every_optimizer_runs_on_every_landscape_from_the_cli(tmp_path, capsys):
     """The optimizer issue's "done when": each registered optimizer, with its defaults, on each
     registered landscape (the five Lehman landscapes and the 1000-dimensional least-squares
     demo), through ``sigmascope run``: a readable record with finite results."""
-    import landscapes
-    import optimizers
-    from optimizers import RunRecord
+    from sigmascope import landscapes, optimizers
+    from sigmascope.optimizers import RunRecord
 
     failures = []
     # The synthetic ones: a MuJoCo policy of 4801 parameters would cost finite differences and
@@ -235,7 +234,7 @@ def test_reproduce_lehman2018_humanoid_trains_es_and_ga_and_compares_their_robus
     assert cli.main(["reproduce", "lehman2018-humanoid", "--out", str(out), "--seeds", "0-1", "--iterations", "2"]) == 0
     records = sorted((out / "humanoid-200").glob("*.run.npz"))
     assert [p.name for p in records] == ["es_seed0.run.npz", "es_seed1.run.npz", "ga_seed0.run.npz", "ga_seed1.run.npz"]
-    from optimizers import RunRecord
+    from sigmascope.optimizers import RunRecord
 
     loaded = RunRecord.load(records[0])
     assert loaded.landscape_state["normalizer"]["count"] > 1  # the observation statistics travel with the run

@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-import landscapes
-import optimizers
-from optimizers import CMAES, OptimizerError
+from sigmascope import landscapes, optimizers
+from sigmascope.optimizers import CMAES, OptimizerError
 
 
 def bowl():
@@ -62,7 +61,7 @@ def test_bad_values():
 def test_a_population_pycma_cannot_work_with_is_one_clear_error():
     """pycma's selective mirroring fails at population 2 in thousands of dimensions: an
     OptimizerError naming the setting, not pycma's traceback."""
-    import landscapes
+    from sigmascope import landscapes
 
     big = landscapes.get("least-squares")  # 1000 dimensions
     with pytest.raises(OptimizerError, match="population_size=2"):

@@ -4,10 +4,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import landscapes
-import optimizers
-from optimizers import DGSES, OpenES
-from optimizers.dgs_es import gauss_hermite
+from sigmascope import landscapes, optimizers
+from sigmascope.optimizers import DGSES, OpenES
+from sigmascope.optimizers.dgs_es import gauss_hermite
 
 
 @pytest.mark.parametrize("order", [1, 2, 3, 5, 7, 9, 20])

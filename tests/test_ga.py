@@ -4,9 +4,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import landscapes
-import optimizers
-from optimizers import GeneticAlgorithm
+from sigmascope import landscapes, optimizers
+from sigmascope.optimizers import GeneticAlgorithm
 
 
 def test_elitism_best_never_gets_worse_and_parents_are_the_top_t():

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-import landscapes
-import optimizers
-from landscapes import least_squares
-from optimizers import GuidedES
+from sigmascope import landscapes, optimizers
+from sigmascope.landscapes import least_squares
+from sigmascope.optimizers import GuidedES
 from sigmascope.recipes import maheswaranathan2019
 
 

@@ -13,9 +13,9 @@ import time
 import numpy as np
 import pytest
 
-from hardware import protocol as p
-from hardware.driver import Journal, LinkLost, Rig, RigError, RigRebooted
-from hardware.emulator import Emulator, EmulatorOptions
+from sigmascope.hardware import protocol as p
+from sigmascope.hardware.driver import Journal, LinkLost, Rig, RigError, RigRebooted
+from sigmascope.hardware.emulator import Emulator, EmulatorOptions
 
 
 @pytest.fixture
@@ -209,9 +209,9 @@ def test_hardware_check_from_the_command_line(emulator_process):
 
 
 def test_a_watchdog_tripped_by_a_host_stall_is_cleared_and_the_episode_run_again(emulated, tmp_path):
-    from hardware.rig import RigTask
-    from landscapes.mujoco import pendulum
-    from landscapes.mujoco.policy import Policy
+    from sigmascope.hardware.rig import RigTask
+    from sigmascope.landscapes.mujoco import pendulum
+    from sigmascope.landscapes.mujoco.policy import Policy
 
     with _rig(emulated, tmp_path).session() as rig:
         rig.zero()

@@ -66,9 +66,9 @@ def test_resuming_asks_for_the_same_candidates_and_repairs_the_log(tmp_path):
     and costs of a run that was never interrupted."""
     import numpy as np
 
-    from hardware.train import train
-    from landscapes import Landscape
-    from optimizers import OpenES
+    from sigmascope.hardware.train import train
+    from sigmascope.landscapes import Landscape
+    from sigmascope.optimizers import OpenES
 
     calls = {"count": 0, "stop_at": None}
 

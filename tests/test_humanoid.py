@@ -4,8 +4,8 @@ import gymnasium
 import numpy as np
 import pytest
 
-from landscapes.mujoco import Policy
-from landscapes.mujoco.humanoid import ACTIONS, OBSERVATIONS, HumanoidTask
+from sigmascope.landscapes.mujoco import Policy
+from sigmascope.landscapes.mujoco.humanoid import ACTIONS, OBSERVATIONS, HumanoidTask
 
 POLICY = Policy.linear(OBSERVATIONS, ACTIONS)
 
@@ -63,9 +63,9 @@ def test_the_humanoid_landscape_keeps_its_observation_statistics_in_the_record(t
     with the run, and restored (frozen) for whoever evaluates the solution later."""
     import jax
 
-    import landscapes
-    from landscapes.mujoco import humanoid
-    from optimizers import OpenES, RunRecord, run
+    from sigmascope import landscapes
+    from sigmascope.landscapes.mujoco import humanoid
+    from sigmascope.optimizers import OpenES, RunRecord, run
 
     landscape = humanoid.make(episode_steps=20, name="humanoid-200")  # a short task for the test
     assert landscape.state()["normalizer"]["count"] == pytest.approx(1e-2)
@@ -86,7 +86,7 @@ def test_the_humanoid_landscape_keeps_its_observation_statistics_in_the_record(t
 
 
 def test_a_record_without_its_landscape_state_restores_nothing_and_bad_state_is_one_error():
-    from landscapes.mujoco import humanoid
+    from sigmascope.landscapes.mujoco import humanoid
 
     landscape = humanoid.make(episode_steps=5)
     assert landscape.frozen(None) is landscape

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from optimizers import run
+from sigmascope.optimizers import run
 from sigmascope.recipes import kurenkov2021
 
 
@@ -12,7 +12,7 @@ def test_the_threshold_is_the_rigs_floor_plus_the_papers_one():
 
 
 def test_learning_curves_count_candidates_and_the_mean_of_every_iteration():
-    import landscapes
+    from sigmascope import landscapes
 
     method = kurenkov2021.Method("vanilla ES", "vanilla-es", 2,
                                  {"sigma": 0.001, "shaping": "centered_ranks", "lr": 0.01, "update": "adam"})
@@ -45,7 +45,7 @@ def test_guided_es_beats_vanilla_es_on_a_small_budget():
     """Kurenkov & Maksudov's claim on a reduced budget: 150 real episodes, 3 seeds, the same start
     per seed, each method with the recipe's hyperparameters on the recipe's task (the simulator
     30 % off in torque constant): Guided-ES's median final cost is below vanilla ES's."""
-    import landscapes
+    from sigmascope import landscapes
 
     task = landscapes.get(kurenkov2021.LANDSCAPE)
     methods = {method.slug: method for method in kurenkov2021.METHODS}

@@ -4,7 +4,7 @@ threshold, the summary, and (slow) the paper's qualitative result on a reduced b
 import numpy as np
 import pytest
 
-from optimizers import RunRecord
+from sigmascope.optimizers import RunRecord
 from sigmascope.recipes import kurenkov2021_massspring as recipe
 
 METHODS = {method.slug: method for method in recipe.METHODS}
@@ -39,7 +39,7 @@ def test_simulations_are_counted_per_iteration_as_the_reference_counts_them():
 
 
 def test_the_threshold_is_the_papers_solved_reward_less_the_heads_start():
-    from landscapes import massspring
+    from sigmascope.landscapes import massspring
 
     assert recipe.THRESHOLD == pytest.approx(0.385 - massspring.robot_b().positions[massspring.HEAD, 0])
 

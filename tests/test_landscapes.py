@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import landscapes
-from landscapes import synthetic
+from sigmascope import landscapes
+from sigmascope.landscapes import synthetic
 
 LEHMAN = ["donut", "narrowing-path", "fleeting-peaks", "gradient-gap", "gradient-cliff"]
 

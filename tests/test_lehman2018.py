@@ -6,9 +6,8 @@ Every seed (0-4) must show the behaviour, not just the median.
 import numpy as np
 import pytest
 
-import landscapes
-import optimizers
-from landscapes import synthetic
+from sigmascope import landscapes, optimizers
+from sigmascope.landscapes import synthetic
 from sigmascope.recipes import lehman2018
 
 

@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import landscapes
-from landscapes import massspring as ms
+from sigmascope import landscapes
+from sigmascope.landscapes import massspring as ms
 
 ROBOT = ms.robot_b()
 CONTROLLER = ms.Controller.for_robot(ROBOT)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
-from optimizers import OpenES, noise
+from sigmascope.optimizers import OpenES, noise
 
 
 def test_table_is_standard_normal_and_fixed():

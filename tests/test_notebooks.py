@@ -26,8 +26,12 @@ def test_stored_notebooks_carry_no_outputs_and_use_the_public_api(path):
     source = "\n".join(cell.source for cell in code)
     assert not re.search(r"\.\s*_[A-Za-z]|import\s+_|import .*\b_[A-Za-z]", source), "a private name"
     imported = set(re.findall(r"^(?:from|import)\s+([A-Za-z_][\w]*)", source, flags=re.M))
-    assert imported & set(PACKAGES)  # it teaches sigmascope, not something else
-    assert not imported & {"sigmascope", "tests", "benchmarks"}
+    assert not imported & {"tests", "benchmarks"}
+    # It teaches sigmascope's layers (not its command line or recipes), through the one namespace.
+    used = set(re.findall(r"^from sigmascope import ([\w, ]+)$", source, flags=re.M))
+    used = {name.strip() for names in used for name in names.split(",")}
+    used |= set(re.findall(r"^from sigmascope\.(\w+)[\w.]* import", source, flags=re.M))
+    assert used and used <= set(PACKAGES)
     if "view_runs" in source:  # a server starts only when asked, so an unattended run never waits
         assert "OPEN_VIEWER = False" in source
 

@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import landscapes
-import optimizers
-from optimizers import FiniteDifference, OpenES, OptimizerError, run, shaping
+from sigmascope import landscapes, optimizers
+from sigmascope.optimizers import FiniteDifference, OpenES, OptimizerError, run, shaping
 
 ALL = [optimizers.resolve(name) for name in optimizers.names()]
 DONUT = landscapes.get("donut")

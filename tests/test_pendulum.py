@@ -9,9 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import landscapes
-from landscapes.mujoco import ObservationNormalizer, Policy, PolicyError, pendulum
-from landscapes.mujoco.policy import normalize
+from sigmascope import landscapes
+from sigmascope.landscapes.mujoco import ObservationNormalizer, Policy, PolicyError, pendulum
+from sigmascope.landscapes.mujoco.policy import normalize
 
 POLICY = Policy.mlp(8, (64, 64), 1)
 NO_COULOMB = dataclasses.replace(pendulum.RigParameters(), coulomb_friction=0.0)

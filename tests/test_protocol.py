@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hardware import protocol as p
+from sigmascope.hardware import protocol as p
 
 VECTORS = Path(__file__).resolve().parent.parent / "hardware" / "test_vectors.txt"
 

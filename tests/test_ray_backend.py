@@ -13,11 +13,10 @@ import pytest
 from needed_tools import require
 from record_checks import assert_same_record
 
-import landscapes
-import optimizers
-from landscapes.base import Landscape
-from landscapes.mujoco import humanoid
-from optimizers.backends import EvaluationError
+from sigmascope import landscapes, optimizers
+from sigmascope.landscapes.base import Landscape
+from sigmascope.landscapes.mujoco import humanoid
+from sigmascope.optimizers.backends import EvaluationError
 
 try:
     import ray
@@ -31,7 +30,7 @@ DIMENSION = 10
 @pytest.fixture(scope="module")
 def backend():
     require(ray is not None, "Ray", "pip install -e '.[dev]'")
-    from optimizers.ray_backend import RayBackend
+    from sigmascope.optimizers.ray_backend import RayBackend
 
     # Landscapes defined in this file travel to the workers by value, not by module name.
     cloudpickle.register_pickle_by_value(sys.modules[__name__])

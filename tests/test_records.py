@@ -1,14 +1,16 @@
 """Run records: round trip, no pickle, atomic writes, and one clear error for bad files."""
 
+import io
 import json
+import tracemalloc
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-import landscapes
-import optimizers
-from optimizers import RecordError, RunRecord, records
+from sigmascope import landscapes, optimizers
+from sigmascope.optimizers import RecordError, RunRecord, records
 
 
 @pytest.fixture(scope="module")
@@ -178,3 +180,95 @@ def test_a_record_refuses_means_that_do_not_fit(record):
     bad["mean"] = bad["mean"][:3]
     with pytest.raises(RecordError, match="one row per iteration"):
         RunRecord(record.landscape, record.optimizer, record.seed, bad, 0.0, 0.0)
+
+
+def _rewrite_member(path, name, data, header_change=None, compress=zipfile.ZIP_STORED):
+    """Replace one member (and optionally record.json's description) as a hostile writer would."""
+    with zipfile.ZipFile(path) as archive:
+        members = {member: archive.read(member) for member in archive.namelist()}
+    members[name] = data
+    if header_change:
+        header = json.loads(members["record.json"])
+        header_change(header)
+        members["record.json"] = json.dumps(header).encode()
+    with zipfile.ZipFile(path, "w") as archive:
+        for member, content in members.items():
+            archive.writestr(member, content, compress_type=compress if member == name else zipfile.ZIP_STORED)
+
+
+def _npy_header(shape, dtype="<f8") -> bytes:
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buffer, {"descr": dtype, "fortran_order": False, "shape": shape})
+    return buffer.getvalue()
+
+
+def _refused_without_allocating(path, message):
+    tracemalloc.start()
+    try:
+        with pytest.raises(RecordError, match=message):
+            RunRecord.load(path)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 20 * 2**20  # bytes: the claimed 2 GB were never asked for
+
+
+def test_a_member_claiming_250_million_values_is_refused_before_it_is_read(tmp_path, record):
+    path = record.save(tmp_path / "run")
+    claimed = (250_000_000,)
+    # The .npy header lies, record.json tells the truth: refused on the header, before the data.
+    _rewrite_member(path, "fitness.npy", _npy_header(claimed) + b"\0" * 2_000_000)
+    _refused_without_allocating(path, "fitness.* holds float64\\[250000000\\]")
+    # Both lie, consistently: the member cannot hold what they claim.
+    fitness = _npy_header(claimed) + b"\0" * 2_000_000
+
+    def claim(header):
+        for name in ("fitness", "expected_fitness", "sigma", "evaluations", "wall_time", "nonfinite"):
+            header["arrays"][name]["shape"] = list(claimed)
+        header["arrays"]["mean"]["shape"] = [claimed[0], 2]
+
+    _rewrite_member(path, "fitness.npy", fitness, claim)
+    _refused_without_allocating(path, r"claims \d{10} bytes, more than the file holds")
+
+
+def test_declared_shapes_that_do_not_fit_together_and_compressed_members_are_refused(tmp_path, record):
+    path = record.save(tmp_path / "run")
+    _rewrite_header(path, lambda h: h["arrays"]["sigma"].update(shape=[3]))
+    with pytest.raises(RecordError, match="declares arrays that do not fit together: sigma must have shape"):
+        RunRecord.load(path)
+    path = record.save(tmp_path / "run")
+    with zipfile.ZipFile(path) as archive:
+        fitness = archive.read("fitness.npy")
+    _rewrite_member(path, "fitness.npy", fitness, compress=zipfile.ZIP_DEFLATED)
+    with pytest.raises(RecordError, match="compressed; records store their arrays uncompressed"):
+        RunRecord.load(path)
+    path = record.save(tmp_path / "run")
+    _rewrite_header(path, lambda h: h["arrays"]["sigma"].update(dtype="object"))
+    with pytest.raises(RecordError, match="records hold numbers only"):
+        RunRecord.load(path)
+
+
+def test_a_record_prints_as_one_short_line(record):
+    text = repr(record)
+    assert text == (f"RunRecord(landscape='donut', optimizer='openai-es', seed=4, iterations=12, "
+                    f"final_fitness={record.final_fitness:.6g})")
+    assert str(record) == text
+
+
+FIXTURE = Path(__file__).parent / "data" / "records-v1" / "donut-openai-es-seed3.run.npz"
+
+
+def test_a_record_written_before_the_namespace_change_still_loads_and_replays():
+    """The file was written by sigmascope 0.1.0 (six top-level packages); it names no modules,
+    so nothing needs mapping, and its landscape is rebuilt and re-evaluated identically."""
+    loaded = RunRecord.load(FIXTURE)
+    assert loaded.run["sigmascope"] == "0.1.0" and loaded.seed == 3 and loaded.iterations == 25
+    assert loaded.population.shape == (5, 8, 2)
+    donut = landscapes.for_record(loaded)
+    np.testing.assert_allclose(donut.fitness(loaded.final_mean[None]), [loaded.final_fitness], rtol=1e-12)
+    # and the same configuration today makes the same run, bit for bit
+    es = optimizers.OpenES(**{k: loaded.optimizer[k] for k in ("sigma", "learning_rate", "update", "shaping",
+                                                                "population_size")})
+    again = optimizers.run_fused(es, donut, loaded.iterations, seeds=[3], population_every=5)[0]
+    np.testing.assert_array_equal(again.mean, loaded.mean)
+    np.testing.assert_array_equal(again.final_mean, loaded.final_mean)

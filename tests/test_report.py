@@ -12,14 +12,12 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import landscapes
-from landscapes import Landscape
-from optimizers import OpenES, run_fused
-from robustness import report as report_module
-from sigmascope import cli
-
 from needed_tools import CHROMIUM, ROOT, require, require_playwright
+
+from sigmascope import cli, landscapes
+from sigmascope.landscapes import Landscape
+from sigmascope.optimizers import OpenES, run_fused
+from sigmascope.robustness import report as report_module
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +80,7 @@ def test_report_is_self_contained_and_its_sidecar_holds_the_numbers(lehman_repor
 
 
 def test_report_figures_are_decimated_and_the_slider_moves_populations(lehman_folder):
-    from optimizers import RunRecord, find_records
+    from sigmascope.optimizers import RunRecord, find_records
 
     loaded = [(str(p), RunRecord.load(p)) for p in find_records([lehman_folder / "fig2"])]
     built = report_module.build(loaded, sigma=0.05, perturbations=100)
@@ -188,7 +186,7 @@ def test_report_in_headless_chromium_draws_every_figure_offline(lehman_report, t
 
 
 def test_per_layer_robustness_of_a_pendulum_policy(lehman_folder, tmp_path, capsys):
-    from optimizers import GuidedES, run
+    from sigmascope.optimizers import GuidedES, run
 
     pendulum = landscapes.get("pendulum-swingup")
     record = run(GuidedES(sigma=0.01, population_size=4), pendulum, 1, seed=0)

@@ -7,10 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-import landscapes
-from optimizers import OpenES, run
-from sigmascope import cli
-from viewer import rerun_log
+from sigmascope import cli, landscapes
+from sigmascope.optimizers import OpenES, run
+from sigmascope.viewer import rerun_log
 
 
 def _chunks(path):

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import robustness
-from landscapes import Landscape
-from optimizers import FiniteDifference, OpenES, run_fused
-from robustness import RobustnessError, perturbation_studies, perturbation_study, score
+from sigmascope import robustness
+from sigmascope.landscapes import Landscape
+from sigmascope.optimizers import FiniteDifference, OpenES, run_fused
+from sigmascope.robustness import RobustnessError, perturbation_studies, perturbation_study, score
 
 
 def bump(dimension=5, width=1.0):
@@ -155,7 +155,7 @@ def test_compare_says_why_when_it_cannot_test():
 
 
 def test_chunked_evaluation_changes_no_number(monkeypatch):
-    from robustness import perturb
+    from sigmascope.robustness import perturb
 
     landscape, thetas = bump(3), np.random.default_rng(0).normal(size=(7, 3))
     whole = perturbation_studies(landscape, thetas, [0.1] * 7, perturbations=50, seed=2)

@@ -4,10 +4,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import landscapes
-import optimizers
-from optimizers import OpenES, OptimizerError, updates
-from optimizers.fromage import fromage
+from sigmascope import landscapes, optimizers
+from sigmascope.optimizers import OpenES, OptimizerError, updates
+from sigmascope.optimizers.fromage import fromage
 
 
 def fromage_by_hand(p, g, lr):

@@ -11,10 +11,10 @@ import time
 import numpy as np
 import pytest
 
-import landscapes
-from optimizers import OpenES, run
-from viewer import landscape_view
-from viewer.server import view_runs
+from sigmascope import landscapes
+from sigmascope.optimizers import OpenES, run
+from sigmascope.viewer import landscape_view
+from sigmascope.viewer.server import view_runs
 
 
 @pytest.fixture(scope="module")
@@ -201,7 +201,7 @@ def test_the_view_command_refuses_runs_it_cannot_show(tmp_path):
 def test_a_mujoco_run_plays_with_perturbed_copies_beside_it():
     """The pendulum's final policy and two perturbed copies: each a robot built from the model's
     geoms, its bodies where MuJoCo put them at the scrubbed step, the copies side by side."""
-    from viewer import mujoco_view
+    from sigmascope.viewer import mujoco_view
 
     task = landscapes.get("pendulum-swingup-tanh")
     record = run(OpenES(sigma=0.01, population_size=4), task, 2, seed=0)

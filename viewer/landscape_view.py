@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from landscapes.base import Landscape
-from optimizers.records import RunRecord
-from viewer.player import Player, View
+from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers.records import RunRecord
+from sigmascope.viewer.player import Player, View
 
 GRID = 120  # surface resolution per axis: 14k vertices, smooth enough, quick to send
 HEIGHT = 0.35  # relief as a share of the box's width

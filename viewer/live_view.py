@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 
-from landscapes.base import Landscape
-from optimizers.loop import Iteration
-from viewer.landscape_view import Relief, ring
+from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers.loop import Iteration
+from sigmascope.viewer.landscape_view import Relief, ring
 
 FRAMES_PER_SECOND = 30
 ROOT = "/live"

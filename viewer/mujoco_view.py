@@ -16,9 +16,9 @@ import threading
 
 import numpy as np
 
-from landscapes.base import Landscape
-from optimizers.records import RunRecord
-from viewer.player import Player, View
+from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers.records import RunRecord
+from sigmascope.viewer.player import Player, View
 
 SPACING = 1.5  # m between copies, along y
 PERTURBATION_SEED = 0

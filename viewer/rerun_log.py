@@ -27,8 +27,9 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from landscapes.registry import for_record
-from optimizers.records import RunRecord
+from sigmascope.extras import require
+from sigmascope.landscapes.registry import for_record
+from sigmascope.optimizers.records import RunRecord
 
 APPLICATION = "sigmascope"
 VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -57,6 +58,7 @@ def _viewer_listening(url: str) -> bool:
 def write(runs: Sequence[RunRecord], path: str | Path, connect: str | None = None, episodes: bool = True) -> Path:
     """Record ``runs`` into the file ``path`` (and the viewer at ``connect``); returns the path.
     ``episodes``: replay each MuJoCo run's final mean (one episode each)."""
+    require("rerun")
     import rerun as rr
 
     path = Path(path)

@@ -12,10 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Sequence
 
-from landscapes.registry import for_record
-from optimizers.records import RunRecord
-from viewer.landscape_view import LandscapeView
-from viewer.mujoco_view import MujocoView
+from sigmascope.extras import require
+from sigmascope.landscapes.registry import for_record
+from sigmascope.optimizers.records import RunRecord
+from sigmascope.viewer.landscape_view import LandscapeView
+from sigmascope.viewer.mujoco_view import MujocoView
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8080
@@ -27,6 +28,7 @@ class ViewerError(ValueError):
 
 def start(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT):
     """A viser server bound to ``host`` (port 0: any free port), z up, quiet."""
+    require("viewer")
     import viser
 
     server = viser.ViserServer(host=host, port=port, verbose=False)

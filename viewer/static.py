@@ -26,8 +26,8 @@ matplotlib.use("Agg")  # files only: no display needed, none is opened
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from landscapes.base import Landscape  # noqa: E402
-from optimizers.records import RunRecord  # noqa: E402
+from sigmascope.landscapes.base import Landscape  # noqa: E402
+from sigmascope.optimizers.records import RunRecord  # noqa: E402
 
 GRID = 400  # heatmap resolution per axis
 # Drawing thousands of points per line costs seconds and shows nothing more at this size.

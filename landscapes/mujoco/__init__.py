@@ -5,9 +5,9 @@
 ``humanoid`` batched episodes of gymnasium's Humanoid-v5, return for return.
 """
 
-from landscapes.mujoco import humanoid, pendulum
-from landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError
-from landscapes.registry import register
+from sigmascope.landscapes.mujoco import humanoid, pendulum
+from sigmascope.landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError
+from sigmascope.landscapes.registry import register
 
 register(
     "pendulum-swingup",

@@ -36,9 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landscapes.base import Landscape, Parts
-from landscapes.mujoco import bodies
-from landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError, normalize
+from sigmascope.extras import require
+from sigmascope.landscapes.base import Landscape, Parts
+from sigmascope.landscapes.mujoco import bodies
+from sigmascope.landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError, normalize
 
 FRAME_SKIP = 5
 EPISODE_STEPS = 1000
@@ -51,6 +52,7 @@ WORST_FITNESS = -1000.0  # unstable physics: below any return a finished episode
 
 def model_path() -> str:
     """gymnasium's humanoid.xml (the model Humanoid-v5 loads)."""
+    require("mujoco")
     import gymnasium
 
     return os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "humanoid.xml")
@@ -85,6 +87,7 @@ class HumanoidTask:
     """Batched Humanoid-v5 episodes of many policies."""
 
     def __init__(self, policy: Policy | None = None, episode_steps: int = EPISODE_STEPS, threads: int | None = None):
+        require("mujoco")
         import mujoco
 
         self.policy = policy or Policy.linear(OBSERVATIONS, ACTIONS)

@@ -45,9 +45,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landscapes.base import Landscape
-from landscapes.mujoco import bodies
-from landscapes.mujoco.policy import Policy, PolicyError
+from sigmascope.extras import require
+from sigmascope.landscapes.base import Landscape
+from sigmascope.landscapes.mujoco import bodies
+from sigmascope.landscapes.mujoco.policy import Policy, PolicyError
 
 HISTORY = 4  # (q, q') pairs the policy sees
 OBSERVED_OFFSET = 1.5 * np.pi  # q = phi + 3 pi / 2: the paper's frame, hanging at 1.5 pi
@@ -115,6 +116,7 @@ class PendulumRig:
     of stepping one MjData per episode from Python)."""
 
     def __init__(self, rig: RigParameters = RigParameters(), policy: Policy | None = None):
+        require("mujoco")
         import mujoco
 
         self.rig = rig
@@ -143,7 +145,6 @@ class PendulumRig:
         step's share of the cost) of every step (P, T), and the first episode's body poses
         ``xpos`` (T, bodies, 3) and ``xquat`` (T, bodies, 4) as MuJoCo places them, with ``dt``."""
         import mujoco
-
         from mujoco import rollout
 
         rig, thetas = self.rig, self.policy.check(thetas)
@@ -211,6 +212,7 @@ def energy_pumping_cost(rig: RigParameters = RigParameters()) -> float:
     It adds energy as fast as the motor can, so no policy can do much better: about the lowest
     cost this rig allows (1.9 J^2 for the default rig; the pump from hanging takes about 1.2 s
     of the 5). Recipes put their success threshold relative to it."""
+    require("mujoco")
     import mujoco
 
     model = mujoco.MjModel.from_xml_string(mjcf(rig))

@@ -25,7 +25,7 @@ from typing import Sequence
 
 import numpy as np
 
-from landscapes.base import LandscapeError
+from sigmascope.landscapes.base import LandscapeError
 
 OBSERVATION_CLIP = 5.0  # Salimans et al. 2017: normalized observations clipped to +-5
 VARIANCE_FLOOR = 1e-2  # their RunningStat: std = sqrt(max(var, 1e-2))

@@ -2,14 +2,15 @@
 
 A recipe module provides ``NAME``, ``TITLE``, ``ITERATIONS``, ``DEFAULT_SEEDS``,
 ``configurations()``, ``run_all(seeds, iterations, progress)``, ``write(results, out,
-progress)`` and ``summarize(results)``.
+progress)`` and ``summarize(results)``; optionally ``EXTRAS``, the optional parts of sigmascope
+it needs (``sigmascope.extras``).
 """
 
 from __future__ import annotations
 
 from types import ModuleType
 
-from landscapes.registry import UnknownNameError
+from sigmascope.landscapes.registry import UnknownNameError
 from sigmascope.recipes import (
     kurenkov2021,
     kurenkov2021_massspring,

@@ -37,14 +37,15 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-import landscapes
-from landscapes.mujoco import pendulum
-from optimizers import CMAES, GuidedES, OpenES, Optimizer, RunRecord, run
+from sigmascope import landscapes
+from sigmascope.landscapes.mujoco import pendulum
+from sigmascope.optimizers import CMAES, GuidedES, OpenES, Optimizer, RunRecord, run
 from sigmascope.recipes import curves
-from viewer import static
+from sigmascope.viewer import static
 
 NAME = "kurenkov2021"
 TITLE = "Kurenkov & Maksudov 2021: Guided-ES by a differentiable simulator, MuJoCo pendulum swing-up"
+EXTRAS = ("mujoco",)  # the optional parts it needs, checked before any work
 ITERATIONS = 500  # for this recipe the budget is in real episodes per run (--iterations overrides it)
 BUDGET = "real episodes per run"
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)

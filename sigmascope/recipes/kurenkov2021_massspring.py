@@ -36,9 +36,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-import landscapes
-from landscapes import massspring
-from optimizers import (
+from sigmascope import landscapes
+from sigmascope.landscapes import massspring
+from sigmascope.optimizers import (
     GuidedES,
     OpenES,
     Optimizer,
@@ -47,7 +47,7 @@ from optimizers import (
     run_fused,
 )
 from sigmascope.recipes import curves
-from viewer import static
+from sigmascope.viewer import static
 
 NAME = "kurenkov2021-massspring"
 TITLE = "Kurenkov & Maksudov 2021: Guided-ES by a misleading simulator gradient, the mass-spring robot"

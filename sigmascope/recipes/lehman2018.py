@@ -29,9 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-import landscapes
-from optimizers import FiniteDifference, OpenES, RunRecord, run_fused
-from viewer import static
+from sigmascope import landscapes
+from sigmascope.optimizers import FiniteDifference, OpenES, RunRecord, run_fused
+from sigmascope.viewer import static
 
 NAME = "lehman2018"
 TITLE = "Lehman et al. 2018: ES is more than a finite-difference approximator (Figures 2-6)"

@@ -21,9 +21,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-import landscapes
-from optimizers import GuidedES, Optimizer, RunRecord, SurrogateDescent, run_fused
-from viewer import static
+from sigmascope import landscapes
+from sigmascope.optimizers import GuidedES, Optimizer, RunRecord, SurrogateDescent, run_fused
+from sigmascope.viewer import static
 
 NAME = "maheswaranathan2019"
 TITLE = "Maheswaranathan et al. 2019: Guided-ES on least squares with a biased surrogate"

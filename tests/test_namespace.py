@@ -1,0 +1,75 @@
+"""One import namespace: everything installs and imports as ``sigmascope.<layer>``, and nothing
+in the repository imports a bare ``landscapes``, ``optimizers``... (names other projects own)."""
+
+import os
+import re
+import subprocess
+import sys
+from importlib.metadata import version
+from pathlib import Path
+
+import sigmascope
+
+ROOT = Path(__file__).resolve().parent.parent
+LAYERS = ("landscapes", "optimizers", "robustness", "viewer", "hardware")
+BARE_IMPORT = re.compile(rf'^\s*"?\s*(?:>>> )?(?:from|import)\s+({"|".join(LAYERS)})\b', re.M)
+
+
+def _tracked(*patterns):
+    listed = subprocess.run(["git", "ls-files", *patterns], cwd=ROOT, capture_output=True, text=True, check=True)
+    return [ROOT / name for name in listed.stdout.split()]
+
+
+def test_nothing_imports_a_bare_layer_name():
+    files = _tracked("*.py", "*.ipynb", "*.md")
+    assert len(files) > 50  # the listing works (a git checkout)
+    offending = [f"{path.relative_to(ROOT)}: {match.group(0).strip()}"
+                 for path in files for match in BARE_IMPORT.finditer(path.read_text())]
+    assert not offending, "bare imports (use `from sigmascope import ...`):\n" + "\n".join(offending)
+
+
+def test_the_pattern_catches_what_it_must():
+    assert BARE_IMPORT.search("import optimizers\n") and BARE_IMPORT.search('    "from landscapes.mujoco import x\\n",')
+    assert BARE_IMPORT.search(">>> import landscapes, robustness")
+    assert not BARE_IMPORT.search("from sigmascope import optimizers\nimport optimizers_extra\n")
+
+
+def test_the_layers_are_subpackages_of_one_package():
+    assert sigmascope.__version__ == version("sigmascope")
+    for layer in LAYERS:
+        module = getattr(sigmascope, layer)
+        assert module.__name__ == f"sigmascope.{layer}"
+        assert Path(module.__file__).parent == ROOT / layer  # the top-level folder, installed under sigmascope.
+    assert set(LAYERS) <= set(dir(sigmascope))
+
+
+def _python(code, cwd):
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+def test_import_sigmascope_is_cheap_and_layers_load_on_first_use(tmp_path):
+    result = _python("import sys, sigmascope; print('jax' in sys.modules, 'sigmascope.optimizers' in sys.modules);"
+                     "sigmascope.optimizers.OpenES; print('jax' in sys.modules)", tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["False", "False", "True"]
+
+
+def test_a_users_own_modules_of_the_same_names_shadow_nothing(tmp_path):
+    for layer in LAYERS:
+        (tmp_path / f"{layer}.py").write_text("raise SystemExit('the user module was imported')\n")
+    (tmp_path / "viewer").mkdir()  # a folder of the same name too: an ML repository's habit
+    (tmp_path / "viewer" / "__init__.py").write_text("raise SystemExit('the user package was imported')\n")
+    # python -c puts the working folder first on sys.path, as a notebook beside those files does
+    result = _python("from sigmascope import optimizers, landscapes; print(optimizers.__name__)", tmp_path)
+    assert result.returncode == 0 and result.stdout.strip() == "sigmascope.optimizers", result.stderr
+    command = Path(sys.executable).parent / "sigmascope"
+    listed = subprocess.run([str(command), "list"], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert listed.returncode == 0, listed.stderr
+    assert "openai-es" in listed.stdout and "donut" in listed.stdout
+
+
+def test_version_flag():
+    command = Path(sys.executable).parent / "sigmascope"
+    result = subprocess.run([str(command), "--version"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and result.stdout.strip() == f"sigmascope {version('sigmascope')}"
