@@ -10,4 +10,12 @@
 - ``hardware.rig``: the rig as a landscape (the MuJoCo pendulum's task, one real episode per
   evaluation); ``hardware.train``: ask/tell checkpointed after every episode
   (``sigmascope hardware train``).
+
+The firmware's sources and the test vectors install with the package: ``FIRMWARE`` and
+``TEST_VECTORS`` say where.
 """
+
+from pathlib import Path
+
+FIRMWARE = Path(__file__).resolve().parent / "firmware"  # the reference firmware's C sources
+TEST_VECTORS = Path(__file__).resolve().parent / "test_vectors.txt"  # shared by C and Python

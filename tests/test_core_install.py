@@ -46,7 +46,7 @@ def test_the_core_installs_one_package_and_no_optional_part(core, tmp_path):
     import json
 
     found = json.loads(result.stdout)
-    assert found["top"] in (None, ["sigmascope"])  # newer setuptools stop writing top_level.txt
+    assert found["top"] == ["sigmascope"]
     assert "sigmascope" in found["entries"] and not set(LAYERS) & set(found["entries"])
     assert not found["optional"], f"the core has optional parts: {found['optional']}"
     package = Path(found["package"]).parent
@@ -77,15 +77,52 @@ MISSING = {
 }
 
 
+# Every command above through the command line's own entry point, each in a folder of its own, in
+# one process of the core environment (a process per command would cost 3 s of start-up each).
+DRIVER = """
+import contextlib, io, json, os, sys
+from sigmascope import cli
+outcomes = {}
+for name, arguments in json.loads(sys.argv[1]).items():
+    os.makedirs(name); os.chdir(name)
+    errors = io.StringIO()
+    with contextlib.redirect_stderr(errors), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = cli.main(arguments)
+        except SystemExit as exit:
+            code = exit.code
+    made = [f for _, _, files in os.walk(".") for f in files if f.endswith((".npz", ".html", ".rrd"))]
+    outcomes[name] = {"code": code, "stderr": errors.getvalue(), "made": made}
+    os.chdir("..")
+print(json.dumps(outcomes))
+"""
+
+
+@pytest.fixture(scope="module")
+def missing_extra_outcomes(core, tmp_path_factory):
+    import json
+
+    folder = tmp_path_factory.mktemp("commands")
+    arguments = {name.replace(" ", "_"): argv for name, (argv, _) in MISSING.items()}
+    result = _run(core, ["-c", DRIVER, json.dumps(arguments)], folder, python=True)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
 @pytest.mark.parametrize("name", MISSING)
-def test_a_command_whose_extra_is_missing_names_the_pip_command(core, tmp_path, name):
-    arguments, extra = MISSING[name]
-    result = _run(core, arguments, tmp_path)
-    assert result.returncode == 2, result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("sigmascope: error: "), result.stderr
+def test_a_command_whose_extra_is_missing_names_the_pip_command(missing_extra_outcomes, name):
+    outcome, extra = missing_extra_outcomes[name.replace(" ", "_")], MISSING[name][1]
+    assert outcome["code"] == 2, outcome["stderr"]
+    lines = outcome["stderr"].strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sigmascope: error: "), outcome["stderr"]
     assert lines[0].endswith(_needs(extra))
-    assert not [p for p in tmp_path.rglob("*") if p.suffix in (".npz", ".html", ".rrd")]  # refused before any work
+    assert not outcome["made"]  # refused before any work
+
+
+def test_the_command_itself_exits_2_with_the_one_line(core, tmp_path):
+    result = _run(core, ["view", str(RECORD)], tmp_path)
+    assert result.returncode == 2 and result.stderr == f"sigmascope: error: the browser viewer needs the viewer " \
+        f"extra (viser not installed): {_needs('viewer')}\n"
 
 
 def test_the_api_raises_an_import_error_that_names_the_extra(core, tmp_path):
