@@ -9,7 +9,7 @@ run the recipe's two ES configurations on it, from x = 0, for 10,000 iterations,
 seeds, in float32 (JAX's default, as evosax's users run it):
 
 - Guided-ES: sigma 0.1, alpha 0.5, beta 2, k 1, one antithetic pair, SGD at 0.2;
-- vanilla ES: the same with alpha 1.
+- vanilla ES: the same with alpha 1 and beta 1 (the reference notebooks' vanilla ES).
 
 What is timed (wall clock, ``time.perf_counter``, compilation included: each timing runs in a
 fresh process with JAX's persistent compilation cache off):
@@ -109,7 +109,8 @@ def work_evosax(seeds, iterations):
     every = recipe.MEAN_EVERY
     kept = -(-iterations // every)
     start = jnp.zeros(problem.dimension, jnp.float32)
-    alphas = {"guided-es": 0.5, "vanilla-es": 1.0}
+    # (alpha, beta) as the recipe has them
+    settings = {"guided-es": (0.5, 2.0), "vanilla-es": (1.0, 1.0)}
 
     began = time.perf_counter()
     gaps, seconds = {}, {}
@@ -117,7 +118,7 @@ def work_evosax(seeds, iterations):
         started = time.perf_counter()
         es = GuidedES(population_size=2, solution=start, subspace_dims=1, optimizer=optax.sgd(0.2),
                       std_schedule=optax.constant_schedule(0.1))
-        params = es.default_params.replace(alpha=alphas[slug], beta=2.0)
+        params = es.default_params.replace(alpha=settings[slug][0], beta=settings[slug][1])
 
         def one_run(seed, es=es, params=params):
             key, init_key = jax.random.split(jax.random.key(seed))

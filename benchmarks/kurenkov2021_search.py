@@ -15,15 +15,19 @@ recipe's threshold (the budget if never) and the final costs.
 gives the simulator another torque constant than the recipe's (0.045 N m/A; the rig's is
 0.06499), to measure what the sim-to-real gap costs.
 
-Stages: ``broad`` (the paper's ranges), ``focus`` (narrowed around each method's best), and
+Stages: ``broad`` (the paper's ranges), ``focus`` (narrowed around each method's best),
 ``wide-sigma`` for the two baselines, whose best sigmas lay at the top of the ranges first
-searched. benchmarks/RESULTS.md says how many trials each method had in each stage.
+searched, and ``cmean`` for CMA-ES's learning rate of the mean. A stage's trials depend only on
+``--seed``, the method and the stage, so a stage can be run again after a change to the
+algorithms (Guided-ES's focus stage was, when Fromage became per layer); ``--tag`` labels such
+a rerun in the file. benchmarks/RESULTS.md says how many trials each method had in each stage.
 
 Scaled to this machine: 3 seeds per trial (the paper's 5 are the recipe's), the policy's
 output squashed (the recipe's one task for all methods), Guided-ES's surrogate either the raw
 simulator gradient (Algorithm 1) or 10 simulator steps (Algorithm 2), alpha in {0.1, 0.25, 0.5}
 and k in {1, 2, 4} (the paper fixed 0.5 and 4). Vanilla ES is OpenAI-ES with per-coordinate
-sigma in [1e-4, 0.1] and centred ranks or raw costs; CMA-ES searches sigma and the population.
+sigma in [1e-4, 0.1] and centred ranks or raw costs; CMA-ES searches sigma, the population and
+(stage ``cmean``) the learning rate of its mean.
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ from sigmascope.recipes import kurenkov2021
 
 SEEDS = (100, 101, 102)  # not the recipe's seeds: hyperparameters are not chosen on the runs reported
 METHODS = ("guided-es", "vanilla-es", "cma-es")
-STAGES = ("broad", "focus", "wide-sigma")
+STAGES = ("broad", "focus", "wide-sigma", "cmean")
 
 
 def sample(method: str, rng: np.random.Generator, stage: str = "broad") -> dict:
@@ -54,6 +58,8 @@ def sample(method: str, rng: np.random.Generator, stage: str = "broad") -> dict:
         return sample_near_the_best(method, rng, log_uniform)
     if stage == "wide-sigma":
         return sample_wide_sigma(method, rng, log_uniform)
+    if stage == "cmean":
+        return sample_cmean(method, rng, log_uniform)
     trial = {"method": method, "pairs": int(rng.integers(1, 13))}
     if method == "cma-es":
         trial["hyperparameters"] = {"sigma": log_uniform(1e-3, 1.0)}
@@ -98,6 +104,16 @@ def sample_wide_sigma(method: str, rng: np.random.Generator, log_uniform) -> dic
                 "hyperparameters": {"sigma": log_uniform(0.03, 1.0), "lr": log_uniform(0.01, 0.1),
                                     "update": str(rng.choice(["adam", "fromage"])), "shaping": "centered_ranks"}}
     raise SystemExit("the wide-sigma stage is for the baselines (Guided-ES's best sigma lay inside its range)")
+
+
+def sample_cmean(method: str, rng: np.random.Generator, log_uniform) -> dict:
+    """A stage for CMA-ES's learning rate of the mean (pycma's CMA_cmean), which Kurenkov &
+    Maksudov set to their run's learning rate, log-uniform in [1e-4, 1]; sigma and the
+    population as in the wide-sigma stage, where CMA-ES's best lay."""
+    if method != "cma-es":
+        raise SystemExit("the cmean stage is CMA-ES's (the others have a learning rate of their own)")
+    return {"method": method, "pairs": int(rng.integers(2, 7)),
+            "hyperparameters": {"sigma": log_uniform(0.1, 2.0), "cmean": log_uniform(1e-4, 1.0)}}
 
 
 def evaluate(trial: dict, seeds=SEEDS, torque_constant: float | None = None) -> dict:
@@ -150,6 +166,7 @@ def main(argv=None) -> int:
     parser.add_argument("--best", type=Path, help="print the best trials of a search file and stop")
     parser.add_argument("--trial", type=json.loads, help="evaluate this one configuration (JSON) instead")
     parser.add_argument("--torque-constant", type=float, help="the simulator's (N m/A; default the recipe's)")
+    parser.add_argument("--tag", help="a label stored with every trial (a rerun of a stage after a change)")
     args = parser.parse_args(argv)
     if args.best:
         best(args.best)
@@ -164,6 +181,8 @@ def main(argv=None) -> int:
     with args.out.open("a") as out:
         for _ in range(args.trials):
             trial = {**sample(args.method, rng, args.stage), "stage": args.stage}
+            if args.tag:
+                trial["tag"] = args.tag
             out.write(json.dumps(evaluate(trial, torque_constant=args.torque_constant)) + "\n")
             out.flush()
     return 0

@@ -115,5 +115,6 @@ def make(task: RigTask, surrogate: str = "steps") -> Landscape:
         surrogate_gradient_fn=guide,
         tags=frozenset({"hardware", "paper:kurenkov2021"}),
         constants={"steps": task.steps, "rate_hz": task.rate_hz, "policy_sizes": list(task.policy.sizes),
-                   "squash": task.policy.squash, "surrogate": surrogate, "cost_unit": "J^2"},
+                   "layers": task.policy.layers, "squash": task.policy.squash, "surrogate": surrogate,
+                   "cost_unit": "J^2"},
     )

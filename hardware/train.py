@@ -68,6 +68,7 @@ def train(landscape: Landscape, optimizer, iterations: int, out: Path, seed: int
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     theta0 = jnp.asarray(np.asarray(start if start is not None else landscape.start, dtype=float))
+    optimizer = optimizer.for_landscape(landscape)  # per-layer rules take the policy's layers
     state = optimizer.init(theta0, seed)
     iteration, done = 0, []
     if (out / CHECKPOINT).exists():

@@ -10,7 +10,7 @@ All three are pure JAX functions of their arguments, so the same code runs one e
 a time (a robot, a notebook) or fused under ``jax.jit`` + ``lax.scan`` + ``vmap``.
 
 The base class does what every algorithm needs and writes it once: hyperparameter checks,
-the non-finite-fitness policy, weight decay, the optax update, evaluation counters and best
+the non-finite-fitness policy, the optax update, evaluation counters and best
 tracking. An algorithm writes only ``_ask`` and ``_ascent_direction``.
 
 Non-finite fitness policy (documented in docs/optimizers.md): a NaN or infinite fitness (+inf
@@ -108,12 +108,21 @@ class Optimizer:
     learning_rate: float = 0.01
     momentum: float = 0.0
     update: str = "sgd"
+    # Parameters per layer, in vector order, for the per-layer rule (Fromage, Bernstein et al.
+    # 2020); None: one layer. The runners fill it from the landscape's ``constants["layers"]``.
+    layers: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.update not in updates.UPDATE_RULES:
             raise OptimizerError(
                 f"unknown update rule {self.update!r}; valid: {', '.join(updates.UPDATE_RULES)}"
             )
+        if self.layers is not None:
+            if self.update != "fromage":
+                raise OptimizerError("layers apply to the fromage update rule only")
+            if not all(isinstance(size, int) and size > 0 for size in self.layers):
+                raise OptimizerError(f"layers must be positive parameter counts, got {self.layers!r}")
+            object.__setattr__(self, "layers", tuple(self.layers))
         self.check_hyperparameters({k: getattr(self, k) for k in self.swept})
 
     # -- what subclasses provide -------------------------------------------------------------
@@ -178,9 +187,19 @@ class Optimizer:
     def config(self) -> dict[str, Any]:
         """All hyperparameters, by name, for run records (None where one does not apply)."""
         config = {"name": self.name, **dataclasses.asdict(self)}
+        if config["layers"] is not None:
+            config["layers"] = list(config["layers"])
         if not self.uses_update_rule:
             config.update(learning_rate=None, momentum=None, update=None)
         return config
+
+    def for_landscape(self, landscape) -> "Optimizer":
+        """This optimizer as it runs on ``landscape``: a per-layer rule (Fromage) without layers
+        of its own takes the ones the landscape names (``constants["layers"]``)."""
+        layers = landscape.constants.get("layers")
+        if self.uses_update_rule and self.update == "fromage" and self.layers is None and layers:
+            return dataclasses.replace(self, layers=tuple(int(size) for size in layers))
+        return self
 
     def check_overrides(self, overrides) -> None:
         """Raise unless every name in ``overrides`` is a swept hyperparameter."""
@@ -198,7 +217,7 @@ class Optimizer:
         self.check_hyperparameters(values)
         theta = self._as_parameters(theta0, values)
         key = seed if _is_key(seed) else jax.random.key(seed)
-        rule = updates.make_rule(self.update)
+        rule = updates.make_rule(self.update, self.layers)
         update_names = ("learning_rate", "momentum")
         update_state = updates.init(
             rule, theta, **{k: v for k, v in values.items() if k in update_names}
@@ -248,11 +267,9 @@ class Optimizer:
         clean = jnp.where(finite, fitness, worst)
 
         direction = self._ascent_direction(state, candidates, clean, finite)
-        if "weight_decay" in state.params:
-            direction = direction - state.params["weight_decay"] * state.mean
         direction = jnp.where(any_finite, direction, 0.0)
 
-        rule = updates.make_rule(self.update)
+        rule = updates.make_rule(self.update, self.layers)
         step, update_state = rule.update(-direction, state.update_state, state.mean)
         mean = jnp.where(any_finite, state.mean + step, state.mean)
         update_state = jax.tree_util.tree_map(

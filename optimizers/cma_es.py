@@ -9,6 +9,9 @@ Kurenkov & Maksudov (2021) use pycma with population 2P as their CMA-ES baseline
   ``seed`` option is set to NaN, which is what stops it from calling ``np.random.seed``;
 - offers the separable (diagonal) variant for large n (``diagonal=True``: pycma's
   ``CMA_diagonal``, linear instead of quadratic cost in n);
+- exposes the learning rate of the mean, c_m in Hansen's tutorial (``mean_learning_rate``:
+  pycma's ``CMA_cmean``, 1 by default), which Kurenkov & Maksudov pass their run's learning
+  rate into and search (log-uniform in [1e-4, 1]);
 - applies sigmascope's non-finite policy (worst finite value of the population) before pycma
   sees the values, and writes no files (pycma's logging is off).
 
@@ -57,11 +60,13 @@ class CMAES(Optimizer):
     sigma: float = 0.1  # initial step size (parameter units); CMA-ES adapts it
     population_size: int | None = None  # None: pycma's default 4 + floor(3 ln n)
     diagonal: bool = False  # separable CMA-ES for large n
+    mean_learning_rate: float = 1.0  # c_m: the fraction of the way to the recombined mean (pycma's CMA_cmean)
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.population_size is not None and (not isinstance(self.population_size, int) or self.population_size < 2):
             raise OptimizerError(f"population_size must be an integer >= 2, got {self.population_size!r}")
+        check_positive("mean_learning_rate", self.mean_learning_rate)
 
     def check_hyperparameters(self, values):
         if "sigma" in values:
@@ -90,6 +95,7 @@ class CMAES(Optimizer):
             "randn": lambda count, dimension: generator.standard_normal((count, dimension)),
             "popsize": self.population_size_for(theta.size),
             "CMA_diagonal": bool(self.diagonal),
+            "CMA_cmean": float(self.mean_learning_rate),
             "verbose": -9,
             "verb_log": 0,
             "verb_disp": 0,

@@ -10,11 +10,18 @@ estimates the gradient of the expected (Gaussian-smoothed) fitness as
 
 with w_i the shaped fitness (``shaping``: ``none`` keeps the raw fitness and makes g an
 unbiased estimate of grad E[f(theta + sigma eps)]; ``centered_ranks`` is Salimans' default;
-``z_score`` standardises). Weight decay adds -weight_decay * theta to g (the paper's L2
-coefficient, 0.005 for its MuJoCo runs). The step is taken by an optax rule (SGD with optional
-momentum, or Adam as in the paper).
+``z_score`` standardises). Weight decay is L2 regularization in the units of Salimans' code
+(``es_distributed/es.py`` steps its optimizer on -(sum_i w_i eps_i / P - l2coeff * theta)):
+``weight_decay`` *is* its ``l2coeff`` (0.005 in its MuJoCo configurations), so g becomes
 
-Units: sigma is in parameter units; the learning rate multiplies g.
+    g = 1 / (P sigma) * sum_i w_i eps_i - weight_decay * theta / sigma,
+
+the starter's direction divided by sigma. Adam ignores that common factor, so with Adam at the
+same learning rate the steps are the starter's; with SGD the learning rate absorbs 1/sigma. The
+step is taken by an optax rule (SGD with optional momentum, or Adam as in the paper).
+
+Units: sigma is in parameter units; the learning rate multiplies g; weight_decay is
+dimensionless (the starter's l2coeff).
 """
 
 from __future__ import annotations
@@ -49,7 +56,7 @@ class OpenES(Optimizer):
     antithetic: bool = True
     shaping: str = "centered_ranks"
     weight_decay: float = 0.0
-    noise_table_size: int = noise.DEFAULT_SIZE
+    noise_table_size: int | None = None  # None: sized from the parameter count (noise.table_size)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -76,11 +83,16 @@ class OpenES(Optimizer):
     def population_size_for(self, dimension: int) -> int:
         return self.population_size
 
+    def table_size(self, dimension: int) -> int:
+        """Length of the noise table for ``dimension`` parameters (float32 entries)."""
+        return self.noise_table_size or noise.table_size(dimension)
+
     def _as_parameters(self, theta0, values):
         theta = super()._as_parameters(theta0, values)
-        if theta.shape[0] > self.noise_table_size:
+        if theta.shape[0] > self.table_size(theta.shape[0]):
             raise OptimizerError(
-                f"noise_table_size {self.noise_table_size} must be at least the dimension {theta.shape[0]}"
+                f"noise table of {self.table_size(theta.shape[0])} numbers must be at least the dimension "
+                f"{theta.shape[0]} (noise_table_size)"
             )
         return theta
 
@@ -92,7 +104,7 @@ class OpenES(Optimizer):
 
     def _ask(self, state, key, surrogate_grad):
         dimension = state.mean.shape[0]
-        table = noise.noise_table(self.noise_table_size)
+        table = noise.noise_table(self.table_size(dimension))
         draws = self.population_size // 2 if self.antithetic else self.population_size
         starts = noise.offsets(state.key, state.iteration, draws, table.shape[0] - dimension + 1)
         eps = noise.slices(table, starts, dimension, state.mean.dtype)
@@ -106,9 +118,13 @@ class OpenES(Optimizer):
         backend sends these instead of the candidates (Salimans et al. 2017, Algorithm 2)."""
         dimension = state.mean.shape[0]
         starts, signs = noise.draws(state.key, state.iteration, self.population_size,
-                                    self.noise_table_size - dimension + 1, self.antithetic)
+                                    self.table_size(dimension) - dimension + 1, self.antithetic)
         return np.asarray(starts), np.asarray(signs)
 
     def _ascent_direction(self, state, candidates, fitness, finite):
         weights = SHAPINGS[self.shaping](fitness)
-        return weights @ state.pending / (self.population_size * state.params["sigma"])
+        sigma = state.params["sigma"]
+        gradient = weights @ state.pending / (self.population_size * sigma)
+        # Salimans' starter steps on sum_i w_i eps_i / P - l2coeff * theta, its gradient not
+        # divided by sigma; ours is, so the decay is too: weight_decay is the starter's l2coeff.
+        return gradient - state.params["weight_decay"] * state.mean / sigma

@@ -7,10 +7,12 @@ Per layer (weights and bias together), for parameters p and gradient g of the lo
     p <- (p - lr g |p| / |g|) / sqrt(1 + lr^2),
 
 a step of relative size lr whatever the gradient's scale, with the division keeping the norm
-from growing. Where |p| or |g| is 0 the layer takes a plain SGD step, p <- p - lr g.
+from growing. Where |p| or |g| is 0 the layer takes a plain SGD step and is divided all the
+same, p <- (p - lr g) / sqrt(1 + lr^2), as Bernstein et al.'s and Kurenkov & Maksudov's code do.
 
-sigmascope's parameters are one flat vector; ``segments`` gives the layers as (start, stop)
-slices of it (a policy's layout says where they are). Without it the whole vector is one layer.
+sigmascope's parameters are one flat vector; ``layers`` gives the parameters per layer in vector
+order (a policy's ``layers``; a landscape names its own in ``constants["layers"]``, and the
+runners pass them in). Without it the whole vector is one layer.
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ class FromageState(NamedTuple):
     pass
 
 
-def fromage(learning_rate: float, segments: Sequence[tuple[int, int]] | None = None) -> optax.GradientTransformation:
-    """The transformation; ``updates`` in are loss gradients, out are parameter increments."""
+def fromage(learning_rate: float, layers: Sequence[int] | None = None) -> optax.GradientTransformation:
+    """The transformation; ``updates`` in are loss gradients, out are parameter increments.
+    ``layers``: parameters per layer, in vector order (None: one layer)."""
 
     def init(params):
         return FromageState()
@@ -34,20 +37,18 @@ def fromage(learning_rate: float, segments: Sequence[tuple[int, int]] | None = N
     def update(gradients, state, params=None):
         if params is None:
             raise ValueError("fromage needs the parameters: update(gradients, state, params)")
-        bounds = segments if segments is not None else ((0, params.shape[0]),)
-        pieces = []
-        for start, stop in bounds:
-            p, g = params[start:stop], gradients[start:stop]
+        sizes = list(layers) if layers is not None else [params.shape[0]]
+        if sum(sizes) != params.shape[0]:
+            raise ValueError(f"fromage's layers hold {sum(sizes)} parameters, the vector {params.shape[0]}")
+        pieces, start = [], 0
+        for size in sizes:
+            p, g = params[start:start + size], gradients[start:start + size]
+            start += size
             p_norm, g_norm = jnp.linalg.norm(p), jnp.linalg.norm(g)
-            scaled = (p - learning_rate * g * p_norm / jnp.where(g_norm > 0, g_norm, 1.0)) / jnp.sqrt(
-                1 + learning_rate**2
-            )
-            plain = p - learning_rate * g
-            new = jnp.where((p_norm > 0) & (g_norm > 0), scaled, plain)
+            # |p| / |g| scales the step to the layer's size; where either is 0, a plain step
+            ratio = jnp.where((p_norm > 0) & (g_norm > 0), p_norm / jnp.where(g_norm > 0, g_norm, 1.0), 1.0)
+            new = (p - learning_rate * ratio * g) / jnp.sqrt(1 + learning_rate**2)
             pieces.append(new - p)
-        covered = sum(stop - start for start, stop in bounds)
-        if covered != params.shape[0]:
-            raise ValueError(f"fromage segments cover {covered} of {params.shape[0]} parameters")
         return jnp.concatenate(pieces), state
 
     return optax.GradientTransformation(init, update)

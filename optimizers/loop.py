@@ -96,6 +96,7 @@ def run(
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise OptimizerError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
     _check_seed(seed)
+    optimizer = optimizer.for_landscape(landscape)
     optimizer.check_overrides(swept)
     dtype = optimizer.parameter_dtype(_dtype(dtype), _epsilons(swept))
     theta0 = _start_point(landscape, start, jnp, dtype)
@@ -249,6 +250,10 @@ def run_fused(
     dimensions = {landscape.dimension for landscape in unique}
     if len(dimensions) != 1:
         raise OptimizerError("a fused call needs landscapes of one dimension")
+    adapted = {optimizer.for_landscape(landscape) for landscape in unique}
+    if len(adapted) != 1:
+        raise OptimizerError("a fused call of a per-layer rule needs landscapes of the same layers")
+    optimizer = adapted.pop()
     _check_surrogates(optimizer, unique)
 
     seed_list = list(_broadcast(seeds, count))

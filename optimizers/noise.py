@@ -9,8 +9,14 @@ compilation per fused program, an integer hash almost nothing.
 - The table: ``TABLE_SEED``-seeded numpy PCG64 standard normals, float32, generated once per
   process and size (numpy, not JAX, so any worker can rebuild it bit for bit without JAX).
 - The offsets: a murmur3-style 32-bit finalizer hash of the run's key words, the iteration and
-  the candidate index, reduced modulo the number of valid offsets (bias below 2^-12 for tables
-  up to 2^20 entries).
+  the candidate index, reduced modulo the number of valid offsets L (the modulo makes some
+  offsets likelier than others by at most L / 2^32: 1/4096 at 2^20 entries, 1/64 at 2^26).
+- The size: by default it grows with the parameter count n (``table_size``): the smallest power
+  of two holding 256 n numbers, at least 2^20 (4 MiB) and at most 2^28 (1 GiB; Salimans et al.
+  used 250 million). Two candidates share an offset, and so their whole perturbation, with
+  probability about 1 / (table - n) per pair; a 2^20 table for a 166k-parameter policy (256-256
+  on the humanoid) leaves 880k offsets, so a generation of 2000 pairs would hold about two such
+  twins; its 2^26 table (256 MiB) leaves 67 million.
 """
 
 from __future__ import annotations
@@ -22,7 +28,16 @@ import jax.numpy as jnp
 import numpy as np
 
 TABLE_SEED = 20170310  # Salimans et al.'s arXiv date; any fixed value would do
-DEFAULT_SIZE = 1 << 20  # 4 MiB of float32: ample for 2-D work and a 10k-parameter policy
+DEFAULT_SIZE = 1 << 20  # the smallest table: 4 MiB of float32, for 2-D work and small policies
+MAX_SIZE = 1 << 28  # 1 GiB of float32
+PER_PARAMETER = 256  # table entries per parameter
+
+
+def table_size(dimension: int) -> int:
+    """The table's default length for ``dimension`` parameters: the smallest power of two of
+    at least ``PER_PARAMETER * dimension`` entries, between ``DEFAULT_SIZE`` and ``MAX_SIZE``."""
+    wanted = max(DEFAULT_SIZE, PER_PARAMETER * int(dimension))
+    return min(MAX_SIZE, 1 << (wanted - 1).bit_length())
 
 
 @functools.lru_cache(maxsize=4)

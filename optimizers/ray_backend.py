@@ -156,7 +156,8 @@ class RayBackend:
         landscape.parts()  # refuses, here and clearly, a landscape that cannot be split
         import jax
 
-        size = getattr(optimizer, "noise_table_size", None)  # OpenES's: its candidates travel as offsets
+        # OpenES's candidates travel as offsets into its noise table
+        size = optimizer.table_size(landscape.dimension) if hasattr(optimizer, "table_size") else None
         x64 = bool(jax.config.read("jax_enable_x64"))
         return _RayEvaluator(self, landscape, eval_key, optimizer, self._actors(landscape, size, x64))
 

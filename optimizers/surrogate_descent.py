@@ -47,7 +47,7 @@ class SurrogateDescent(Optimizer):
         direction = state.memory
         usable = jnp.all(jnp.isfinite(direction)) & jnp.any(direction != 0)
         direction = jnp.where(usable, direction, 0.0)
-        rule = updates.make_rule(self.update)
+        rule = updates.make_rule(self.update, self.layers)
         step, update_state = rule.update(-direction, state.update_state, state.mean)
         update_state = jax.tree_util.tree_map(
             lambda new, old: jnp.where(usable, new, old), update_state, state.update_state

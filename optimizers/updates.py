@@ -11,7 +11,8 @@ descent convention applies unchanged.
 - ``adam``: Kingma & Ba (2015) with optax's defaults (b1 0.9, b2 0.999, eps 1e-8), as
   Salimans et al. (2017) use it for OpenAI-ES.
 - ``fromage``: Bernstein et al. (2020), per-layer steps of relative size lr
-  (``optimizers/fromage.py``); the whole parameter vector is one layer here.
+  (``optimizers/fromage.py``), over the layers the optimizer is given (``layers``; the runners
+  take them from the landscape), else over the whole vector as one layer.
 - ``normalized``: a step of length lr along the gradient, lr g / (|g| + 1e-6): the update of
   DiffTaichi's mass-spring example and of Kurenkov & Maksudov's runs on it (lr 0.2), for
   gradient descent and both ES alike. It ignores the gradient's scale, so it is insensitive to
@@ -30,14 +31,15 @@ NORMALIZED_EPSILON = 1e-6  # the reference's guard against a zero gradient
 WITH_MOMENTUM = ("sgd", "momentum")
 
 
-def make_rule(name: str) -> optax.GradientTransformation:
-    """The transformation for ``name``; its hyperparameters live in the state (see ``init``)."""
+def make_rule(name: str, layers=None) -> optax.GradientTransformation:
+    """The transformation for ``name``; its hyperparameters live in the state (see ``init``).
+    ``layers``: parameters per layer, for the per-layer rule (fromage)."""
     if name in WITH_MOMENTUM:
         return optax.inject_hyperparams(optax.sgd)(learning_rate=0.0, momentum=0.0)
     if name == "adam":
         return optax.inject_hyperparams(optax.adam)(learning_rate=0.0)
     if name == "fromage":
-        return optax.inject_hyperparams(fromage)(learning_rate=0.0)
+        return optax.inject_hyperparams(fromage, static_args=("layers",))(learning_rate=0.0, layers=layers)
     if name == "normalized":
         return optax.inject_hyperparams(normalized)(learning_rate=0.0)
     raise ValueError(f"unknown update rule {name!r}; valid: {', '.join(UPDATE_RULES)}")

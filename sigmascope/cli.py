@@ -106,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--truncation", type=_positive_int, help="GA: parents kept per generation")
     run.add_argument("--diagonal", action="store_true", default=None,
                      help="CMA-ES: the separable (diagonal) variant, for many parameters")
+    run.add_argument("--mean-learning-rate", type=_number,
+                     help="CMA-ES: learning rate of the mean, c_m (pycma's CMA_cmean; default 1)")
     run.add_argument("--scheme", choices=("central", "forward"), help="finite differences scheme")
     run.add_argument("--population-every", type=int, default=0, metavar="K",
                      help="keep the population of every K-th iteration in the record (0: none)")
@@ -379,6 +381,7 @@ RUN_FLAGS = {
     "gamma": "--gamma",
     "truncation": "--truncation",
     "diagonal": "--diagonal",
+    "mean_learning_rate": "--mean-learning-rate",
 }
 
 

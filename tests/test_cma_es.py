@@ -66,3 +66,20 @@ def test_a_population_pycma_cannot_work_with_is_one_clear_error():
     big = landscapes.get("least-squares")  # 1000 dimensions
     with pytest.raises(OptimizerError, match="population_size=2"):
         optimizers.run(CMAES(sigma=0.01, population_size=2), big, 5, seed=0)
+
+
+def test_the_mean_learning_rate_moves_the_mean_part_of_the_way():
+    """c_m (pycma's CMA_cmean, Kurenkov & Maksudov's learning rate for CMA-ES): from the same
+    population, the mean moves c_m of the way to the recombined point."""
+    moved = {}
+    for cmean in (1.0, 0.25):
+        cma = CMAES(sigma=0.3, population_size=6, mean_learning_rate=cmean)
+        state = cma.init(np.zeros(5), 7)
+        candidates, state = cma.ask(state)
+        state, _ = cma.tell(state, candidates, bowl().fitness(candidates))
+        moved[cmean] = np.asarray(state.mean)
+    np.testing.assert_allclose(moved[0.25], 0.25 * moved[1.0], rtol=1e-12)
+    assert np.linalg.norm(moved[1.0]) > 0.01
+    with pytest.raises(OptimizerError, match="mean_learning_rate"):
+        CMAES(mean_learning_rate=0.0)
+    assert CMAES(mean_learning_rate=0.5).config()["mean_learning_rate"] == 0.5

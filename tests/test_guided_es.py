@@ -125,3 +125,23 @@ def test_maheswaranathan2019_ordering_guided_below_es_below_surrogate_descent():
     assert final["guided-es"] < 0.012
     gd = maheswaranathan2019.gap(next(r for c, r in results if c.slug == "surrogate-descent"))
     assert abs(gd[2000] - gd[-1]) < 0.015  # a plateau, not slow progress
+
+
+@pytest.mark.parametrize("slug, alpha, beta", [("vanilla-es", 1.0, 1.0), ("guided-es", 0.5, 2.0)])
+def test_the_demos_methods_take_the_reference_notebooks_steps(slug, alpha, beta):
+    """One step of the recipe's ES methods against the reference notebooks' update, transcribed
+    (the JAX notebook's vanilla ES and the TF1 notebook's Guided-ES): x <- x - lr * beta /
+    (2 sigma^2) * (f(x + eps) - f(x - eps)) * eps, f the loss, from the same perturbation eps."""
+    method = next(m for m in maheswaranathan2019.configurations() if m.slug == slug)
+    es = method.optimizer()
+    assert (es.alpha, es.beta, es.sigma, es.learning_rate) == (alpha, beta, 0.1, 0.2)
+    task = landscapes.get("least-squares")
+    state = es.init(jnp.zeros(task.dimension, jnp.float32), 0)
+    gradient = task.surrogate_gradient(state.mean, jax.random.key(1))
+    candidates, state = es.ask(state, gradient)
+    fitness = task.fitness(candidates)
+    new, _ = es.tell(state, candidates, fitness)
+    eps = np.asarray(candidates[0] - state.mean, np.float64)
+    loss_pos, loss_neg = -np.asarray(fitness, np.float64)
+    expected = 0.0 - 0.2 * beta / (2 * 0.1**2) * (loss_pos - loss_neg) * eps
+    np.testing.assert_allclose(np.asarray(new.mean), expected, rtol=2e-4, atol=1e-7)

@@ -247,7 +247,47 @@ def test_weight_decay_pulls_towards_zero():
     state = es.init(jnp.array([1.0, -2.0]), 0)
     candidates, state = es.ask(state)
     new, _ = es.tell(state, candidates, flat.fitness(candidates))
-    np.testing.assert_allclose(np.asarray(new.mean), [1.0 - 0.05, -2.0 + 0.1])
+    # SGD on -weight_decay * theta / sigma (the starter's l2coeff, in our 1/sigma units)
+    np.testing.assert_allclose(np.asarray(new.mean), [1.0 - 0.1 * 0.5 * 1.0 / 0.1, -2.0 + 0.1 * 0.5 * 2.0 / 0.1])
+
+
+def _starter_centered_ranks(x):
+    """es_distributed/es.py's compute_centered_ranks, transcribed: ranks over every return of
+    the batch, scaled to [-0.5, 0.5]."""
+    ranks = np.empty(x.size, dtype=int)
+    ranks[x.ravel().argsort()] = np.arange(x.size)
+    return (ranks.reshape(x.shape).astype(np.float64) / (x.size - 1)) - 0.5
+
+
+def test_weight_decay_is_the_openai_starters_l2coeff_under_adam():
+    """Five iterations of OpenES (Adam 0.01, l2coeff 0.005, sigma 0.02, centered ranks) against a
+    direct transcription of Salimans' starter on the same populations: g = sum over pairs of
+    (rank+ - rank-) eps / P, then Adam on -g + l2coeff theta (es_distributed/es.py and
+    optimizers.py). The starter's gradient is not divided by sigma; Adam does not see the
+    difference, so the means must agree."""
+    sigma, lr, l2 = 0.02, 0.01, 0.005
+    es = OpenES(sigma=sigma, population_size=20, learning_rate=lr, update="adam", weight_decay=l2)
+    theta = np.linspace(-1.0, 2.0, 7)
+    state = es.init(jnp.asarray(theta), 3)
+    m, v = np.zeros_like(theta), np.zeros_like(theta)
+    target = np.arange(7.0)
+    for t in range(1, 6):
+        candidates, state = es.ask(state)
+        candidates = np.asarray(candidates)
+        returns = -np.sum((candidates - target) ** 2, axis=1)
+        state, _ = es.tell(state, candidates, returns)
+        # the starter, from the same noise: candidates theta +- sigma eps, pairs (i, i + P/2)
+        eps = (candidates[:10] - theta) / sigma
+        returns_n2 = np.stack([returns[:10], returns[10:]], axis=1)
+        ranked = _starter_centered_ranks(returns_n2)
+        g = (ranked[:, 0] - ranked[:, 1]) @ eps / returns_n2.size
+        globalg = -g + l2 * theta
+        a = lr * np.sqrt(1 - 0.999 ** t) / (1 - 0.9 ** t)
+        m = 0.9 * m + 0.1 * globalg
+        v = 0.999 * v + 0.001 * globalg * globalg
+        theta = theta - a * m / (np.sqrt(v) + 1e-8)
+        np.testing.assert_allclose(np.asarray(state.mean), theta, rtol=0, atol=1e-7)
+    assert np.abs(theta - np.linspace(-1.0, 2.0, 7)).max() > 0.03  # they moved
 
 
 def test_surrogate_gradient_is_refused_by_vanilla_algorithms():

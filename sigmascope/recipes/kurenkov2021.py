@@ -18,7 +18,7 @@ ranges, then ranges narrowed around each method's best, then for the two baselin
 sigma), on seeds 100-102, which the recipe does not report. ``METHODS`` holds each method's best trial (fewest
 median episodes to the threshold, then lowest median final cost); benchmarks/RESULTS.md has the
 numbers. What the search found: Guided-ES wants Fromage (steps of a fixed fraction of the
-parameters' norm; here the whole vector is one layer), one antithetic pair and alpha 0.1, i.e.
+parameters' norm; here the whole vector is one layer, ``WHOLE_VECTOR`` says why), one antithetic pair and alpha 0.1, i.e.
 almost all of its sampling along the simulator's gradient; with Adam it collapses, like the
 other methods at large steps, into a saturated constant current (cost 15.02, where every
 perturbation returns the same cost and learning stops).
@@ -39,6 +39,7 @@ import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.landscapes.mujoco import pendulum
+from sigmascope.landscapes.mujoco.policy import Policy
 from sigmascope.optimizers import CMAES, GuidedES, OpenES, Optimizer, RunRecord, run
 from sigmascope.recipes import curves
 from sigmascope.viewer import static
@@ -63,6 +64,20 @@ REPORT = {"sigma": 0.002, "perturbations": 200, "baseline": "start"}
 # methods) and Algorithm 1's raw simulator gradient as Guided-ES's surrogate (its best trial;
 # the other methods never ask for it).
 LANDSCAPE = "pendulum-swingup-tanh"
+# A deliberate deviation, for now: Fromage steps the policy as one layer, where Kurenkov &
+# Maksudov's code (and sigmascope's rule, given a policy's layers) steps each layer by a fraction
+# of its own norm. The shared start (``Policy.initial``) puts the output layer at 1 % of the
+# variance-preserving scale (norm 0.01 against 8 for each hidden layer), and per-layer Fromage
+# cannot move so small a layer: with the search's hyperparameters Guided-ES's cost stays at 18.0
+# (lr 0.0225 and 0.005, seed 0, 150 episodes), where over the whole vector it falls to 8.6 and
+# 7.7. Their start draws every weight matrix at full scale; matching it, and searching again,
+# comes before per-layer Fromage here.
+WHOLE_VECTOR = (Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1).size,)
+# What the summary says differs from the paper's protocol, beyond the rig (docs/mujoco.md).
+DEVIATIONS = (
+    "Guided-ES's Fromage steps the 4801 parameters as one layer, not per layer as the paper's code does: "
+    "the shared start's output layer is at 1 % scale, which per-layer Fromage cannot move",
+)
 
 
 @dataclass(frozen=True)
@@ -75,12 +90,16 @@ class Method:
     def optimizer(self) -> Optimizer:
         h = self.hyperparameters
         if self.slug == "guided-es":
+            # Fromage over the whole vector as one layer (WHOLE_VECTOR): see the module's docstring.
+            layers = WHOLE_VECTOR if h["update"] == "fromage" else None
             return GuidedES(sigma=h["sigma"], alpha=h["alpha"], beta=2.0, subspace=h["k"],
-                            population_size=2 * self.pairs, learning_rate=h["lr"], update=h["update"])
+                            population_size=2 * self.pairs, learning_rate=h["lr"], update=h["update"],
+                            layers=layers)
         if self.slug == "vanilla-es":
             return OpenES(sigma=h["sigma"], population_size=2 * self.pairs, shaping=h["shaping"],
                           learning_rate=h["lr"], update=h["update"])
-        return CMAES(sigma=h["sigma"], population_size=2 * self.pairs)
+        # Kurenkov & Maksudov pass their learning rate to pycma as CMA_cmean
+        return CMAES(sigma=h["sigma"], population_size=2 * self.pairs, mean_learning_rate=h.get("cmean", 1.0))
 
     @property
     def episodes_per_iteration(self) -> int:
@@ -196,4 +215,4 @@ def summarize(results) -> dict:
         if guided is not None:
             row["episodes_ratio_to_guided_es"] = row["median_episodes_to_threshold"] / guided["median_episodes_to_threshold"]
     return {"recipe": NAME, "title": TITLE, "budget_episodes": int(results[0][1].run["budget"]),
-            "threshold": level, "floor": level - 1.0, "methods": rows}
+            "threshold": level, "floor": level - 1.0, "methods": rows, "deviations": list(DEVIATIONS)}

@@ -5,9 +5,11 @@ a GA's of the same return. Scaled down to fit two cores:
 - the task is gymnasium's Humanoid-v5 cut to 200 steps (3 s; ``humanoid-200``) with a linear
   policy on Salimans-normalized observations (5933 parameters), instead of 1000 steps and a
   256-256 MLP (167k parameters);
-- populations of 40 instead of thousands: OpenAI-ES (20 antithetic pairs, sigma 0.02, centred
-  ranks, Adam at 0.005) and the GA of Such et al. (40 individuals, the best 8 as parents,
-  mutation sigma ``GA_SIGMA``, elitism);
+- populations of 40 instead of thousands: OpenAI-ES with Salimans et al.'s humanoid
+  hyperparameters, as Lehman et al.'s appendix uses them (20 antithetic pairs, sigma 0.02,
+  centred ranks, Adam at 0.01, L2 coefficient 0.005: the decay that keeps the parameters small
+  against sigma), and the GA of Such et al. (40 individuals, the best 8 as parents, mutation
+  sigma ``GA_SIGMA``, elitism);
 - "trained to a common return": every run stops once its mean (the GA's elite) has returned at
   least ``COMMON_RETURN`` in ``PATIENCE`` iterations in a row (returns vary with the reset noise:
   a single lucky episode would otherwise end a GA run within a few generations), or after
@@ -41,6 +43,7 @@ LANDSCAPE = "humanoid-200"
 COMMON_RETURN = 300.0
 PATIENCE = 3  # iterations in a row at the common return: one lucky reset must not end a run
 ES_SIGMA = 0.02
+ES_LEARNING_RATE, ES_L2 = 0.01, 0.005  # Salimans et al.'s configurations/humanoid.json: Adam, l2coeff
 GA_SIGMA = 0.00224  # Lehman et al.'s (and Such et al.'s) humanoid mutation sigma
 POPULATION = 40
 STUDY_PERTURBATIONS = 100
@@ -59,7 +62,8 @@ class Method:
 
     def optimizer(self) -> Optimizer:
         if self.slug == "es":
-            return OpenES(sigma=self.sigma, population_size=POPULATION, learning_rate=0.005, update="adam")
+            return OpenES(sigma=self.sigma, population_size=POPULATION, learning_rate=ES_LEARNING_RATE,
+                          update="adam", weight_decay=ES_L2)
         return GeneticAlgorithm(sigma=self.sigma, population_size=POPULATION, truncation=8)
 
 

@@ -5,7 +5,8 @@ Three methods on ``least-squares`` (n = 1000, m = 2000, a biased surrogate gradi
 noise each step), from x = 0, for 10,000 iterations:
 
 - Guided-ES: sigma 0.1, alpha 0.5, beta 2, k 1, one antithetic pair, SGD at 0.2;
-- vanilla ES: the same estimator with alpha = 1 (isotropic), as the notebooks compare it;
+- vanilla ES: the same estimator with alpha = 1 (isotropic) and beta 1, as every reference
+  notebook runs it (beta 2 is the TF1 notebook's Guided-ES alone);
 - gradient descent on the surrogate gradient alone, learning rate 5e-3.
 
 The result is the ordering of loss - loss* (= f* - fitness): Guided-ES below vanilla ES below
@@ -48,7 +49,7 @@ class Configuration:
         if self.slug == "guided-es":
             return GuidedES(sigma=0.1, alpha=0.5, beta=2.0, subspace=1, population_size=2, learning_rate=0.2)
         if self.slug == "vanilla-es":
-            return GuidedES(sigma=0.1, alpha=1.0, beta=2.0, subspace=1, population_size=2, learning_rate=0.2)
+            return GuidedES(sigma=0.1, alpha=1.0, beta=1.0, subspace=1, population_size=2, learning_rate=0.2)
         return SurrogateDescent(learning_rate=5e-3)
 
 
