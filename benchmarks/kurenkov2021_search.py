@@ -40,7 +40,6 @@ from pathlib import Path
 
 import numpy as np
 
-from sigmascope import landscapes
 from sigmascope.landscapes.mujoco import pendulum
 from sigmascope.optimizers import OptimizerError, run
 from sigmascope.recipes import kurenkov2021
@@ -118,13 +117,14 @@ def sample_cmean(method: str, rng: np.random.Generator, log_uniform) -> dict:
 
 def evaluate(trial: dict, seeds=SEEDS, torque_constant: float | None = None) -> dict:
     method = kurenkov2021.Method(trial["method"], trial["method"], trial["pairs"], trial["hyperparameters"])
-    surrogate = trial.get("surrogate", "steps")
-    if torque_constant is None:
-        task = landscapes.get("pendulum-swingup-steps-tanh" if surrogate == "steps" else "pendulum-swingup-tanh")
-    else:
+    # Only Guided-ES asks for a surrogate; its Algorithm 2 steps take the trial's own rule and
+    # learning rate, as in the paper's code.
+    surrogate = trial.get("surrogate", "gradient")
+    simulator = None
+    if torque_constant is not None:
         simulator = dataclasses.replace(pendulum.SURROGATE_DEFAULTS, torque_constant=torque_constant)
-        task = pendulum.make(surrogate, squash=True, simulator=simulator)
         trial = {**trial, "simulator_torque_constant": torque_constant}
+    task = method.task(surrogate, simulator)
     steps = kurenkov2021.ITERATIONS // method.episodes_per_iteration
     level, hits, finals, began = kurenkov2021.threshold(), [], [], time.perf_counter()
     for seed in seeds:

@@ -81,10 +81,12 @@ class RigTask:
         return self.rig.episode(controller, self.steps, self.rate_hz)
 
 
-def make(task: RigTask, surrogate: str = "steps") -> Landscape:
+def make(task: RigTask, surrogate: str = "steps", simulator_rule=None,
+         simulator_rule_name: str | None = None) -> Landscape:
     """The landscape of ``task``: fitness = -cost of one episode per parameter vector, run one
-    after another; the surrogate is the JAX twin's gradient or its 10 Adam steps, simulating
-    the episode the rig runs (``task.steps`` steps at ``task.rate_hz``)."""
+    after another; the surrogate is the JAX twin's gradient or 10 steps in it of
+    ``simulator_rule`` (the run's update rule; default Adam at 1e-3), simulating the episode
+    the rig runs (``task.steps`` steps at ``task.rate_hz``)."""
     import dataclasses
 
     import jax
@@ -92,7 +94,7 @@ def make(task: RigTask, surrogate: str = "steps") -> Landscape:
     simulator = dataclasses.replace(pendulum.SURROGATE_DEFAULTS, steps=task.steps, dt=1.0 / task.rate_hz)
     if surrogate == "steps":
         def guide(theta, key=None):
-            return pendulum.simulator_steps(theta, task.policy, simulator)
+            return pendulum.simulator_steps(theta, task.policy, simulator, rule=simulator_rule)
     elif surrogate == "gradient":
         def guide(theta, key=None):
             return -jax.grad(pendulum.surrogate_cost)(theta, task.policy, simulator)
@@ -116,5 +118,5 @@ def make(task: RigTask, surrogate: str = "steps") -> Landscape:
         tags=frozenset({"hardware", "paper:kurenkov2021"}),
         constants={"steps": task.steps, "rate_hz": task.rate_hz, "policy_sizes": list(task.policy.sizes),
                    "layers": task.policy.layers, "squash": task.policy.squash, "surrogate": surrogate,
-                   "cost_unit": "J^2"},
+                   "simulator_rule": simulator_rule_name or pendulum.DEFAULT_SIMULATOR_RULE, "cost_unit": "J^2"},
     )

@@ -8,9 +8,20 @@ no gradient. The first generation mutates copies of theta0.
 
 Run records read the elite as the "mean": it is the GA's answer, the individual whose fitness
 is recorded as the fitness at the mean. Expected fitness is the generation's mean fitness.
-Such et al. re-evaluate the top candidates to pick the elite on noisy tasks; here the elite is
-re-evaluated every generation as part of the population, so on a stochastic landscape it must
-keep winning to stay. Units: sigma in parameter units (Lehman et al.: 0.00224 for the humanoid).
+
+On noisy tasks Such et al. pick the elite by re-evaluation: the top 10 individuals of a
+generation (the previous elite among them) get 30 more episodes each, and the best mean wins.
+``elite_episodes`` E > 1 does that, for ``elite_candidates`` K individuals. Because ask/tell
+evaluates one batch per generation, the re-evaluation of generation g's candidates rides in
+generation g + 1's batch: its first K x E rows are E copies of each candidate (the elite first),
+then come the N - 1 children of generation g's parents. Tell picks the elite among the
+candidates by the mean of their E values (a non-finite value ranks the candidate last), keeps it
+and the best T - 1 children as parents, and names it and the best K - 1 children as the next
+candidates. Every re-evaluation is an evaluation, counted as such. With E = 1 (the default)
+there is no re-evaluation: the elite is candidate 0 of the next generation, evaluated once
+among the children, and must keep winning to stay.
+
+Units: sigma in parameter units (Lehman et al.: 0.00224 for the humanoid).
 """
 
 from __future__ import annotations
@@ -26,6 +37,7 @@ from sigmascope.optimizers.base import Info, Optimizer, OptimizerError, State, c
 
 class Parents(NamedTuple):
     individuals: jnp.ndarray  # (T, n), best first
+    candidates: jnp.ndarray  # (K, n): re-evaluated in the next batch to pick the elite (elite first)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +52,8 @@ class GeneticAlgorithm(Optimizer):
     sigma: float = 0.02
     population_size: int = 100  # N, the elite included
     truncation: int = 20  # T, parents kept each generation
+    elite_candidates: int = 10  # K: individuals re-evaluated to pick the elite (Such et al.: 10)
+    elite_episodes: int = 1  # E: evaluations of each; 1 turns re-evaluation off (Such et al.: 30)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -49,13 +63,31 @@ class GeneticAlgorithm(Optimizer):
             raise OptimizerError(
                 f"truncation must be an integer in [1, population_size], got {self.truncation!r}"
             )
+        if not isinstance(self.elite_episodes, int) or self.elite_episodes < 1:
+            raise OptimizerError(f"elite_episodes must be an integer >= 1, got {self.elite_episodes!r}")
+        # the candidates are the elite and K - 1 children, so K <= N (it matters only when they are re-evaluated)
+        most = self.population_size if self.reevaluates else max(self.population_size, self.elite_candidates)
+        if not isinstance(self.elite_candidates, int) or not 1 <= self.elite_candidates <= most:
+            raise OptimizerError(
+                f"elite_candidates must be an integer in [1, population_size], got {self.elite_candidates!r}"
+            )
+
+    @property
+    def reevaluates(self) -> bool:
+        return self.elite_episodes > 1
+
+    @property
+    def reevaluations(self) -> int:
+        """Rows of a batch that re-evaluate the elite's candidates (K x E, or 0)."""
+        return self.elite_candidates * self.elite_episodes if self.reevaluates else 0
 
     def check_hyperparameters(self, values):
         if "sigma" in values:
             check_positive("sigma", values["sigma"])
 
     def population_size_for(self, dimension: int) -> int:
-        return self.population_size
+        """The batch: the re-evaluations (if any), then the elite (if not re-evaluated) and N - 1 children."""
+        return self.reevaluations + (self.population_size - 1 if self.reevaluates else self.population_size)
 
     def sigma_of(self, state: State):
         return state.params["sigma"]
@@ -64,7 +96,9 @@ class GeneticAlgorithm(Optimizer):
         return ()
 
     def _initial_memory(self, theta, values):
-        return Parents(jnp.broadcast_to(theta, (self.truncation, theta.shape[0])))
+        kept = self.elite_candidates if self.reevaluates else 1  # unused without re-evaluation
+        return Parents(jnp.broadcast_to(theta, (self.truncation, theta.shape[0])),
+                       jnp.broadcast_to(theta, (kept, theta.shape[0])))
 
     def _ask(self, state, key, surrogate_grad):
         choice_key, mutation_key = jax.random.split(key)
@@ -72,16 +106,38 @@ class GeneticAlgorithm(Optimizer):
         chosen = jax.random.randint(choice_key, (self.population_size - 1,), 0, self.truncation)
         noise = jax.random.normal(mutation_key, (self.population_size - 1, state.mean.shape[0]), state.mean.dtype)
         children = parents[chosen] + state.params["sigma"] * noise
+        if self.reevaluates:
+            again = jnp.repeat(state.memory.candidates, self.elite_episodes, axis=0)
+            return jnp.concatenate([again, children]), ()
         return jnp.concatenate([state.mean[None], children]), ()
 
     def tell(self, state: State, candidates, fitness) -> tuple[State, Info]:
         candidates, fitness = self._validated(state, candidates, fitness)
         finite = jnp.isfinite(fitness)
         ranked = jnp.where(finite, fitness, -jnp.inf)  # non-finite individuals are never selected
-        # Stable order: on ties the earlier candidate (the elite first) wins.
-        order = jnp.argsort(-ranked, stable=True)
         any_finite = jnp.any(finite)
-        elite = jnp.where(any_finite, candidates[order[0]], state.mean)
-        parents = jnp.where(any_finite, candidates[order[: self.truncation]], state.memory.individuals)
+        if self.reevaluates:
+            elite, parents, next_candidates = self._selected_by_reevaluation(state, candidates, ranked)
+        else:
+            # Stable order: on ties the earlier candidate (the elite first) wins.
+            order = jnp.argsort(-ranked, stable=True)
+            elite, parents = candidates[order[0]], candidates[order[: self.truncation]]
+            next_candidates = state.memory.candidates
+        elite = jnp.where(any_finite, elite, state.mean)
+        parents = jnp.where(any_finite, parents, state.memory.individuals)
+        next_candidates = jnp.where(any_finite, next_candidates, state.memory.candidates)
         state, info = tallied(state, candidates, fitness, jnp.zeros((), state.mean.dtype))
-        return state._replace(mean=elite, memory=Parents(parents)), info
+        return state._replace(mean=elite, memory=Parents(parents, next_candidates)), info
+
+    def _selected_by_reevaluation(self, state, candidates, ranked):
+        """(elite, parents, next candidates): the elite is the candidate of the best mean over its
+        E re-evaluations (any non-finite value makes the mean -inf); parents and the next
+        candidates are the elite and the best children by their one evaluation."""
+        count, episodes = self.elite_candidates, self.elite_episodes
+        means = jnp.mean(ranked[: self.reevaluations].reshape(count, episodes), axis=1)
+        elite = state.memory.candidates[jnp.argmax(means)]  # the first of equals: the old elite
+        children = candidates[self.reevaluations:]
+        best_children = children[jnp.argsort(-ranked[self.reevaluations:], stable=True)]
+        parents = jnp.concatenate([elite[None], best_children[: self.truncation - 1]])
+        next_candidates = jnp.concatenate([elite[None], best_children[: count - 1]])
+        return elite, parents, next_candidates

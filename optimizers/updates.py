@@ -45,6 +45,21 @@ def make_rule(name: str, layers=None) -> optax.GradientTransformation:
     raise ValueError(f"unknown update rule {name!r}; valid: {', '.join(UPDATE_RULES)}")
 
 
+def fixed(name: str, learning_rate: float, momentum: float = 0.0, layers=None) -> optax.GradientTransformation:
+    """The rule ``name`` at a fixed learning rate, as a plain optax transformation: what a
+    simulator takes its steps with when they should be the run's own (Kurenkov & Maksudov's
+    Algorithm 2), outside the optimizer's state."""
+    if name in WITH_MOMENTUM:
+        return optax.sgd(learning_rate, momentum=momentum or None)
+    if name == "adam":
+        return optax.adam(learning_rate)
+    if name == "fromage":
+        return fromage(learning_rate, layers)
+    if name == "normalized":
+        return normalized(learning_rate)
+    raise ValueError(f"unknown update rule {name!r}; valid: {', '.join(UPDATE_RULES)}")
+
+
 def normalized(learning_rate: float) -> optax.GradientTransformation:
     """Steps of length ``learning_rate`` (one global norm over the whole vector)."""
 

@@ -104,6 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--order", type=_positive_int, help="DGS-ES: Gauss-Hermite points per direction")
     run.add_argument("--gamma", type=_number, help="DGS-ES: gradient norm that triggers a rotation")
     run.add_argument("--truncation", type=_positive_int, help="GA: parents kept per generation")
+    run.add_argument("--elite-candidates", type=_positive_int, metavar="K",
+                     help="GA: individuals re-evaluated to pick the elite (Such et al.: 10)")
+    run.add_argument("--elite-episodes", type=_positive_int, metavar="E",
+                     help="GA: evaluations of each candidate; 1 (default) turns re-evaluation off (Such et al.: 30)")
     run.add_argument("--diagonal", action="store_true", default=None,
                      help="CMA-ES: the separable (diagonal) variant, for many parameters")
     run.add_argument("--mean-learning-rate", type=_number,
@@ -182,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--optimizer", choices=("guided-es", "vanilla-es"), default="guided-es",
                        help="kurenkov2021's Guided-ES (JAX twin surrogate) or vanilla ES, with its hyperparameters")
     train.add_argument("--surrogate", choices=("steps", "gradient"), default="steps",
-                       help="Guided-ES's surrogate: 10 Adam steps in the twin (Algorithm 2) or its raw gradient")
+                       help="Guided-ES's surrogate: 10 steps of its own rule in the twin (Algorithm 2) or its raw gradient")
     train.add_argument("--iterations", type=_positive_int, default=50, help="iterations (default 50)")
     train.add_argument("--episode-steps", type=_positive_int, default=500, help="control steps per episode (default 500)")
     train.add_argument("--rate", type=_number, default=100.0, help="control rate, Hz (default 100)")
@@ -382,6 +386,8 @@ RUN_FLAGS = {
     "truncation": "--truncation",
     "diagonal": "--diagonal",
     "mean_learning_rate": "--mean-learning-rate",
+    "elite_candidates": "--elite-candidates",
+    "elite_episodes": "--elite-episodes",
 }
 
 
@@ -755,7 +761,8 @@ def _hardware_train(args) -> int:
         rig.zero()  # hanging at rest is phi = 0, the task's frame
         policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)
         task = rig_task.RigTask(rig, policy, steps=args.episode_steps, rate_hz=args.rate)
-        landscape = rig_task.make(task, surrogate=args.surrogate)
+        rule, rule_name = method.simulator_rule()  # Algorithm 2's steps take the run's own rule
+        landscape = rig_task.make(task, surrogate=args.surrogate, simulator_rule=rule, simulator_rule_name=rule_name)
         costs = train(landscape, method.optimizer(), args.iterations, args.out, seed=args.seed,
                       start=policy.initial(seed=args.seed), progress=lambda line: print(line, flush=True))
     print(f"cost of the mean by iteration: {', '.join(f'{c:.4g}' for c in costs)}")

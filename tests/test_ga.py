@@ -1,5 +1,6 @@
 """The genetic algorithm of Petroski Such et al. (2017): truncation, mutation, elitism."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -49,3 +50,43 @@ def test_update_rule_flags_do_not_apply():
     assert GeneticAlgorithm().config()["learning_rate"] is None
     with pytest.raises(optimizers.OptimizerError, match="truncation"):
         GeneticAlgorithm(population_size=10, truncation=11)
+
+
+def test_the_elite_is_picked_by_the_mean_of_its_reevaluations():
+    """Such et al.'s protocol: K candidates (the elite first) re-evaluated E times ride at the head
+    of the next batch; the best mean, not the luckiest single value, becomes the elite."""
+    ga = GeneticAlgorithm(sigma=0.1, population_size=5, truncation=2, elite_candidates=2, elite_episodes=3)
+    assert ga.population_size_for(2) == 2 * 3 + 4
+    state = ga.init(jnp.zeros(2), 0)
+    state = state._replace(mean=jnp.array([1.0, 1.0]),
+                           memory=state.memory._replace(candidates=jnp.array([[1.0, 1.0], [2.0, 2.0]])))
+    candidates, state = ga.ask(state)
+    np.testing.assert_array_equal(np.asarray(candidates[:6]), [[1, 1]] * 3 + [[2, 2]] * 3)
+    np.testing.assert_array_equal(np.asarray(candidates[0]), np.asarray(state.mean))
+    # candidate 1 has the best single value (5) but the lower mean; child 2 the best value of all
+    fitness = jnp.array([1.0, 1.0, 1.0, 5.0, -4.0, -4.0, 0.0, 0.5, 9.0, jnp.nan])
+    new, info = ga.tell(state, candidates, fitness)
+    np.testing.assert_array_equal(np.asarray(new.mean), [1.0, 1.0])  # the mean 1 beats the mean -1
+    children = np.asarray(candidates[6:])
+    np.testing.assert_array_equal(np.asarray(new.memory.individuals), [[1.0, 1.0], children[2]])
+    np.testing.assert_array_equal(np.asarray(new.memory.candidates), [[1.0, 1.0], children[2]])
+    assert int(info.nonfinite) == 1
+    # the lucky child is re-evaluated next; a non-finite value among its episodes ranks it last
+    candidates, new = ga.ask(new)
+    again, _ = ga.tell(new, candidates, jnp.array([1.0, 1.0, 1.0, 50.0, jnp.inf, 50.0, 0.0, 0.0, 0.0, 0.0]))
+    np.testing.assert_array_equal(np.asarray(again.mean), [1.0, 1.0])
+
+
+def test_reevaluations_are_counted_and_fused_runs_match_ask_tell():
+    noisy = landscapes.Landscape(
+        name="noisy-bowl", description="-|x - 1|^2 + noise", dimension=3, start=(0.0, 0.0, 0.0),
+        deterministic=False,
+        fitness_fn=lambda thetas, key: -jnp.sum((thetas - 1.0) ** 2, axis=-1)
+        + 0.5 * jax.random.normal(key, thetas.shape[:-1]))
+    ga = GeneticAlgorithm(sigma=0.2, population_size=12, truncation=3, elite_candidates=3, elite_episodes=4)
+    stepped = optimizers.run(ga, noisy, 25, seed=1)
+    fused = optimizers.run_fused(ga, noisy, 25, seeds=[1])[0]
+    assert stepped.optimizer["population_size"] == 3 * 4 + 11
+    assert int(stepped.evaluations[-1]) == 25 * (3 * 4 + 11)
+    np.testing.assert_allclose(fused.final_mean, stepped.final_mean, rtol=1e-9)
+    assert np.linalg.norm(stepped.final_mean - 1.0) < 0.5 * np.linalg.norm(np.ones(3))  # it found the bowl

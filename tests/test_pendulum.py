@@ -226,3 +226,29 @@ def test_a_recorded_episode_has_what_viewers_draw():
         centre = rotation.reshape(3, 3) @ centre_in_arm
         assert np.linalg.norm(centre) == pytest.approx(NO_COULOMB.length)
         assert centre[2] == pytest.approx(-NO_COULOMB.length * np.cos(angle), abs=1e-9)
+
+
+def test_algorithm_2s_simulator_steps_take_the_runs_own_rule():
+    """Kurenkov & Maksudov's compute_difsim_gradient steps the simulator with the run's own update
+    rule and learning rate: the surrogate is theta after 10 of those steps, minus theta."""
+    import jax
+    import jax.numpy as jnp
+
+    from sigmascope.optimizers import updates
+    from sigmascope.recipes import kurenkov2021
+
+    method = next(m for m in kurenkov2021.METHODS if m.slug == "guided-es")
+    task = method.task("steps")
+    assert task.constants["simulator_rule"] == "fromage 0.0225"
+    theta = jnp.asarray(kurenkov2021.start(0))
+    policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, dtype="float32", squash=True)
+    point = theta
+    for _ in range(10):  # by hand: fromage at the run's learning rate, on the twin's cost
+        gradient = jax.grad(pendulum.surrogate_cost)(point, policy, pendulum.SURROGATE_DEFAULTS)
+        p_norm, g_norm = jnp.linalg.norm(point), jnp.linalg.norm(gradient)
+        point = (point - 0.0225 * gradient * p_norm / g_norm) / jnp.sqrt(1 + 0.0225**2)
+    np.testing.assert_allclose(np.asarray(task.surrogate_gradient(theta)), np.asarray(point - theta), rtol=1e-6,
+                               atol=1e-9)
+    default = landscapes.get("pendulum-swingup-steps-tanh")  # a registered one cannot know the run
+    assert default.constants["simulator_rule"] == pendulum.DEFAULT_SIMULATOR_RULE == "adam 0.001"
+    assert updates.fixed("adam", 1e-3).init(theta) is not None

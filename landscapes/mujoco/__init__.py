@@ -16,7 +16,7 @@ register(
 )(lambda: pendulum.make("gradient"))
 register(
     "pendulum-swingup-steps",
-    "the same, surrogate: 10 Adam steps in the JAX twin (Kurenkov & Maksudov's Algorithm 2)",
+    "the same, surrogate: 10 Adam steps (lr 1e-3) in the JAX twin (Algorithm 2; runs pass their own rule)",
     {"mujoco", "paper:kurenkov2021"},
 )(lambda: pendulum.make("steps"))
 register(

@@ -14,6 +14,14 @@ velocity: the last four (q, q') pairs, newest first (8 numbers; at the start all
 the resting state), and outputs a current, clipped to the limit. (At rest a policy therefore
 sees a non-zero input and can act; with phi = 0 every zero-bias network would stay still.)
 
+The episode departs from the reference code's in two small ways, on purpose: that code runs 499
+dynamics steps, sums the energy errors of the states before each (E_0 .. E_498, the resting
+start included) and keeps the policy silent while t <= 3, before its four-pair history has
+filled; here the history starts filled with the resting state, so the policy acts from the
+first step, and the cost sums the 500 states after each step (leaving out the resting start's
+(m g l)^2 = 0.036 J^2 and adding the last state's). The recipe's threshold is set on this rig's
+own floor, measured with this cost (``energy_pumping_cost``), so it is not affected.
+
 Cost (the paper's section "Cost Function"): sum over the 500 steps of (E_t - E_target)^2 with
 E_t = 0.5 J phi'^2 - m g l cos phi the arm's energy after step t, in J, and E_target =
 m g l sin(2 pi) = 0 in their frame: the energy of swinging exactly to the horizontal, i.e. "swinging
@@ -30,8 +38,12 @@ joint damping implicitly and friction loss as a soft constraint, a further small
 Two surrogate gradients, as in the paper:
 
 - Algorithm 1: the raw simulator gradient, -grad cost_sim(theta) (an ascent direction of fitness);
-- Algorithm 2: theta_sim - theta after T_sim = 10 Adam steps (learning rate 1e-3) of the
-  simulator's own optimizer on cost_sim from theta.
+- Algorithm 2: theta_sim - theta after T_sim = 10 steps of an optimizer on cost_sim from theta.
+  In Kurenkov & Maksudov's code those steps are the run's own update rule at the run's own
+  learning rate (they refuse Adam there); ``make(..., simulator_rule=)`` takes that rule as an
+  optax transformation, and the recipe, its search and ``sigmascope hardware train`` pass the
+  run's. Without one (the registered ``*-steps`` landscapes, which cannot know the run) the
+  steps are Adam at 1e-3.
 
 Unstable episodes (a non-finite state or action, or MuJoCo's bad-acceleration warning) are
 flagged and get ``WORST_FITNESS``: the cost of 500 steps at twice the energy error of hanging
@@ -252,14 +264,18 @@ def surrogate_cost(theta, policy: Policy, rig: RigParameters = SURROGATE_DEFAULT
     return jnp.sum(costs)
 
 
+DEFAULT_SIMULATOR_RULE = "adam 0.001"  # the steps' rule when the run's is not given
+
+
 def simulator_steps(theta, policy: Policy, rig: RigParameters = SURROGATE_DEFAULTS, steps: int = 10,
-                    learning_rate: float = 1e-3):
-    """Kurenkov & Maksudov's Algorithm 2 surrogate: theta_sim - theta after ``steps`` Adam
-    steps on the simulator's cost from theta (a descent direction of cost: ascent of fitness)."""
+                    rule=None):
+    """Kurenkov & Maksudov's Algorithm 2 surrogate: theta_sim - theta after ``steps`` steps of
+    ``rule`` (an optax transformation on the loss gradient, given the parameters; default Adam
+    at 1e-3) on the simulator's cost from theta (a descent direction of cost: ascent of fitness)."""
     import jax
     import optax
 
-    optimizer = optax.adam(learning_rate)
+    optimizer = rule if rule is not None else optax.adam(1e-3)
     gradient = jax.grad(surrogate_cost)
 
     def one(carry, _):
@@ -273,9 +289,11 @@ def simulator_steps(theta, policy: Policy, rig: RigParameters = SURROGATE_DEFAUL
 
 def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
          simulator: RigParameters = SURROGATE_DEFAULTS, hidden: tuple[int, ...] = HIDDEN,
-         squash: bool = False) -> Landscape:
+         squash: bool = False, simulator_rule=None, simulator_rule_name: str | None = None) -> Landscape:
     """The swing-up task over the policy's parameters, with the JAX twin as its surrogate:
-    ``surrogate="gradient"`` (Algorithm 1) or ``"steps"`` (Algorithm 2)."""
+    ``surrogate="gradient"`` (Algorithm 1) or ``"steps"`` (Algorithm 2), whose steps take
+    ``simulator_rule`` (an optax transformation: the run's update rule and learning rate),
+    named ``simulator_rule_name`` in the landscape's constants."""
     import jax
 
     policy = Policy.mlp(2 * HISTORY, hidden, 1, dtype="float32", squash=squash)  # the episodes' arithmetic
@@ -292,9 +310,11 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
             return -jax.grad(surrogate_cost)(theta, policy, simulator)
     elif surrogate == "steps":
         def guide(theta, key=None):
-            return simulator_steps(theta, policy, simulator)
+            return simulator_steps(theta, policy, simulator, rule=simulator_rule)
     else:
         raise ValueError(f"surrogate must be 'gradient' or 'steps', got {surrogate!r}")
+    if (simulator_rule is None) != (simulator_rule_name is None):
+        raise ValueError("give simulator_rule and simulator_rule_name together")
 
     def replay(theta, seed=0):
         trace = task.episodes(theta[None], seed=seed, record=True)
@@ -321,6 +341,7 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
             "squash": squash,
             "layers": policy.layers,
             "surrogate": surrogate,
+            **({"simulator_rule": simulator_rule_name or DEFAULT_SIMULATOR_RULE} if surrogate == "steps" else {}),
             "worst_fitness": WORST_FITNESS,
             "initial_cost_at_rest": rig.steps * rig.mgl ** 2,
             "energy_target": 0.0,

@@ -40,7 +40,7 @@ import numpy as np
 from sigmascope import landscapes
 from sigmascope.landscapes.mujoco import pendulum
 from sigmascope.landscapes.mujoco.policy import Policy
-from sigmascope.optimizers import CMAES, GuidedES, OpenES, Optimizer, RunRecord, run
+from sigmascope.optimizers import CMAES, GuidedES, OpenES, Optimizer, RunRecord, run, updates
 from sigmascope.recipes import curves
 from sigmascope.viewer import static
 
@@ -100,6 +100,22 @@ class Method:
                           learning_rate=h["lr"], update=h["update"])
         # Kurenkov & Maksudov pass their learning rate to pycma as CMA_cmean
         return CMAES(sigma=h["sigma"], population_size=2 * self.pairs, mean_learning_rate=h.get("cmean", 1.0))
+
+    def simulator_rule(self):
+        """(transformation, name): Algorithm 2's simulator steps with this method's own update
+        rule and learning rate, as Kurenkov & Maksudov's code takes them."""
+        optimizer = self.optimizer()
+        rule = updates.fixed(optimizer.update, optimizer.learning_rate, optimizer.momentum, optimizer.layers)
+        return rule, f"{optimizer.update} {optimizer.learning_rate:g}"
+
+    def task(self, surrogate: str = "gradient", simulator: pendulum.RigParameters | None = None):
+        """The recipe's task with ``surrogate`` (Algorithm 1's gradient, or Algorithm 2's steps
+        taken with this method's rule) and the simulator given (default the recipe's)."""
+        if surrogate == "gradient" and simulator is None:
+            return landscapes.get(LANDSCAPE)
+        rule, name = self.simulator_rule() if surrogate == "steps" else (None, None)
+        return pendulum.make(surrogate, squash=True, simulator=simulator or pendulum.SURROGATE_DEFAULTS,
+                             simulator_rule=rule, simulator_rule_name=name)
 
     @property
     def episodes_per_iteration(self) -> int:

@@ -23,6 +23,12 @@ against the t x (simulations per iteration) spent to get there. ES runs get ``IT
 simulations each; gradient descent at most ``GD_ITERATIONS`` iterations (the reference ran
 2000: enough to see it stall, and each iteration differentiates a whole episode).
 
+The ES budget is a deliberate deviation, to fit two cores: the reference ran Guided-ES for
+5,000 iterations (about 105,000 simulations) and vanilla ES for 10,000 (200,000). A run that has
+not reached the threshold within ``ITERATIONS`` simulations is censored there; the summary says
+how many were (``censored_at_budget``) and counts them as slower than any run that reached it,
+so where vanilla ES is censored the speed-up of Guided-ES is understated.
+
 Threshold ("a satisfactory distance"): the paper's plot counts the task as solved near a
 "total reward" of 38.5, which is 100 x the head's final x; the head starts at 0.225, so that is
 a distance of 0.16 here.
@@ -58,6 +64,11 @@ DEFAULT_SEEDS = tuple(range(10))  # the paper ran 5-6; runs vary so much that 10
 THRESHOLD = 0.16  # grid units: the paper's "solved" total reward 38.5 less the head's start, 22.5
 STEP = 0.2  # the reference's step length along the normalized gradient
 Progress = Callable[[str, int], None]
+DEVIATIONS = (
+    "ES runs get 10,000 simulations, where the reference ran Guided-ES for about 105,000 and vanilla ES for "
+    "200,000: runs that did not reach the threshold are censored at the budget (censored_at_budget), which "
+    "understates Guided-ES's speed-up when vanilla ES is censored",
+)
 
 # The report at the end: robustness of the final controllers, at the ES's own sigma (0.01 per
 # coordinate); scores against each run's start (the share of the distance gained that is kept).
@@ -213,6 +224,7 @@ def summarize(results) -> dict:
             "simulations_per_iteration": method.simulations_per_iteration,
             "iterations": records[0].iterations, "simulations_spent": int(learning_curve(records[0])[0][-1]),
             "simulations_to_threshold": hits, "reached": sum(h is not None for h in hits),
+            "censored_at_budget": sum(h is None for h in hits),
             "median_simulations_to_threshold": _median_or_none(hits),
             "final_distances": [r.final_fitness for r in records],
             "last_fifth_distances": [last_fifth(r) for r in records],
@@ -233,4 +245,4 @@ def summarize(results) -> dict:
             comparison.update({"mann_whitney_u": float(test.statistic), "p_one_sided": float(test.pvalue)})
     return {"recipe": NAME, "title": TITLE, "budget_simulations": int(results[0][1].run["budget"]),
             "gd_iterations": GD_ITERATIONS, "threshold": THRESHOLD, "methods": rows,
-            "guided_vs_vanilla": comparison}
+            "guided_vs_vanilla": comparison, "deviations": list(DEVIATIONS)}

@@ -16,7 +16,14 @@ docs/landscapes.md:
   x = -0.9, land exactly on the gap's edge x = 0, where a difference straddling the step
   reports a gradient of 10^6); momentum 0.9 for Figure 6c/6f. On the ramp a follower that
   enters the gap glides about lr * 0.5 * mu / (1 - mu)^2, so the crossing threshold is mu of
-  about 0.8, as the paper reports.
+  about 0.8, as the paper reports. The paper's section 2.1 writes the *forward* difference;
+  central is kept on purpose, because the follower stands for the gradient in the paper's
+  argument, and the forward difference's error, epsilon f''/2, is not small where the path is
+  narrow: on Figure 4's path a forward follower (seed 0) drifts off the ridge to y = 0.03 and
+  stops at x = 0.59 (fitness 0.70), where the central one walks the ridge to x = 1.005
+  (0.999). On the other four landscapes the two end within 1e-7 of each other.
+  ``FiniteDifference(scheme="forward")`` and ``sigmascope run --scheme forward`` give the
+  forward follower.
 - 3000 iterations, every run from the landscape's start (-0.9, 0); seeds 0-9 by default. The
   unstated middle sigma of Figure 4 is 0.03. ES runs in float32, finite differences in float64.
 

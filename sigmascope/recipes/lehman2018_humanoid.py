@@ -7,13 +7,26 @@ a GA's of the same return. Scaled down to fit two cores:
   256-256 MLP (167k parameters);
 - populations of 40 instead of thousands: OpenAI-ES with Salimans et al.'s humanoid
   hyperparameters, as Lehman et al.'s appendix uses them (20 antithetic pairs, sigma 0.02,
-  centred ranks, Adam at 0.01, L2 coefficient 0.005: the decay that keeps the parameters small
-  against sigma), and the GA of Such et al. (40 individuals, the best 8 as parents, mutation
-  sigma ``GA_SIGMA``, elitism);
+  centred ranks, L2 coefficient 0.005: the decay that keeps the parameters small against
+  sigma), but Adam at 0.005 instead of their 0.01; and the GA of Such et al. (40 individuals,
+  the best 8 as parents, mutation sigma ``GA_SIGMA``, elitism, the elite picked by
+  re-evaluating the top 10 on 30 episodes each, which the episode counts include);
 - "trained to a common return": every run stops once its mean (the GA's elite) has returned at
   least ``COMMON_RETURN`` in ``PATIENCE`` iterations in a row (returns vary with the reset noise:
   a single lucky episode would otherwise end a GA run within a few generations), or after
   ``ITERATIONS``. The zero policy returns about 200 (it falls after about 40 steps).
+
+Adam at 0.01 does not train at 40 candidates a generation, where Salimans et al. had 10,000
+episodes and a gradient estimate about 16 times less noisy: with it no ES run reaches the
+common return in 150 iterations (seeds 0-3 end at returns 170-189, below the zero policy's
+200; without the L2 term seeds 0 and 1 end at 181 and 163), while at 0.005 with the L2 term
+seeds 0 and 1 reach it in 53 and 61 iterations.
+
+Two departures from Salimans et al.'s training, kept on purpose at this scale: the observation
+statistics learn from 10 % of a generation's episodes (theirs: 1 % of 10,000; 1 % of 40 would
+be a single episode every few generations), and the actions carry no noise (theirs: N(0, 0.01)
+added in training), so that a policy's return depends on its parameters and the reset alone.
+The summary lists both (``deviations``).
 
 Robustness is then studied at each method's sigma (ES's 0.02 and the GA's), every run's final
 policy perturbed with isotropic Gaussian noise, scores = median perturbed return / unperturbed
@@ -43,11 +56,19 @@ LANDSCAPE = "humanoid-200"
 COMMON_RETURN = 300.0
 PATIENCE = 3  # iterations in a row at the common return: one lucky reset must not end a run
 ES_SIGMA = 0.02
-ES_LEARNING_RATE, ES_L2 = 0.01, 0.005  # Salimans et al.'s configurations/humanoid.json: Adam, l2coeff
+ES_LEARNING_RATE = 0.005  # Salimans et al.: 0.01, with 250 times more episodes per generation
+ES_L2 = 0.005  # Salimans et al.'s l2coeff (configurations/humanoid.json)
+ELITE_CANDIDATES, ELITE_EPISODES = 10, 30  # Such et al.: the top 10 re-evaluated on 30 episodes each
 GA_SIGMA = 0.00224  # Lehman et al.'s (and Such et al.'s) humanoid mutation sigma
 POPULATION = 40
 STUDY_PERTURBATIONS = 100
 Progress = Callable[[str, int], None]
+DEVIATIONS = (
+    "ES's Adam at 0.005, not Salimans et al.'s 0.01: at 40 candidates a generation 0.01 does not reach the "
+    "common return in 150 iterations",
+    "observation statistics from 10 % of each generation's episodes (Salimans et al.: 1 % of 10,000)",
+    "no action noise in training (Salimans et al.: N(0, 0.01) added to every action)",
+)
 
 # The report: the study at ES's sigma (and its 0.25x-4x sweep), fewer perturbations than the
 # default so that it takes minutes, not an hour, on two cores.
@@ -64,7 +85,8 @@ class Method:
         if self.slug == "es":
             return OpenES(sigma=self.sigma, population_size=POPULATION, learning_rate=ES_LEARNING_RATE,
                           update="adam", weight_decay=ES_L2)
-        return GeneticAlgorithm(sigma=self.sigma, population_size=POPULATION, truncation=8)
+        return GeneticAlgorithm(sigma=self.sigma, population_size=POPULATION, truncation=8,
+                                elite_candidates=ELITE_CANDIDATES, elite_episodes=ELITE_EPISODES)
 
 
 METHODS = (Method("ES", "es", ES_SIGMA), Method("GA", "ga", GA_SIGMA))
@@ -133,7 +155,7 @@ def summarize(results) -> dict:
         rows = robust.methods(entries)
         robustness.append({"sigma": sigma, "methods": rows, "comparisons": robust.comparisons(rows)})
     return {"recipe": NAME, "title": TITLE, "landscape": LANDSCAPE, "common_return": COMMON_RETURN,
-            "training": training, "robustness": robustness}
+            "training": training, "robustness": robustness, "deviations": list(DEVIATIONS)}
 
 
 def scores(summary: dict, sigma: float) -> dict[str, list[float]]:
