@@ -230,6 +230,8 @@ def test_reproduce_lehman2018_humanoid_trains_es_and_ga_and_compares_their_robus
 
     monkeypatch.setattr(recipe, "STUDY_PERTURBATIONS", 8)
     monkeypatch.setattr(recipe, "REPORT", {"sigma": recipe.ES_SIGMA, "perturbations": 8})
+    monkeypatch.setattr(recipe, "ELITE_CANDIDATES", 2)  # the GA's re-evaluations: 2 x 3 episodes, not 10 x 30
+    monkeypatch.setattr(recipe, "ELITE_EPISODES", 3)
     out = tmp_path / "lh"
     assert cli.main(["reproduce", "lehman2018-humanoid", "--out", str(out), "--seeds", "0-1", "--iterations", "2"]) == 0
     records = sorted((out / "humanoid-200").glob("*.run.npz"))

@@ -149,11 +149,14 @@ def test_a_candidate_that_raises_is_named(backend, where):
 
 
 @pytest.mark.parametrize("recipe", ["kurenkov2021", "lehman2018_humanoid"])
-def test_the_mujoco_recipes_run_on_ray_to_the_local_records(backend, recipe):
+def test_the_mujoco_recipes_run_on_ray_to_the_local_records(backend, recipe, monkeypatch):
     """The pendulum recipe (Guided-ES, vanilla ES, CMA-ES) and the humanoid one (ES, GA), cut short."""
     import importlib
 
     module = importlib.import_module(f"sigmascope.recipes.{recipe}")
+    if recipe == "lehman2018_humanoid":  # the GA's re-evaluations, fewer: 2 x 3 episodes, not 10 x 30
+        monkeypatch.setattr(module, "ELITE_CANDIDATES", 2)
+        monkeypatch.setattr(module, "ELITE_EPISODES", 3)
     budget = 40 if recipe == "kurenkov2021" else 2  # real episodes per run / iterations
     local = module.run_all(seeds=[0], iterations=budget)
     distributed = module.run_all(seeds=[0], iterations=budget, backend=backend)
