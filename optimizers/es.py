@@ -20,8 +20,8 @@ the starter's direction divided by sigma. Adam ignores that common factor, so wi
 same learning rate the steps are the starter's; with SGD the learning rate absorbs 1/sigma. The
 step is taken by an optax rule (SGD with optional momentum, or Adam as in the paper).
 
-Units: sigma is in parameter units; the learning rate multiplies g; weight_decay is
-dimensionless (the starter's l2coeff).
+Units: sigma is in parameter units; the learning rate multiplies g; weight_decay is the
+starter's l2coeff, per parameter unit.
 """
 
 from __future__ import annotations

@@ -342,8 +342,8 @@ def _exit_code(error: Exception) -> int | None:
     from sigmascope.viewer.rerun_log import RerunError
     from sigmascope.viewer.server import ViewerError
 
-    if isinstance(error, (UsageError, MissingExtraError, UnknownNameError, OptimizerError, LandscapeError, RecordError, RobustnessError,
-                          ReportError, ViewerError, RerunError, RigError)):
+    if isinstance(error, (UsageError, MissingExtraError, UnknownNameError, OptimizerError, LandscapeError, RecordError,
+                          RobustnessError, ReportError, ViewerError, RerunError, RigError)):
         return EXIT_USAGE
     if isinstance(error, OSError):
         return EXIT_DATA
