@@ -101,13 +101,10 @@ def cobs_decode(data: bytes) -> bytes:
 
 # Status bits of STATE.
 ARMED, WATCHDOG, ESTOP, FAULT, LIMITED, ZEROED = 1, 2, 4, 8, 16, 32
-STATUS_NAMES = {ARMED: "armed", WATCHDOG: "watchdog", ESTOP: "estop", FAULT: "fault", LIMITED: "limited",
-                ZEROED: "zeroed"}
 
-# NACK reasons and FAULT codes.
+# NACK reasons (FAULT codes: docs/hardware-protocol.md).
 NACK_REASONS = {1: "unknown type", 2: "bad length", 3: "not armed", 4: "estop latched", 5: "bad value",
                 6: "watchdog latched"}
-FAULT_CODES = {1: "over current", 2: "encoder", 3: "over temperature", 4: "supply"}
 
 
 @dataclass(frozen=True)

@@ -13,13 +13,14 @@ kill between a checkpoint and its line is repaired from the checkpoint on resume
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from sigmascope.files import write_atomically
 from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers.base import is_prng_key
 
 CHECKPOINT = "checkpoint.npz"
 LOG = "episodes.jsonl"
@@ -29,20 +30,11 @@ def _save(path: Path, state, iteration: int, done: list[float]) -> None:
     import jax
 
     leaves = jax.tree_util.tree_leaves(state)
-    arrays = {f"leaf{i}": np.asarray(jax.random.key_data(leaf) if _is_key(leaf) else leaf)
+    arrays = {f"leaf{i}": np.asarray(jax.random.key_data(leaf) if is_prng_key(leaf) else leaf)
               for i, leaf in enumerate(leaves)}
-    partial = path.with_suffix(".partial.npz")
-    with open(partial, "wb") as handle:
-        np.savez(handle, iteration=iteration, done=np.asarray(done, dtype=float), **arrays)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(partial, path)  # a crash leaves the old checkpoint or the new one, never half of one
-
-
-def _is_key(leaf) -> bool:
-    import jax
-
-    return hasattr(leaf, "dtype") and jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key)
+    # a crash leaves the old checkpoint or the new one, never half of one
+    write_atomically(path, lambda handle: np.savez(handle, iteration=iteration, done=np.asarray(done, dtype=float),
+                                                   **arrays))
 
 
 def _load(path: Path, fresh):
@@ -51,7 +43,7 @@ def _load(path: Path, fresh):
 
     data = np.load(path)
     leaves, treedef = jax.tree_util.tree_flatten(fresh)
-    restored = [jax.random.wrap_key_data(jnp.asarray(data[f"leaf{i}"])) if _is_key(leaf)
+    restored = [jax.random.wrap_key_data(jnp.asarray(data[f"leaf{i}"])) if is_prng_key(leaf)
                 else jnp.asarray(data[f"leaf{i}"], dtype=leaf.dtype)
                 for i, leaf in enumerate(leaves)]
     return jax.tree_util.tree_unflatten(treedef, restored), int(data["iteration"]), data["done"].tolist()

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 from typing import Callable
 
+from sigmascope.files import canonical_json
 from sigmascope.landscapes.base import Landscape, LandscapeError
 
 
@@ -73,10 +73,10 @@ def from_config(config: dict) -> Landscape:
     name = config.get("name") if isinstance(config, dict) else None
     if not isinstance(name, str):
         raise LandscapeError("the record names no landscape")
-    key = json.dumps(config, sort_keys=True, default=str)
+    key = canonical_json(config)
     if key not in _FROM_CONFIG:
         landscape = get(name)
-        if _comparable(landscape.config()) != _comparable(config):
+        if _without_tags(landscape.config()) != _without_tags(config):
             raise LandscapeError(
                 f"the record's landscape {name!r} differs from the registered one "
                 "(other constants, dimension or start): it was made by another version"
@@ -102,10 +102,10 @@ def for_record(record) -> Landscape:
         raise LandscapeError(f"the record's landscape state cannot be restored ({error})") from None
 
 
-def _comparable(config: dict) -> str:
+def _without_tags(config: dict) -> str:
     """Configs as JSON, the way a record stores them (tuples as lists, tags ignored: they are
     labels, not maths)."""
-    return json.dumps({k: v for k, v in config.items() if k != "tags"}, sort_keys=True, default=str)
+    return canonical_json({k: v for k, v in config.items() if k != "tags"})
 
 
 def _entry(name: str):

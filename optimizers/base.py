@@ -216,7 +216,7 @@ class Optimizer:
         values = {k: overrides.get(k, getattr(self, k)) for k in self.swept}
         self.check_hyperparameters(values)
         theta = self._as_parameters(theta0, values)
-        key = seed if _is_key(seed) else jax.random.key(seed)
+        key = seed if is_prng_key(seed) else jax.random.key(seed)
         rule = updates.make_rule(self.update, self.layers)
         update_names = ("learning_rate", "momentum")
         update_state = updates.init(
@@ -328,5 +328,6 @@ def tallied(state: State, candidates, fitness, gradient_norm) -> tuple[State, In
     return state, info
 
 
-def _is_key(seed: Any) -> bool:
-    return hasattr(seed, "dtype") and jax.dtypes.issubdtype(seed.dtype, jax.dtypes.prng_key)
+def is_prng_key(value: Any) -> bool:
+    """Whether ``value`` is a typed JAX PRNG key (checkpoints store such leaves as key data)."""
+    return hasattr(value, "dtype") and jax.dtypes.issubdtype(value.dtype, jax.dtypes.prng_key)

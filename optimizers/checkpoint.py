@@ -28,8 +28,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sigmascope.optimizers.base import OptimizerError
-from sigmascope.optimizers.records import write_atomically
+from sigmascope.files import canonical_json, write_atomically
+from sigmascope.optimizers.base import OptimizerError, is_prng_key
 
 FORMAT = "sigmascope-checkpoint"
 VERSION = 1
@@ -61,7 +61,7 @@ def save(path: Path, meta: dict, state, history: dict[str, list], kept: dict[str
     keys = []
     if told is None:
         for i, leaf in enumerate(jax.tree_util.tree_leaves(state)):
-            is_key = _is_key(leaf)
+            is_key = is_prng_key(leaf)
             keys.append(is_key)
             arrays[f"leaf.{i}"] = np.asarray(jax.random.key_data(leaf) if is_key else leaf)
     else:
@@ -89,7 +89,7 @@ def load(path: Path, fresh_state, expected: dict, history_names, kept_names) -> 
         raise CheckpointError(f"{path} is not a readable checkpoint ({error})") from None
     if meta.get("format") != FORMAT or meta.get("version") != VERSION:
         raise CheckpointError(f"{path} is not a sigmascope checkpoint of version {VERSION}")
-    if _comparable(meta.get("fingerprint")) != _comparable(expected):
+    if canonical_json(meta.get("fingerprint")) != canonical_json(expected):
         raise CheckpointError(f"{path} belongs to another run (other landscape, optimizer, seed, start or budget)")
     history = {name: list(arrays.get(f"history.{name}", [])) for name in history_names}
     kept = {name: list(arrays.get(f"history.{name}", [])) for name in kept_names}
@@ -102,13 +102,3 @@ def load(path: Path, fresh_state, expected: dict, history_names, kept_names) -> 
                 else jnp.asarray(arrays[f"leaf.{i}"], dtype=leaf.dtype)
                 for i, (leaf, is_key) in enumerate(zip(leaves, meta["key_leaves"]))]
     return Resumed(jax.tree_util.tree_unflatten(treedef, restored), meta, history, kept, [])
-
-
-def _is_key(leaf) -> bool:
-    import jax
-
-    return hasattr(leaf, "dtype") and jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key)
-
-
-def _comparable(value) -> str:
-    return json.dumps(value, sort_keys=True, default=str)

@@ -37,13 +37,14 @@ import io
 import json
 import math
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from sigmascope.files import shared_mode, write_atomically
 
 FORMAT = "sigmascope-run-record"
 VERSION = 1
@@ -199,7 +200,7 @@ class RunRecord:
                     np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
                     archive.writestr(f"{name}.npy", buffer.getvalue())
 
-        write_atomically(path, fill, mode=0o666 & ~_umask())  # records are shared, not private
+        write_atomically(path, fill, mode=shared_mode())  # records are shared, not private
         return path
 
     @classmethod
@@ -337,25 +338,6 @@ def _read_member(archive: zipfile.ZipFile, path: Path, name: str, shape, dtype, 
     return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C").copy()
 
 
-def write_atomically(path: Path, fill, mode: int | None = None) -> None:
-    """Write ``path`` whole or not at all: ``fill(binary file)`` writes a temporary file in the same
-    folder, which is fsynced and renamed over ``path``; a crash leaves the old file or the new one.
-    ``mode``: the file's permissions (mkstemp makes it private)."""
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        if mode is not None:
-            os.chmod(temporary, mode)
-        with os.fdopen(descriptor, "wb") as handle:
-            fill(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-    _fsync_directory(path.parent)
-
-
 def find_records(paths) -> list[Path]:
     """Expand files and folders into the run-record files they hold, sorted."""
     found: list[Path] = []
@@ -372,12 +354,6 @@ def _float(value) -> float:
     return math.nan if value is None else float(value)
 
 
-def _umask() -> int:
-    current = os.umask(0)
-    os.umask(current)
-    return current
-
-
 def _jsonable(value):
     array = np.asarray(value)
     if array.dtype.kind in "iub":
@@ -390,16 +366,3 @@ def _nan_to_none(value):
     if isinstance(value, list):
         return [_nan_to_none(v) for v in value]
     return None if isinstance(value, float) and not math.isfinite(value) else value
-
-
-def _fsync_directory(folder: Path) -> None:
-    try:
-        descriptor = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(descriptor)
-    except OSError:
-        pass
-    finally:
-        os.close(descriptor)

@@ -41,6 +41,7 @@ import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.extras import require
+from sigmascope.files import shared_mode, write_text
 from sigmascope.optimizers.records import RunRecord
 from sigmascope.robustness import figures
 from sigmascope.robustness import runs as robust
@@ -99,32 +100,24 @@ def build(loaded: Sequence[tuple[str, RunRecord]], sigma: float = 0.05, perturba
 
 def write(report: Report, out: Path, png_dir: Path | None = None) -> dict[str, object]:
     """Write ``out`` (HTML), ``out`` with ``.json`` (the sidecar) and, with ``png_dir``, one PNG
-    per figure. Everything is written to a temporary folder first and moved into place only
-    when all of it succeeded: a failed export leaves no half-written report."""
+    per figure. Everything is made before anything is written (the PNGs in a temporary folder),
+    and each file is written atomically: a failed export leaves no half-written report."""
     out = Path(out)
     sidecar = out.with_suffix(".json")
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=".report-"))
-    try:
-        (staging / "report.html").write_text(render_html(report), encoding="utf-8")
-        (staging / "report.json").write_text(json.dumps(report.data, indent=1, default=_jsonable), encoding="utf-8")
-        pngs = []
-        if png_dir is not None:
-            (staging / "png").mkdir()
-            pngs = export_pngs(report, staging / "png")
-        for path in (staging / "report.html", staging / "report.json", *pngs):
-            os.chmod(path, 0o644)
-        os.replace(staging / "report.html", out)
-        os.replace(staging / "report.json", sidecar)
+    html, data = render_html(report), json.dumps(report.data, indent=1, default=_jsonable)
+    with tempfile.TemporaryDirectory(dir=out.parent, prefix=".report-") as staging:
+        pngs = export_pngs(report, Path(staging)) if png_dir is not None else []
+        write_text(out, html)
+        write_text(sidecar, data)
         moved = []
         if png_dir is not None:
             Path(png_dir).mkdir(parents=True, exist_ok=True)
             for png in pngs:
+                os.chmod(png, shared_mode())
                 moved.append(Path(png_dir) / png.name)
-                os.replace(png, moved[-1])
-        return {"html": out, "json": sidecar, "pngs": moved, "bytes": out.stat().st_size}
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+                os.replace(png, moved[-1])  # a rename: each picture whole or not at all
+    return {"html": out, "json": sidecar, "pngs": moved, "bytes": out.stat().st_size}
 
 
 def render_html(report: Report) -> str:

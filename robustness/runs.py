@@ -21,8 +21,6 @@ from sigmascope.robustness.perturb import RobustnessError, perturbation_studies
 from sigmascope.robustness.scores import score
 from sigmascope.robustness.stats import compare
 
-BASELINES = ("zero", "start")  # besides a number: Lehman's 0, or the run's fitness at its start
-
 
 def baseline_of(record: RunRecord, baseline) -> float | None:
     """The fitness that counts as no performance: None (Lehman: 0), the run's fitness at its

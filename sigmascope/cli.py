@@ -17,6 +17,8 @@ import sys
 import time
 from pathlib import Path
 
+from sigmascope.files import write_text
+
 EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 1, 2, 130, 141
 
 
@@ -459,7 +461,7 @@ def cmd_run(args) -> int:
     _check_writable(args.out)
     if args.view and args.resume:
         raise UsageError("--view streams fresh runs; resume without it, then `sigmascope view` the records")
-    _write_atomically(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
+    write_text(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
     done = set()
     if args.resume:  # seeds whose record of this very run (every hyperparameter, the budget) is written
         wanted = {**optimizer.config(), "iterations": args.iterations}
@@ -660,7 +662,7 @@ def cmd_reproduce(args) -> int:
             results = recipe.run_all(seeds=seeds, iterations=iterations, progress=progress, **backend_option)
         written = recipe.write(results, args.out, progress=progress)
     summary = args.out / "summary.json"
-    summary.write_text(json.dumps(recipe.summarize(results), indent=1))
+    write_text(summary, json.dumps(recipe.summarize(results), indent=1))
     console.print(f"wrote {len(written['records'])} run records under {args.out}/")
     for picture in written["pictures"]:
         console.print(f"picture  {picture}")
@@ -829,7 +831,7 @@ def cmd_robustness(args) -> int:
         result = {"runs": entries, "methods": rows, "comparisons": robust.comparisons(rows, seed=args.seed)}
     text = json.dumps(result, indent=1)
     if args.out:
-        _write_atomically(args.out, text)
+        write_text(args.out, text)
     if args.json:
         print(text)
         return 0
@@ -872,23 +874,6 @@ def cmd_report(args) -> int:
 
 def _share(value) -> str:
     return "undefined" if value is None else f"{100 * value:.1f} %"
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    """Write a whole file or nothing: a temporary file beside it, renamed over it."""
-    import os
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w") as out:
-            out.write(text)
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def _record_name(record) -> str:

@@ -32,7 +32,6 @@ from sigmascope.landscapes.registry import for_record
 from sigmascope.optimizers.records import RunRecord
 
 APPLICATION = "sigmascope"
-VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 
 
 class RerunError(ValueError):

@@ -1,11 +1,16 @@
-"""Learning curves against what a method spent (real episodes, simulations), shared by the recipes
-that compare methods at equal spending (Kurenkov & Maksudov's figures)."""
+"""What the recipes share: learning curves against what a method spent (real episodes,
+simulations), for the recipes that compare methods at equal spending (Kurenkov & Maksudov's
+figures), and the ``Progress`` callback every recipe reports to."""
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
+
+# progress(message, done): ``message`` says what starts now, ``done`` units of work finished
+# since the last call; what a unit is each recipe's ``work_units`` says. Every recipe takes one.
+Progress = Callable[[str, int], None]
 
 
 def on_a_grid(curves: Sequence[tuple[np.ndarray, np.ndarray]], budget: int) -> tuple[np.ndarray, np.ndarray]:

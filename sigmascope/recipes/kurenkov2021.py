@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -42,6 +42,7 @@ from sigmascope.landscapes.mujoco import pendulum
 from sigmascope.landscapes.mujoco.policy import Policy
 from sigmascope.optimizers import CMAES, GuidedES, OpenES, Optimizer, RunRecord, run, updates
 from sigmascope.recipes import curves
+from sigmascope.recipes.curves import Progress
 from sigmascope.viewer import static
 
 NAME = "kurenkov2021"
@@ -50,7 +51,6 @@ EXTRAS = ("mujoco",)  # the optional parts it needs, checked before any work
 ITERATIONS = 500  # for this recipe the budget is in real episodes per run (--iterations overrides it)
 BUDGET = "real episodes per run"
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
-Progress = Callable[[str, int], None]
 
 # The report at the end: robustness of each run's final policy to perturbation of its
 # parameters. sigma 0.002 per coordinate is about 0.14 in length over 4801 parameters, about

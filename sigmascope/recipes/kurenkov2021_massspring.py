@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -53,6 +53,7 @@ from sigmascope.optimizers import (
     run_fused,
 )
 from sigmascope.recipes import curves
+from sigmascope.recipes.curves import Progress
 from sigmascope.viewer import static
 
 NAME = "kurenkov2021-massspring"
@@ -63,7 +64,6 @@ GD_ITERATIONS = 2000
 DEFAULT_SEEDS = tuple(range(10))  # the paper ran 5-6; runs vary so much that 10 are needed for a median
 THRESHOLD = 0.16  # grid units: the paper's "solved" total reward 38.5 less the head's start, 22.5
 STEP = 0.2  # the reference's step length along the normalized gradient
-Progress = Callable[[str, int], None]
 DEVIATIONS = (
     "ES runs get 10,000 simulations, where the reference ran Guided-ES for about 105,000 and vanilla ES for "
     "200,000: runs that did not reach the threshold are censored at the budget (censored_at_budget), which "

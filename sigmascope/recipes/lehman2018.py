@@ -34,10 +34,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 from sigmascope import landscapes
 from sigmascope.optimizers import FiniteDifference, OpenES, RunRecord, run_fused
+from sigmascope.recipes.curves import Progress
 from sigmascope.viewer import static
 
 NAME = "lehman2018"
@@ -106,10 +107,6 @@ def es_optimizer() -> OpenES:
 def fd_optimizer() -> FiniteDifference:
     return FiniteDifference(epsilon=FD_EPSILON, scheme="central")
 
-
-# progress(message, done): ``message`` says what starts now, ``done`` units of work finished
-# since the last call; the units are runs, records and pictures (see ``work_units``).
-Progress = Callable[[str, int], None]
 
 # The report written at the end (robustness.report.build's settings). A perturbation of 0.05
 # (landscape units; the box is 2.2 wide) is wider than the narrow end of the path and the

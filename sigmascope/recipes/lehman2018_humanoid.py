@@ -38,12 +38,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.optimizers import GeneticAlgorithm, OpenES, Optimizer, run
+from sigmascope.recipes.curves import Progress
 from sigmascope.robustness import runs as robust
 from sigmascope.viewer import static
 
@@ -62,7 +63,6 @@ ELITE_CANDIDATES, ELITE_EPISODES = 10, 30  # Such et al.: the top 10 re-evaluate
 GA_SIGMA = 0.00224  # Lehman et al.'s (and Such et al.'s) humanoid mutation sigma
 POPULATION = 40
 STUDY_PERTURBATIONS = 100
-Progress = Callable[[str, int], None]
 DEVIATIONS = (
     "ES's Adam at 0.005, not Salimans et al.'s 0.01: at 40 candidates a generation 0.01 does not reach the "
     "common return in 150 iterations",

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.optimizers import GuidedES, Optimizer, RunRecord, SurrogateDescent, run_fused
+from sigmascope.recipes.curves import Progress
 from sigmascope.viewer import static
 
 NAME = "maheswaranathan2019"
@@ -32,7 +33,6 @@ TITLE = "Maheswaranathan et al. 2019: Guided-ES on least squares with a biased s
 ITERATIONS = 10_000
 MEAN_EVERY = 100
 DEFAULT_SEEDS = (0, 1, 2)
-Progress = Callable[[str, int], None]
 
 # The report written at the end (robustness.report.build's settings). Sigma 0.01 per
 # coordinate is a perturbation of length about 0.3 in 1000 dimensions. Fitness is a cost here
