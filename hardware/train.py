@@ -18,9 +18,8 @@ from typing import Callable
 
 import numpy as np
 
-from sigmascope.files import write_atomically
+from sigmascope.files import is_prng_key, write_atomically
 from sigmascope.landscapes.base import Landscape
-from sigmascope.optimizers.base import is_prng_key
 
 CHECKPOINT = "checkpoint.npz"
 LOG = "episodes.jsonl"

@@ -33,6 +33,7 @@ from typing import Any, ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from sigmascope.files import is_prng_key
 from sigmascope.optimizers import updates
 from sigmascope.optimizers.shaping import tree_sum
 
@@ -326,8 +327,3 @@ def tallied(state: State, candidates, fitness, gradient_norm) -> tuple[State, In
         best_fitness=jnp.where(improved, ranked[best_index], state.best_fitness),
     )
     return state, info
-
-
-def is_prng_key(value: Any) -> bool:
-    """Whether ``value`` is a typed JAX PRNG key (checkpoints store such leaves as key data)."""
-    return hasattr(value, "dtype") and jax.dtypes.issubdtype(value.dtype, jax.dtypes.prng_key)

@@ -28,8 +28,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sigmascope.files import canonical_json, write_atomically
-from sigmascope.optimizers.base import OptimizerError, is_prng_key
+from sigmascope.files import canonical_json, is_prng_key, write_atomically
+from sigmascope.optimizers.base import OptimizerError
 
 FORMAT = "sigmascope-checkpoint"
 VERSION = 1

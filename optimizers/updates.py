@@ -31,32 +31,19 @@ NORMALIZED_EPSILON = 1e-6  # the reference's guard against a zero gradient
 WITH_MOMENTUM = ("sgd", "momentum")
 
 
-def make_rule(name: str, layers=None) -> optax.GradientTransformation:
-    """The transformation for ``name``; its hyperparameters live in the state (see ``init``).
-    ``layers``: parameters per layer, for the per-layer rule (fromage)."""
+def make_rule(name: str, layers=None, learning_rate: float = 0.0, momentum: float = 0.0) -> optax.GradientTransformation:
+    """The transformation for ``name``, its hyperparameters injected into its state: optimizers
+    set theirs there (see ``init``; they may be traced), and a caller that wants the rule at
+    fixed values gives them here (a simulator stepping with the run's own rule, Kurenkov &
+    Maksudov's Algorithm 2). ``layers``: parameters per layer, for the per-layer rule (fromage)."""
     if name in WITH_MOMENTUM:
-        return optax.inject_hyperparams(optax.sgd)(learning_rate=0.0, momentum=0.0)
+        return optax.inject_hyperparams(optax.sgd)(learning_rate=learning_rate, momentum=momentum)
     if name == "adam":
-        return optax.inject_hyperparams(optax.adam)(learning_rate=0.0)
+        return optax.inject_hyperparams(optax.adam)(learning_rate=learning_rate)
     if name == "fromage":
-        return optax.inject_hyperparams(fromage, static_args=("layers",))(learning_rate=0.0, layers=layers)
+        return optax.inject_hyperparams(fromage, static_args=("layers",))(learning_rate=learning_rate, layers=layers)
     if name == "normalized":
-        return optax.inject_hyperparams(normalized)(learning_rate=0.0)
-    raise ValueError(f"unknown update rule {name!r}; valid: {', '.join(UPDATE_RULES)}")
-
-
-def fixed(name: str, learning_rate: float, momentum: float = 0.0, layers=None) -> optax.GradientTransformation:
-    """The rule ``name`` at a fixed learning rate, as a plain optax transformation: what a
-    simulator takes its steps with when they should be the run's own (Kurenkov & Maksudov's
-    Algorithm 2), outside the optimizer's state."""
-    if name in WITH_MOMENTUM:
-        return optax.sgd(learning_rate, momentum=momentum or None)
-    if name == "adam":
-        return optax.adam(learning_rate)
-    if name == "fromage":
-        return fromage(learning_rate, layers)
-    if name == "normalized":
-        return normalized(learning_rate)
+        return optax.inject_hyperparams(normalized)(learning_rate=learning_rate)
     raise ValueError(f"unknown update rule {name!r}; valid: {', '.join(UPDATE_RULES)}")
 
 

@@ -1,4 +1,5 @@
-"""Writing files whole or not at all, and the one canonical JSON form: what every layer shares.
+"""Writing files whole or not at all, the one canonical JSON form, and telling a JAX PRNG key
+from an array (checkpoints store key leaves as their key data): what every layer shares.
 
 ``write_atomically`` serves run records, checkpoints, the command line's ``run.json`` and
 ``summary.json``, the rig's training checkpoint and the HTML report: a temporary file in the
@@ -53,6 +54,15 @@ def shared_mode() -> int:
 def canonical_json(value: Any) -> str:
     """One JSON text per value (keys sorted, anything unknown as its str): for comparing configs."""
     return json.dumps(value, sort_keys=True, default=str)
+
+
+def is_prng_key(value: Any) -> bool:
+    """Whether ``value`` is a typed JAX PRNG key (JAX is imported only for a value that has a dtype)."""
+    if not hasattr(value, "dtype"):
+        return False
+    import jax
+
+    return jax.dtypes.issubdtype(value.dtype, jax.dtypes.prng_key)
 
 
 def _fsync_directory(folder: Path) -> None:

@@ -251,4 +251,4 @@ def test_algorithm_2s_simulator_steps_take_the_runs_own_rule():
                                atol=1e-9)
     default = landscapes.get("pendulum-swingup-steps-tanh")  # a registered one cannot know the run
     assert default.constants["simulator_rule"] == pendulum.DEFAULT_SIMULATOR_RULE == "adam 0.001"
-    assert updates.fixed("adam", 1e-3).init(theta) is not None
+    assert updates.make_rule("adam", learning_rate=1e-3).init(theta).hyperparams["learning_rate"] == 1e-3

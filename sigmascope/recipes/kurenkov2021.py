@@ -105,7 +105,7 @@ class Method:
         """(transformation, name): Algorithm 2's simulator steps with this method's own update
         rule and learning rate, as Kurenkov & Maksudov's code takes them."""
         optimizer = self.optimizer()
-        rule = updates.fixed(optimizer.update, optimizer.learning_rate, optimizer.momentum, optimizer.layers)
+        rule = updates.make_rule(optimizer.update, optimizer.layers, optimizer.learning_rate, optimizer.momentum)
         return rule, f"{optimizer.update} {optimizer.learning_rate:g}"
 
     def task(self, surrogate: str = "gradient", simulator: pendulum.RigParameters | None = None):
