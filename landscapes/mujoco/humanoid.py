@@ -83,6 +83,119 @@ class _Views:
                          data.qfrc_actuator[6:], data.cfrc_ext[1:].reshape(-1))
 
 
+class _EpisodeBatch:
+    """The physics and bookkeeping of one call of ``HumanoidTask.episodes``: an MjData per
+    episode, reset from its seed, with its views, and per-episode (P,) arrays updated in
+    place. Threads step disjoint sets of episodes, so each writes only its own rows."""
+
+    def __init__(self, task: HumanoidTask, seeds: np.ndarray):
+        import mujoco
+
+        count = len(seeds)
+        self.model, self.episode_steps = task.model, task.episode_steps
+        self.datas = [mujoco.MjData(task.model) for _ in range(count)]
+        for data, seed in zip(self.datas, seeds):
+            task.reset(data, int(seed))
+        self.views = [_Views(data) for data in self.datas]  # made once: MuJoCo's buffers do not move
+        self.observations = np.stack([np.concatenate(view.observed) for view in self.views])  # (P, 348)
+        self.returns, self.lengths = np.zeros(count), np.zeros(count, dtype=np.int64)
+        self.alive, self.unstable = np.ones(count, bool), np.zeros(count, bool)
+        self.rewards = np.zeros(count)  # of the env step being taken
+        self.body_mass, self.total_mass = task.model.body_mass, task.total_mass  # (bodies,) kg, kg
+        self.step_time = task.model.opt.timestep * FRAME_SKIP  # s per env step
+        self._mj_step, self._mj_rne_post_constraint = mujoco.mj_step, mujoco.mj_rnePostConstraint
+        self._bad_acceleration = mujoco.mjtWarning.mjWARN_BADQACC
+
+    def end_broken(self, actions: np.ndarray) -> None:
+        """End, as unstable, the running episodes whose policy gave a non-finite action."""
+        broken = self.alive & ~np.all(np.isfinite(actions), axis=1)
+        self.unstable |= broken
+        self.alive &= ~broken
+
+    def advance(self, indices, actions: np.ndarray) -> None:
+        """One env step (``FRAME_SKIP`` physics steps) of the running episodes among ``indices``
+        with their rows of ``actions``: the step's reward into ``rewards``, the next observation
+        into ``observations``, and the episode's end (unstable, unhealthy, or out of time).
+
+        One Python iteration per episode per env step: everything it needs is bound to locals
+        first, and the physics is MuJoCo's (which releases the GIL), so threads overlap."""
+        model, datas, views, episode_steps = self.model, self.datas, self.views, self.episode_steps
+        alive, unstable, lengths, rewards = self.alive, self.unstable, self.lengths, self.rewards
+        observations, body_mass, total_mass = self.observations, self.body_mass, self.total_mass
+        step_time = self.step_time
+        mj_step, mj_rne_post_constraint, bad = self._mj_step, self._mj_rne_post_constraint, self._bad_acceleration
+        for i in indices:
+            if not alive[i]:
+                continue
+            data, view = datas[i], views[i]
+            before = body_mass @ view.xipos_x / total_mass  # x of the centre of mass, m
+            view.ctrl[:] = actions[i]
+            mj_step(model, data, nstep=FRAME_SKIP)
+            mj_rne_post_constraint(model, data)  # cfrc_ext, for the contact cost and the observation
+            after = body_mass @ view.xipos_x / total_mass
+            if data.warning[bad].number > 0 or not math.isfinite(float(view.qacc.sum())):
+                unstable[i], alive[i] = True, False
+                continue
+            healthy = HEALTHY_Z[0] < view.qpos[2] < HEALTHY_Z[1]
+            contact = min(CONTACT_WEIGHT * float(view.contact @ view.contact), CONTACT_MAX)
+            rewards[i] = (FORWARD_WEIGHT * (after - before) / step_time + HEALTHY_REWARD * healthy
+                          - CONTROL_WEIGHT * float(view.ctrl @ view.ctrl) - contact)
+            np.concatenate(view.observed, out=observations[i])
+            lengths[i] += 1
+            if not healthy or lengths[i] >= episode_steps:
+                alive[i] = False
+
+    def add_rewards(self, stepping: np.ndarray) -> None:
+        """Add the env step's rewards of the episodes that took it (``stepping``) and stayed stable."""
+        self.returns += np.where(stepping & ~self.unstable, self.rewards, 0.0)
+
+    def final_returns(self) -> np.ndarray:
+        return np.where(self.unstable, WORST_FITNESS, self.returns)
+
+
+class _ObservationSums:
+    """Per episode, of the first ``keep`` episodes: the sums of its finite raw observations,
+    of their squares, and how many there were ((keep, 348), (keep, 348), (keep,)), for the
+    normalizer's statistics. Each row depends on its own episode only."""
+
+    def __init__(self, keep: int):
+        self.keep = keep
+        self.totals, self.squares = np.zeros((keep, OBSERVATIONS)), np.zeros((keep, OBSERVATIONS))
+        self.counts = np.zeros(keep)
+
+    def add(self, observations: np.ndarray, alive: np.ndarray) -> None:
+        """Add the current observation of each kept episode that is still running."""
+        keep = self.keep
+        if not keep:
+            return
+        rows = alive[:keep] & np.all(np.isfinite(observations[:keep]), axis=1)
+        self.totals[rows] += observations[:keep][rows]
+        self.squares[rows] += observations[:keep][rows] ** 2
+        self.counts[rows] += 1
+
+
+class _Recorder:
+    """One episode's trajectory for viewers: qpos, xpos and xquat at the reset and after every
+    env step, with each step's action and reward."""
+
+    def __init__(self, data):
+        self.frames = {"qpos": [data.qpos.copy()], "xpos": [data.xpos.copy()], "xquat": [data.xquat.copy()],
+                       "action": [], "reward": []}
+
+    def add(self, data, action: np.ndarray, reward) -> None:
+        self.frames["qpos"].append(data.qpos.copy())
+        self.frames["xpos"].append(data.xpos.copy())
+        self.frames["xquat"].append(data.xquat.copy())
+        self.frames["action"].append(action.copy())
+        self.frames["reward"].append(reward)
+
+    def arrays(self, dt: float) -> dict:
+        """The frames as arrays (one row per frame), with ``dt``, the seconds per env step."""
+        recording = {k: np.asarray(v) for k, v in self.frames.items()}
+        recording["dt"] = dt
+        return recording
+
+
 class HumanoidTask:
     """Batched Humanoid-v5 episodes of many policies."""
 
@@ -114,83 +227,34 @@ class HumanoidTask:
         (mean, std) normalizes what the policy sees (Salimans et al. 2017; frozen for the
         call); the first ``keep`` episodes sum their raw observations, step by step, for
         updating the statistics afterwards (each episode's sums depend on that episode only,
-        so a batch evaluated in parts sums to the same numbers)."""
-        import mujoco
-
+        so a batch evaluated in parts sums to the same numbers). ``record``: episode 0's
+        trajectory (``Episodes.recording``)."""
         thetas = self.policy.check(thetas)
         count = len(thetas)
         seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
         if len(seeds) != count:
             raise ValueError(f"{count} policies need {count} seeds, got {len(seeds)}")
-        datas = [mujoco.MjData(self.model) for _ in range(count)]
-        for data, seed in zip(datas, seeds):
-            self.reset(data, int(seed))
+        batch = _EpisodeBatch(self, seeds)
         unpacked = self.policy.unpack(thetas)
-        returns, lengths = np.zeros(count), np.zeros(count, dtype=np.int64)
-        alive, unstable = np.ones(count, bool), np.zeros(count, bool)
-        rewards = np.zeros(count)
-        keep = min(int(keep), count)
-        sums, squares = np.zeros((keep, OBSERVATIONS)), np.zeros((keep, OBSERVATIONS))
-        seen_steps = np.zeros(keep)
-        recording = {"qpos": [datas[0].qpos.copy()], "xpos": [datas[0].xpos.copy()],
-                     "xquat": [datas[0].xquat.copy()], "action": [], "reward": []} if record else None
-        bad = mujoco.mjtWarning.mjWARN_BADQACC
+        sums = _ObservationSums(min(int(keep), count))
+        recorder = _Recorder(batch.datas[0]) if record else None
+        # Thread k steps episodes k, k + threads, ...: a fixed split, so results never depend on timing.
         chunks = [np.arange(k, count, self.threads) for k in range(self.threads)]
-
-        # Views into each MjData, made once (MuJoCo's buffers do not move).
-        views = [_Views(data) for data in datas]
-        observations = np.stack([np.concatenate(view.observed) for view in views])
-        body_mass, step_time, model = self.model.body_mass, self.model.opt.timestep * FRAME_SKIP, self.model
-
-        def advance(indices, actions):
-            for i in indices:
-                if not alive[i]:
-                    continue
-                data, view = datas[i], views[i]
-                before = body_mass @ view.xipos_x / self.total_mass
-                view.ctrl[:] = actions[i]
-                mujoco.mj_step(model, data, nstep=FRAME_SKIP)
-                mujoco.mj_rnePostConstraint(model, data)
-                after = body_mass @ view.xipos_x / self.total_mass
-                if data.warning[bad].number > 0 or not math.isfinite(float(view.qacc.sum())):
-                    unstable[i], alive[i] = True, False
-                    continue
-                healthy = HEALTHY_Z[0] < view.qpos[2] < HEALTHY_Z[1]
-                contact = min(CONTACT_WEIGHT * float(view.contact @ view.contact), CONTACT_MAX)
-                rewards[i] = (FORWARD_WEIGHT * (after - before) / step_time + HEALTHY_REWARD * healthy
-                              - CONTROL_WEIGHT * float(view.ctrl @ view.ctrl) - contact)
-                np.concatenate(view.observed, out=observations[i])
-                lengths[i] += 1
-                if not healthy or lengths[i] >= self.episode_steps:
-                    alive[i] = False
-
         with ThreadPoolExecutor(self.threads) as pool, np.errstate(invalid="ignore", over="ignore"):
-            while alive.any():
-                if keep:
-                    rows = alive[:keep] & np.all(np.isfinite(observations[:keep]), axis=1)
-                    sums[rows] += observations[:keep][rows]
-                    squares[rows] += observations[:keep][rows] ** 2
-                    seen_steps[rows] += 1
-                seen = observations if normalization is None else normalize(observations, *normalization)
+            while batch.alive.any():
+                sums.add(batch.observations, batch.alive)
+                seen = batch.observations if normalization is None else normalize(batch.observations, *normalization)
                 actions = self.policy.act(unpacked, seen)
-                broken = alive & ~np.all(np.isfinite(actions), axis=1)
-                unstable |= broken
-                alive &= ~broken
-                stepping = alive.copy()
-                rewards[:] = 0.0
-                list(pool.map(lambda indices: advance(indices, actions), chunks))
-                returns += np.where(stepping & ~unstable, rewards, 0.0)
-                if recording is not None and (stepping[0]):
-                    recording["qpos"].append(datas[0].qpos.copy())
-                    recording["xpos"].append(datas[0].xpos.copy())
-                    recording["xquat"].append(datas[0].xquat.copy())
-                    recording["action"].append(actions[0].copy())
-                    recording["reward"].append(rewards[0])
-        returns = np.where(unstable, WORST_FITNESS, returns)
-        if recording is not None:
-            recording = {k: np.asarray(v) for k, v in recording.items()}
-            recording["dt"] = self.model.opt.timestep * FRAME_SKIP
-        return Episodes(returns, lengths, unstable, sums, squares, seen_steps, recording)
+                batch.end_broken(actions)
+                stepping = batch.alive.copy()
+                batch.rewards[:] = 0.0
+                list(pool.map(batch.advance, chunks, [actions] * len(chunks)))
+                batch.add_rewards(stepping)
+                if recorder is not None and stepping[0]:
+                    recorder.add(batch.datas[0], actions[0], batch.rewards[0])
+        recording = recorder.arrays(batch.step_time) if recorder is not None else None
+        return Episodes(batch.final_returns(), batch.lengths, batch.unstable, sums.totals, sums.squares, sums.counts,
+                        recording)
 
 
 NORMALIZE_FRACTION = 0.1  # of a generation's episodes (at least one) feed the observation statistics
@@ -208,6 +272,111 @@ def _episode_seeds(key, count: int) -> np.ndarray:
     return (base + np.arange(count, dtype=np.int64)) % 2**62
 
 
+class _HumanoidLandscape:
+    """The humanoid landscape's functions over one task and one observation normalizer (None
+    without normalization), which is the landscape's state. ``learning``: each fitness call
+    updates the normalizer afterwards (a landscape frozen at a record's state does not)."""
+
+    def __init__(self, task: HumanoidTask, normalizer: ObservationNormalizer | None, learning: bool, name: str,
+                 hidden: tuple[int, ...], normalize_observations: bool):
+        self.task, self.policy, self.normalizer = task, task.policy, normalizer
+        self.learns = learning and normalizer is not None
+        self.name, self.hidden, self.normalize_observations = name, hidden, normalize_observations
+
+    def _normalization(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return self.normalizer.frozen() if self.normalizer is not None else None
+
+    # A generation in parts (Parts; the Ray backend's workers evaluate some each): the reset
+    # seeds and the frozen statistics come from the whole batch, each part returns its
+    # episodes' observation sums, and they are added in batch order.
+    def begin(self, key, size: int) -> dict:
+        return {"base_seeds": _episode_seeds(key, size),
+                "normalization": self._normalization(),
+                "keep": max(1, round(NORMALIZE_FRACTION * size)) if self.learns else 0}
+
+    def evaluate(self, context: dict, thetas, first: int):
+        thetas = np.asarray(thetas, dtype=float).reshape(-1, self.policy.size)
+        seeds = context["base_seeds"][first:first + len(thetas)]
+        keep = max(0, min(len(thetas), context["keep"] - first))
+        episodes = self.task.episodes(thetas, seeds, context["normalization"], keep=keep)
+        extra = (episodes.observation_sums, episodes.observation_squares, episodes.observation_counts) if keep else None
+        return episodes.returns, extra
+
+    def finish(self, context: dict, extras: list) -> None:
+        extras = [extra for extra in extras if extra is not None]
+        if self.learns and extras:
+            self.normalizer.include_sums(np.concatenate([e[0] for e in extras]).sum(axis=0),
+                                         np.concatenate([e[1] for e in extras]).sum(axis=0),
+                                         float(np.concatenate([e[2] for e in extras]).sum()))
+
+    def parts(self) -> Parts:
+        return Parts(self.begin, self.evaluate, self.finish)
+
+    def fitness(self, thetas, key=None):
+        """Episode returns of ``thetas`` (..., n): the whole batch as one part."""
+        thetas = np.asarray(thetas, dtype=float)
+        flat = thetas.reshape(-1, self.policy.size)
+        context = self.begin(key, len(flat))
+        returns, extra = self.evaluate(context, flat, 0)
+        self.finish(context, [extra])
+        return returns.reshape(thetas.shape[:-1])
+
+    def replay(self, theta, seed: int = 0) -> dict:
+        recording = self.task.episodes(theta[None], np.array([seed], dtype=np.int64), self._normalization(),
+                                       record=True).recording
+        return bodies.rollout(self.task.model, recording["dt"], recording["xpos"], recording["xquat"],
+                              recording["reward"])
+
+    def state(self) -> dict:
+        return {"normalizer": self.normalizer.state()}
+
+    def load_state(self, state: dict) -> None:
+        self.normalizer.load(state["normalizer"])
+
+    def frozen_at(self, state: dict) -> Landscape:
+        """The same landscape evaluating with the statistics of ``state``, never updating them."""
+        restored = ObservationNormalizer.from_state(state["normalizer"])
+        if restored.size != OBSERVATIONS:
+            raise ValueError(f"observation statistics of size {restored.size}, the humanoid has {OBSERVATIONS}")
+        return _HumanoidLandscape(self.task, restored, False, self.name, self.hidden,
+                                  self.normalize_observations).landscape()
+
+    def description(self) -> str:
+        return (f"Humanoid-v5 (gymnasium's model, return for return), {self.task.episode_steps} steps, "
+                f"{'linear' if not self.hidden else 'MLP ' + '-'.join(map(str, self.hidden))} policy"
+                f"{', observation normalization' if self.normalize_observations else ''}")
+
+    def constants(self) -> dict:
+        return {
+            "policy_sizes": list(self.policy.sizes),
+            "layers": self.policy.layers,
+            "episode_steps": self.task.episode_steps,
+            "frame_skip": FRAME_SKIP,
+            "observation_normalization": self.normalize_observations,
+            "normalize_fraction": NORMALIZE_FRACTION,
+            "worst_fitness": WORST_FITNESS,
+            "reward": "1.25 forward velocity + 5 healthy - 0.1 |action|^2 - min(5e-7 |cfrc_ext|^2, 10)",
+        }
+
+    def landscape(self) -> Landscape:
+        stateful = self.normalizer is not None
+        return Landscape(
+            name=self.name,
+            description=self.description(),
+            dimension=self.policy.size,
+            start=tuple(np.zeros(self.policy.size)),
+            fitness_fn=self.fitness,
+            deterministic=False,
+            pure_jax=False,
+            constants=self.constants(),
+            state_fn=self.state if stateful else None,
+            frozen_fn=self.frozen_at if stateful else None,
+            rollout_fn=self.replay,
+            parts_fn=self.parts,
+            load_state_fn=self.load_state if self.learns else None,
+        )
+
+
 def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name: str = "humanoid",
          normalize_observations: bool = True, threads: int | None = None) -> Landscape:
     """Humanoid-v5 over a policy's parameters, fitness = episode return (maximized).
@@ -220,77 +389,5 @@ def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name:
     ``landscapes.for_record`` restores it, frozen, for studies of the solutions."""
     policy = Policy.mlp(OBSERVATIONS, hidden, ACTIONS) if hidden else Policy.linear(OBSERVATIONS, ACTIONS)
     task = HumanoidTask(policy, episode_steps, threads)
-
-    def build(normalizer: ObservationNormalizer | None, learning: bool) -> Landscape:
-        learns = learning and normalizer is not None
-
-        # A generation in parts (Parts; the Ray backend's workers evaluate some each): the reset
-        # seeds and the frozen statistics come from the whole batch, each part returns its
-        # episodes' observation sums, and they are added in batch order.
-        def begin(key, size):
-            return {"base_seeds": _episode_seeds(key, size),
-                    "normalization": normalizer.frozen() if normalizer is not None else None,
-                    "keep": max(1, round(NORMALIZE_FRACTION * size)) if learns else 0}
-
-        def evaluate(context, thetas, first):
-            thetas = np.asarray(thetas, dtype=float).reshape(-1, policy.size)
-            seeds = context["base_seeds"][first:first + len(thetas)]
-            keep = max(0, min(len(thetas), context["keep"] - first))
-            episodes = task.episodes(thetas, seeds, context["normalization"], keep=keep)
-            extra = (episodes.observation_sums, episodes.observation_squares, episodes.observation_counts) if keep else None
-            return episodes.returns, extra
-
-        def finish(context, extras):
-            extras = [extra for extra in extras if extra is not None]
-            if learns and extras:
-                normalizer.include_sums(np.concatenate([e[0] for e in extras]).sum(axis=0),
-                                        np.concatenate([e[1] for e in extras]).sum(axis=0),
-                                        float(np.concatenate([e[2] for e in extras]).sum()))
-
-        def fitness(thetas, key=None):
-            thetas = np.asarray(thetas, dtype=float)
-            flat = thetas.reshape(-1, policy.size)
-            context = begin(key, len(flat))
-            returns, extra = evaluate(context, flat, 0)
-            finish(context, [extra])
-            return returns.reshape(thetas.shape[:-1])
-
-        def replay(theta, seed=0):
-            frozen = normalizer.frozen() if normalizer is not None else None
-            recording = task.episodes(theta[None], np.array([seed], dtype=np.int64), frozen, record=True).recording
-            return bodies.rollout(task.model, recording["dt"], recording["xpos"], recording["xquat"], recording["reward"])
-
-        def frozen_at(state: dict) -> Landscape:
-            restored = ObservationNormalizer.from_state(state["normalizer"])
-            if restored.size != OBSERVATIONS:
-                raise ValueError(f"observation statistics of size {restored.size}, the humanoid has {OBSERVATIONS}")
-            return build(restored, learning=False)
-
-        return Landscape(
-            name=name,
-            description=f"Humanoid-v5 (gymnasium's model, return for return), {episode_steps} steps, "
-                        f"{'linear' if not hidden else 'MLP ' + '-'.join(map(str, hidden))} policy"
-                        f"{', observation normalization' if normalize_observations else ''}",
-            dimension=policy.size,
-            start=tuple(np.zeros(policy.size)),
-            fitness_fn=fitness,
-            deterministic=False,
-            pure_jax=False,
-            constants={
-                "policy_sizes": list(policy.sizes),
-                "layers": policy.layers,
-                "episode_steps": episode_steps,
-                "frame_skip": FRAME_SKIP,
-                "observation_normalization": normalize_observations,
-                "normalize_fraction": NORMALIZE_FRACTION,
-                "worst_fitness": WORST_FITNESS,
-                "reward": "1.25 forward velocity + 5 healthy - 0.1 |action|^2 - min(5e-7 |cfrc_ext|^2, 10)",
-            },
-            state_fn=(lambda: {"normalizer": normalizer.state()}) if normalizer is not None else None,
-            frozen_fn=frozen_at if normalizer is not None else None,
-            rollout_fn=replay,
-            parts_fn=lambda: Parts(begin, evaluate, finish),
-            load_state_fn=(lambda state: normalizer.load(state["normalizer"])) if learns else None,
-        )
-
-    return build(ObservationNormalizer(OBSERVATIONS) if normalize_observations else None, learning=True)
+    normalizer = ObservationNormalizer(OBSERVATIONS) if normalize_observations else None
+    return _HumanoidLandscape(task, normalizer, True, name, hidden, normalize_observations).landscape()

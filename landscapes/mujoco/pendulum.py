@@ -60,6 +60,7 @@ import numpy as np
 from sigmascope.extras import require
 from sigmascope.landscapes.base import Landscape
 from sigmascope.landscapes.mujoco import bodies
+from sigmascope.landscapes.mujoco.batch import ActuationDelay, BatchedPhysics
 from sigmascope.landscapes.mujoco.policy import Policy, PolicyError
 
 HISTORY = 4  # (q, q') pairs the policy sees
@@ -121,6 +122,30 @@ def mjcf(rig: RigParameters) -> str:
 """
 
 
+class _ObservedHistory:
+    """What the policies see: the last ``HISTORY`` (q, q') pairs of each episode, newest first,
+    q = phi + 3 pi / 2 in rad and q' in rad/s, at first all the resting state; with sensor noise,
+    each reading gets its own Gaussian draw (std ``sensor_noise``) from ``seed``."""
+
+    def __init__(self, count: int, sensor_noise: float, seed: int):
+        self.pairs = np.zeros((count, 2 * HISTORY))
+        self.pairs[:, 0::2] = OBSERVED_OFFSET  # hanging at rest
+        self.sensor_noise = sensor_noise
+        self.rng = np.random.default_rng(seed)
+
+    def seen(self) -> np.ndarray:
+        """The (P, 8) observations of this step, noisy if the rig's sensors are."""
+        if self.sensor_noise:
+            return self.pairs + self.sensor_noise * self.rng.standard_normal(self.pairs.shape)
+        return self.pairs
+
+    def push(self, angle: np.ndarray, velocity: np.ndarray) -> None:
+        """Shift in the state after a step: hinge angles phi (P,), rad, and velocities (P,), rad/s."""
+        history = self.pairs
+        history[:, 2:] = history[:, :-2]
+        history[:, 0], history[:, 1] = angle + OBSERVED_OFFSET, velocity
+
+
 class PendulumRig:
     """Batched closed-loop episodes of the MuJoCo pendulum: every policy of a population
     through one episode, step by step, actions of all policies computed together and all
@@ -156,65 +181,47 @@ class PendulumRig:
         the angle (the hinge's qpos), velocity, current (the action) and reward (-(E_t)^2, the
         step's share of the cost) of every step (P, T), and the first episode's body poses
         ``xpos`` (T, bodies, 3) and ``xquat`` (T, bodies, 4) as MuJoCo places them, with ``dt``."""
-        import mujoco
-        from mujoco import rollout
-
         rig, thetas = self.rig, self.policy.check(thetas)
         count = len(thetas)
-        model = self.model
-        # All episodes advance together, one control step per call of MuJoCo's rollout (C,
-        # no Python per episode): the full physics state (time, qpos, qvel) goes in and out.
-        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        scratch = mujoco.MjData(model)
-        state = np.zeros((count, mujoco.mj_stateSize(model, spec)))
-        mujoco.mj_getState(model, scratch, state[0], spec)
-        state[:] = state[0]
-        position = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)  # qpos follows time, then qvel
-        stepped = np.zeros((count, 1, state.shape[1]))
-        no_sensors = np.zeros((count, 1, model.nsensordata))
-        control = np.zeros((count, 1, model.nu))
-        models = [model] * count
+        physics = BatchedPhysics(self.model, count)
         unpacked = self.policy.unpack(thetas)
-        rng = np.random.default_rng(seed)
-        history = np.zeros((count, 2 * HISTORY))  # (q, q') pairs, newest first
-        history[:, 0::2] = OBSERVED_OFFSET  # hanging at rest
-        pending = np.zeros((rig.delay + 1, count))  # commands not yet applied (actuation delay)
+        history = _ObservedHistory(count, rig.sensor_noise, seed)
+        delay = ActuationDelay(rig.delay, count)
         unstable = np.zeros(count, bool)
         # Every step's angle, velocity and current, kept (for records, and for the cost, which
         # is computed once at the end rather than step by step: small numpy calls add up).
         angles, velocities, currents = (np.zeros((rig.steps, count)) for _ in range(3))
         with np.errstate(invalid="ignore", over="ignore"):
             for t in range(rig.steps):
-                seen = history
-                if rig.sensor_noise:
-                    seen = history + rig.sensor_noise * rng.standard_normal(history.shape)
-                command = self.policy.act(unpacked, seen)[:, 0]
-                if not np.isfinite(command).all():  # rare: only then the slower path
-                    unstable |= ~np.isfinite(command)
-                    command = np.where(np.isfinite(command), command, 0.0)
-                command = np.clip(command, -rig.current_limit, rig.current_limit)
-                if rig.delay:
-                    pending[:-1], pending[-1] = pending[1:].copy(), command
-                    command = pending[0]
-                control[:, 0, 0] = command
-                rollout.rollout(models, scratch, state, control, nstep=1, skip_checks=True, state=stepped,
-                                sensordata=no_sensors)
-                state[:] = stepped[:, 0]
-                angles[t], velocities[t], currents[t] = state[:, position], state[:, position + model.nq], command
-                history[:, 2:] = history[:, :-2]
-                history[:, 0], history[:, 1] = angles[t] + OBSERVED_OFFSET, velocities[t]
-        squared_error = (0.5 * rig.inertia * velocities**2 - rig.mgl * np.cos(angles)) ** 2
+                command = delay.apply(self._currents(unpacked, history.seen(), unstable))
+                state = physics.step(command[:, None])
+                angles[t], velocities[t] = state[:, physics.qpos_column], state[:, physics.qvel_column]
+                currents[t] = command
+                history.push(angles[t], velocities[t])
+        return self._outcome(angles, velocities, currents, physics.state, unstable, record)
+
+    def _currents(self, unpacked, seen: np.ndarray, unstable: np.ndarray) -> np.ndarray:
+        """The policies' commanded currents (P,), A, clipped to the limit; a non-finite one
+        flags its episode in ``unstable`` and commands zero."""
+        command = self.policy.act(unpacked, seen)[:, 0]
+        if not np.isfinite(command).all():  # rare: only then the slower path
+            unstable |= ~np.isfinite(command)
+            command = np.where(np.isfinite(command), command, 0.0)
+        return np.clip(command, -self.rig.current_limit, self.rig.current_limit)
+
+    def _outcome(self, angles, velocities, currents, final_state, unstable, record: bool) -> dict:
+        """``episodes``' result from the (T, P) angles (rad), velocities (rad/s) and currents (A)
+        of every step and the (P, state) physics state at the end."""
+        rig = self.rig
+        squared_error = (0.5 * rig.inertia * velocities**2 - rig.mgl * np.cos(angles)) ** 2  # J^2
         # Each episode's sum in the same order whatever the batch size (numpy sums a lone column
         # pairwise but several columns row by row), so a batch evaluated in parts costs the same.
         cost = np.ascontiguousarray(squared_error.T).sum(axis=1)
-        trace = None
-        if record:
-            trace = {"angle": angles.T, "velocity": velocities.T, "current": currents.T, "reward": -squared_error.T,
-                     "dt": rig.dt, **self.body_poses(angles[:, 0])}
-        unstable |= ~np.isfinite(cost) | ~np.all(np.isfinite(state), axis=1)
+        unstable |= ~np.isfinite(cost) | ~np.all(np.isfinite(final_state), axis=1)
         result = {"cost": np.where(unstable, -WORST_FITNESS, cost), "unstable": unstable}
-        if trace is not None:
-            result.update(trace)
+        if record:
+            result.update({"angle": angles.T, "velocity": velocities.T, "current": currents.T,
+                           "reward": -squared_error.T, "dt": rig.dt, **self.body_poses(angles[:, 0])})
         return result
 
 
@@ -287,23 +294,10 @@ def simulator_steps(theta, policy: Policy, rig: RigParameters = SURROGATE_DEFAUL
     return moved - theta
 
 
-def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
-         simulator: RigParameters = SURROGATE_DEFAULTS, hidden: tuple[int, ...] = HIDDEN,
-         squash: bool = False, simulator_rule=None, simulator_rule_name: str | None = None) -> Landscape:
-    """The swing-up task over the policy's parameters, with the JAX twin as its surrogate:
-    ``surrogate="gradient"`` (Algorithm 1) or ``"steps"`` (Algorithm 2), whose steps take
-    ``simulator_rule`` (an optax transformation: the run's update rule and learning rate),
-    named ``simulator_rule_name`` in the landscape's constants."""
+def _surrogate_gradient(surrogate: str, policy: Policy, simulator: RigParameters, simulator_rule):
+    """The landscape's surrogate gradient ``(theta, key) -> ascent direction`` from the JAX
+    twin: Algorithm 1 (``"gradient"``) or Algorithm 2 (``"steps"``)."""
     import jax
-
-    policy = Policy.mlp(2 * HISTORY, hidden, 1, dtype="float32", squash=squash)  # the episodes' arithmetic
-    task = PendulumRig(rig, policy)
-
-    def fitness(thetas, key=None):
-        thetas = np.asarray(thetas, dtype=float)
-        flat = thetas.reshape(-1, policy.size)
-        seed = int(np.asarray(jax.random.key_data(key)).ravel()[-1]) if key is not None and rig.sensor_noise else 0
-        return -task.episodes(flat, seed=seed)["cost"].reshape(thetas.shape[:-1])
 
     if surrogate == "gradient":
         def guide(theta, key=None):
@@ -313,14 +307,62 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
             return simulator_steps(theta, policy, simulator, rule=simulator_rule)
     else:
         raise ValueError(f"surrogate must be 'gradient' or 'steps', got {surrogate!r}")
+    return guide
+
+
+class _SwingUp:
+    """Fitness (-cost, J^2) and recorded episodes of the swing-up on one MuJoCo rig."""
+
+    def __init__(self, task: PendulumRig):
+        self.task = task
+
+    def fitness(self, thetas, key=None):
+        thetas = np.asarray(thetas, dtype=float)
+        flat = thetas.reshape(-1, self.task.policy.size)
+        seed = 0  # a noiseless rig needs no key: it is deterministic
+        if key is not None and self.task.rig.sensor_noise:
+            import jax
+
+            seed = int(np.asarray(jax.random.key_data(key)).ravel()[-1])
+        return -self.task.episodes(flat, seed=seed)["cost"].reshape(thetas.shape[:-1])
+
+    def replay(self, theta, seed: int = 0) -> dict:
+        trace = self.task.episodes(theta[None], seed=seed, record=True)
+        poses = self.task.body_poses(np.concatenate([[0.0], trace["angle"][0]]))  # hanging at rest, then each step
+        return bodies.rollout(self.task.model, trace["dt"], poses["xpos"], poses["xquat"], trace["reward"][0])
+
+
+def _constants(rig: RigParameters, simulator: RigParameters, policy: Policy, squash: bool, surrogate: str,
+               simulator_rule_name: str | None) -> dict:
+    """The landscape's constants, as its run records store them."""
+    return {
+        "rig": dataclasses.asdict(rig),
+        "simulator": dataclasses.asdict(simulator),
+        "policy_sizes": list(policy.sizes),
+        "squash": squash,
+        "layers": policy.layers,
+        "surrogate": surrogate,
+        **({"simulator_rule": simulator_rule_name or DEFAULT_SIMULATOR_RULE} if surrogate == "steps" else {}),
+        "worst_fitness": WORST_FITNESS,
+        "initial_cost_at_rest": rig.steps * rig.mgl ** 2,
+        "energy_target": 0.0,
+        "cost_unit": "J^2",
+    }
+
+
+def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
+         simulator: RigParameters = SURROGATE_DEFAULTS, hidden: tuple[int, ...] = HIDDEN,
+         squash: bool = False, simulator_rule=None, simulator_rule_name: str | None = None) -> Landscape:
+    """The swing-up task over the policy's parameters, with the JAX twin as its surrogate:
+    ``surrogate="gradient"`` (Algorithm 1) or ``"steps"`` (Algorithm 2), whose steps take
+    ``simulator_rule`` (an optax transformation: the run's update rule and learning rate),
+    named ``simulator_rule_name`` in the landscape's constants."""
+    policy = Policy.mlp(2 * HISTORY, hidden, 1, dtype="float32", squash=squash)  # the episodes' arithmetic
+    task = PendulumRig(rig, policy)
+    guide = _surrogate_gradient(surrogate, policy, simulator, simulator_rule)
     if (simulator_rule is None) != (simulator_rule_name is None):
         raise ValueError("give simulator_rule and simulator_rule_name together")
-
-    def replay(theta, seed=0):
-        trace = task.episodes(theta[None], seed=seed, record=True)
-        poses = task.body_poses(np.concatenate([[0.0], trace["angle"][0]]))  # hanging at rest, then each step
-        return bodies.rollout(task.model, trace["dt"], poses["xpos"], poses["xquat"], trace["reward"][0])
-
+    swing_up = _SwingUp(task)
     name = "pendulum-swingup" + ("-steps" if surrogate == "steps" else "") + ("-tanh" if squash else "")
     return Landscape(
         name=name,
@@ -329,23 +371,10 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
                     f"JAX-twin surrogate ({'Algorithm 1' if surrogate == 'gradient' else 'Algorithm 2'})",
         dimension=policy.size,
         start=tuple(policy.initial(seed=0)),
-        fitness_fn=fitness,
+        fitness_fn=swing_up.fitness,
         deterministic=rig.sensor_noise == 0,
         pure_jax=False,
         surrogate_gradient_fn=guide,
-        rollout_fn=replay,
-        constants={
-            "rig": dataclasses.asdict(rig),
-            "simulator": dataclasses.asdict(simulator),
-            "policy_sizes": list(policy.sizes),
-            "squash": squash,
-            "layers": policy.layers,
-            "surrogate": surrogate,
-            **({"simulator_rule": simulator_rule_name or DEFAULT_SIMULATOR_RULE} if surrogate == "steps" else {}),
-            "worst_fitness": WORST_FITNESS,
-            "initial_cost_at_rest": rig.steps * rig.mgl ** 2,
-            "energy_target": 0.0,
-            "cost_unit": "J^2",
-        },
+        rollout_fn=swing_up.replay,
+        constants=_constants(rig, simulator, policy, squash, surrogate, simulator_rule_name),
     )
-
