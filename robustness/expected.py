@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sigmascope import optimizers
+from sigmascope.arrays import evenly_spaced
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.records import RunRecord
 
@@ -34,8 +35,7 @@ def checkpoints(record: RunRecord, points: int = POINTS) -> np.ndarray:
     T (the final mean)."""
     kept = record.arrays.get("mean_iterations")
     kept = np.arange(record.iterations) if kept is None else np.asarray(kept)
-    index = np.unique(np.linspace(0, kept.size - 1, min(points, kept.size)).round().astype(int))
-    return np.append(kept[index], record.iterations)
+    return np.append(kept[evenly_spaced(kept.size, points)], record.iterations)
 
 
 def expected_fitness_along(record: RunRecord, landscape: Landscape, samples: int = SAMPLES, seed: int = 0,

@@ -18,6 +18,7 @@ from sigmascope import cli, landscapes
 from sigmascope.landscapes import Landscape
 from sigmascope.optimizers import OpenES, run_fused
 from sigmascope.robustness import report as report_module
+from sigmascope.robustness import report_series
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +93,7 @@ def test_report_figures_are_decimated_and_the_slider_moves_populations(lehman_fo
     steps = figure["layout"]["sliders"][0]["steps"]
     assert 2 <= len(steps) <= report_module.FRAMES and len(figure["frames"]) == len(steps)
     assert steps[0]["args"][0] == [figure["frames"][0]["name"]]
-    curves = next(s for s in built.sections if s["landscape"] == "donut")["curves"]
+    curves = next(s for s in built.sections if s.landscape == "donut").curves
     es = next(c for c in curves if c["label"] == "ES sigma 0.16")
     assert es["expected_source"] == "fresh samples" and es["expected_fitness"] is not None
     # Lehman Figure 3: on the donut, ES sigma 0.16 keeps its expected fitness while the mean sits in the hole.
@@ -108,6 +109,57 @@ def nan_landscape():
             name=name, description="NaN beyond x = 0.2", dimension=2, start=(0.15, 0.0), box=((-1, 1), (-1, 1)),
             fitness_fn=lambda thetas, key=None: jnp.where(jnp.asarray(thetas)[..., 0] > 0.2, jnp.nan, 1.0)))
     return landscapes.get(name)
+
+
+@pytest.fixture
+def marked_landscape():
+    """A registered 2-D landscape whose name is markup (a user's own registration could be)."""
+    name = "test-<b>bold</b>"
+    if name not in landscapes.names():
+        landscapes.register(name, "a bowl named in markup", {"test"})(lambda: Landscape(
+            name=name, description="a bowl named in markup", dimension=2, start=(0.5, 0.5), box=((-1, 1), (-1, 1)),
+            fitness_fn=lambda thetas, key=None: 2.0 - jnp.sum(jnp.asarray(thetas) ** 2, axis=-1)))
+    return landscapes.get(name)
+
+
+def test_run_landscape_and_title_strings_are_escaped_in_the_page(marked_landscape):
+    records = run_fused(OpenES(sigma=0.1, population_size=8), marked_landscape, 6, seeds=[0, 1], population_every=2)
+    for record in records:
+        record.run["label"] = "<script>alert('run')</script>"
+    built = report_module.build([(f"run{r.seed}", r) for r in records], perturbations=20,
+                                title="<script>alert('title')</script>")
+    page = report_module.render_html(built)
+    assert "<script>alert(" not in page and "<b>bold</b>" not in page  # not in the tables, summary, ids or figures
+    assert "&lt;script&gt;alert(&#39;title&#39;)&lt;/script&gt;</h1>" in page  # shown as the text it is
+    assert "<td>&lt;script&gt;alert(&#39;run&#39;)&lt;/script&gt;</td>" in page
+    assert 'id="section-test-&lt;b&gt;bold&lt;/b&gt;"' in page
+    assert "most robust is &lt;script&gt;" in page
+    assert len(re.findall(r'class="plotly-graph-div"', page)) == 6
+
+
+def test_the_same_seed_gives_the_same_report_and_every_draw_follows_it(monkeypatch):
+    # Few enough points kept that the slider's populations and the violins are drawn, not shown whole.
+    monkeypatch.setattr(report_series, "POPULATION_POINTS", 5)
+    monkeypatch.setattr(report_series, "VIOLIN_POINTS", 7)
+    records = run_fused(OpenES(sigma=0.1, population_size=8), landscapes.get("donut"), 6, seeds=[0, 1],
+                        population_every=2)
+    loaded = [(f"run{r.seed}", r) for r in records]
+    before = [r.arrays["mean"].copy() for r in records]
+
+    def made(seed):
+        built = report_module.build(loaded, perturbations=30, seed=seed)
+        return json.dumps(built.data, default=report_module._jsonable), built.figures
+
+    (data, figures), (data_again, figures_again), (_, other_figures) = made(1), made(1), made(2)
+    assert data == data_again
+    assert json.dumps(figures, default=report_module._jsonable) == json.dumps(figures_again, default=report_module._jsonable)
+    frames = [f["data"] for f in figures["landscape-donut"]["frames"]]
+    assert all(len(np.frombuffer(base64.b64decode(trace["x"]["bdata"]), "<f4")) == 5 for frame in frames for trace in frame)
+    # The populations are only records (the same for both seeds): the draw alone follows the seed.
+    assert frames != [f["data"] for f in other_figures["landscape-donut"]["frames"]]
+    violins = [t for t in figures["perturbations-donut"]["data"] if t["type"] == "violin"]
+    assert violins and violins != [t for t in other_figures["perturbations-donut"]["data"] if t["type"] == "violin"]
+    assert all(np.array_equal(r.arrays["mean"], b) for r, b in zip(records, before))  # records are only read
 
 
 def test_bad_input_exits_2_with_one_clear_line(lehman_folder, tmp_path, nan_landscape, capsys):

@@ -26,6 +26,7 @@ matplotlib.use("Agg")  # files only: no display needed, none is opened
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sigmascope.arrays import evenly_spaced, strided
 from sigmascope.landscapes.base import Landscape  # noqa: E402
 from sigmascope.optimizers.records import RunRecord  # noqa: E402
 
@@ -50,7 +51,7 @@ def trajectories_png(
     for index, (label, group) in enumerate(by_label.items()):
         colour = colours(index % 10)
         for record in sorted(group, key=lambda r: r.seed):
-            path_xy = _thinned(record.mean_trajectory)
+            path_xy = strided(record.mean_trajectory, MAX_LINE_POINTS)
             bold = record is min(group, key=lambda r: r.seed)
             axes.plot(
                 path_xy[:, 0],
@@ -105,7 +106,7 @@ def curves_png(
     for label, values in curves:
         first = next(v for other, v in curves if other == label) is values
         steps = np.arange(len(values))
-        keep = _thinned(np.stack([steps, values], axis=-1), 2000)
+        keep = strided(np.stack([steps, values], axis=-1), 2000)
         axes.plot(
             keep[:, 0], keep[:, 1], color=colours(labels.index(label) % 10),
             lw=1.6 if first else 0.7, alpha=1.0 if first else 0.5, label=label if first else None,
@@ -160,7 +161,7 @@ def mass_spring_png(rows: Sequence[tuple[str, np.ndarray]], springs: np.ndarray,
     figure, axes = plt.subplots(len(rows), 1, figsize=(9, 1.5 * len(rows) + 0.6), dpi=110, squeeze=False,
                                 sharex=True, constrained_layout=True)  # one x scale: distances compare
     for axis, (label, positions) in zip(axes[:, 0], rows):
-        times = np.linspace(0, len(positions) - 1, instants).round().astype(int)
+        times = evenly_spaced(len(positions), instants, distinct=False)  # always `instants` pictures
         for order, t in enumerate(times):
             shade = 0.75 - 0.65 * order / max(1, instants - 1)
             x = positions[t]
@@ -176,12 +177,6 @@ def mass_spring_png(rows: Sequence[tuple[str, np.ndarray]], springs: np.ndarray,
         axis.tick_params(labelsize=7)
     axes[-1, 0].set_xlabel("x (grid units); instants from light to dark, the head in red", fontsize=8)
     return _save(figure, path)
-
-
-def _thinned(points: np.ndarray, most: int = MAX_LINE_POINTS) -> np.ndarray:
-    """Every k-th point (and the last) so a line has at most about ``most`` points."""
-    step = max(1, -(-len(points) // most))
-    return points if step == 1 else np.concatenate([points[::step], points[-1:]])
 
 
 def _save(figure, path) -> Path:
