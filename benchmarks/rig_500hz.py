@@ -1,6 +1,8 @@
-"""Benchmark: the host driver at 500 Hz against the emulated rig, for a minute.
+"""Benchmark: the host driver at 500 Hz against the emulated rig, for a minute; and, with
+``--timings``, the wall-clock figures the test suite does not assert.
 
     .venv/bin/python benchmarks/rig_500hz.py [--seconds 60] [--rate 500]
+    .venv/bin/python benchmarks/rig_500hz.py --timings [--repeats 5]
 
 The emulator runs in its own process (``sigmascope hardware emulate``), as for a user without
 a rig. The driver runs one episode of ``--seconds`` x ``--rate`` steps, a constant 200 mA
@@ -13,6 +15,21 @@ command with the journal on, and the script reports:
 The peer is the plain way: the same request and response loop written directly on pyserial in
 the main thread, with no reader thread, no journal and no checks, on the same deadlines, against
 the same emulator. The ratio of the two medians is what the driver's machinery costs.
+
+``--timings`` runs, ``--repeats`` times, the scenarios of tests/test_hardware.py whose timing
+the tests once asserted and no longer do (on a loaded machine it moves; the tests check what
+holds however slow the machine is), and prints each run and the medians over the runs:
+
+- 100 Hz, in-process emulator, 100 steps of 300 mA: the median step interval (ms), the span
+  from the first sample to the last (s), the missing samples;
+- 500 Hz, emulator in its own process, 500 steps of 200 mA: the lost-sample fraction, the
+  missed deadlines, the round-trip latency median (ms);
+- the reset: the seconds ``Rig.reset(rest_time=0.3)`` takes to damp a pumped swing to rest;
+- ``hardware check``'s PING round trip median (ms), 50 pings.
+
+Beside each median it prints the bound the tests used to assert and in how many runs it held.
+Everything is bounded (finite episodes, the reset's timeout, timeouts on the emulator's start
+and stop) and runs on pseudo-terminals only.
 """
 
 from __future__ import annotations
@@ -20,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import select
 import signal
 import subprocess
 import sys
@@ -32,20 +50,37 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 from sigmascope.hardware import protocol as p
+from sigmascope.hardware.check import check
 from sigmascope.hardware.driver import Rig
+from sigmascope.hardware.emulator import Emulator
+
+START_TIMEOUT = 60.0  # s for `sigmascope hardware emulate` to say its port (it imports numpy and the model)
 
 
 def emulator():
     process = subprocess.Popen([sys.executable, "-m", "sigmascope", "hardware", "emulate"], cwd=ROOT,
                                stdout=subprocess.PIPE, text=True)
-    port = re.search(r"emulated rig on (\S+)", process.stdout.readline()).group(1)
-    return process, port
+    ready, _, _ = select.select([process.stdout], [], [], START_TIMEOUT)
+    match = re.search(r"emulated rig on (\S+)", process.stdout.readline()) if ready else None
+    if match is None:
+        process.kill()
+        process.wait()
+        raise SystemExit(f"the emulator did not start within {START_TIMEOUT:.0f} s")
+    return process, match.group(1)
 
 
 def stop(process) -> dict:
     process.send_signal(signal.SIGINT)
-    out, _ = process.communicate(timeout=30)
+    try:
+        out, _ = process.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+        raise
     return json.loads(out.strip().splitlines()[-1])
+
+
+# -- the minute-long comparison with a plain pyserial loop ---------------------------------------
 
 
 def ours(port: str, steps: int, rate: float) -> dict:
@@ -99,11 +134,82 @@ def plain(port: str, steps: int, rate: float) -> dict:
             "p99_ms": float(np.percentile(latency, 99)), "max_ms": float(latency.max())}
 
 
+# -- --timings: what tests/test_hardware.py once asserted on the wall clock ---------------------
+
+# (what, unit, the bound the tests asserted and a test of a value against it; None: never asserted)
+MEASURES = {
+    "interval_100hz_ms": ("100 Hz: median step interval", "ms", "9 to 11 ms", lambda v: 9 < v < 11),
+    "span_100hz_s": ("100 Hz: first to last sample", "s", "over 0.9 s", lambda v: v > 0.9),
+    "missing_100hz": ("100 Hz: missing samples of 100", "", "at most 1", lambda v: v <= 1),
+    "lost_500hz": ("500 Hz: lost-sample fraction", "", "at most 0.2", lambda v: v <= 0.2),
+    "missed_deadlines_500hz": ("500 Hz: missed deadlines of 500", "", None, None),
+    "latency_500hz_ms": ("500 Hz: round-trip latency median", "ms", "under 2 ms", lambda v: v < 2),
+    "reset_s": ("reset: damping a swing to rest", "s", "under 15 s", lambda v: v < 15),
+    "ping_ms": ("check: PING round trip median", "ms", "under 5 ms", lambda v: v < 5),
+}
+
+
+def at_100_hz(journal: Path) -> dict:
+    """The 100 Hz test's episode: in-process emulator (its GIL shared with the driver)."""
+    with Emulator() as emulated, Rig(emulated.path, journal / "100hz").session() as rig:
+        rig.zero()
+        episode = rig.episode(lambda state: 300.0, steps=100, rate_hz=100)
+    sent = np.asarray(episode.host_time)
+    return {"interval_100hz_ms": float(np.median(np.diff(sent)) * 1e3), "span_100hz_s": float(sent[-1] - sent[0]),
+            "missing_100hz": episode.missing}
+
+
+def reset_time(journal: Path) -> dict:
+    """The reset test's swing, pumped for 1.5 s, then damped to rest (bounded by the reset's timeout)."""
+    with Emulator() as emulated, Rig(emulated.path, journal / "reset").session() as rig:
+        rig.episode(lambda state: 900.0 if (state is None or state["velocity"] >= 0) else -900.0,
+                    steps=150, rate_hz=100)
+        return {"reset_s": rig.reset(rest_time=0.3, timeout=30)}
+
+
+def at_500_hz(port: str, journal: Path) -> dict:
+    """The 500 Hz test's episode, against the emulator's own process."""
+    with Rig(port, journal / "500hz").session() as rig:
+        rig.zero()
+        episode = rig.episode(lambda state: 200.0, steps=500, rate_hz=500)
+    return {"lost_500hz": episode.missing / 500, "missed_deadlines_500hz": episode.missed_deadlines,
+            "latency_500hz_ms": float(np.median(episode.latency_s) * 1e3)}
+
+
+def timings(repeats: int) -> None:
+    runs = []
+    for run in range(repeats):
+        with tempfile.TemporaryDirectory(prefix="rig-timings-") as folder:
+            journal = Path(folder)
+            measured = {**at_100_hz(journal), **reset_time(journal)}
+            process, port = emulator()
+            try:
+                measured.update(at_500_hz(port, journal))
+                measured["ping_ms"] = check(port, pings=50)["round_trip_ms"]["median"]
+            finally:
+                stop(process)
+        runs.append(measured)
+        print(json.dumps({"run": run, **measured}), flush=True)
+    print(f"medians of {repeats} runs:")
+    for key, (what, unit, bound, holds) in MEASURES.items():
+        values = [run[key] for run in runs]
+        asserted = ("never asserted" if holds is None
+                    else f"the tests asserted {bound}, held in {sum(map(holds, values))} of {repeats} runs")
+        print(f"  {what:36s} {np.median(values):8.3f} {unit:2s}  (range {min(values):.3f} to {max(values):.3f}; "
+              f"{asserted})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--rate", type=float, default=500.0)
+    parser.add_argument("--timings", action="store_true",
+                        help="the timings tests/test_hardware.py does not assert, instead of the comparison")
+    parser.add_argument("--repeats", type=int, default=5, help="runs of --timings (medians over them)")
     args = parser.parse_args()
+    if args.timings:
+        timings(args.repeats)
+        return
     steps = int(args.seconds * args.rate)
     results = {}
     for name, loop in (("sigmascope", ours), ("plain pyserial", plain)):
@@ -111,7 +217,8 @@ def main() -> None:
         try:
             results[name] = loop(port, steps, args.rate)
         finally:
-            results[name]["emulator_rejected_frames"] = stop(process)["rejected_frames"]
+            rejected = stop(process)["rejected_frames"]
+        results[name]["emulator_rejected_frames"] = rejected
     results["p50_ratio"] = results["sigmascope"]["p50_ms"] / results["plain pyserial"]["p50_ms"]
     print(json.dumps(results))
     for name in ("sigmascope", "plain pyserial"):

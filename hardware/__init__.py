@@ -5,7 +5,10 @@
 - ``hardware/firmware/``: the reference device side in C, unit-tested with gcc on the same
   vectors (``hardware/test_vectors.txt``); ``hardware.device``: the same device logic in Python;
 - ``hardware.emulator``: an emulated rig on a pseudo-terminal, faults included;
-- ``hardware.driver``: the host's driver (fixed-rate loop, journal, safety, reconnection);
+- ``hardware.driver``: the host's driver, ``Rig`` (safety, reconnection), built of
+  ``hardware.link`` (the serial port, its reader thread, requests), ``hardware.control`` (the
+  fixed-rate episode and the reset), ``hardware.journal`` and ``hardware.errors``; its public
+  names are all importable from ``hardware.driver``;
 - ``hardware.check``: ``sigmascope hardware check``;
 - ``hardware.rig``: the rig as a landscape (the MuJoCo pendulum's task, one real episode per
   evaluation); ``hardware.train``: ask/tell checkpointed after every episode

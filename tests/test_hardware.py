@@ -1,6 +1,14 @@
 """The host driver against the emulated rig on a pseudo-terminal: end to end at 100 and 500 Hz,
 corrupted and lost frames, an unplugged cable, a reboot, and the host's safety rules. Every
-test is bounded: the emulator stops with the test, and episodes are a few seconds at most."""
+test is bounded: the emulator stops with the test, and episodes are a few seconds at most.
+
+No test asserts on the wall clock (how long a step took, how many answers came in time): on a
+loaded machine those move, and benchmarks/rig_500hz.py --timings measures them instead. What
+the tests check holds however slow the machine is: every step is accounted for, losses are
+counted and make the episode invalid, the device does what it was told. Times the tests do
+check are the device's own (its clock is the number of ticks it ran), and a test that waits for
+the device polls for what it waits for, with a generous bound.
+"""
 
 import json
 import math
@@ -28,6 +36,22 @@ def emulated(request):
 
 def _rig(emulator, tmp_path, **options) -> Rig:
     return Rig(emulator.path, tmp_path / "journal", **options)
+
+
+def _eventually(condition, timeout: float = 10.0) -> bool:
+    """Whether ``condition()`` became true within ``timeout`` s, polled: for an effect on the
+    device's side, which comes as soon as the emulator's thread runs, later on a loaded machine."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)
+    return True
+
+
+def _journal(tmp_path, event: str) -> list[dict]:
+    lines = (tmp_path / "journal" / "samples.jsonl").read_text().splitlines()
+    return [record for record in map(json.loads, lines) if record.get("event") == event]
 
 
 @pytest.fixture
@@ -64,20 +88,21 @@ def test_an_episode_at_100_hz_acknowledges_every_command(emulated, tmp_path):
         assert (info.counts_per_rev, info.current_limit_ma, info.watchdog_ms) == (16384, 1000, 50)
         rig.zero()
         episode = rig.episode(lambda state: 300.0, steps=100, rate_hz=100)
-    # Every step is accounted for; on a loaded 2-core machine one answer in a hundred may come
-    # after its 10 ms deadline (it is then counted missing and the episode invalid, as it must be).
-    assert len(episode.position) + episode.missing == 100 and episode.missing <= 1, episode.missing
+    # Every step is accounted for. An answer that comes after its 10 ms deadline (on a loaded
+    # machine) is counted missing and the episode invalid, as it must be; how often that happens
+    # is benchmarks/rig_500hz.py's to measure.
+    assert len(episode.position) + episode.missing == 100
     assert episode.valid == (episode.missing == 0) and episode.sequence_gaps == 0
+    assert len(_journal(tmp_path, "missing sample")) == episode.missing
     assert set(episode.applied_ma[2:]) == {300}  # the device drives what was asked
     angles = episode.angles(info.counts_per_rev)
     # 0.3 A x 0.065 N m/A = 0.0195 N m against m g l = 0.19 N m: the arm leans, about 0.1 rad.
     assert 0.02 < np.max(np.abs(angles)) < 0.3
-    # A fixed rate, not as fast as possible: steps 10 ms apart, the episode about 1 s long. (Not
-    # every interval: a step sent late on a loaded VM is followed by a short one, as a clean CI
-    # run showed.)
-    intervals = np.diff(episode.host_time)
-    assert 0.009 < np.median(intervals) < 0.011
-    assert episode.host_time[-1] - episode.host_time[0] > 0.9
+    # A fixed rate, not as fast as possible: no step is sent before its deadline, so the k-th
+    # recorded sample (of step k or a later one, if some went missing) was sent at k x 10 ms or
+    # after. Being late is the machine's; the median interval is in the benchmark.
+    sent = np.asarray(episode.host_time)
+    assert np.all(sent >= np.arange(len(sent)) * 0.01 - 1e-6) and np.all(np.diff(sent) > 0)
 
 
 def test_an_episode_at_500_hz_against_the_emulator_process(emulator_process, tmp_path):
@@ -87,11 +112,12 @@ def test_an_episode_at_500_hz_against_the_emulator_process(emulator_process, tmp
         episode = rig.episode(lambda state: 200.0, steps=500, rate_hz=500)
     closing = report()
     assert len(episode.position) + episode.missing == 500  # every step accounted for
-    # Most steps arrive in time, but not all: a loaded 2-core VM has missed 10 % of 500 Hz deadlines
-    # (a clean CI run, 50 of 500); the loss rate is measured in benchmarks/rig_500hz.py, not here.
-    assert len(episode.position) >= 400, episode.missing
-    assert episode.valid == (episode.missing == 0 and episode.sequence_gaps == 0)
-    assert np.median(episode.latency_s) < 0.002 and closing["rejected_frames"] == 0
+    # How many answers come within their 2 ms, and how fast, depends on the machine (a loaded
+    # 2-core VM has missed 10 % of them): benchmarks/rig_500hz.py measures it. A late answer is
+    # still a whole frame: nothing is lost or corrupted on the line.
+    assert episode.valid == (episode.missing == 0) and episode.sequence_gaps == 0
+    assert episode.rejected_frames == 0 and closing["rejected_frames"] == 0
+    assert len(episode.latency_s) == len(episode.position) and set(episode.applied_ma[2:]) <= {200}
 
 
 @pytest.mark.parametrize("emulated", [EmulatorOptions(corrupt_rate=0.01, seed=3)], indirect=True)
@@ -125,7 +151,8 @@ def test_an_unplug_stops_the_motor_within_the_watchdog_and_the_journal_survives(
     with pytest.raises(LinkLost, match="journal is in"):
         with rig.session():
             rig.episode(lambda state: 400.0, steps=300, rate_hz=100)
-    time.sleep(0.2)  # device time goes on after the unplug
+    # Device time goes on after the unplug, until the watchdog trips.
+    assert _eventually(lambda: any(event == "watchdog" for event, _ in emulated.events))
     watchdog = [at for event, at in emulated.events if event == "watchdog"]
     assert watchdog and emulated.last_received_us is not None
     assert 0 < watchdog[0] - emulated.last_received_us <= 51_000  # 50 ms of device time, one tick's rounding
@@ -146,7 +173,11 @@ def test_a_reboot_is_detected_by_its_boot_id(emulated, tmp_path):
     rig.zero()
     episode = rig.episode(lambda state: 100.0, steps=100, rate_hz=100)  # the reboot disarms it midway
     assert not episode.valid and episode.aborted == "the rig refused CMD: not armed"
-    assert 40 <= len(episode.position) <= 70  # up to the reboot at 0.6 s
+    assert any(event == "reboot" for event, _ in emulated.events)
+    # It stopped at the step the rebooted device refused, and every step before it is accounted
+    # for (how many ran before the reboot at 0.6 s of device time is the machine's speed).
+    (refused,) = _journal(tmp_path, "refused")
+    assert len(episode.position) + episode.missing == refused["step"] < 100
     with pytest.raises(RigRebooted, match="encoder zero is lost"):
         rig.reconnect()
     assert rig.info.boot_id != first and not rig.zeroed
@@ -168,15 +199,18 @@ def test_the_host_clamps_to_the_smaller_limit_and_refuses_non_finite_commands(em
 
 
 def test_leaving_a_session_by_an_exception_disarms_the_rig(emulated, tmp_path):
-    rig = _rig(emulated, tmp_path)
+    # A watchdog far longer than any stall of a loaded machine: only the host's disarm can stop
+    # the motor here, so the test sees that it did (with 50 ms the watchdog could do it instead).
+    rig = _rig(emulated, tmp_path, watchdog_ms=30_000)
     with pytest.raises(ZeroDivisionError):
         with rig.session():
             rig.arm()
             rig.send("CMD", current_ma=500)
-            time.sleep(0.01)
+            assert _eventually(lambda: emulated.device.applied_ma == 500)  # the motor is driven
             assert emulated.device.status & p.ARMED
             1 / 0
     assert not emulated.device.status & p.ARMED and emulated.device.applied_ma == 0
+    assert not any(event == "watchdog" for event, _ in emulated.events)
 
 
 def test_reset_damps_a_swing_to_rest(emulated, tmp_path):
@@ -184,8 +218,9 @@ def test_reset_damps_a_swing_to_rest(emulated, tmp_path):
         pump = rig.episode(lambda state: 900.0 if (state is None or state["velocity"] >= 0) else -900.0,
                            steps=150, rate_hz=100)
         assert np.max(np.abs(pump.angles(16384))) > 0.3  # it swings
-        seconds = rig.reset(rest_time=0.3, timeout=15)
-    assert seconds < 15 and abs(emulated.pendulum.omega) < 0.1
+        # A generous bound (a RigError past it): how long damping takes is in the benchmark.
+        seconds = rig.reset(rest_time=0.3, timeout=30)
+    assert seconds >= 0.3 and abs(emulated.pendulum.omega) < 0.1  # at rest for rest_time, and still
 
 
 def test_an_absent_port_is_a_clear_error(tmp_path):
@@ -200,7 +235,8 @@ def test_hardware_check_from_the_command_line(emulator_process):
     assert result.returncode == 0, result.stderr
     checked = json.loads(result.stdout)
     assert checked["sensors"]["sane"] and checked["info"]["counts_per_rev"] == 16384
-    assert 0 < checked["round_trip_ms"]["median"] < 5
+    trip = checked["round_trip_ms"]  # how fast is the machine's; the benchmark measures it
+    assert 0 < trip["median"] <= trip["p99"] <= trip["max"] and checked["rejected_frames"] == 0
     report()
     missing = subprocess.run([sys.executable, "-m", "sigmascope", "hardware", "check", "--port", "/dev/no-rig-here"],
                              capture_output=True, text=True, timeout=60)
@@ -216,14 +252,17 @@ def test_a_watchdog_tripped_by_a_host_stall_is_cleared_and_the_episode_run_again
     with _rig(emulated, tmp_path).session() as rig:
         rig.zero()
         rig.arm()
-        time.sleep(0.15)  # the host stalls while armed: the device's watchdog trips and latches
-        assert emulated.device.status & p.WATCHDOG and not emulated.device.status & p.ARMED
+        # The host stalls while armed, until the device's watchdog trips and latches.
+        assert _eventually(lambda: emulated.device.status & p.WATCHDOG)
+        assert not emulated.device.status & p.ARMED
         policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)
         task = RigTask(rig, policy, steps=20, rest_time=0.1)
         cost = task.cost(policy.initial(seed=0))
     assert cost == pytest.approx(20 * pendulum.RigParameters().mgl ** 2, rel=0.02)  # hanging, 20 steps
-    assert task.episodes == 1
-    assert '"watchdog latched; cleared"' in (tmp_path / "journal" / "samples.jsonl").read_text()
+    # The refused start is cleared once and not counted as an episode; an episode the loaded
+    # machine made invalid (a late answer) is run again and counted, and the journal says so.
+    assert len(_journal(tmp_path, "watchdog latched; cleared")) == 1
+    assert task.episodes == 1 + len(_journal(tmp_path, "episode repeated"))
 
 
 @pytest.mark.parametrize("emulated", [EmulatorOptions(stall_at=0.5, stall_for=0.2)], indirect=True)
@@ -235,5 +274,9 @@ def test_a_stalled_firmware_trips_its_watchdog_and_the_episode_says_so(emulated,
         episode = rig.episode(lambda state: 200.0, steps=150, rate_hz=100)
     watchdog = [at for event, at in emulated.events if event == "watchdog"]
     assert watchdog and 0.5e6 < watchdog[0] <= 0.5e6 + 61_000  # 50 ms after the last CMD before the stall
-    assert episode.missing >= 10 and not episode.valid
-    assert episode.aborted == "the rig refused CMD: watchdog latched"
+    assert episode.aborted == "the rig refused CMD: watchdog latched" and not episode.valid
+    # The CMDs of the stall went unanswered (how many the host sent in 200 ms is its speed), and
+    # every step up to the refusal is accounted for.
+    (refused,) = _journal(tmp_path, "refused")
+    assert episode.missing >= 1 and len(episode.position) + episode.missing == refused["step"]
+    assert len(_journal(tmp_path, "missing sample")) == episode.missing

@@ -1,0 +1,158 @@
+"""The rig's control loops, on absolute deadlines (step k begins at began + k / rate, so a late
+step does not push the later ones back): an episode of a controller, and the reset that damps
+the swing to rest between episodes.
+
+An episode sends CMD and waits, until the next step's deadline, for the STATE whose ack_seq is
+that CMD. A sample that does not arrive is counted as missing and the episode flagged invalid;
+it is never silently dropped. Gaps in the device's sequence numbers (frames lost on the line)
+and corrupt frames are counted too. A NaN or infinite command becomes zero and aborts the
+episode; a NACK (the device disarmed itself: a watchdog, a reboot) aborts it and says why.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sigmascope.hardware import protocol as p
+from sigmascope.hardware.errors import LinkLost, Refused, RigError
+from sigmascope.hardware.link import answers
+
+if TYPE_CHECKING:
+    from sigmascope.hardware.driver import Rig
+
+
+@dataclass
+class Episode:
+    """What one episode measured, step by step, and whether it can be trusted."""
+
+    rate_hz: float
+    position: list[int] = field(default_factory=list)  # counts, at each step's STATE
+    velocity: list[int] = field(default_factory=list)  # counts / s
+    command_ma: list[int] = field(default_factory=list)
+    applied_ma: list[int] = field(default_factory=list)
+    host_time: list[float] = field(default_factory=list)  # s since the episode began
+    missing: int = 0  # steps whose STATE never came
+    missed_deadlines: int = 0  # steps that began late
+    sequence_gaps: int = 0  # device frames lost on the line
+    rejected_frames: int = 0  # corrupt frames received during the episode
+    aborted: str | None = None  # why the episode stopped early
+    latency_s: list[float] = field(default_factory=list)  # CMD sent to its STATE received
+
+    @property
+    def valid(self) -> bool:
+        return self.missing == 0 and self.sequence_gaps == 0 and self.aborted is None
+
+    def angles(self, counts_per_rev: int) -> np.ndarray:
+        return np.asarray(self.position, dtype=float) * 2 * np.pi / counts_per_rev
+
+    def velocities(self, counts_per_rev: int) -> np.ndarray:
+        return np.asarray(self.velocity, dtype=float) * 2 * np.pi / counts_per_rev
+
+
+def run_episode(rig: Rig, controller: Callable[[p.Message], float], steps: int, rate_hz: float) -> Episode:
+    """``steps`` control steps at ``rate_hz`` (``Rig.episode``): armed for the episode, disarmed
+    and the journal synced after it, however it ends."""
+    period = 1.0 / rate_hz
+    result = Episode(rate_hz)
+    gaps0, rejected0 = rig.sequence_gaps, rig.decoder.rejected_total
+    rig.arm()
+    began = time.monotonic()
+    try:
+        for step in range(steps):
+            _wait_for_deadline(result, began + step * period, period)
+            if not _control_step(rig, controller, result, step, began, period):
+                break
+    except LinkLost as error:
+        result.aborted = str(error)
+        raise
+    finally:
+        if rig.lost is None:  # first: an fsync can outlast the watchdog while still armed
+            with contextlib.suppress(RigError):
+                rig.disarm()
+        result.sequence_gaps = rig.sequence_gaps - gaps0
+        result.rejected_frames = rig.decoder.rejected_total - rejected0
+        rig.journal.note(event="episode", steps=steps, rate_hz=rate_hz, missing=result.missing,
+                         sequence_gaps=result.sequence_gaps, rejected_frames=result.rejected_frames,
+                         missed_deadlines=result.missed_deadlines, aborted=result.aborted, valid=result.valid)
+        rig.journal.sync()
+    return result
+
+
+def _wait_for_deadline(result: Episode, deadline: float, period: float) -> None:
+    """Sleep until the step's deadline; a step more than half a period late starts at once."""
+    late = time.monotonic() - deadline
+    if late > 0.5 * period:
+        result.missed_deadlines += 1
+    else:
+        time.sleep(max(0.0, -late))
+
+
+def _control_step(rig: Rig, controller: Callable[[p.Message], float], result: Episode, step: int,
+                  began: float, period: float) -> bool:
+    """One CMD and its STATE, awaited until the next step's deadline, recorded in ``result``;
+    False if the episode must stop (a non-finite command, a refusal)."""
+    wanted, problem = rig.command(float(controller(rig.last_state)))
+    if problem is not None:
+        rig.send("CMD", current_ma=0)
+        result.aborted = problem
+        return False
+    sent_at = time.monotonic()
+    seq = rig.send("CMD", current_ma=wanted)
+    state = rig.wait_for(lambda m: answers(m, seq), began + (step + 1) * period)
+    if state is not None and state.kind == "NACK":  # disarmed under us: a watchdog, a reboot
+        result.aborted = f"the rig refused CMD: {p.NACK_REASONS.get(state['reason'], state['reason'])}"
+        rig.journal.note(event="refused", step=step, seq=seq, reason=result.aborted)
+        return False
+    if state is None:
+        result.missing += 1
+        rig.journal.note(event="missing sample", step=step, seq=seq)
+        return True
+    result.latency_s.append(time.monotonic() - sent_at)
+    result.position.append(state["position"])
+    result.velocity.append(state["velocity"])
+    result.command_ma.append(wanted)
+    result.applied_ma.append(state["applied_ma"])
+    result.host_time.append(sent_at - began)
+    rig.journal.note(step=step, seq=seq, command_ma=wanted, position=state["position"],
+                     velocity=state["velocity"], applied_ma=state["applied_ma"], status=state["status"])
+    return True
+
+
+def damp_to_rest(rig: Rig, gain_ma_per_rad_s: float, rest_speed: float, rest_time: float, timeout: float,
+                 rate_hz: float) -> float:
+    """``Rig.reset``: current = -gain x velocity until the speed stays under ``rest_speed`` rad/s
+    for ``rest_time`` s; the seconds it took. ``RigError`` after ``timeout`` s."""
+    if rig.info is None:
+        raise RigError("connect first")
+    scale = 2 * np.pi / rig.info.counts_per_rev
+    rig.arm()
+    began = time.monotonic()
+    resting_since = None
+    try:
+        step = 0
+        while True:
+            now = time.monotonic()
+            if now - began > timeout:
+                raise RigError(f"the arm did not come to rest within {timeout:.0f} s")
+            velocity = rig.last_state["velocity"] * scale if rig.last_state is not None else 0.0
+            if abs(velocity) < rest_speed:
+                resting_since = resting_since if resting_since is not None else now
+                if now - resting_since >= rest_time:
+                    return now - began
+            else:
+                resting_since = None
+            seq = rig.send("CMD", current_ma=rig.command(-gain_ma_per_rad_s * velocity)[0])
+            reply = rig.wait_for(lambda m, seq=seq: answers(m, seq), began + (step + 1) / rate_hz)
+            if reply is not None and reply.kind == "NACK":
+                raise Refused("the reset's CMD", reply["reason"])
+            step += 1
+            time.sleep(max(0.0, began + step / rate_hz - time.monotonic()))
+    finally:
+        with contextlib.suppress(RigError):
+            rig.disarm()
