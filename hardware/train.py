@@ -1,100 +1,142 @@
-"""Training on a rig, one real episode at a time, with a checkpoint after every episode so that an
-interruption (Ctrl-C, a lost cable, a crash) loses nothing: ``train`` resumes where it stopped.
+"""Training on a rig, one real episode at a time, on the same ask/tell driver as every other run
+(``optimizers.loop.run``): interruption (Ctrl-C, a lost cable, a crash, a kill) loses nothing,
+and the run ends in an ordinary run record (``run.run.npz``), which ``inspect``, ``robustness``
+and ``report`` read like any other.
 
-Each iteration evaluates the mean first (its cost is the learning curve) and then the
-optimizer's candidates, each in its own episode. The checkpoint (``checkpoint.npz``, replaced
-atomically) holds the optimizer's state *before* the iteration's ``ask``, and the fitness of
-the episodes of that iteration already run. ``ask`` is a pure function of that state, so on
-resume the same candidates come back and only the episodes not yet run are run.
-``episodes.jsonl`` gets one line per episode (iteration, index, cost) and is appended to; a
-kill between a checkpoint and its line is repaired from the checkpoint on resume.
+Two files make it resumable. The driver's checkpoint (``checkpoint.npz``) holds the optimizer's
+state after every completed iteration. The evaluator here (``EpisodeBackend``) keeps every
+episode's fitness by iteration, with a digest of the batch it belongs to (``evaluated.json``,
+replaced atomically after every episode). On resume the driver asks for the same batch again
+(``ask`` is a pure function of the state), so only the episodes not yet run are run, also when
+the kill came after the last iteration's checkpoint. ``episodes.jsonl`` gets one line per
+episode (iteration, index, cost) and is appended to; a kill between an episode and its line is
+repaired from ``evaluated.json``.
+
+Each iteration runs the mean first (its cost is the learning curve) and then the optimizer's
+candidates. The driver's last step (t = T) measures the final mean; on a rig only the mean is
+run (each candidate would cost a real episode), so ``final_expected_fitness`` is NaN.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from sigmascope.files import is_prng_key, write_atomically
+from sigmascope.files import write_text
 from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers.backends import Backend, Evaluator
 
 CHECKPOINT = "checkpoint.npz"
+EVALUATED = "evaluated.json"
 LOG = "episodes.jsonl"
-
-
-def _save(path: Path, state, iteration: int, done: list[float]) -> None:
-    import jax
-
-    leaves = jax.tree_util.tree_leaves(state)
-    arrays = {f"leaf{i}": np.asarray(jax.random.key_data(leaf) if is_prng_key(leaf) else leaf)
-              for i, leaf in enumerate(leaves)}
-    # a crash leaves the old checkpoint or the new one, never half of one
-    write_atomically(path, lambda handle: np.savez(handle, iteration=iteration, done=np.asarray(done, dtype=float),
-                                                   **arrays))
-
-
-def _load(path: Path, fresh):
-    import jax
-    import jax.numpy as jnp
-
-    data = np.load(path)
-    leaves, treedef = jax.tree_util.tree_flatten(fresh)
-    restored = [jax.random.wrap_key_data(jnp.asarray(data[f"leaf{i}"])) if is_prng_key(leaf)
-                else jnp.asarray(data[f"leaf{i}"], dtype=leaf.dtype)
-                for i, leaf in enumerate(leaves)]
-    return jax.tree_util.tree_unflatten(treedef, restored), int(data["iteration"]), data["done"].tolist()
+RECORD = "run.run.npz"
 
 
 def train(landscape: Landscape, optimizer, iterations: int, out: Path, seed: int = 0, start=None,
-          progress: Callable[[str], None] | None = None) -> list[float]:
-    """``iterations`` of ask/tell of ``optimizer`` (an ``optimizers.Optimizer``: pure ask and tell,
-    a JAX state) on ``landscape`` from ``start``, resuming from ``out`` if it holds a checkpoint;
-    returns the cost of the mean at each iteration."""
-    import jax
-    import jax.numpy as jnp
+          progress: Callable[[str], None] | None = None):
+    """``iterations`` of ``optimizer`` on ``landscape`` (a rig's, one episode per evaluation) from
+    ``start``, resuming from ``out``; the run record (also saved as ``out/run.run.npz``). A run
+    already finished in ``out`` is returned as it is."""
+    from sigmascope.optimizers import RunRecord
+    from sigmascope.optimizers.loop import run
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    theta0 = jnp.asarray(np.asarray(start if start is not None else landscape.start, dtype=float))
-    optimizer = optimizer.for_landscape(landscape)  # per-layer rules take the policy's layers
-    state = optimizer.init(theta0, seed)
-    iteration, done = 0, []
-    if (out / CHECKPOINT).exists():
-        state, iteration, done = _load(out / CHECKPOINT, state)
-        if progress:
-            progress(f"resuming at iteration {iteration}, episode {len(done)} of it")
-    key = jax.random.key(seed)
-    rows = _rows(out / LOG)
-    costs = {int(row["iteration"]): float(row["cost"]) for row in rows if row.get("episode") == 0}
-    with open(out / LOG, "a", buffering=1) as log:
-        # A kill between the checkpoint and its log line: the checkpoint is the truth.
-        logged = sum(1 for row in rows if row.get("iteration") == iteration)
-        for index in range(logged, len(done)):
-            log.write(json.dumps({"iteration": iteration, "episode": index, "cost": -done[index]}) + "\n")
-            if index == 0:
-                costs[iteration] = -done[0]
-        while iteration < iterations:
-            if optimizer.uses_surrogate:
-                guide = landscape.surrogate_gradient(state.mean, jax.random.fold_in(key, iteration))
-                candidates, asked = optimizer.ask(state, guide)
-            else:
-                candidates, asked = optimizer.ask(state)
-            batch = np.concatenate([np.asarray(state.mean)[None], np.asarray(candidates)])
+    if (out / RECORD).exists():
+        return RunRecord.load(out / RECORD)
+    record = run(optimizer, landscape, iterations, seed=seed, start=start,
+                 backend=EpisodeBackend(out, iterations, progress), checkpoint=out / CHECKPOINT, checkpoint_every=1)
+    record.save(out / RECORD)
+    (out / CHECKPOINT).unlink(missing_ok=True)
+    (out / EVALUATED).unlink(missing_ok=True)
+    return record
+
+
+def costs(record) -> list[float]:
+    """The cost of the mean at every iteration, then of the final mean (J^2; fitness = -cost)."""
+    return [-float(f) for f in record.fitness] + [-float(record.final_fitness)]
+
+
+class EpisodeBackend(Backend):
+    """Evaluation on the rig, episode by episode, each one saved before the next (an evaluation
+    backend of ``optimizers.loop.run``)."""
+
+    name = "rig-episodes"
+
+    def __init__(self, out: Path, iterations: int, progress: Callable[[str], None] | None = None):
+        self.out, self.iterations, self.progress = Path(out), iterations, progress
+
+    def evaluator(self, landscape: Landscape, eval_key, optimizer):
+        backend = self
+
+        class _Episodes(Evaluator):
+            def describe(self):
+                return {"name": backend.name, "one_episode_per_evaluation": True}
+
+            def __call__(self, state, candidates, t):
+                return backend.evaluate(landscape, eval_key, state, candidates, t)
+
+        self.first_call = True
+        return _Episodes()
+
+    def evaluate(self, landscape: Landscape, eval_key, state, candidates, t: int):
+        """(fitness at the mean, fitness of the candidates) of iteration t, one episode each."""
+        import jax
+
+        batch = np.concatenate([np.asarray(state.mean)[None], np.asarray(candidates)])
+        if t == self.iterations:  # the final mean only: candidates would be real episodes for one number
+            batch = batch[:1]
+        done = self._restored(t, batch)
+        with open(self.out / LOG, "a", buffering=1) as log:
+            self._repair(log, t, done)
+            key = jax.random.fold_in(eval_key, t)
             for index in range(len(done), len(batch)):
-                fitness = float(landscape.fitness(batch[index][None], jax.random.fold_in(key, iteration))[0])
+                fitness = float(landscape.fitness(batch[index][None], key)[0])
                 done.append(fitness)
-                _save(out / CHECKPOINT, state, iteration, done)
-                log.write(json.dumps({"iteration": iteration, "episode": index, "cost": -fitness}) + "\n")
-                if progress:
-                    progress(f"iteration {iteration}, episode {index + 1}/{len(batch)}: cost {-fitness:.4g}")
-            costs[iteration] = -done[0]
-            state, _ = optimizer.tell(asked, candidates, jnp.asarray(done[1:]))
-            iteration, done = iteration + 1, []
-            _save(out / CHECKPOINT, state, iteration, done)
-    return [costs[i] for i in sorted(costs)]
+                self._save(t, batch, done)
+                log.write(json.dumps({"iteration": t, "episode": index, "cost": -fitness}) + "\n")
+                if self.progress:
+                    self.progress(f"iteration {t}, episode {index + 1}/{len(batch)}: cost {-fitness:.4g}")
+        fitness = np.asarray(done[1:]) if t < self.iterations else np.full(len(candidates), np.nan)
+        return done[0], fitness
+
+    def _restored(self, t: int, batch) -> list[float]:
+        """The episodes of iteration t already run (this very batch), announced on resume."""
+        self.evaluated = _read_json(self.out / EVALUATED) if self.first_call else self.evaluated
+        saved = self.evaluated.get(str(t))
+        done = list(saved["done"]) if saved and saved["batch_sha256"] == _digest(batch) else []
+        if self.first_call and (t > 0 or done) and self.progress:
+            self.progress(f"resuming at iteration {t}, episode {len(done)} of it")
+        self.first_call = False
+        return done
+
+    def _save(self, t: int, batch, done: list[float]) -> None:
+        self.evaluated[str(t)] = {"batch_sha256": _digest(batch), "done": done}
+        # JSON keeps floats exactly (repr round-trips); a crash leaves the old file or the new one
+        write_text(self.out / EVALUATED, json.dumps(self.evaluated))
+
+    def _repair(self, log, t: int, done: list[float]) -> None:
+        """A kill between an episode and its log line: the in-progress file is the truth."""
+        logged = sum(1 for row in _rows(self.out / LOG) if row.get("iteration") == t)
+        for index in range(logged, len(done)):
+            log.write(json.dumps({"iteration": t, "episode": index, "cost": -done[index]}) + "\n")
+
+
+def _digest(batch) -> str:
+    return hashlib.sha256(np.ascontiguousarray(batch, dtype=float).tobytes()).hexdigest()
+
+
+def _read_json(path: Path) -> dict:
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except ValueError:  # not ours, or damaged: the episodes will be run again rather than guessed
+        return {}
 
 
 def _rows(path: Path) -> list[dict]:
@@ -106,4 +148,3 @@ def _rows(path: Path) -> list[dict]:
             except json.JSONDecodeError:  # a line cut by a crash
                 continue
     return rows
-

@@ -11,9 +11,10 @@ from sigmascope.optimizers.cma_es import CMAES
 from sigmascope.optimizers.dgs_es import DGSES
 from sigmascope.optimizers.es import OpenES
 from sigmascope.optimizers.finite_diff import FiniteDifference
+from sigmascope.optimizers.fused import run_fused
 from sigmascope.optimizers.ga import GeneticAlgorithm
 from sigmascope.optimizers.guided_es import GuidedES
-from sigmascope.optimizers.loop import run, run_fused
+from sigmascope.optimizers.loop import run
 from sigmascope.optimizers.records import RecordError, RunRecord, find_records
 from sigmascope.optimizers.registry import make, names, resolve
 from sigmascope.optimizers.surrogate_descent import SurrogateDescent

@@ -65,13 +65,14 @@ class Evaluator:
         raise NotImplementedError
 
 
-class LocalBackend:
-    """Evaluation in this process."""
+class Backend:
+    """Who evaluates: ``evaluator(landscape, eval_key, optimizer)`` gives the ask/tell driver its
+    ``Evaluator``; a backend is a context manager that releases what it holds on ``close``."""
 
-    name = "local"
+    name: str
 
     def evaluator(self, landscape: Landscape, eval_key, optimizer) -> Evaluator:
-        return _LocalEvaluator(landscape, eval_key)
+        raise NotImplementedError
 
     def close(self) -> None:
         pass
@@ -81,6 +82,15 @@ class LocalBackend:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class LocalBackend(Backend):
+    """Evaluation in this process."""
+
+    name = "local"
+
+    def evaluator(self, landscape: Landscape, eval_key, optimizer) -> Evaluator:
+        return _LocalEvaluator(landscape, eval_key)
 
 
 class _LocalEvaluator(Evaluator):

@@ -91,6 +91,17 @@ def check_momentum(value: Any) -> None:
         raise OptimizerError(f"momentum must lie in [0, 1), got {value!r}")
 
 
+def hyperparameter(default, help: str, flag: str | None = None, choices: tuple[str, ...] | None = None,
+                   command_line: bool = True):
+    """A hyperparameter of an optimizer: its default, what it means (with its units), and how the
+    command line sets it: ``--name-with-dashes`` unless ``flag``, a choice among ``choices`` for
+    a string, a switch for a bool; ``command_line=False`` keeps it to the Python API. The
+    ``sigmascope run`` flags are generated from these declarations (``commands.run``), so a new
+    algorithm's hyperparameters need no hand-written flag."""
+    return dataclasses.field(default=default, metadata={"help": help, "flag": flag, "choices": choices,
+                                                        "command_line": command_line})
+
+
 @dataclasses.dataclass(frozen=True)
 class Optimizer:
     """Shared base: subclasses are frozen dataclasses of hyperparameters."""
@@ -106,12 +117,12 @@ class Optimizer:
     # Whether ask and tell are pure JAX (CMA-ES wraps pycma and is not): fused runs need it.
     jittable: ClassVar[bool] = True
 
-    learning_rate: float = 0.01
-    momentum: float = 0.0
-    update: str = "sgd"
+    learning_rate: float = hyperparameter(0.01, "step size of the update rule")
+    momentum: float = hyperparameter(0.0, "heavy-ball momentum of the sgd rule, in [0, 1)")
+    update: str = hyperparameter("sgd", "update rule", choices=updates.UPDATE_RULES)
     # Parameters per layer, in vector order, for the per-layer rule (Fromage, Bernstein et al.
     # 2020); None: one layer. The runners fill it from the landscape's ``constants["layers"]``.
-    layers: tuple[int, ...] | None = None
+    layers: tuple[int, ...] | None = hyperparameter(None, "parameters per layer", command_line=False)
 
     def __post_init__(self) -> None:
         if self.update not in updates.UPDATE_RULES:
@@ -272,10 +283,7 @@ class Optimizer:
 
         rule = updates.make_rule(self.update, self.layers)
         step, update_state = rule.update(-direction, state.update_state, state.mean)
-        mean = jnp.where(any_finite, state.mean + step, state.mean)
-        update_state = jax.tree_util.tree_map(
-            lambda new, old: jnp.where(any_finite, new, old), update_state, state.update_state
-        )
+        mean, update_state = where_tree(any_finite, (state.mean + step, update_state), (state.mean, state.update_state))
         state, info = tallied(state, candidates, fitness, jnp.linalg.norm(direction))
         return state._replace(mean=mean, update_state=update_state), info
 
@@ -301,6 +309,12 @@ class Optimizer:
         if theta.ndim != 1 or theta.shape[0] == 0:
             raise OptimizerError(f"theta0 must be a non-empty vector, got shape {theta.shape}")
         return theta
+
+
+def where_tree(condition, new, old):
+    """``new`` where ``condition`` holds, else ``old``, leaf by leaf of two pytrees of one shape:
+    how a tell that must not move (no finite fitness, an unusable direction) keeps its state."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(condition, a, b), new, old)
 
 
 def tallied(state: State, candidates, fitness, gradient_norm) -> tuple[State, Info]:

@@ -30,7 +30,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from sigmascope.optimizers.base import Info, Optimizer, OptimizerError, State, check_positive
+from sigmascope.optimizers.base import Info, Optimizer, OptimizerError, State, check_positive, hyperparameter
 
 
 def _seed_words(seed):
@@ -57,10 +57,12 @@ class CMAES(Optimizer):
     uses_update_rule: ClassVar[bool] = False
     jittable: ClassVar[bool] = False
 
-    sigma: float = 0.1  # initial step size (parameter units); CMA-ES adapts it
-    population_size: int | None = None  # None: pycma's default 4 + floor(3 ln n)
-    diagonal: bool = False  # separable CMA-ES for large n
-    mean_learning_rate: float = 1.0  # c_m: the fraction of the way to the recombined mean (pycma's CMA_cmean)
+    sigma: float = hyperparameter(0.1, "initial step size (parameter units); CMA-ES adapts it")
+    population_size: int | None = hyperparameter(None, "candidates per generation (default pycma's 4 + floor(3 ln n))",
+                                                 flag="--population")
+    diagonal: bool = hyperparameter(False, "the separable (diagonal) variant, for many parameters")
+    mean_learning_rate: float = hyperparameter(
+        1.0, "c_m, the fraction of the way to the recombined mean (pycma's CMA_cmean)")
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -33,7 +33,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sigmascope.optimizers.base import Optimizer, OptimizerError, State, check_nonnegative, check_positive, is_traced
+from sigmascope.optimizers import updates
+from sigmascope.optimizers.base import (
+    Optimizer,
+    OptimizerError,
+    State,
+    check_nonnegative,
+    check_positive,
+    hyperparameter,
+    is_traced,
+    where_tree,
+)
 
 
 @functools.lru_cache(maxsize=16)
@@ -62,13 +72,13 @@ class DGSES(Optimizer):
     )
     swept: ClassVar[tuple[str, ...]] = ("radius", "beta", "alpha", "gamma", "learning_rate", "momentum")
 
-    order: int = 7  # M, quadrature points per direction
-    radius: float = 1.0  # r, the mean smoothing radius (parameter units)
-    beta: float = 0.2  # radii are redrawn from U(r - beta, r + beta)
-    alpha: float = 2.0  # bound of the random skew-symmetric rotation's entries
-    gamma: float = 0.01  # redraw directions and radii when |grad| falls below this
-    learning_rate: float = 0.1
-    update: str = "adam"
+    order: int = hyperparameter(7, "M, Gauss-Hermite points per direction")
+    radius: float = hyperparameter(1.0, "r, the mean smoothing radius (parameter units)")
+    beta: float = hyperparameter(0.2, "radii are redrawn from U(r - beta, r + beta)")
+    alpha: float = hyperparameter(2.0, "bound of the random rotation's skew-symmetric entries")
+    gamma: float = hyperparameter(0.01, "gradient norm below which directions and radii are redrawn")
+    learning_rate: float = hyperparameter(0.1, "step size of the update rule")
+    update: str = hyperparameter("adam", "update rule", choices=updates.UPDATE_RULES)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -125,7 +135,7 @@ class DGSES(Optimizer):
         stalled = info.gradient_norm < state.params["gamma"]
         key = jax.random.fold_in(jax.random.fold_in(state.key, state.iteration), 1)
         rotated = self._perturbed(state, key)
-        memory = jax.tree_util.tree_map(lambda new, old: jnp.where(stalled, new, old), rotated, state.memory)
+        memory = where_tree(stalled, rotated, state.memory)
         return state._replace(memory=memory), info
 
     def _perturbed(self, state, key) -> DirectionalMemory:

@@ -39,6 +39,7 @@ from sigmascope.optimizers.base import (
     State,
     check_nonnegative,
     check_positive,
+    hyperparameter,
 )
 from sigmascope.optimizers.shaping import SHAPINGS
 
@@ -51,12 +52,15 @@ class OpenES(Optimizer):
     )
     swept: ClassVar[tuple[str, ...]] = ("sigma", "learning_rate", "momentum", "weight_decay")
 
-    sigma: float = 0.1
-    population_size: int = 100
-    antithetic: bool = True
-    shaping: str = "centered_ranks"
-    weight_decay: float = 0.0
-    noise_table_size: int | None = None  # None: sized from the parameter count (noise.table_size)
+    sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)")
+    population_size: int = hyperparameter(100, "candidates per iteration (even when antithetic)",
+                                          flag="--population")
+    # The papers' ES always mirrors its candidates: not a command-line choice.
+    antithetic: bool = hyperparameter(True, "mirrored pairs of candidates", command_line=False)
+    shaping: str = hyperparameter("centered_ranks", "fitness shaping", choices=tuple(SHAPINGS))
+    weight_decay: float = hyperparameter(0.0, "L2 coefficient (Salimans 2017: 0.005)")
+    # None: sized from the parameter count (noise.table_size); a memory knob, not a search setting
+    noise_table_size: int | None = hyperparameter(None, "noise table entries", command_line=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -21,7 +21,7 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, is_traced
+from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, hyperparameter, is_traced
 
 SCHEMES = ("central", "forward")
 
@@ -34,8 +34,8 @@ class FiniteDifference(Optimizer):
     )
     swept: ClassVar[tuple[str, ...]] = ("epsilon", "learning_rate", "momentum")
 
-    epsilon: float = 1e-7
-    scheme: str = "central"
+    epsilon: float = hyperparameter(1e-7, "step (parameter units)")
+    scheme: str = hyperparameter("central", "difference scheme", choices=SCHEMES)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -32,7 +32,16 @@ from typing import ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sigmascope.optimizers.base import Info, Optimizer, OptimizerError, State, check_positive, tallied
+from sigmascope.optimizers.base import (
+    Info,
+    Optimizer,
+    OptimizerError,
+    State,
+    check_positive,
+    hyperparameter,
+    tallied,
+    where_tree,
+)
 
 
 class Parents(NamedTuple):
@@ -49,11 +58,11 @@ class GeneticAlgorithm(Optimizer):
     swept: ClassVar[tuple[str, ...]] = ("sigma",)
     uses_update_rule: ClassVar[bool] = False
 
-    sigma: float = 0.02
-    population_size: int = 100  # N, the elite included
-    truncation: int = 20  # T, parents kept each generation
-    elite_candidates: int = 10  # K: individuals re-evaluated to pick the elite (Such et al.: 10)
-    elite_episodes: int = 1  # E: evaluations of each; 1 turns re-evaluation off (Such et al.: 30)
+    sigma: float = hyperparameter(0.02, "mutation spread (parameter units)")
+    population_size: int = hyperparameter(100, "N, the elite included", flag="--population")
+    truncation: int = hyperparameter(20, "T, parents kept per generation")
+    elite_candidates: int = hyperparameter(10, "K, individuals re-evaluated to pick the elite (Such et al.: 10)")
+    elite_episodes: int = hyperparameter(1, "E, evaluations of each; 1 turns re-evaluation off (Such et al.: 30)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -123,9 +132,8 @@ class GeneticAlgorithm(Optimizer):
             order = jnp.argsort(-ranked, stable=True)
             elite, parents = candidates[order[0]], candidates[order[: self.truncation]]
             next_candidates = state.memory.candidates
-        elite = jnp.where(any_finite, elite, state.mean)
-        parents = jnp.where(any_finite, parents, state.memory.individuals)
-        next_candidates = jnp.where(any_finite, next_candidates, state.memory.candidates)
+        elite, parents, next_candidates = where_tree(
+            any_finite, (elite, parents, next_candidates), (state.mean, state.memory.individuals, state.memory.candidates))
         state, info = tallied(state, candidates, fitness, jnp.zeros((), state.mean.dtype))
         return state._replace(mean=elite, memory=Parents(parents, next_candidates)), info
 

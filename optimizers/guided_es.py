@@ -38,7 +38,7 @@ from typing import ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sigmascope.optimizers.base import Optimizer, OptimizerError, State, check_positive, is_traced
+from sigmascope.optimizers.base import Optimizer, OptimizerError, State, check_positive, hyperparameter, is_traced
 
 
 class GuidedMemory(NamedTuple):
@@ -55,12 +55,12 @@ class GuidedES(Optimizer):
     swept: ClassVar[tuple[str, ...]] = ("sigma", "alpha", "beta", "learning_rate", "momentum")
     uses_surrogate: ClassVar[bool] = True
 
-    sigma: float = 0.1
-    alpha: float = 0.5
-    beta: float = 2.0
-    subspace: int = 1  # k: how many recent surrogate gradients span U
-    population_size: int = 2  # 2 P: P antithetic pairs
-    learning_rate: float = 0.2
+    sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)")
+    alpha: float = hyperparameter(0.5, "weight of the full space against the guiding subspace, in [0, 1]")
+    beta: float = hyperparameter(2.0, "scale of the gradient estimate")
+    subspace: int = hyperparameter(1, "k, the recent surrogate gradients that span the guiding subspace")
+    population_size: int = hyperparameter(2, "2 P candidates: P antithetic pairs", flag="--population")
+    learning_rate: float = hyperparameter(0.2, "step size of the update rule")
 
     def __post_init__(self) -> None:
         super().__post_init__()

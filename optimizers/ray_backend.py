@@ -36,6 +36,7 @@ import numpy as np
 from sigmascope.extras import require
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.optimizers.backends import (
+    Backend,
     EvaluationError,
     Evaluator,
     compiled_batch,
@@ -118,7 +119,7 @@ class _Worker:
         return evaluate_part(self.parts, context, batch[low:high], low)
 
 
-class RayBackend:
+class RayBackend(Backend):
     """Evaluation on Ray actors. ``address`` None starts a local Ray of ``workers`` CPUs; else
     joins that cluster. ``workers`` (default: the CPUs Ray has) actors of one CPU each."""
 
@@ -221,12 +222,6 @@ class RayBackend:
                 ray.shutdown()
                 if self.address is None:
                     _loopback_only(False)  # a later Ray in this process may join a cluster
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 class _RayEvaluator(Evaluator):

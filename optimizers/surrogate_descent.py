@@ -13,11 +13,10 @@ from __future__ import annotations
 import dataclasses
 from typing import ClassVar
 
-import jax
 import jax.numpy as jnp
 
 from sigmascope.optimizers import updates
-from sigmascope.optimizers.base import Info, Optimizer, State
+from sigmascope.optimizers.base import Info, Optimizer, State, hyperparameter, where_tree
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,7 +25,7 @@ class SurrogateDescent(Optimizer):
     description: ClassVar[str] = "gradient ascent on the surrogate gradient alone (baseline)"
     uses_surrogate: ClassVar[bool] = True
 
-    learning_rate: float = 5e-3
+    learning_rate: float = hyperparameter(5e-3, "step size of the update rule")
 
     def population_size_for(self, dimension: int) -> int:
         return 0
@@ -49,9 +48,7 @@ class SurrogateDescent(Optimizer):
         direction = jnp.where(usable, direction, 0.0)
         rule = updates.make_rule(self.update, self.layers)
         step, update_state = rule.update(-direction, state.update_state, state.mean)
-        update_state = jax.tree_util.tree_map(
-            lambda new, old: jnp.where(usable, new, old), update_state, state.update_state
-        )
+        update_state = where_tree(usable, update_state, state.update_state)
         info = Info(
             expected_fitness=jnp.array(jnp.nan, state.mean.dtype),
             best_fitness=jnp.array(-jnp.inf, state.mean.dtype),

@@ -10,6 +10,9 @@ import sys
 import time
 
 import pytest
+from record_checks import assert_same_record
+
+from sigmascope.optimizers import RunRecord
 
 TRAIN = [sys.executable, "-m", "sigmascope", "hardware", "train", "--emulate", "--iterations", "3",
          "--episode-steps", "100"]
@@ -25,11 +28,14 @@ def test_a_short_training_on_the_emulated_rig_improves_the_cost(tmp_path):
     result = subprocess.run([*TRAIN, "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
     episodes = _episodes(tmp_path)
-    assert len(episodes) == 9  # 3 iterations x (the mean and 2 candidates)
+    assert len(episodes) == 10  # 3 iterations x (the mean and 2 candidates), then the final mean
     means = [row["cost"] for row in episodes if row["episode"] == 0]
     assert means[0] == pytest.approx(100 * 0.125**2 * 9.8**2 * 0.155**2, rel=0.01)  # hanging at rest, 100 steps
     assert means[-1] < means[0] - 0.02, means  # the swing has begun
     assert "cost of the mean by iteration" in result.stdout
+    record = RunRecord.load(tmp_path / "run.run.npz")  # an ordinary run record, like any other
+    assert record.iterations == 3 and record.final_fitness == -means[-1]
+    assert not (tmp_path / "checkpoint.npz").exists()
     journal = tmp_path / "journal"
     assert (journal / "bytes.log").stat().st_size > 0 and (journal / "samples.jsonl").stat().st_size > 0
 
@@ -56,7 +62,7 @@ def test_a_killed_training_resumes_where_it_stopped(tmp_path):
     assert "resuming at iteration 1, episode" in resumed.stdout
     after = _episodes(tmp_path)
     pairs = [(row["iteration"], row["episode"]) for row in after]
-    assert pairs == [(i, j) for i in range(3) for j in range(3)]  # every episode once, in order
+    assert pairs == [(i, j) for i in range(3) for j in range(3)] + [(3, 0)]  # every episode once, in order
     assert after[:len(before)] == before  # nothing before the kill was redone or lost
 
 
@@ -82,6 +88,7 @@ def test_resuming_asks_for_the_same_candidates_and_repairs_the_log(tmp_path):
                     deterministic=False, pure_jax=False)
     es = OpenES(sigma=0.1, population_size=4, learning_rate=0.1)
     whole = train(toy, es, 3, tmp_path / "whole", seed=4)
+    assert calls["count"] == 3 * 5 + 1  # the mean and 4 candidates per iteration, then the final mean alone
     calls.update(count=0, stop_at=8)  # iteration 1's third episode
     with pytest.raises(KeyboardInterrupt):
         train(toy, es, 3, tmp_path / "cut", seed=4)
@@ -89,5 +96,9 @@ def test_resuming_asks_for_the_same_candidates_and_repairs_the_log(tmp_path):
     log.write_text("\n".join(log.read_text().splitlines()[:-1]) + "\n")  # the last line never made it
     calls.update(count=0, stop_at=None)
     resumed = train(toy, es, 3, tmp_path / "cut", seed=4)
-    assert resumed == whole and len(whole) == 3 and whole[-1] < whole[0]
+    assert_same_record(resumed, whole)
+    assert resumed.final_fitness > resumed.fitness[0] and np.isnan(resumed.final_expected_fitness)
     assert _episodes(tmp_path / "cut") == _episodes(tmp_path / "whole")
+    calls.update(count=0)
+    assert_same_record(train(toy, es, 3, tmp_path / "cut", seed=4), whole)
+    assert calls["count"] == 0  # a finished run runs no episode

@@ -73,3 +73,43 @@ def test_version_flag():
     command = Path(sys.executable).parent / "sigmascope"
     result = subprocess.run([str(command), "--version"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0 and result.stdout.strip() == f"sigmascope {version('sigmascope')}"
+
+
+def test_every_package_folder_is_installed():
+    """A new subpackage missing from pyproject's ``packages`` works in the editable install and
+    is absent from the wheel: the core-install tests would be the first to notice, late."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {name: Path(folder) for name, folder in config["package-dir"].items()}
+    found = set()
+    for name, folder in folders.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            relative = init.parent.relative_to(ROOT / folder)
+            found.add(".".join([name, *relative.parts]))
+    assert found - set(config["packages"]) == set()
+
+
+FORBIDDEN = {  # layer: the layers it must never import (docs/design.md, "Layers")
+    "landscapes": {"optimizers", "robustness", "viewer", "hardware", "recipes", "commands"},
+    "optimizers": {"robustness", "viewer", "hardware", "recipes", "commands"},
+    "robustness": {"viewer", "hardware", "recipes", "commands"},
+    "viewer": {"hardware", "recipes", "commands"},
+    "hardware": {"robustness", "viewer", "commands"},
+}
+
+
+def test_the_layers_import_only_downwards():
+    import ast
+
+    broken = []
+    for layer, forbidden in FORBIDDEN.items():
+        for path in (ROOT / layer).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = [alias.name for alias in node.names] if isinstance(node, ast.Import) else (
+                    [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+                for name in names:
+                    parts = name.split(".")
+                    if parts[0] == "sigmascope" and len(parts) > 1 and parts[1] in forbidden:
+                        broken.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {name}")
+    assert broken == []

@@ -17,6 +17,7 @@ from sigmascope import landscapes, optimizers
 from sigmascope.landscapes.base import Landscape
 from sigmascope.landscapes.mujoco import humanoid
 from sigmascope.optimizers.backends import EvaluationError
+from sigmascope.optimizers.run_setup import run_keys
 
 try:
     import ray
@@ -140,7 +141,7 @@ def test_a_worker_that_dies_is_replaced_and_its_part_evaluated_again(backend, tm
 def test_a_candidate_that_raises_is_named(backend, where):
     landscape = dataclasses.replace(sphere(DIMENSION, refuse_above=1.2), rebuild=functools.partial(sphere, DIMENSION, 1.2))
     es = optimizers.OpenES(sigma=1.0, population_size=20)
-    state = es.init(np.zeros(DIMENSION), optimizers.loop._keys(0)[0])  # the runner's key of seed 0
+    state = es.init(np.zeros(DIMENSION), run_keys(0)[0])  # the runner's key of seed 0
     candidates, _ = es.ask(state)
     culprit = int(np.flatnonzero(np.asarray(candidates)[:, 0] > 1.2)[0])
     with pytest.raises(EvaluationError, match=rf"iteration 0: candidate {culprit} \(batch position {culprit + 1}\) "

@@ -1,32 +1,59 @@
 """Paper-reproduction recipes, one module per paper, found by name.
 
-A recipe module provides ``NAME``, ``TITLE``, ``ITERATIONS``, ``DEFAULT_SEEDS``,
-``configurations()``, ``run_all(seeds, iterations, progress)``, ``write(results, out,
-progress)`` and ``summarize(results)``; optionally ``EXTRAS``, the optional parts of sigmascope
-it needs (``sigmascope.extras``).
+A recipe module provides ``NAME``, ``TITLE``, ``ITERATIONS``, ``DEFAULT_SEEDS``, ``REPORT`` (the
+robustness study its report runs: ``robustness.report.build``'s keywords),
+``configurations()``, ``work_units(seeds)``, ``run_all(seeds, iterations, progress)`` (with a
+``backend`` keyword when it takes one), ``write(results, out, progress)`` and
+``summarize(results)``.
+
+What the command line must know before it imports a recipe (the recipes import JAX and MuJoCo,
+``--help`` must not) is declared here, once, in ``RECIPES``: the unit of its budget, whether it
+takes an evaluation backend, and the optional parts of sigmascope it needs. Adding a recipe is
+one module and one line below.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
 from types import ModuleType
 
 from sigmascope.landscapes.registry import UnknownNameError
-from sigmascope.recipes import (
-    kurenkov2021,
-    kurenkov2021_massspring,
-    lehman2018,
-    lehman2018_humanoid,
-    maheswaranathan2019,
-)
 
-RECIPES: dict[str, ModuleType] = {
-    module.NAME: module
-    for module in (kurenkov2021, kurenkov2021_massspring, lehman2018, lehman2018_humanoid, maheswaranathan2019)
+
+@dataclasses.dataclass(frozen=True)
+class Recipe:
+    name: str  # what `sigmascope reproduce NAME` takes
+    module: str  # the module under sigmascope.recipes
+    budget: str = "iterations"  # what --iterations counts
+    takes_backend: bool = False  # ask/tell runs a backend (Ray) can spread; the others are compiled calls
+    extras: tuple[str, ...] = ()  # optional parts it needs (sigmascope.extras), checked before any work
+
+    def load(self) -> ModuleType:
+        return importlib.import_module(f"{__name__}.{self.module}")
+
+
+RECIPES: dict[str, Recipe] = {
+    recipe.name: recipe
+    for recipe in (
+        Recipe("kurenkov2021", "kurenkov2021", budget="real episodes per run", takes_backend=True,
+               extras=("mujoco",)),
+        Recipe("kurenkov2021-massspring", "kurenkov2021_massspring", budget="simulations per run"),
+        Recipe("lehman2018", "lehman2018"),
+        Recipe("lehman2018-humanoid", "lehman2018_humanoid", takes_backend=True, extras=("mujoco",)),
+        Recipe("maheswaranathan2019", "maheswaranathan2019"),
+    )
 }
 
 
-def get(name: str) -> ModuleType:
+def declared(name: str) -> Recipe:
+    """The declaration of recipe ``name``; unknown names list the valid ones."""
     try:
         return RECIPES[name]
     except KeyError:
         raise UnknownNameError("paper", name, sorted(RECIPES)) from None
+
+
+def get(name: str) -> ModuleType:
+    """The recipe module of ``name``."""
+    return declared(name).load()

@@ -47,9 +47,7 @@ from sigmascope.viewer import static
 
 NAME = "kurenkov2021"
 TITLE = "Kurenkov & Maksudov 2021: Guided-ES by a differentiable simulator, MuJoCo pendulum swing-up"
-EXTRAS = ("mujoco",)  # the optional parts it needs, checked before any work
 ITERATIONS = 500  # for this recipe the budget is in real episodes per run (--iterations overrides it)
-BUDGET = "real episodes per run"
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
 
 # The report at the end: robustness of each run's final policy to perturbation of its

@@ -59,7 +59,6 @@ from sigmascope.viewer import static
 NAME = "kurenkov2021-massspring"
 TITLE = "Kurenkov & Maksudov 2021: Guided-ES by a misleading simulator gradient, the mass-spring robot"
 ITERATIONS = 10_000  # the budget: simulations per ES run (--iterations overrides it)
-BUDGET = "simulations per run"
 GD_ITERATIONS = 2000
 DEFAULT_SEEDS = tuple(range(10))  # the paper ran 5-6; runs vary so much that 10 are needed for a median
 THRESHOLD = 0.16  # grid units: the paper's "solved" total reward 38.5 less the head's start, 22.5

@@ -50,7 +50,6 @@ from sigmascope.viewer import static
 
 NAME = "lehman2018-humanoid"
 TITLE = "Lehman et al. 2018, section 4, scaled down: ES vs GA policies on Humanoid-v5 (200 steps), robustness"
-EXTRAS = ("mujoco",)  # the optional parts it needs, checked before any work
 ITERATIONS = 150  # at most, per run
 DEFAULT_SEEDS = (0, 1, 2, 3)
 LANDSCAPE = "humanoid-200"

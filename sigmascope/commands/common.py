@@ -1,0 +1,220 @@
+"""What several commands share: the usage error, value parsers for flags, the backend and study
+flags, loading runs, checking an output folder, serving a viewer, and printing for people."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+
+class UsageError(Exception):
+    """Bad usage detected after argument parsing; exits 2."""
+
+
+# -- values of flags (argparse's usage error, exit 2, on a bad one) ------------------------------
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'3' -> [3]; '0-9' -> [0..9]; '0,2,5-7' -> [0, 2, 5, 6, 7]."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part[1:]:
+                low, high = part.split("-", 1) if not part.startswith("-") else (part, "")
+                low_i, high_i = int(low), int(high)
+                if high_i < low_i:
+                    raise ValueError
+                seeds.extend(range(low_i, high_i + 1))
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"seeds must look like 3, 0-9 or 0,2,5-7 (non-negative integers), got {text!r}"
+        ) from None
+    if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"seeds must be distinct non-negative integers, got {text!r}")
+    return seeds
+
+
+def integer_in(text: str, low: int, high: int | None, expected: str) -> int:
+    """An integer in [low, high] (no upper bound if None), else argparse's usage error."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or value < low or (high is not None and value > high):
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    return integer_in(text, 1, None, "an integer >= 1")
+
+
+def number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def fraction(text: str) -> float:
+    value = number(text)
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text!r}")
+    return value
+
+
+def port(text: str) -> int:
+    return integer_in(text, 0, 65535, "a port number in 0..65535")
+
+
+def baseline(text: str):
+    if text in ("zero", "start"):
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected zero, start or a number, got {text!r}") from None
+
+
+# -- flags several commands take ----------------------------------------------------------------
+
+
+def add_backend_flags(parser) -> None:
+    parser.add_argument("--backend", choices=("local", "ray"), default=None,
+                        help="who evaluates the populations: this process (default) or Ray actors")
+    parser.add_argument("--address", metavar="ADDR",
+                        help="Ray: join this cluster (auto, or the head's host:port); default a local Ray")
+    parser.add_argument("--workers", type=positive_int, metavar="N",
+                        help="Ray: actors of one CPU each (default: every CPU Ray has)")
+
+
+def wants_ray(args) -> bool:
+    return args.backend == "ray" or (args.backend is None and bool(args.address or args.workers))
+
+
+def backend(args):
+    """The backend the flags ask for (a context manager); Ray flags without --backend ray mean Ray."""
+    from sigmascope.optimizers.backends import LocalBackend
+
+    if args.backend == "local" and (args.address or args.workers):
+        raise UsageError("--address and --workers apply to --backend ray")
+    if not wants_ray(args):
+        return LocalBackend()
+    from sigmascope.optimizers.ray_backend import RayBackend
+
+    return RayBackend(address=args.address, workers=args.workers)
+
+
+def add_study_flags(parser, sigma_required: bool) -> None:
+    """The perturbation-study flags shared by ``robustness`` and ``report``."""
+    parser.add_argument("--sigma", type=number, required=sigma_required,
+                        help="perturbation scale, parameter units" + ("" if sigma_required else " (default 0.05)"))
+    parser.add_argument("--perturbations", type=positive_int, default=1000, help="N perturbations (default 1000)")
+    parser.add_argument("--repeats", type=positive_int, default=1,
+                        help="evaluations per point, stochastic landscapes (default 1)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the perturbations (default 0)")
+    parser.add_argument("--per-layer", action="store_true",
+                        help="policies: scale each layer's perturbation by that layer's rms (sigma is then relative)")
+    parser.add_argument("--baseline", type=baseline, default=None, metavar="zero|start|F",
+                        help="the fitness that counts as no performance: zero (Lehman's score, the default "
+                             "where fitness is positive), start (each run's fitness at its start), or a number")
+
+
+def add_runs_argument(parser) -> None:
+    parser.add_argument("runs", nargs="+", type=Path, metavar="RUN_OR_DIR", help="run records or folders of them")
+
+
+# -- files --------------------------------------------------------------------------------------
+
+
+def load_runs(paths: list[Path]):
+    """(path, record) for every record in the files and folders; one clear error otherwise."""
+    from sigmascope.optimizers import RunRecord, find_records
+
+    for path in paths:
+        if not path.exists():
+            raise UsageError(f"{path} does not exist")
+    files = find_records(paths)
+    if not files:
+        raise UsageError(f"no run records (*.run.npz) in {', '.join(map(str, paths))}")
+    return [(path, RunRecord.load(path)) for path in files]
+
+
+def check_writable(folder: Path) -> None:
+    """Fail before the work, not after it: the folder must exist or be creatable, and writable."""
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"--out {folder} exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".sigmascope-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise UsageError(f"cannot write to --out {folder}: {error.strerror or error}") from None
+
+
+# -- servers ------------------------------------------------------------------------------------
+
+
+def _interrupt(*_signal) -> None:
+    raise KeyboardInterrupt
+
+
+def until_interrupted() -> None:
+    """Sleep until Ctrl-C or SIGTERM (raised as KeyboardInterrupt), even where a shell started
+    the process with SIGINT ignored (a background job): how a server is stopped."""
+    import signal
+
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    while True:
+        time.sleep(3600)
+
+
+def serve(viewer) -> int:
+    """Print the viewer's URL and keep it up until Ctrl-C or SIGTERM; then close it."""
+    try:
+        print(f"sigmascope viewer: {viewer.url}  ({', '.join(viewer.views)}; Ctrl-C to stop)", flush=True)
+        until_interrupted()
+    except KeyboardInterrupt:  # the way to stop a server: not an error
+        print("sigmascope viewer: stopped", flush=True)
+        return 0
+    finally:
+        viewer.close()
+
+
+# -- for people ---------------------------------------------------------------------------------
+
+
+def point(values) -> str:
+    """A parameter vector for humans: all of a 2-D point, a summary of a policy's weights."""
+    import numpy as np
+
+    values = np.asarray(values, dtype=float)
+    if values.size <= 4:
+        return "(" + ", ".join(f"{v:.4f}" for v in values) + ")"
+    shown = ", ".join(f"{v:.4f}" for v in values[:3])
+    return f"({shown}, ... {values.size} values, norm {np.linalg.norm(values):.4f})"
+
+
+def share(value) -> str:
+    return "undefined" if value is None else f"{100 * value:.1f} %"
+
+
+def console():
+    from rich.console import Console
+
+    return Console(highlight=False)
+
+
+def progress_bars(console):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(
+        TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+        TimeRemainingColumn(), console=console,
+    )

@@ -1,0 +1,131 @@
+"""``sigmascope hardware emulate|check|train``: the physical pendulum. An emulated rig on a
+pseudo-terminal, a check of a rig's sensors and latency, and Guided-ES training on a rig (or an
+emulated one), checkpointed after every episode."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from sigmascope.commands.common import check_writable, fraction, number, positive_int, until_interrupted
+
+NAME = "hardware"
+HELP = "the physical pendulum: emulate a rig, check one, train on one"
+
+
+def add_arguments(parser) -> None:
+    actions = parser.add_subparsers(dest="hardware_command", metavar="ACTION", required=True)
+    emulate = actions.add_parser("emulate", help="an emulated rig on a pseudo-terminal, until Ctrl-C")
+    emulate.add_argument("--corrupt-rate", type=fraction, default=0.0, help="probability a sent byte is altered")
+    emulate.add_argument("--drop-rate", type=fraction, default=0.0, help="probability a sent frame is lost")
+    emulate.add_argument("--stall-at", type=number, help="the firmware stops reading at this time (s)")
+    emulate.add_argument("--stall-for", type=number, default=0.2, help="for this long (s, default 0.2)")
+    emulate.add_argument("--unplug-at", type=number, help="the line goes dead at this time (s)")
+    emulate.add_argument("--reboot-at", type=number, help="the firmware reboots at this time (s)")
+    emulate.add_argument("--seed", type=int, default=0, help="seed of the faults and the sensor noise")
+    check = actions.add_parser("check", help="INFO, sensor sanity and round-trip latency of a rig")
+    check.add_argument("--port", required=True, help="the serial port (e.g. /dev/ttyACM0, or an emulator's)")
+    check.add_argument("--pings", type=positive_int, default=200, help="round trips to time (default 200)")
+    check.add_argument("--json", action="store_true", help="print one JSON object")
+    train = actions.add_parser("train", help="train the swing-up on a rig, checkpointed after every episode")
+    _add_train_arguments(train)
+
+
+def _add_train_arguments(train) -> None:
+    where = train.add_mutually_exclusive_group(required=True)
+    where.add_argument("--port", help="the rig's serial port")
+    where.add_argument("--emulate", action="store_true", help="on an emulated rig started for the purpose")
+    train.add_argument("--optimizer", choices=("guided-es", "vanilla-es"), default="guided-es",
+                       help="kurenkov2021's Guided-ES (JAX twin surrogate) or vanilla ES, with its hyperparameters")
+    train.add_argument("--surrogate", choices=("steps", "gradient"), default="steps",
+                       help="Guided-ES's surrogate: 10 steps of its own rule in the twin (Algorithm 2) "
+                            "or its raw gradient")
+    train.add_argument("--iterations", type=positive_int, default=50, help="iterations (default 50)")
+    train.add_argument("--episode-steps", type=positive_int, default=500,
+                       help="control steps per episode (default 500)")
+    train.add_argument("--rate", type=number, default=100.0, help="control rate, Hz (default 100)")
+    train.add_argument("--current-limit", type=positive_int, default=1000, help="host's current limit, mA")
+    train.add_argument("--seed", type=int, default=0, help="seed of the start policy and the optimizer")
+    train.add_argument("--out", required=True, type=Path, help="folder for the checkpoint, the log and the journal")
+
+
+def extras(args) -> list[str]:
+    return ["hardware"] if args.hardware_command in ("check", "train") else []
+
+
+def run(args) -> int:
+    return {"emulate": _emulate, "check": _check, "train": _train}[args.hardware_command](args)
+
+
+def _train(args) -> int:
+    """Guided-ES (or vanilla ES) on a rig, one episode at a time; resumes from --out."""
+    import contextlib
+
+    from sigmascope.hardware import rig as rig_task
+    from sigmascope.hardware.driver import Rig
+    from sigmascope.hardware.emulator import Emulator
+    from sigmascope.hardware.train import RECORD, costs, train
+    from sigmascope.landscapes.mujoco import pendulum
+    from sigmascope.landscapes.mujoco.policy import Policy
+    from sigmascope.recipes import kurenkov2021
+
+    method = next(m for m in kurenkov2021.METHODS if m.slug == args.optimizer)
+    check_writable(args.out)
+    with contextlib.ExitStack() as stack:
+        port = args.port
+        if args.emulate:
+            port = stack.enter_context(Emulator()).path
+            print(f"emulated rig on {port}", flush=True)
+        rig = stack.enter_context(Rig(port, args.out / "journal", current_limit_ma=args.current_limit).session())
+        rig.reset(rest_time=0.5)
+        rig.zero()  # hanging at rest is phi = 0, the task's frame
+        policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)
+        task = rig_task.RigTask(rig, policy, steps=args.episode_steps, rate_hz=args.rate)
+        rule, rule_name = method.simulator_rule()  # Algorithm 2's steps take the run's own rule
+        landscape = rig_task.make(task, surrogate=args.surrogate, simulator_rule=rule, simulator_rule_name=rule_name)
+        record = train(landscape, method.optimizer(), args.iterations, args.out, seed=args.seed,
+                       start=policy.initial(seed=args.seed), progress=lambda line: print(line, flush=True))
+    print(f"cost of the mean by iteration, the final mean last: {', '.join(f'{c:.4g}' for c in costs(record))}")
+    print(f"{task.episodes} episodes this session; run record {args.out / RECORD}, episode log in {args.out}")
+    return 0
+
+
+def _emulate(args) -> int:
+    """Run an emulated rig until Ctrl-C or SIGTERM; on the way out, one JSON line of what happened."""
+    from sigmascope.hardware.emulator import Emulator, EmulatorOptions
+
+    options = EmulatorOptions(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate, stall_at=args.stall_at,
+                              stall_for=args.stall_for, unplug_at=args.unplug_at, reboot_at=args.reboot_at,
+                              seed=args.seed)
+    emulator = Emulator(options)
+    path = emulator.start()
+    try:
+        print(f"emulated rig on {path}  (boot id {emulator.device.boot_id:08x}; Ctrl-C to stop)", flush=True)
+        until_interrupted()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        emulator.stop()
+        print(json.dumps({"events": emulator.events[:1000], "event_count": len(emulator.events),
+                          "last_received_us": emulator.last_received_us, "zero_current_us": emulator.zero_current_us,
+                          "device_time_us": emulator.now_us, "rejected_frames": emulator.receiver.rejected_total}),
+              flush=True)
+
+
+def _check(args) -> int:
+    from sigmascope.hardware.check import check
+
+    result = check(args.port, pings=args.pings)
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return 0
+    info, sensors, latency = result["info"], result["sensors"], result["round_trip_ms"]
+    firmware = f"{info['firmware'] >> 8}.{info['firmware'] & 0xFF}"
+    print(f"rig on {args.port}: protocol {info['protocol']}, firmware {firmware}, boot id {info['boot_id']:08x}")
+    print(f"  encoder {info['counts_per_rev']} counts/rev, current limit {info['current_limit_ma']} mA, "
+          f"tick {info['tick_rate_hz']} Hz, watchdog {info['watchdog_ms']} ms")
+    print(f"  at rest: position {sensors['position']} counts, velocity {sensors['velocity']} counts/s, "
+          f"current {sensors['measured_ma']} mA: {'ok' if sensors['sane'] else 'NOT SANE: ' + sensors['why']}")
+    print(f"  round trip over {args.pings} pings: median {latency['median']:.2f} ms, p99 {latency['p99']:.2f} ms, "
+          f"max {latency['max']:.2f} ms; {result['rejected_frames']} corrupt frames")
+    return 0 if sensors["sane"] else 1

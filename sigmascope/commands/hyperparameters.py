@@ -1,0 +1,106 @@
+"""The ``sigmascope run`` flags of the optimizers' hyperparameters, generated from their
+declarations (``optimizers.base.hyperparameter``): one flag per constructor argument any
+registered optimizer exposes, its type from the field's, its help naming which optimizers take
+it, what it means to each, and their defaults. A flag given to an optimizer that does not take
+it is a usage error naming the flags that optimizer does take."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from sigmascope.commands.common import UsageError, number, positive_int
+
+UPDATE_RULE_FIELDS = ("learning_rate", "momentum", "update")  # meaningless where uses_update_rule is False
+
+
+@dataclasses.dataclass
+class Flag:
+    argument: str  # the constructor argument
+    flag: str  # e.g. --learning-rate
+    kind: str  # float, int, bool or choice
+    choices: tuple[str, ...] | None = None
+    owners: dict[str, tuple[str, object]] = dataclasses.field(default_factory=dict)  # optimizer: (help, default)
+
+    @property
+    def dest(self) -> str:
+        return self.flag[2:].replace("-", "_")
+
+    def help(self) -> str:
+        """'openai-es, ga: what it means (default 0.1; ga 0.02); cma-es: ...'."""
+        meanings: dict[str, list[str]] = {}
+        for owner, (text, _) in self.owners.items():
+            meanings.setdefault(text, []).append(owner)
+        parts = []
+        for text, owners in meanings.items():
+            defaults = {owner: self.owners[owner][1] for owner in owners}
+            parts.append(f"{', '.join(owners)}: {text}{_defaults(defaults, self.kind)}")
+        return "; ".join(parts)
+
+
+def _defaults(defaults: dict[str, object], kind: str) -> str:
+    if kind == "bool":
+        return ""
+    values = [value for value in defaults.values() if value is not None]
+    if not values:
+        return ""
+    common = max(values, key=values.count)
+    others = [f"{owner} {value:g}" if isinstance(value, float) else f"{owner} {value}"
+              for owner, value in defaults.items() if value is not None and value != common]
+    shown = f"{common:g}" if isinstance(common, float) else str(common)
+    return f" (default {'; '.join([shown, *others])})"
+
+
+def _kind(field: dataclasses.Field) -> str:
+    annotation = str(field.type).replace(" ", "")
+    if annotation in ("float", "float|None"):
+        return "float"
+    if annotation in ("int", "int|None"):
+        return "int"
+    if annotation == "bool":
+        return "bool"
+    if annotation == "str" and field.metadata.get("choices"):
+        return "choice"
+    raise TypeError(f"hyperparameter {field.name} of type {field.type} needs a command-line kind")
+
+
+def flags() -> dict[str, Flag]:
+    """Every command-line hyperparameter of the registered optimizers, by constructor argument."""
+    from sigmascope.optimizers.base import Optimizer
+    from sigmascope.optimizers.registry import OPTIMIZERS
+
+    inherited = {field.name: field for field in dataclasses.fields(Optimizer)}
+    found: dict[str, Flag] = {}
+    for name in sorted(OPTIMIZERS):
+        optimizer = OPTIMIZERS[name]
+        for field in dataclasses.fields(optimizer):
+            if not optimizer.uses_update_rule and field.name in UPDATE_RULE_FIELDS:
+                continue
+            meta = field.metadata or inherited[field.name].metadata  # a plain override keeps the base's help
+            if not meta.get("command_line"):
+                continue
+            flag = found.setdefault(field.name, Flag(field.name, meta["flag"] or "--" + field.name.replace("_", "-"),
+                                                     _kind(field), meta.get("choices")))
+            flag.owners[name] = (meta["help"], field.default)
+    return found
+
+
+def add_flags(parser, declared: dict[str, Flag]) -> None:
+    for flag in declared.values():
+        if flag.kind == "bool":
+            parser.add_argument(flag.flag, action="store_true", default=None, help=flag.help())
+        elif flag.kind == "choice":
+            parser.add_argument(flag.flag, choices=flag.choices, help=flag.help())
+        else:
+            parser.add_argument(flag.flag, type=number if flag.kind == "float" else positive_int, help=flag.help())
+
+
+def chosen(args, optimizer_class, declared: dict[str, Flag]) -> dict:
+    """The flags given, as constructor arguments of ``optimizer_class``; flags it does not take
+    are a usage error."""
+    given = {name: getattr(args, flag.dest) for name, flag in declared.items()}
+    given = {name: value for name, value in given.items() if value is not None}
+    takes = sorted(flag.flag for flag in declared.values() if optimizer_class.name in flag.owners)
+    wrong = [declared[name].flag for name in given if optimizer_class.name not in declared[name].owners]
+    if wrong:
+        raise UsageError(f"{', '.join(wrong)} does not apply to {optimizer_class.name}; it takes {', '.join(takes)}")
+    return given

@@ -1,0 +1,30 @@
+"""``sigmascope list``: every registered landscape and optimizer."""
+
+from __future__ import annotations
+
+NAME = "list"
+HELP = "list every registered landscape and optimizer"
+
+
+def add_arguments(parser) -> None:
+    pass
+
+
+def extras(args) -> list[str]:
+    return []
+
+
+def run(args) -> int:
+    from sigmascope import landscapes, optimizers
+    from sigmascope.optimizers.registry import ALIASES
+
+    print("landscapes:")
+    for name in landscapes.names():
+        tags = ", ".join(sorted(landscapes.tags(name)))
+        print(f"  {name:18s} {landscapes.describe(name)}  [{tags}]")
+    print("optimizers:")
+    aliases = {v: k for k, v in ALIASES.items()}
+    for name in optimizers.names():
+        alias = f" (alias {aliases[name]})" if name in aliases else ""
+        print(f"  {name:18s} {optimizers.resolve(name).description}{alias}")
+    return 0

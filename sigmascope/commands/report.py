@@ -1,0 +1,50 @@
+"""``sigmascope report RUN... --out FILE.html``: one self-contained HTML report of runs
+(landscapes, learning curves, robustness), a JSON sidecar, optionally PNGs."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from sigmascope.commands.common import UsageError, add_runs_argument, add_study_flags, load_runs
+
+NAME = "report"
+HELP = "one self-contained HTML report of runs: landscapes, curves, robustness"
+
+
+def add_arguments(parser) -> None:
+    add_runs_argument(parser)
+    parser.add_argument("--out", required=True, type=Path, metavar="FILE.html",
+                        help="the report (a .json sidecar beside it)")
+    parser.add_argument("--png", type=Path, metavar="DIR", help="also every figure as PNG in DIR (kaleido, Chromium)")
+    parser.add_argument("--title", help="the report's title")
+    add_study_flags(parser, sigma_required=False)
+
+
+def extras(args) -> list[str]:
+    return ["png"] if args.png else []
+
+
+def run(args) -> int:
+    from sigmascope.robustness import report
+
+    sigma = 0.05 if args.sigma is None else args.sigma
+    if not sigma > 0:
+        raise UsageError(f"--sigma must be > 0, got {sigma:g}")
+    if args.out.suffix.lower() not in (".html", ".htm"):
+        raise UsageError(f"--out must name an .html file, got {args.out}")
+    if args.out.is_dir():
+        raise UsageError(f"--out {args.out} is a folder; give a file name such as {args.out / 'report.html'}")
+    began = time.perf_counter()
+    loaded = [(str(path), record) for path, record in load_runs(args.runs)]
+    built = report.build(loaded, sigma=sigma, perturbations=args.perturbations, repeats=args.repeats,
+                         seed=args.seed, baseline="auto" if args.baseline is None else args.baseline, title=args.title,
+                         per_layer=args.per_layer)
+    written = report.write(built, args.out, args.png)
+    print("\n".join(built.summary))
+    print(f"report   {written['html']}  ({written['bytes'] / 1e6:.1f} MB, {len(built.figures)} figures)")
+    print(f"numbers  {written['json']}")
+    if args.png:
+        print(f"pictures {len(written['pngs'])} PNG files in {args.png}")
+    print(f"done in {time.perf_counter() - began:.1f} s")
+    return 0

@@ -1,0 +1,103 @@
+"""``sigmascope reproduce PAPER --out DIR``: a paper's runs, figures, summary and report, in one
+command. The recipes are declared in ``sigmascope.recipes.RECIPES``."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from sigmascope import recipes
+from sigmascope.commands.common import (
+    UsageError,
+    add_backend_flags,
+    backend,
+    check_writable,
+    console,
+    parse_seeds,
+    positive_int,
+    wants_ray,
+)
+from sigmascope.files import write_text
+
+NAME = "reproduce"
+HELP = "reproduce a paper's figures"
+
+
+def add_arguments(parser) -> None:
+    budgets = "; ".join(f"{r.budget} for {r.name}" for r in recipes.RECIPES.values() if r.budget != "iterations")
+    parser.add_argument("paper", help=f"paper: {', '.join(sorted(recipes.RECIPES))}")
+    parser.add_argument("--out", required=True, type=Path, help="folder for records and pictures")
+    parser.add_argument("--seeds", type=parse_seeds, help="seeds (default: the recipe's)")
+    add_backend_flags(parser)
+    parser.add_argument("--iterations", type=positive_int,
+                        help=f"override the recipe's budget (iterations; {budgets})")
+
+
+def extras(args) -> list[str]:
+    declared = recipes.RECIPES.get(args.paper)  # an unknown paper is refused when it runs
+    return [*(declared.extras if declared else ()), *(["ray"] if wants_ray(args) else [])]
+
+
+def run(args) -> int:
+    declared = recipes.declared(args.paper)
+    if not declared.takes_backend and wants_ray(args):
+        takers = ", ".join(r.name for r in recipes.RECIPES.values() if r.takes_backend)
+        raise UsageError(f"{args.paper} runs as compiled JAX calls in this process; --backend ray applies to "
+                         f"the recipes of MuJoCo tasks ({takers})")
+    check_writable(args.out)
+    recipe = declared.load()
+    out = console()
+    began = time.perf_counter()
+    seeds = args.seeds if args.seeds is not None else list(recipe.DEFAULT_SEEDS)
+    iterations = args.iterations or recipe.ITERATIONS
+    out.print(f"[bold]{recipe.TITLE}[/bold]")
+    out.print(f"{len(recipe.configurations())} configurations x {len(seeds)} seeds, {iterations} {declared.budget}")
+    results, written = _run_and_write(recipe, declared, args, seeds, iterations, out, began)
+    summary = args.out / "summary.json"
+    write_text(summary, json.dumps(recipe.summarize(results), indent=1))
+    out.print(f"wrote {len(written['records'])} run records under {args.out}/")
+    for picture in written["pictures"]:
+        out.print(f"picture  {picture}")
+    out.print(f"summary  {summary}")
+    _report(recipe, results, written, args.out, out, began)
+    out.print(f"done in {time.perf_counter() - began:.1f} s")
+    return 0
+
+
+def _run_and_write(recipe, declared, args, seeds, iterations, out, began):
+    """The recipe's runs and files, with one progress bar (one line per stage in logs)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    columns = (
+        TextColumn("{task.description:44s}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=out) as bar:
+        task = bar.add_task("starting", total=recipe.work_units(seeds))
+
+        def progress(message: str, done: int) -> None:
+            if message:
+                if not out.is_terminal:  # logs get one line per stage instead of a bar
+                    out.print(f"  [{time.perf_counter() - began:6.1f} s] {message}")
+                bar.update(task, description=message)
+            bar.advance(task, done)
+
+        with backend(args) as chosen:
+            options = {"backend": chosen} if declared.takes_backend else {}
+            results = recipe.run_all(seeds=seeds, iterations=iterations, progress=progress, **options)
+        written = recipe.write(results, args.out, progress=progress)
+    return results, written
+
+
+def _report(recipe, results, written, folder: Path, out, began) -> None:
+    """The robustness studies of the recipe's runs, and its HTML report."""
+    from sigmascope.robustness import report
+
+    out.print(f"  [{time.perf_counter() - began:6.1f} s] robustness studies and the report")
+    loaded = [(str(path), record) for path, (_, record) in zip(written["records"], results)]
+    built = report.build(loaded, title=recipe.TITLE, **recipe.REPORT)
+    page = report.write(built, folder / "report.html")
+    for line in built.summary:
+        out.print(line, markup=False)
+    out.print(f"report   {page['html']}  ({page['bytes'] / 1e6:.1f} MB)")

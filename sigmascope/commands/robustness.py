@@ -1,0 +1,60 @@
+"""``sigmascope robustness RUN... --sigma S``: perturb each run's final mean (Lehman et al. 2018's
+robustness score and more); with several runs, per-method statistics and pairwise tests."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from sigmascope.commands.common import UsageError, add_runs_argument, add_study_flags, load_runs, share
+from sigmascope.files import write_text
+
+NAME = "robustness"
+HELP = "perturb each run's final mean: Lehman's robustness score and more"
+
+
+def add_arguments(parser) -> None:
+    add_runs_argument(parser)
+    add_study_flags(parser, sigma_required=True)
+    parser.add_argument("--out", type=Path, metavar="FILE", help="write the results as JSON to FILE")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+
+
+def extras(args) -> list[str]:
+    return []
+
+
+def run(args) -> int:
+    from sigmascope.robustness import runs as robust
+
+    if args.sigma is not None and not args.sigma > 0:
+        raise UsageError(f"--sigma must be > 0, got {args.sigma:g}")
+    loaded = load_runs(args.runs)
+    studied = robust.study_runs([(str(path), record) for path, record in loaded], [args.sigma],
+                                args.perturbations, args.repeats, args.seed, args.baseline, args.per_layer)
+    entries = [per_sigma[0][0] for per_sigma in studied]  # one sigma: each run's only study
+    if len(entries) == 1:
+        result = entries[0]
+    else:
+        rows = robust.methods(entries)
+        result = {"runs": entries, "methods": rows, "comparisons": robust.comparisons(rows, seed=args.seed)}
+    text = json.dumps(result, indent=1)
+    if args.out:
+        write_text(args.out, text)
+    if args.json:
+        print(text)
+        return 0
+    for entry in entries:
+        _print_entry(entry)
+    print(f"sigma {args.sigma:g}, {args.perturbations} perturbations, {entries[0]['repeats']} repeat(s) each"
+          + (f"; wrote {args.out}" if args.out else ""))
+    return 0
+
+
+def _print_entry(entry: dict) -> None:
+    shown = "undefined" if entry["score"] is None else f"{entry['score']:.4f}"
+    print(f"{entry['file']}\n  {entry['label']} seed {entry['seed']} on {entry['landscape']}: score {shown}  "
+          f"unperturbed {entry['unperturbed']:.6g}  median {entry['median']:.6g}  "
+          f"keeping >= 50 %: {share(entry['keeping']['0.5'])}")
+    if entry["score"] is None:
+        print(f"  ({entry['note']})")

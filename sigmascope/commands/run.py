@@ -1,0 +1,225 @@
+"""``sigmascope run``: one optimizer on one landscape, one run record per seed, resumable.
+
+The hyperparameter flags come from the optimizers' declarations (``commands.hyperparameters``);
+the runs themselves are ``sigmascope.orchestration``'s. ``--out DIR`` gets ``run.json``, the
+run's own arguments, so that ``run --resume DIR`` runs the same runs again: finished seeds are
+skipped, interrupted ones continue from their checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from sigmascope.commands import hyperparameters
+from sigmascope.commands.common import (
+    UsageError,
+    add_backend_flags,
+    backend,
+    check_writable,
+    console,
+    parse_seeds,
+    point,
+    port,
+    positive_int,
+    progress_bars,
+    serve,
+    wants_ray,
+)
+from sigmascope.files import write_text
+
+NAME = "run"
+HELP = "run one optimizer on one landscape, one record per seed"
+RUN_FILE = "run.json"  # in --out: what `run --resume` needs to run the same runs again
+LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--landscape", help="landscape name (see `sigmascope list`); required unless --resume")
+    parser.add_argument("--optimizer", help="optimizer name (see `sigmascope list`); required unless --resume")
+    parser.add_argument("--iterations", type=positive_int, default=1000, help="iterations (default 1000)")
+    hyperparameters.add_flags(parser, hyperparameters.flags())
+    parser.add_argument("--population-every", type=int, default=0, metavar="K",
+                        help="keep the population of every K-th iteration in the record (0: none)")
+    parser.add_argument("--mean-every", type=positive_int, default=1, metavar="K",
+                        help="keep the mean of every K-th iteration only (for many parameters)")
+    seeds = parser.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=int, help="one seed (default 0)")
+    seeds.add_argument("--seeds", type=parse_seeds, help="several seeds: 0-9 or 0,2,5-7")
+    parser.add_argument("--out", type=Path, help="folder for the run records (and run.json, checkpoints/)")
+    parser.add_argument("--resume", type=Path, metavar="DIR",
+                        help="continue the runs of an earlier `run --out DIR` from their checkpoints")
+    parser.add_argument("--checkpoint-every", type=positive_int, default=20, metavar="N",
+                        help="ask/tell runs: a checkpoint every N iterations, and on Ctrl-C (default 20)")
+    add_backend_flags(parser)
+    parser.add_argument("--rerun", type=Path, metavar="FILE.rrd", help="also write the runs as a rerun recording")
+    parser.add_argument("--view", action="store_true",
+                        help="stream the runs into the browser viewer while they run (2-D landscapes), then serve them")
+    parser.add_argument("--view-port", type=port, default=8080, help="the viewer's port (default 8080)")
+    parser.add_argument("--view-host", default="127.0.0.1", help="the viewer's interface (default 127.0.0.1)")
+
+
+def extras(args) -> list[str]:
+    return ["viewer"] * bool(args.view) + ["rerun"] * bool(args.rerun) + ["ray"] * wants_ray(args)
+
+
+def _resumable() -> list[str]:
+    """The arguments run.json keeps: what the runs are, not how they are run."""
+    declared = [flag.dest for flag in hyperparameters.flags().values()]
+    return ["landscape", "optimizer", *declared, "iterations", "population_every", "mean_every", "seed", "seeds"]
+
+
+def _run_arguments(args) -> dict:
+    return {key: getattr(args, key) for key in _resumable()}
+
+
+def _resumed(args):
+    """``args`` with the runs' own arguments read from --resume DIR's run.json; the backend and
+    the checkpoint interval may change (the records do not depend on them)."""
+    if args.resume is None:
+        if not args.landscape or not args.optimizer or args.out is None:
+            raise UsageError("run needs --landscape, --optimizer and --out (or --resume DIR)")
+        return args
+    given = [flag for flag in ("--landscape", "--optimizer", "--out") if getattr(args, flag[2:]) is not None]
+    if given:
+        raise UsageError(f"--resume takes the runs from {args.resume / RUN_FILE}; drop {', '.join(given)}")
+    try:
+        saved = json.loads((args.resume / RUN_FILE).read_text())
+    except FileNotFoundError:
+        raise UsageError(f"{args.resume} holds no {RUN_FILE}: not the --out of a `sigmascope run`") from None
+    except (OSError, ValueError) as error:
+        raise UsageError(f"cannot read {args.resume / RUN_FILE}: {error}") from None
+    if not isinstance(saved, dict) or set(saved) != set(_resumable()):
+        raise UsageError(f"{args.resume / RUN_FILE} is not a run file of this version of sigmascope")
+    vars(args).update(saved, out=args.resume)
+    return args
+
+
+def _plan(args):
+    """The run plan the (resumed) arguments describe, checked before any work."""
+    from sigmascope import optimizers
+    from sigmascope.orchestration import RunPlan, run_id
+
+    optimizer_class = optimizers.resolve(args.optimizer)
+    optimizer = optimizer_class(**hyperparameters.chosen(args, optimizer_class, hyperparameters.flags()))
+    seeds = args.seeds if args.seeds is not None else [args.seed if args.seed is not None else 0]
+    if any(not 0 <= s < 2**32 for s in seeds):
+        raise UsageError("seeds must be integers in [0, 2^32)")
+    if args.population_every < 0:
+        raise UsageError("--population-every must be >= 0")
+    if args.view and args.resume:
+        raise UsageError("--view streams fresh runs; resume without it, then `sigmascope view` the records")
+    arguments = {k: v for k, v in _run_arguments(args).items() if k not in ("seed", "seeds")}
+    return RunPlan(landscape=args.landscape, optimizer=optimizer, seeds=tuple(seeds), iterations=args.iterations,
+                   out=args.out, run_id=run_id(arguments), population_every=args.population_every,
+                   mean_every=args.mean_every, checkpoint_every=args.checkpoint_every)
+
+
+def run(args) -> int:
+    from sigmascope import landscapes, orchestration
+
+    args = _resumed(args)
+    landscape = landscapes.get(args.landscape)
+    plan = _plan(args)
+    check_writable(args.out)
+    write_text(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
+    done = orchestration.finished_seeds(plan, landscape) if args.resume else set()
+    todo = [seed for seed in plan.seeds if seed not in done]
+    if done:
+        print(f"resuming: {len(done)} of {len(plan.seeds)} run(s) already finished")
+    began, records, live_port = time.perf_counter(), [], None
+
+    def finished(record, path):
+        records.append(record)
+        print(f"{path}  final fitness {record.final_fitness:.6g}  expected {record.final_expected_fitness:.6g}"
+              f"  at {point(record.final_mean)}")
+        for event in record.run.get("backend", {}).get("events", []):
+            print(f"  iteration {event['iteration']}: {event['event']}")
+
+    with backend(args) as chosen:
+        if not todo:
+            print("every run is finished already")
+        elif args.view:
+            live_port = _run_live(args, plan, landscape, todo, chosen, finished)
+        else:
+            _execute(plan, todo, chosen, finished, landscape)
+    print(f"wrote {len(records)} run record(s) to {args.out} in {time.perf_counter() - began:.1f} s")
+    if args.rerun:
+        from sigmascope.viewer import rerun_log
+
+        print(f"rerun recording {rerun_log.write(records, args.rerun)}")
+    if args.view:  # the runs are over: their whole timelines, until Ctrl-C
+        from sigmascope.viewer.server import view_runs
+
+        # On the live view's port, so that the open page reconnects to it.
+        return serve(view_runs([(str(r.seed), r) for r in records], host=args.view_host, port=live_port))
+    return 0
+
+
+def _execute(plan, seeds, chosen, finished, landscape) -> None:
+    """The plan's runs, with a status line (fused) or a bar per seed (ask/tell)."""
+    import contextlib
+
+    from sigmascope import orchestration
+
+    out = console()
+    with contextlib.ExitStack() as stack:
+        if orchestration.fusable(landscape, plan.optimizer, chosen):
+            bars = None
+        else:
+            bars = stack.enter_context(progress_bars(out))
+        reporter = _Reporter(out, bars, plan, landscape.name)
+        try:
+            orchestration.execute(plan, seeds, chosen, finished, reporter)
+        except KeyboardInterrupt:
+            if bars is not None:
+                print(f"interrupted; continue with: sigmascope run --resume {plan.out}", file=sys.stderr)
+            raise
+
+
+class _Reporter:
+    """Rich's status line around a fused call, a progress bar per ask/tell seed."""
+
+    def __init__(self, out, bars, plan, landscape_name: str):
+        self.out, self.bars, self.plan, self.landscape_name = out, bars, plan, landscape_name
+
+    def fused(self, seeds):
+        return self.out.status(f"{len(seeds)} run(s) of {self.plan.optimizer.name} on {self.landscape_name}, "
+                               f"{self.plan.iterations} iterations, as one compiled call")
+
+    def seed(self, seed):
+        task = self.bars.add_task(f"seed {seed}", total=self.plan.iterations)
+        return lambda done, total: self.bars.update(task, completed=done)
+
+
+def _run_live(args, plan, landscape, seeds, chosen, finished) -> int:
+    """The runs one after another through the ask/tell runner, each iteration sent to the
+    browser; the port the viewer listened on."""
+    from sigmascope import optimizers, orchestration
+    from sigmascope.viewer.live_view import LiveView
+    from sigmascope.viewer.server import start
+
+    if landscape.dimension != 2 or landscape.box is None:
+        raise UsageError(f"--view streams runs on 2-D landscapes; {landscape.name} is not one "
+                         "(run without it; `sigmascope view` replays the records of MuJoCo tasks)")
+    server = start(args.view_host, args.view_port)
+    port = server.get_port()
+    try:
+        live = LiveView(server, landscape)
+        print(f"sigmascope viewer: http://{args.view_host}:{port}  (live; waiting up to "
+              f"{LIVE_WAIT:.0f} s for a browser)", flush=True)
+        deadline = time.monotonic() + LIVE_WAIT
+        while not server.get_clients() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        for seed in seeds:
+            live.begin(f"seed {seed}")
+            record = optimizers.run(plan.optimizer, landscape, plan.iterations, seed=seed,
+                                    population_every=plan.population_every, mean_every=plan.mean_every,
+                                    watch=live, backend=chosen)
+            live.end()
+            finished(record, orchestration.save(plan, record))
+    finally:
+        server.stop()  # the port goes to the viewer of the finished runs
+    return port

@@ -1,0 +1,137 @@
+"""Runs of one optimizer on one landscape over several seeds, into one folder: what ``sigmascope
+run`` does, as a library (the command only parses flags and prints).
+
+- ``RunPlan``: the landscape (by registered name, so each ask/tell run gets a fresh one: a
+  stateful landscape's state is the run's own), the optimizer, the seeds, the budget, the
+  folder, and ``run_id``, a short hash of the run's arguments that names its checkpoints;
+- ``finished_seeds``: the seeds whose record of this very run (every hyperparameter, the
+  budget) is already in the folder, which a resumed run skips;
+- ``execute``: the other seeds, routed to a driver. Pure JAX on both sides and local
+  evaluation: one fused call of all seeds (seconds, no checkpoints). Otherwise one ask/tell run
+  per seed, checkpointed to ``checkpoint_path`` every ``checkpoint_every`` iterations and on
+  Ctrl-C, so that running the same plan again resumes it;
+- ``save``: a record under ``record_name``, and its checkpoint removed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+from sigmascope.optimizers.base import Optimizer
+from sigmascope.optimizers.records import RecordError, RunRecord, find_records
+
+
+@dataclasses.dataclass(frozen=True)
+class RunPlan:
+    landscape: str  # a registered name
+    optimizer: Optimizer
+    seeds: tuple[int, ...]
+    iterations: int
+    out: Path
+    run_id: str  # names the checkpoints: another run into the same folder never takes them
+    population_every: int = 0
+    mean_every: int = 1
+    checkpoint_every: int = 20
+
+
+def run_id(arguments: dict) -> str:
+    """A short hash of a run's arguments (seeds excluded: each seed has its own checkpoint)."""
+    return hashlib.sha256(json.dumps(arguments, sort_keys=True).encode()).hexdigest()[:8]
+
+
+def checkpoint_path(plan: RunPlan, seed: int) -> Path:
+    """``OUT/checkpoints/<run id>-seed<S>.ckpt.npz``."""
+    return plan.out / "checkpoints" / f"{plan.run_id}-seed{seed}.ckpt.npz"
+
+
+def record_name(record: RunRecord) -> str:
+    """e.g. donut_openai-es_sigma0.16_lr0.005_3fa2c1_seed0: readable knobs, then a short hash
+    of the whole configuration, so different runs never overwrite each other in one folder
+    (and re-running the same configuration and seed replaces its record)."""
+    config = record.optimizer
+    parts = [record.landscape["name"], config["name"]]
+    if config.get("sigma") is not None:
+        parts.append(f"sigma{config['sigma']:g}")
+    if config.get("learning_rate") is not None:
+        parts.append(f"lr{config['learning_rate']:g}")
+    if config.get("momentum"):
+        parts.append(f"momentum{config['momentum']:g}")
+    described = json.dumps([record.landscape, config], sort_keys=True)
+    parts.append(hashlib.sha256(described.encode()).hexdigest()[:6])
+    return "_".join(parts + [f"seed{record.seed}"])
+
+
+def finished_seeds(plan: RunPlan, landscape) -> set[int]:
+    """Seeds whose record of this very run on ``landscape`` is in the folder (unreadable files
+    are not). A record holds the optimizer's config as it ran, with the population size its
+    dimension gave (``run_setup.optimizer_config``), which is what is compared."""
+    from sigmascope.optimizers.run_setup import optimizer_config
+
+    name = landscape.name
+    wanted = optimizer_config(plan.optimizer.for_landscape(landscape), landscape, plan.iterations, {})
+    done = set()
+    for path in find_records([plan.out]):
+        try:
+            record = RunRecord.load(path)
+        except RecordError:
+            continue
+        if record.landscape["name"] == name and all(record.optimizer.get(k) == v for k, v in wanted.items()):
+            done.add(record.seed)
+    return done
+
+
+def save(plan: RunPlan, record: RunRecord) -> Path:
+    """Write the record; its checkpoint has served (the folder goes with its last checkpoint)."""
+    path = record.save(plan.out / record_name(record))
+    checkpoint = checkpoint_path(plan, record.seed)
+    checkpoint.unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        checkpoint.parent.rmdir()
+    return path
+
+
+def fusable(landscape, optimizer: Optimizer, backend) -> bool:
+    """Pure JAX on both sides and local evaluation: one compiled call."""
+    return landscape.pure_jax and optimizer.jittable and backend.name == "local"
+
+
+class Reporter:
+    """What ``execute`` tells whoever watches (the command line draws bars); by default nothing."""
+
+    def fused(self, seeds: list[int]):
+        """A context around the one compiled call of ``seeds``."""
+        return contextlib.nullcontext()
+
+    def seed(self, seed: int) -> Callable[[int, int], None] | None:
+        """The ``progress(done, total)`` of an ask/tell run of ``seed``."""
+        return None
+
+
+def execute(plan: RunPlan, seeds: list[int], backend, on_record: Callable[[RunRecord, Path], None],
+            reporter: Reporter | None = None) -> None:
+    """Run ``seeds`` of the plan; ``on_record(record, path)`` after each is saved. A Ctrl-C in an
+    ask/tell run leaves its checkpoint and propagates."""
+    from sigmascope import landscapes, optimizers
+
+    reporter = reporter or Reporter()
+    landscape = landscapes.get(plan.landscape)
+    if fusable(landscape, plan.optimizer, backend):
+        with reporter.fused(seeds):
+            records = optimizers.run_fused(plan.optimizer, landscape, plan.iterations,
+                                           seeds=seeds, population_every=plan.population_every,
+                                           mean_every=plan.mean_every)
+        for record in records:
+            on_record(record, save(plan, record))
+        return
+    for seed in seeds:
+        record = optimizers.run(  # a fresh landscape: a stateful one's state is the run's own
+            plan.optimizer, landscapes.get(plan.landscape), plan.iterations, seed=seed,
+            population_every=plan.population_every, mean_every=plan.mean_every, progress=reporter.seed(seed),
+            backend=backend, checkpoint=checkpoint_path(plan, seed), checkpoint_every=plan.checkpoint_every,
+        )
+        on_record(record, save(plan, record))
