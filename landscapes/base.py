@@ -10,12 +10,17 @@ and says so in its description.
 A landscape may offer a differentiable ``surrogate``: a JAX function theta[n] -> scalar whose
 gradient is correlated with the true fitness gradient (possibly biased). Guided-ES consumes
 ``jax.grad`` of it; the synthetic landscapes offer their own exact formula.
+
+The contract comes in parts: the core above, and capabilities a landscape's ``task`` object may
+implement, each a small protocol: ``Stateful`` (it learns while evaluated, and says what as
+JSON), ``Replayable`` (it records episodes for viewers) and ``EvaluatedInParts`` (a batch can
+be split over workers). A plain function is a landscape with none of them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, NamedTuple
+from typing import Any, Callable, Mapping, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -45,6 +50,42 @@ class Parts(NamedTuple):
     finish: Callable[[Any, list], None]
 
 
+# What a landscape may do beyond its core (name, dimension, start, batched fitness, config), as
+# protocols its ``task`` object implements: the drivers, robustness studies and viewers ask the
+# landscape, which asks its task. A task is an ordinary class that holds what it needs,
+# its state included, explicitly.
+
+
+@runtime_checkable
+class Stateful(Protocol):
+    """A task that learns while it is evaluated (a policy task's observation statistics,
+    Salimans et al. 2017): ``state()`` is that as JSON (the runner keeps it in the run record),
+    ``load_state(state)`` goes on learning from it (a checkpoint's; a task that no longer learns
+    raises ``LandscapeError``), ``frozen(state)`` is the same landscape evaluating with it and
+    never changing it (robustness studies, viewers, reports of a finished run)."""
+
+    def state(self) -> dict: ...
+
+    def load_state(self, state: dict) -> None: ...
+
+    def frozen(self, state: dict) -> Landscape: ...
+
+
+@runtime_checkable
+class Replayable(Protocol):
+    """A simulated task that can record one episode of a parameter vector for viewers: see
+    ``Landscape.rollout`` for what ``replay(theta[n], seed)`` returns."""
+
+    def replay(self, theta, seed: int) -> dict: ...
+
+
+@runtime_checkable
+class EvaluatedInParts(Protocol):
+    """A stochastic or stateful task that can evaluate a batch in parts (``Parts``)."""
+
+    def parts(self) -> Parts: ...
+
+
 @dataclass(frozen=True, eq=False)
 class Landscape:
     """A fitness landscape over parameters theta of dimension ``dimension``.
@@ -65,17 +106,8 @@ class Landscape:
             surrogates that are gradient oracles rather than functions (e.g. a biased gradient
             with fresh noise each call); by default ``jax.grad(surrogate)``.
         constants: the formula's constants, recorded in run records and shown in docs.
-        state_fn: for a *stateful* landscape, ``() -> dict``: what it has learned while being
-            evaluated (a policy task's observation statistics, Salimans et al. 2017), as JSON.
-            The runner stores it in the run record.
-        frozen_fn: ``(state) -> Landscape``: the same landscape evaluating with that state and
-            never changing it (robustness studies, viewers, reports of a finished run).
-        rollout_fn: for a simulated task, ``(theta[n], seed) -> dict``: one episode of theta
-            recorded for viewers (``rollout``).
-        parts_fn: for a stochastic or stateful landscape that can be evaluated in parts (``Parts``);
-            deterministic stateless landscapes need none (``parts``).
-        load_state_fn: for a stateful landscape, ``(state) -> None``: go on learning from ``state``
-            (a checkpoint's), the inverse of ``state_fn``.
+        task: the object behind the landscape, offering any of the capabilities ``Stateful``,
+            ``Replayable`` and ``EvaluatedInParts`` (None: a plain function has none).
         rebuild: a picklable ``() -> Landscape`` that makes this landscape afresh in another
             process (the registry sets it); workers of the Ray backend build theirs with it.
     """
@@ -92,12 +124,8 @@ class Landscape:
     surrogate: Callable[[Any], Any] | None = None
     surrogate_gradient_fn: Callable[[Any, Any], Any] | None = None
     constants: Mapping[str, Any] = field(default_factory=dict)
-    state_fn: Callable[[], dict] | None = None
-    frozen_fn: Callable[[dict], "Landscape"] | None = None
-    rollout_fn: Callable[[Any, int], dict] | None = None
-    parts_fn: Callable[[], Parts] | None = None
-    load_state_fn: Callable[[dict], None] | None = None
-    rebuild: Callable[[], "Landscape"] | None = None
+    task: Any = None
+    rebuild: Callable[[], Landscape] | None = None
 
     def __post_init__(self) -> None:
         if len(self.start) != self.dimension:
@@ -120,24 +148,32 @@ class Landscape:
             raise LandscapeError(f"landscape {self.name!r} is stochastic: pass a random key")
         return self.fitness_fn(thetas, key)
 
+    @property
+    def stateful(self) -> bool:
+        return isinstance(self.task, Stateful)
+
+    @property
+    def replayable(self) -> bool:
+        return isinstance(self.task, Replayable)
+
     def state(self) -> dict | None:
         """The landscape's evolving state (JSON), None when it has none."""
-        return self.state_fn() if self.state_fn is not None else None
+        return self.task.state() if self.stateful else None
 
     def load_state(self, state: dict | None) -> None:
         """Continue from ``state`` (what ``state()`` returned), e.g. when a run resumes."""
         if state is None:
             return
-        if self.load_state_fn is None:
+        if not self.stateful:
             raise LandscapeError(f"landscape {self.name!r} keeps no state to restore")
-        self.load_state_fn(state)
+        self.task.load_state(state)
 
     def parts(self) -> Parts:
         """How to evaluate a batch in parts (see ``Parts``). A deterministic landscape with no
         state of its own is evaluated part by part as it is whole."""
-        if self.parts_fn is not None:
-            return self.parts_fn()
-        if not self.deterministic or self.state_fn is not None:
+        if isinstance(self.task, EvaluatedInParts):
+            return self.task.parts()
+        if not self.deterministic or self.stateful:
             raise LandscapeError(f"landscape {self.name!r} is stochastic or stateful and cannot be evaluated in parts")
         fitness = self.fitness_fn
 
@@ -146,24 +182,24 @@ class Landscape:
 
         return Parts(begin=lambda key, size: None, evaluate=evaluate, finish=lambda context, extras: None)
 
-    def frozen(self, state: dict | None) -> "Landscape":
+    def frozen(self, state: dict | None) -> Landscape:
         """This landscape fixed at ``state`` (a run record's ``landscape_state``); a stateless
         landscape, or no state, returns itself."""
-        if state is None or self.frozen_fn is None:
+        if state is None or not self.stateful:
             return self
-        return self.frozen_fn(state)
+        return self.task.frozen(state)
 
     def rollout(self, theta, seed: int = 0) -> dict:
         """One recorded episode of ``theta`` (a MuJoCo task's), for viewers: ``model`` (the
         MjModel, whose geoms draw the bodies), ``body_names`` [B], ``dt`` (s per step),
         ``xpos`` (T, B, 3) in m and ``xquat`` (T, B, 4) as (w, x, y, z), each body's pose after
         every step (row 0: the start), and ``reward`` (T - 1,) of each step."""
-        if self.rollout_fn is None:
+        if not self.replayable:
             raise LandscapeError(f"landscape {self.name!r} has no episodes to replay")
         theta = np.asarray(theta, dtype=float)
         if theta.shape != (self.dimension,):
             raise LandscapeError(f"landscape {self.name!r} replays one parameter vector of {self.dimension} values")
-        return self.rollout_fn(theta, int(seed))
+        return self.task.replay(theta, int(seed))
 
     @property
     def has_surrogate(self) -> bool:

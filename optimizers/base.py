@@ -37,15 +37,26 @@ from sigmascope.files import is_prng_key
 from sigmascope.optimizers import updates
 from sigmascope.optimizers.shaping import tree_sum
 
+UPDATE_RULE_SWEPT = ("learning_rate", "momentum")  # swept values that live in the optax state
+
 
 class OptimizerError(ValueError):
     """A hyperparameter or call that cannot work; the message says what would."""
 
 
+class NoParams(NamedTuple):
+    """An algorithm without swept hyperparameters beyond the update rule's."""
+
+
 class State(NamedTuple):
+    """One state type for every algorithm; what differs is typed by the algorithm that owns it:
+    ``params`` is an instance of its ``Params`` (a NamedTuple), ``pending`` and ``memory`` of
+    the types its ``_ask`` and ``_initial_memory`` return (e.g. ``ga.Parents``,
+    ``dgs_es.DirectionalMemory``). Everything is a pytree of arrays, so a fused run vmaps it."""
+
     mean: Any  # (n,) the current parameters: the search distribution's mean
     key: Any  # the run's PRNG key: iteration t draws from fold_in(key, t), or hashes (key, t)
-    params: dict  # swept hyperparameters other than the update rule's (sigma, weight_decay ...)
+    params: Any  # the algorithm's Params: swept hyperparameters other than the update rule's
     update_state: Any  # optax state; holds learning_rate (and momentum) as injected values
     pending: Any  # what ask leaves for tell (e.g. the noise of the candidates)
     memory: Any  # what an algorithm keeps across iterations (e.g. Guided-ES's gradients)
@@ -108,8 +119,11 @@ class Optimizer:
 
     name: ClassVar[str]
     description: ClassVar[str]
-    # Hyperparameters that live in the state (and can be vmapped by a fused run).
+    # Hyperparameters that live in the state (and can be vmapped by a fused run): the update
+    # rule's (in its optax state) and the algorithm's own, its ``Params``. Params' fields are in
+    # alphabetical order: the order a dict of them flattened in, which checkpoints keep.
     swept: ClassVar[tuple[str, ...]] = ("learning_rate", "momentum")
+    Params: ClassVar[type] = NoParams
     # Whether ask consumes a surrogate gradient (Guided-ES does).
     uses_surrogate: ClassVar[bool] = False
     # Whether learning_rate, momentum and update mean anything (not for the GA).
@@ -123,6 +137,12 @@ class Optimizer:
     # Parameters per layer, in vector order, for the per-layer rule (Fromage, Bernstein et al.
     # 2020); None: one layer. The runners fill it from the landscape's ``constants["layers"]``.
     layers: tuple[int, ...] | None = hyperparameter(None, "parameters per layer", command_line=False)
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        own = [name for name in cls.swept if name not in UPDATE_RULE_SWEPT]
+        if list(cls.Params._fields) != sorted(own):
+            raise TypeError(f"{cls.__name__}.Params must have the fields {sorted(own)} in this order")
 
     def __post_init__(self) -> None:
         if self.update not in updates.UPDATE_RULES:
@@ -230,13 +250,9 @@ class Optimizer:
         theta = self._as_parameters(theta0, values)
         key = seed if is_prng_key(seed) else jax.random.key(seed)
         rule = updates.make_rule(self.update, self.layers)
-        update_names = ("learning_rate", "momentum")
-        update_state = updates.init(
-            rule, theta, **{k: v for k, v in values.items() if k in update_names}
-        )
-        params = {
-            k: jnp.asarray(v, dtype=theta.dtype) for k, v in values.items() if k not in update_names
-        }
+        update_state = updates.init(rule, theta, **{k: v for k, v in values.items() if k in UPDATE_RULE_SWEPT})
+        params = self.Params(**{k: jnp.asarray(v, dtype=theta.dtype) for k, v in values.items()
+                                if k not in UPDATE_RULE_SWEPT})
         return State(
             mean=theta,
             key=key,

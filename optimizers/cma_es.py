@@ -26,7 +26,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-from typing import ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -49,11 +49,18 @@ class _Engine:
         self.strategy, self.generator = strategy, generator
 
 
+class CMAESParams(NamedTuple):
+    """CMAES's swept hyperparameters as its state holds them (one per run in a fused call)."""
+
+    sigma: Any
+
+
 @dataclasses.dataclass(frozen=True)
 class CMAES(Optimizer):
     name: ClassVar[str] = "cma-es"
     description: ClassVar[str] = "CMA-ES via pycma (Hansen 2016), seeded without numpy's global state"
     swept: ClassVar[tuple[str, ...]] = ("sigma",)
+    Params: ClassVar[type] = CMAESParams
     uses_update_rule: ClassVar[bool] = False
     jittable: ClassVar[bool] = False
 
@@ -106,7 +113,7 @@ class CMAES(Optimizer):
         return State(
             mean=np.array(strategy.mean, dtype=float),
             key=None,
-            params={"sigma": sigma},
+            params=CMAESParams(sigma=sigma),
             update_state=(),
             pending=np.zeros((0, theta.size)),
             memory=_Engine(strategy, generator),

@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -64,6 +64,15 @@ class DirectionalMemory(NamedTuple):
     radii: jnp.ndarray  # sigma_i (d,)
 
 
+class DGSESParams(NamedTuple):
+    """DGSES's swept hyperparameters as its state holds them (one per run in a fused call)."""
+
+    alpha: Any
+    beta: Any
+    gamma: Any
+    radius: Any
+
+
 @dataclasses.dataclass(frozen=True)
 class DGSES(Optimizer):
     name: ClassVar[str] = "dgs-es"
@@ -71,6 +80,7 @@ class DGSES(Optimizer):
         "DGS-ES (Zhang et al. 2020): Gauss-Hermite smoothing along orthonormal directions"
     )
     swept: ClassVar[tuple[str, ...]] = ("radius", "beta", "alpha", "gamma", "learning_rate", "momentum")
+    Params: ClassVar[type] = DGSESParams
 
     order: int = hyperparameter(7, "M, Gauss-Hermite points per direction")
     radius: float = hyperparameter(1.0, "r, the mean smoothing radius (parameter units)")
@@ -132,7 +142,7 @@ class DGSES(Optimizer):
 
     def tell(self, state, candidates, fitness):
         state, info = super().tell(state, candidates, fitness)
-        stalled = info.gradient_norm < state.params["gamma"]
+        stalled = info.gradient_norm < state.params.gamma
         key = jax.random.fold_in(jax.random.fold_in(state.key, state.iteration), 1)
         rotated = self._perturbed(state, key)
         memory = where_tree(stalled, rotated, state.memory)
@@ -142,7 +152,7 @@ class DGSES(Optimizer):
         dimension = state.mean.shape[0]
         dtype = state.mean.dtype
         rotation_key, radius_key = jax.random.split(key)
-        alpha, beta, radius = state.params["alpha"], state.params["beta"], state.params["radius"]
+        alpha, beta, radius = state.params.alpha, state.params.beta, state.params.radius
         upper = jnp.triu(jax.random.uniform(rotation_key, (dimension, dimension), dtype, -1.0, 1.0), 1)
         skew = alpha * (upper - upper.T)
         directions, _ = jnp.linalg.qr(jnp.eye(dimension, dtype=dtype) + skew)

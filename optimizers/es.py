@@ -27,7 +27,7 @@ starter's l2coeff, per parameter unit.
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -44,6 +44,13 @@ from sigmascope.optimizers.base import (
 from sigmascope.optimizers.shaping import SHAPINGS
 
 
+class OpenESParams(NamedTuple):
+    """OpenES's swept hyperparameters as its state holds them (one per run in a fused call)."""
+
+    sigma: Any
+    weight_decay: Any
+
+
 @dataclasses.dataclass(frozen=True)
 class OpenES(Optimizer):
     name: ClassVar[str] = "openai-es"
@@ -51,6 +58,7 @@ class OpenES(Optimizer):
         "OpenAI-ES (Salimans et al. 2017): fixed-sigma Gaussian, antithetic pairs, shaping"
     )
     swept: ClassVar[tuple[str, ...]] = ("sigma", "learning_rate", "momentum", "weight_decay")
+    Params: ClassVar[type] = OpenESParams
 
     sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)")
     population_size: int = hyperparameter(100, "candidates per iteration (even when antithetic)",
@@ -101,7 +109,7 @@ class OpenES(Optimizer):
         return theta
 
     def sigma_of(self, state: State):
-        return state.params["sigma"]
+        return state.params.sigma
 
     def _initial_pending(self, theta, dimension):
         return jnp.zeros((self.population_size, dimension), theta.dtype)
@@ -114,7 +122,7 @@ class OpenES(Optimizer):
         eps = noise.slices(table, starts, dimension, state.mean.dtype)
         if self.antithetic:
             eps = jnp.concatenate([eps, -eps])
-        return noise.perturbed(state.mean, state.params["sigma"], eps), eps
+        return noise.perturbed(state.mean, state.params.sigma, eps), eps
 
     def noise_draws(self, state):
         """Where the last ask's candidates lie in the noise table: (starts, signs), candidate i
@@ -127,8 +135,8 @@ class OpenES(Optimizer):
 
     def _ascent_direction(self, state, candidates, fitness, finite):
         weights = SHAPINGS[self.shaping](fitness)
-        sigma = state.params["sigma"]
+        sigma = state.params.sigma
         gradient = weights @ state.pending / (self.population_size * sigma)
         # Salimans' starter steps on sum_i w_i eps_i / P - l2coeff * theta, its gradient not
         # divided by sigma; ours is, so the decay is too: weight_decay is the starter's l2coeff.
-        return gradient - state.params["weight_decay"] * state.mean / sigma
+        return gradient - state.params.weight_decay * state.mean / sigma

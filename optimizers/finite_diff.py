@@ -16,7 +16,7 @@ with non-finite fitness zeroes the gradient components it enters (no one-sided g
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +26,12 @@ from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive
 SCHEMES = ("central", "forward")
 
 
+class FiniteDifferenceParams(NamedTuple):
+    """FiniteDifference's swept hyperparameters as its state holds them (one per run in a fused call)."""
+
+    epsilon: Any
+
+
 @dataclasses.dataclass(frozen=True)
 class FiniteDifference(Optimizer):
     name: ClassVar[str] = "finite-difference"
@@ -33,6 +39,7 @@ class FiniteDifference(Optimizer):
         "finite-difference gradient ascent (Lehman et al. 2018), optional momentum"
     )
     swept: ClassVar[tuple[str, ...]] = ("epsilon", "learning_rate", "momentum")
+    Params: ClassVar[type] = FiniteDifferenceParams
 
     epsilon: float = hyperparameter(1e-7, "step (parameter units)")
     scheme: str = hyperparameter("central", "difference scheme", choices=SCHEMES)
@@ -74,7 +81,7 @@ class FiniteDifference(Optimizer):
 
     def _ask(self, state, key, surrogate_grad):
         dimension = state.mean.shape[0]
-        steps = state.params["epsilon"] * jnp.eye(dimension, dtype=state.mean.dtype)
+        steps = state.params.epsilon * jnp.eye(dimension, dtype=state.mean.dtype)
         if self.scheme == "central":
             candidates = jnp.concatenate([state.mean + steps, state.mean - steps])
         else:
@@ -83,7 +90,7 @@ class FiniteDifference(Optimizer):
 
     def _ascent_direction(self, state, candidates, fitness, finite):
         dimension = state.mean.shape[0]
-        epsilon = state.params["epsilon"]
+        epsilon = state.params.epsilon
         if self.scheme == "central":
             plus, minus = fitness[:dimension], fitness[dimension:]
             usable = finite[:dimension] & finite[dimension:]

@@ -27,7 +27,7 @@ Units: sigma in parameter units (Lehman et al.: 0.00224 for the humanoid).
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -49,6 +49,12 @@ class Parents(NamedTuple):
     candidates: jnp.ndarray  # (K, n): re-evaluated in the next batch to pick the elite (elite first)
 
 
+class GeneticAlgorithmParams(NamedTuple):
+    """GeneticAlgorithm's swept hyperparameters as its state holds them (one per run in a fused call)."""
+
+    sigma: Any
+
+
 @dataclasses.dataclass(frozen=True)
 class GeneticAlgorithm(Optimizer):
     name: ClassVar[str] = "ga"
@@ -56,6 +62,7 @@ class GeneticAlgorithm(Optimizer):
         "genetic algorithm (Petroski Such et al. 2017): truncation, Gaussian mutation, elitism"
     )
     swept: ClassVar[tuple[str, ...]] = ("sigma",)
+    Params: ClassVar[type] = GeneticAlgorithmParams
     uses_update_rule: ClassVar[bool] = False
 
     sigma: float = hyperparameter(0.02, "mutation spread (parameter units)")
@@ -99,7 +106,7 @@ class GeneticAlgorithm(Optimizer):
         return self.reevaluations + (self.population_size - 1 if self.reevaluates else self.population_size)
 
     def sigma_of(self, state: State):
-        return state.params["sigma"]
+        return state.params.sigma
 
     def _initial_pending(self, theta, dimension):
         return ()
@@ -114,7 +121,7 @@ class GeneticAlgorithm(Optimizer):
         parents = state.memory.individuals
         chosen = jax.random.randint(choice_key, (self.population_size - 1,), 0, self.truncation)
         noise = jax.random.normal(mutation_key, (self.population_size - 1, state.mean.shape[0]), state.mean.dtype)
-        children = parents[chosen] + state.params["sigma"] * noise
+        children = parents[chosen] + state.params.sigma * noise
         if self.reevaluates:
             again = jnp.repeat(state.memory.candidates, self.elite_episodes, axis=0)
             return jnp.concatenate([again, children]), ()

@@ -33,7 +33,7 @@ and Kurenkov code, 1 in the JAX demo).
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -46,6 +46,14 @@ class GuidedMemory(NamedTuple):
     count: jnp.ndarray  # how many rows hold gradients (0..k)
 
 
+class GuidedESParams(NamedTuple):
+    """GuidedES's swept hyperparameters as its state holds them (one per run in a fused call)."""
+
+    alpha: Any
+    beta: Any
+    sigma: Any
+
+
 @dataclasses.dataclass(frozen=True)
 class GuidedES(Optimizer):
     name: ClassVar[str] = "guided-es"
@@ -53,6 +61,7 @@ class GuidedES(Optimizer):
         "Guided-ES (Maheswaranathan et al. 2019): ES in a subspace of surrogate gradients"
     )
     swept: ClassVar[tuple[str, ...]] = ("sigma", "alpha", "beta", "learning_rate", "momentum")
+    Params: ClassVar[type] = GuidedESParams
     uses_surrogate: ClassVar[bool] = True
 
     sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)")
@@ -84,7 +93,7 @@ class GuidedES(Optimizer):
         return self.population_size
 
     def sigma_of(self, state: State):
-        return state.params["sigma"]
+        return state.params.sigma
 
     @classmethod
     def coordinate_sigma(cls, sigma, dimension: int):
@@ -121,7 +130,7 @@ class GuidedES(Optimizer):
     def _ask(self, state, key, surrogate_grad):
         dimension = state.mean.shape[0]
         pairs = self.population_size // 2
-        sigma, alpha = state.params["sigma"], state.params["alpha"]
+        sigma, alpha = state.params.sigma, state.params.alpha
         basis, rank = self.basis(state.memory)
         full_key, sub_key = jax.random.split(key)
         z_full = jax.random.normal(full_key, (pairs, dimension), state.mean.dtype)
@@ -135,6 +144,6 @@ class GuidedES(Optimizer):
 
     def _ascent_direction(self, state, candidates, fitness, finite):
         pairs = self.population_size // 2
-        sigma, beta = state.params["sigma"], state.params["beta"]
+        sigma, beta = state.params.sigma, state.params.beta
         difference = fitness[:pairs] - fitness[pairs:]
         return beta / (2 * sigma**2 * pairs) * (difference @ state.pending)

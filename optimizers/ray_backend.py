@@ -270,7 +270,7 @@ class _RayEvaluator(Evaluator):
         elif draws is not None:
             starts = np.concatenate([[0], draws[0]]).astype(np.int64)
             signs = np.concatenate([[0], draws[1]]).astype(np.int8)  # sign 0: the mean itself
-            mean_ref, sigma = ray.put(mean), np.asarray(state.params["sigma"])
+            mean_ref, sigma = ray.put(mean), np.asarray(state.params.sigma)
             traffic["put"] += mean.nbytes
 
             def submit(actor, low, high):

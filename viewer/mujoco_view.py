@@ -57,7 +57,7 @@ class MujocoView(View):
 
     def __init__(self, server, landscape: Landscape, runs: list[tuple[str, RunRecord]], copies: int = 4,
                  sigma: float | None = None):
-        if landscape.rollout_fn is None:
+        if not landscape.replayable:
             raise ValueError(f"{landscape.name!r} has no episodes to replay")
         self.server, self.landscape, self.runs = server, landscape, runs
         self.root = f"/{landscape.name}"

@@ -82,7 +82,7 @@ def write(runs: Sequence[RunRecord], path: str | Path, connect: str | None = Non
                 _log_landscape(stream, landscape)
                 drawn.add(landscape.name)
             _log_run(stream, f"runs/{name}", record, two_d=landscape.dimension == 2)
-            if episodes and landscape.rollout_fn is not None:
+            if episodes and landscape.replayable:
                 _log_episode(stream, f"runs/{name}/episode", landscape.rollout(record.final_mean, seed=record.seed))
     finally:
         stream.flush()

@@ -80,7 +80,7 @@ def view_runs(runs: Sequence[tuple[str, RunRecord]], host: str = DEFAULT_HOST, p
     skipped = set()
     for source, record in runs:
         landscape = for_record(record)
-        drawable = (landscape.dimension == 2 and landscape.box is not None) or landscape.rollout_fn is not None
+        drawable = (landscape.dimension == 2 and landscape.box is not None) or landscape.replayable
         if not drawable:
             skipped.add(landscape.name)
             continue

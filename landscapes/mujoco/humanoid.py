@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sigmascope.extras import require
-from sigmascope.landscapes.base import Landscape, Parts
+from sigmascope.landscapes.base import Landscape, LandscapeError, Parts
 from sigmascope.landscapes.mujoco import bodies
 from sigmascope.landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError, normalize
 
@@ -327,20 +327,6 @@ class _HumanoidLandscape:
         return bodies.rollout(self.task.model, recording["dt"], recording["xpos"], recording["xquat"],
                               recording["reward"])
 
-    def state(self) -> dict:
-        return {"normalizer": self.normalizer.state()}
-
-    def load_state(self, state: dict) -> None:
-        self.normalizer.load(state["normalizer"])
-
-    def frozen_at(self, state: dict) -> Landscape:
-        """The same landscape evaluating with the statistics of ``state``, never updating them."""
-        restored = ObservationNormalizer.from_state(state["normalizer"])
-        if restored.size != OBSERVATIONS:
-            raise ValueError(f"observation statistics of size {restored.size}, the humanoid has {OBSERVATIONS}")
-        return _HumanoidLandscape(self.task, restored, False, self.name, self.hidden,
-                                  self.normalize_observations).landscape()
-
     def description(self) -> str:
         return (f"Humanoid-v5 (gymnasium's model, return for return), {self.task.episode_steps} steps, "
                 f"{'linear' if not self.hidden else 'MLP ' + '-'.join(map(str, self.hidden))} policy"
@@ -359,7 +345,6 @@ class _HumanoidLandscape:
         }
 
     def landscape(self) -> Landscape:
-        stateful = self.normalizer is not None
         return Landscape(
             name=self.name,
             description=self.description(),
@@ -369,12 +354,29 @@ class _HumanoidLandscape:
             deterministic=False,
             pure_jax=False,
             constants=self.constants(),
-            state_fn=self.state if stateful else None,
-            frozen_fn=self.frozen_at if stateful else None,
-            rollout_fn=self.replay,
-            parts_fn=self.parts,
-            load_state_fn=self.load_state if self.learns else None,
+            task=self,
         )
+
+
+class _NormalizedHumanoid(_HumanoidLandscape):
+    """The humanoid with observation normalization: a ``Stateful`` task, whose state is the
+    normalizer's running statistics."""
+
+    def state(self) -> dict:
+        return {"normalizer": self.normalizer.state()}
+
+    def load_state(self, state: dict) -> None:
+        if not self.learns:
+            raise LandscapeError(f"landscape {self.name!r} is frozen at its statistics and learns no more")
+        self.normalizer.load(state["normalizer"])
+
+    def frozen(self, state: dict) -> Landscape:
+        """The same landscape evaluating with the statistics of ``state``, never updating them."""
+        restored = ObservationNormalizer.from_state(state["normalizer"])
+        if restored.size != OBSERVATIONS:
+            raise ValueError(f"observation statistics of size {restored.size}, the humanoid has {OBSERVATIONS}")
+        return _NormalizedHumanoid(self.task, restored, False, self.name, self.hidden,
+                                   self.normalize_observations).landscape()
 
 
 def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name: str = "humanoid",
@@ -389,5 +391,7 @@ def make(hidden: tuple[int, ...] = (), episode_steps: int = EPISODE_STEPS, name:
     ``landscapes.for_record`` restores it, frozen, for studies of the solutions."""
     policy = Policy.mlp(OBSERVATIONS, hidden, ACTIONS) if hidden else Policy.linear(OBSERVATIONS, ACTIONS)
     task = HumanoidTask(policy, episode_steps, threads)
-    normalizer = ObservationNormalizer(OBSERVATIONS) if normalize_observations else None
-    return _HumanoidLandscape(task, normalizer, True, name, hidden, normalize_observations).landscape()
+    if not normalize_observations:
+        return _HumanoidLandscape(task, None, True, name, hidden, normalize_observations).landscape()
+    return _NormalizedHumanoid(task, ObservationNormalizer(OBSERVATIONS), True, name, hidden,
+                               normalize_observations).landscape()

@@ -375,6 +375,6 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
         deterministic=rig.sensor_noise == 0,
         pure_jax=False,
         surrogate_gradient_fn=guide,
-        rollout_fn=swing_up.replay,
+        task=swing_up,
         constants=_constants(rig, simulator, policy, squash, surrogate, simulator_rule_name),
     )
