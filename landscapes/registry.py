@@ -12,18 +12,7 @@ from typing import Callable
 
 from sigmascope.files import canonical_json
 from sigmascope.landscapes.base import Landscape, LandscapeError
-
-
-class UnknownNameError(KeyError):
-    """A name that is not registered; the message lists the valid ones."""
-
-    def __init__(self, kind: str, name: str, valid: list[str]):
-        self.kind, self.name, self.valid = kind, name, valid
-        super().__init__(f"unknown {kind} {name!r}; valid: {', '.join(valid)}")
-
-    def __str__(self) -> str:  # KeyError would quote the whole message
-        return self.args[0]
-
+from sigmascope.names import UnknownNameError  # re-exported: landscapes.UnknownNameError
 
 _FACTORIES: dict[str, tuple[Callable[[], Landscape], frozenset[str], str]] = {}
 

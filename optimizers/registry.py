@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sigmascope.landscapes.registry import UnknownNameError
+from sigmascope.names import UnknownNameError
 from sigmascope.optimizers.base import Optimizer
 from sigmascope.optimizers.cma_es import CMAES
 from sigmascope.optimizers.dgs_es import DGSES

@@ -96,7 +96,8 @@ def _enable_compilation_cache(jax) -> None:
 def _exit_code(error: Exception) -> int | None:
     from sigmascope.extras import MissingExtraError
     from sigmascope.hardware.driver import RigError
-    from sigmascope.landscapes import LandscapeError, UnknownNameError
+    from sigmascope.landscapes import LandscapeError
+    from sigmascope.names import UnknownNameError
     from sigmascope.optimizers import OptimizerError, RecordError
     from sigmascope.robustness import RobustnessError
     from sigmascope.robustness.report import ReportError

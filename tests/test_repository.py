@@ -34,3 +34,29 @@ def test_license_and_python_are_stated():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert project["license"] == "MIT" and (ROOT / "LICENSE").read_text().startswith("MIT License")
     assert project["requires-python"] == ">=3.11" and "Python 3.11 or newer" in (ROOT / "README.md").read_text()
+
+
+PACKAGE = ("sigmascope", "landscapes", "optimizers", "robustness", "viewer", "hardware")
+MODULE_LINES, FUNCTION_LINES = 400, 60  # docs/design.md: small modules, functions that fit a screen
+
+
+def test_modules_and_functions_stay_small():
+    """No module of the package over 400 lines, no function over 60 (its docstring aside): the
+    size at which the next person can still read one whole."""
+    import ast
+
+    long_modules, long_functions = [], []
+    for folder in PACKAGE:
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            text = path.read_text()
+            name = str(path.relative_to(ROOT))
+            if text.count("\n") > MODULE_LINES:
+                long_modules.append(f"{name}: {text.count(chr(10))} lines")
+            for node in ast.walk(ast.parse(text)):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    first = node.body[0]
+                    documented = isinstance(first, ast.Expr) and isinstance(getattr(first, "value", None), ast.Constant)
+                    begins = first.end_lineno + 1 if documented and len(node.body) > 1 else node.lineno
+                    if node.end_lineno - begins + 1 > FUNCTION_LINES:
+                        long_functions.append(f"{name}:{node.lineno} {node.name}: {node.end_lineno - begins + 1} lines")
+    assert long_modules == [] and long_functions == []

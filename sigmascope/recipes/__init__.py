@@ -18,7 +18,7 @@ import dataclasses
 import importlib
 from types import ModuleType
 
-from sigmascope.landscapes.registry import UnknownNameError
+from sigmascope.names import UnknownNameError
 
 
 @dataclasses.dataclass(frozen=True)
