@@ -4,7 +4,9 @@
     >>> donut = landscapes.get("donut")
     >>> donut.fitness([[0.3, 0.0]])
 
-The registry finds landscapes by name and tag (``landscapes.names("synthetic")``).
+The registry finds landscapes by name and tag (``landscapes.names("synthetic")``); your own
+come from a function (``landscapes.from_function``) or by reference (``landscapes.get``
+with ``module:attribute``, ``gym:ENV_ID`` or an installed package's entry point).
 """
 
 from sigmascope.landscapes import (
@@ -14,6 +16,7 @@ from sigmascope.landscapes import (
     synthetic,  # noqa: F401  (registers the five Lehman landscapes)
 )
 from sigmascope.landscapes.base import Landscape, LandscapeError
+from sigmascope.landscapes.functions import from_function
 from sigmascope.landscapes.registry import (
     UnknownNameError,
     describe,
@@ -41,6 +44,7 @@ __all__ = [
     "fleeting_peaks",
     "for_record",
     "from_config",
+    "from_function",
     "get",
     "gradient_cliff",
     "gradient_gap",

@@ -110,6 +110,10 @@ class Landscape:
             ``Replayable`` and ``EvaluatedInParts`` (None: a plain function has none).
         rebuild: a picklable ``() -> Landscape`` that makes this landscape afresh in another
             process (the registry sets it); workers of the Ray backend build theirs with it.
+        reference: how a landscape that is not a built-in one is made again
+            (``landscapes.references``: a ``module:attribute``, a ``gym:`` id, an entry point or
+            an importable function, with its arguments); stored in run records so that every
+            command rebuilds it. None for the built-in landscapes, found by name.
     """
 
     name: str
@@ -126,6 +130,7 @@ class Landscape:
     constants: Mapping[str, Any] = field(default_factory=dict)
     task: Any = None
     rebuild: Callable[[], Landscape] | None = None
+    reference: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if len(self.start) != self.dimension:
@@ -241,4 +246,5 @@ class Landscape:
             "deterministic": self.deterministic,
             "tags": sorted(self.tags),
             "constants": dict(self.constants),
+            **({"reference": dict(self.reference)} if self.reference is not None else {}),
         }

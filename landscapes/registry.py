@@ -11,6 +11,7 @@ import functools
 from typing import Callable
 
 from sigmascope.files import canonical_json
+from sigmascope.landscapes import references
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.names import UnknownNameError  # re-exported: landscapes.UnknownNameError
 
@@ -45,9 +46,15 @@ def tags(name: str) -> frozenset[str]:
     return _entry(name)[1]
 
 
-def get(name: str) -> Landscape:
-    """A fresh landscape by name; unknown names raise ``UnknownNameError`` listing valid ones."""
+def get(name: str, args: dict | None = None) -> Landscape:
+    """A fresh landscape by name, or by reference (``landscapes.references``: ``module:attribute``,
+    ``gym:ENV_ID``, an installed package's entry point), made with ``args``; unknown names raise
+    ``UnknownNameError`` listing the valid ones."""
+    if name not in _FACTORIES and (":" in name or name in references.entry_point_names()):
+        return references.resolve(name, args)
     factory, registered_tags, _ = _entry(name)
+    if args:
+        raise LandscapeError(f"the built-in landscape {name!r} takes no arguments")
     landscape = factory()
     # ``rebuild``: other processes (Ray workers) make the same landscape by name.
     return dataclasses.replace(landscape, tags=landscape.tags | registered_tags,
@@ -64,7 +71,7 @@ def from_config(config: dict) -> Landscape:
         raise LandscapeError("the record names no landscape")
     key = canonical_json(config)
     if key not in _FROM_CONFIG:
-        landscape = get(name)
+        landscape = _made_again(config)
         if _without_tags(landscape.config()) != _without_tags(config):
             raise LandscapeError(
                 f"the record's landscape {name!r} differs from the registered one "
@@ -75,6 +82,16 @@ def from_config(config: dict) -> Landscape:
 
 
 _FROM_CONFIG: dict[str, Landscape] = {}
+
+
+def _made_again(config: dict) -> Landscape:
+    """The landscape of a record's config: by its reference, or by its built-in name."""
+    if "reference" in config:
+        return references.from_reference(config["reference"])
+    if str(config.get("constants", {}).get("function", "")).startswith("not importable"):
+        raise LandscapeError(f"the record's landscape {config['name']!r} was made from a function that cannot be "
+                             "imported (a lambda or a local function): define it at module level to study its runs")
+    return get(config["name"])
 
 
 def for_record(record) -> Landscape:
@@ -101,4 +118,4 @@ def _entry(name: str):
     try:
         return _FACTORIES[name]
     except KeyError:
-        raise UnknownNameError("landscape", name, names()) from None
+        raise UnknownNameError("landscape", name, names() + references.entry_point_names()) from None

@@ -19,6 +19,7 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import re
 from collections.abc import Callable
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from sigmascope.optimizers.records import RecordError, RunRecord, find_records
 
 @dataclasses.dataclass(frozen=True)
 class RunPlan:
-    landscape: str  # a registered name
+    landscape: str  # a spec: a built-in name or a reference (landscapes.get)
     optimizer: Optimizer
     seeds: tuple[int, ...]
     iterations: int
@@ -37,6 +38,7 @@ class RunPlan:
     population_every: int = 0
     mean_every: int = 1
     checkpoint_every: int = 20
+    landscape_args: dict | None = None  # the arguments of a referenced landscape
 
 
 def run_id(arguments: dict) -> str:
@@ -54,7 +56,7 @@ def record_name(record: RunRecord) -> str:
     of the whole configuration, so different runs never overwrite each other in one folder
     (and re-running the same configuration and seed replaces its record)."""
     config = record.optimizer
-    parts = [record.landscape["name"], config["name"]]
+    parts = [_file_safe(record.landscape["name"]), config["name"]]
     if config.get("sigma") is not None:
         parts.append(f"sigma{config['sigma']:g}")
     if config.get("learning_rate") is not None:
@@ -64,6 +66,11 @@ def record_name(record: RunRecord) -> str:
     described = json.dumps([record.landscape, config], sort_keys=True)
     parts.append(hashlib.sha256(described.encode()).hexdigest()[:6])
     return "_".join(parts + [f"seed{record.seed}"])
+
+
+def _file_safe(name: str) -> str:
+    """A landscape's name as part of a file name (gym:CartPole-v1 -> gym-CartPole-v1)."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", name)
 
 
 def finished_seeds(plan: RunPlan, landscape) -> set[int]:
@@ -119,7 +126,7 @@ def execute(plan: RunPlan, seeds: list[int], backend, on_record: Callable[[RunRe
     from sigmascope import landscapes, optimizers
 
     reporter = reporter or Reporter()
-    landscape = landscapes.get(plan.landscape)
+    landscape = landscapes.get(plan.landscape, plan.landscape_args)
     if fusable(landscape, plan.optimizer, backend):
         with reporter.fused(seeds):
             records = optimizers.run_fused(plan.optimizer, landscape, plan.iterations,
@@ -130,7 +137,7 @@ def execute(plan: RunPlan, seeds: list[int], backend, on_record: Callable[[RunRe
         return
     for seed in seeds:
         record = optimizers.run(  # a fresh landscape: a stateful one's state is the run's own
-            plan.optimizer, landscapes.get(plan.landscape), plan.iterations, seed=seed,
+            plan.optimizer, landscapes.get(plan.landscape, plan.landscape_args), plan.iterations, seed=seed,
             population_every=plan.population_every, mean_every=plan.mean_every, progress=reporter.seed(seed),
             backend=backend, checkpoint=checkpoint_path(plan, seed), checkpoint_every=plan.checkpoint_every,
         )

@@ -124,8 +124,38 @@ def add_study_flags(parser, sigma_required: bool) -> None:
                              "where fitness is positive), start (each run's fitness at its start), or a number")
 
 
-def add_runs_argument(parser) -> None:
-    parser.add_argument("runs", nargs="+", type=Path, metavar="RUN_OR_DIR", help="run records or folders of them")
+def landscape_arguments(text: str) -> dict:
+    """--landscape-args: a JSON object of keyword arguments."""
+    import json
+
+    try:
+        value = json.loads(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r} ({error})") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object such as '{{\"hidden\": [16]}}', got {text!r}")
+    return value
+
+
+def add_landscape_flags(parser, required: str = "") -> None:
+    parser.add_argument("--landscape", metavar="SPEC",
+                        help="a built-in name (see `sigmascope list`), module:attribute (a Landscape or a function "
+                             "returning one), gym:ENV_ID, or an installed package's landscape" + required)
+    parser.add_argument("--landscape-args", type=landscape_arguments, metavar="JSON",
+                        help="keyword arguments of a module:attribute or gym: landscape, as a JSON object")
+
+
+def add_runs_argument(parser, points: bool = False) -> None:
+    """The runs a command reads; with ``points``, also solutions found elsewhere (``--theta``)."""
+    if not points:
+        parser.add_argument("runs", nargs="+", type=Path, metavar="RUN_OR_DIR", help="run records or folders of them")
+        return
+    parser.add_argument("runs", nargs="*", type=Path, metavar="RUN_OR_DIR",
+                        help="run records or folders of them (or none, with --theta)")
+    parser.add_argument("--theta", type=Path, action="append", metavar="FILE",
+                        help="a solution found elsewhere, as a one-point run: a .npy vector, an .npz (its array "
+                             "theta) or a run record's final mean; evaluated on --landscape (repeatable)")
+    add_landscape_flags(parser)
 
 
 # -- files --------------------------------------------------------------------------------------
@@ -142,6 +172,33 @@ def load_runs(paths: list[Path]):
     if not files:
         raise UsageError(f"no run records (*.run.npz) in {', '.join(map(str, paths))}")
     return [(path, RunRecord.load(path)) for path in files]
+
+
+def load_runs_and_points(args):
+    """(name, record) for the runs given and for every ``--theta`` point (a one-point record on
+    ``--landscape``, or on a run record's own landscape when the point is its final mean)."""
+    from sigmascope import landscapes
+    from sigmascope.optimizers.point import load_point, point_record
+
+    if args.landscape is None and args.landscape_args is not None:
+        raise UsageError("--landscape-args go with --landscape")
+    if args.landscape is not None and not args.theta:
+        raise UsageError("--landscape names the landscape of --theta points; give --theta FILE")
+    runs = [(str(path), record) for path, record in load_runs(args.runs)] if args.runs else []
+    for path in args.theta or []:
+        if not path.exists():
+            raise UsageError(f"{path} does not exist")
+        theta, record = load_point(path)
+        if args.landscape is not None:
+            landscape = landscapes.get(args.landscape, args.landscape_args)
+        elif record is not None:
+            landscape = landscapes.for_record(record)
+        else:
+            raise UsageError(f"--theta {path}: give --landscape SPEC, the landscape to evaluate it on")
+        runs.append((str(path), point_record(landscape, theta, source=str(path), label=path.stem)))
+    if not runs:
+        raise UsageError("give run records or folders of them, or --theta FILE with --landscape SPEC")
+    return runs
 
 
 def check_writable(folder: Path) -> None:

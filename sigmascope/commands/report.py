@@ -6,14 +6,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from sigmascope.commands.common import UsageError, add_runs_argument, add_study_flags, load_runs
+from sigmascope.commands.common import UsageError, add_runs_argument, add_study_flags, load_runs_and_points
 
 NAME = "report"
 HELP = "one self-contained HTML report of runs: landscapes, curves, robustness"
 
 
 def add_arguments(parser) -> None:
-    add_runs_argument(parser)
+    add_runs_argument(parser, points=True)
     parser.add_argument("--out", required=True, type=Path, metavar="FILE.html",
                         help="the report (a .json sidecar beside it)")
     parser.add_argument("--png", type=Path, metavar="DIR", help="also every figure as PNG in DIR (kaleido, Chromium)")
@@ -36,7 +36,7 @@ def run(args) -> int:
     if args.out.is_dir():
         raise UsageError(f"--out {args.out} is a folder; give a file name such as {args.out / 'report.html'}")
     began = time.perf_counter()
-    loaded = [(str(path), record) for path, record in load_runs(args.runs)]
+    loaded = load_runs_and_points(args)
     built = report.build(loaded, sigma=sigma, perturbations=args.perturbations, repeats=args.repeats,
                          seed=args.seed, baseline="auto" if args.baseline is None else args.baseline, title=args.title,
                          per_layer=args.per_layer)

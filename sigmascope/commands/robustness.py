@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from sigmascope.commands.common import UsageError, add_runs_argument, add_study_flags, load_runs, share
+from sigmascope.commands.common import UsageError, add_runs_argument, add_study_flags, load_runs_and_points, share
 from sigmascope.files import write_text
 
 NAME = "robustness"
@@ -14,7 +14,7 @@ HELP = "perturb each run's final mean: Lehman's robustness score and more"
 
 
 def add_arguments(parser) -> None:
-    add_runs_argument(parser)
+    add_runs_argument(parser, points=True)
     add_study_flags(parser, sigma_required=True)
     parser.add_argument("--out", type=Path, metavar="FILE", help="write the results as JSON to FILE")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -29,8 +29,8 @@ def run(args) -> int:
 
     if args.sigma is not None and not args.sigma > 0:
         raise UsageError(f"--sigma must be > 0, got {args.sigma:g}")
-    loaded = load_runs(args.runs)
-    studied = robust.study_runs([(str(path), record) for path, record in loaded], [args.sigma],
+    loaded = load_runs_and_points(args)
+    studied = robust.study_runs(loaded, [args.sigma],
                                 args.perturbations, args.repeats, args.seed, args.baseline, args.per_layer)
     entries = [per_sigma[0][0] for per_sigma in studied]  # one sigma: each run's only study
     if len(entries) == 1:

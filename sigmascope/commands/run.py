@@ -17,6 +17,7 @@ from sigmascope.commands import hyperparameters
 from sigmascope.commands.common import (
     UsageError,
     add_backend_flags,
+    add_landscape_flags,
     backend,
     check_writable,
     console,
@@ -37,7 +38,7 @@ LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--landscape", help="landscape name (see `sigmascope list`); required unless --resume")
+    add_landscape_flags(parser, "; required unless --resume")
     parser.add_argument("--optimizer", help="optimizer name (see `sigmascope list`); required unless --resume")
     parser.add_argument("--iterations", type=positive_int, default=1000, help="iterations (default 1000)")
     hyperparameters.add_flags(parser, hyperparameters.flags())
@@ -68,7 +69,8 @@ def extras(args) -> list[str]:
 def _resumable() -> list[str]:
     """The arguments run.json keeps: what the runs are, not how they are run."""
     declared = [flag.dest for flag in hyperparameters.flags().values()]
-    return ["landscape", "optimizer", *declared, "iterations", "population_every", "mean_every", "seed", "seeds"]
+    return ["landscape", "landscape_args", "optimizer", *declared, "iterations", "population_every", "mean_every",
+            "seed", "seeds"]
 
 
 def _run_arguments(args) -> dict:
@@ -91,6 +93,8 @@ def _resumed(args):
         raise UsageError(f"{args.resume} holds no {RUN_FILE}: not the --out of a `sigmascope run`") from None
     except (OSError, ValueError) as error:
         raise UsageError(f"cannot read {args.resume / RUN_FILE}: {error}") from None
+    if isinstance(saved, dict):
+        saved.setdefault("landscape_args", None)  # run files of 0.2.0 took built-in landscapes only
     if not isinstance(saved, dict) or set(saved) != set(_resumable()):
         raise UsageError(f"{args.resume / RUN_FILE} is not a run file of this version of sigmascope")
     vars(args).update(saved, out=args.resume)
@@ -111,8 +115,12 @@ def _plan(args):
         raise UsageError("--population-every must be >= 0")
     if args.view and args.resume:
         raise UsageError("--view streams fresh runs; resume without it, then `sigmascope view` the records")
-    arguments = {k: v for k, v in _run_arguments(args).items() if k not in ("seed", "seeds")}
-    return RunPlan(landscape=args.landscape, optimizer=optimizer, seeds=tuple(seeds), iterations=args.iterations,
+    # Checkpoints are named by the run's arguments (not its seeds); without landscape arguments,
+    # as before they existed, so that runs begun by 0.2.0 still find theirs.
+    arguments = {k: v for k, v in _run_arguments(args).items()
+                 if k not in ("seed", "seeds") and not (k == "landscape_args" and v is None)}
+    return RunPlan(landscape=args.landscape, landscape_args=args.landscape_args, optimizer=optimizer,
+                   seeds=tuple(seeds), iterations=args.iterations,
                    out=args.out, run_id=run_id(arguments), population_every=args.population_every,
                    mean_every=args.mean_every, checkpoint_every=args.checkpoint_every)
 
@@ -121,7 +129,7 @@ def run(args) -> int:
     from sigmascope import landscapes, orchestration
 
     args = _resumed(args)
-    landscape = landscapes.get(args.landscape)
+    landscape = landscapes.get(args.landscape, args.landscape_args)
     plan = _plan(args)
     check_writable(args.out)
     write_text(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))

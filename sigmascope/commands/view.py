@@ -3,14 +3,14 @@ listens on 127.0.0.1 unless ``--host`` says otherwise."""
 
 from __future__ import annotations
 
-from sigmascope.commands.common import add_runs_argument, load_runs, port, serve
+from sigmascope.commands.common import add_runs_argument, load_runs_and_points, port, serve
 
 NAME = "view"
 HELP = "the browser viewer of runs (viser), on this machine only unless --host"
 
 
 def add_arguments(parser) -> None:
-    add_runs_argument(parser)
+    add_runs_argument(parser, points=True)
     parser.add_argument("--port", type=port, default=8080,
                         help="port (default 8080; the next free one if taken; 0: any)")
     parser.add_argument("--host", default="127.0.0.1",
@@ -26,7 +26,7 @@ def extras(args) -> list[str]:
 def run(args) -> int:
     from sigmascope.viewer.server import view_runs
 
-    viewer = view_runs(load_runs(args.runs), host=args.host, port=args.port, copies=args.copies)
+    viewer = view_runs(load_runs_and_points(args), host=args.host, port=args.port, copies=args.copies)
     if viewer.skipped:
         print(f"not shown (neither 2-D nor MuJoCo): {', '.join(viewer.skipped)}", flush=True)
     return serve(viewer)

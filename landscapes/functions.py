@@ -1,0 +1,95 @@
+"""A landscape from a plain function, in one call: ``from_function(fn, dimension=...)``.
+
+``fn`` maps parameters ``(..., n)`` to values ``(...)``. Written in JAX, it is traced once to
+find out (``jax.eval_shape``), and the landscape is then pure JAX: runs of it fuse into one
+compiled call. Written in numpy, the landscape runs ask/tell. A loss is minimized by giving
+``maximize=False``: the landscape's fitness is then ``-fn`` (sigmascope always maximizes), and
+its constants say so, in every record.
+
+A module-level function (importable by its module and name) is also a reference: records of it
+say where it lives, so that ``robustness``, ``report``, ``view`` and Ray workers make the same
+landscape again. A lambda or a local function makes a landscape for this process only.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from typing import Any, Callable
+
+import numpy as np
+
+from sigmascope.landscapes.base import Landscape, LandscapeError
+
+
+def from_function(fn: Callable[[Any], Any], dimension: int, start=None, name: str | None = None, box=None,
+                  maximize: bool = True, description: str | None = None) -> Landscape:
+    """The landscape of ``fn`` over ``dimension`` parameters, starting at ``start`` (default the
+    origin), fitness ``fn`` (``maximize``) or ``-fn`` (a loss); ``box`` ((lo, hi) per parameter)
+    is a 2-D landscape's plotting box."""
+    if not callable(fn):
+        raise LandscapeError(f"from_function takes a function, got {type(fn).__name__}")
+    if not isinstance(dimension, int) or dimension < 1:
+        raise LandscapeError(f"dimension must be an integer >= 1, got {dimension!r}")
+    start = tuple(float(v) for v in (np.zeros(dimension) if start is None else np.ravel(start)))
+    name = name or getattr(fn, "__name__", "function")
+    pure_jax = _traces(fn, dimension)
+    if not pure_jax:
+        shape = np.shape(fn(np.zeros((3, dimension))))
+        if shape != (3,):
+            raise LandscapeError(f"the function must map parameters (..., {dimension}) to values (...); "
+                                 f"a batch of 3 gave shape {shape}")
+    sign = 1.0 if maximize else -1.0
+
+    def fitness(thetas, key=None):
+        if pure_jax:
+            import jax.numpy as jnp
+
+            return sign * fn(jnp.asarray(thetas))
+        return sign * np.asarray(fn(np.asarray(thetas, dtype=float)), dtype=float)
+
+    arguments = {"dimension": dimension, "start": list(start), "name": name,
+                 "box": [list(b) for b in box] if box is not None else None, "maximize": bool(maximize),
+                 "description": description}
+    where = _importable(fn)
+    return Landscape(
+        name=name,
+        description=description or f"{name}, a user's function ({'maximized' if maximize else 'minimized'})",
+        dimension=dimension,
+        start=start,
+        fitness_fn=fitness,
+        box=tuple(tuple(b) for b in box) if box is not None else None,
+        pure_jax=pure_jax,
+        constants={"objective": "fitness = fn" if maximize else "fn is a loss: fitness = -fn",
+                   "function": where or "not importable (a lambda or a local function)", "pure_jax": pure_jax},
+        reference={"spec": where, "function": True, "args": arguments} if where else None,
+        rebuild=functools.partial(from_function, fn, **arguments) if where else None,
+    )
+
+
+def _traces(fn, dimension: int) -> bool:
+    """Whether ``fn`` is a JAX function of a batch: it traces, and gives one value per row."""
+    import jax
+
+    try:
+        shape = jax.eval_shape(fn, jax.ShapeDtypeStruct((3, dimension), jax.numpy.result_type(float))).shape
+    except Exception:  # numpy code meets a tracer: not pure JAX, which is allowed
+        return False
+    if tuple(shape) != (3,):
+        raise LandscapeError(f"the function must map parameters (..., {dimension}) to values (...); "
+                             f"a batch of 3 gave shape {tuple(shape)}")
+    return True
+
+
+def _importable(fn) -> str | None:
+    """``module:qualname`` when that names this very function (so a record can say where it is)."""
+    module, qualname = getattr(fn, "__module__", None), getattr(fn, "__qualname__", "")
+    if not module or "<" in qualname or module == "__main__":
+        return None
+    try:
+        target = importlib.import_module(module)
+        for part in qualname.split("."):
+            target = getattr(target, part)
+    except (ImportError, AttributeError):
+        return None
+    return f"{module}:{qualname}" if target is fn else None

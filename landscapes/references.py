@@ -1,0 +1,139 @@
+"""Landscapes that are not built in, by reference: the user's own tasks, everywhere a name is
+accepted (``landscapes.get``, ``sigmascope run --landscape``), and made again from the run
+record by every command that reads one.
+
+A landscape spec is one of
+
+- a built-in name (``donut``; ``sigmascope list``), found in the registry;
+- ``module:attribute``: a ``Landscape``, or a callable returning one, called with the spec's
+  arguments (``--landscape-args JSON``);
+- ``gym:ENV_ID``: a gymnasium environment with a policy (``landscapes.gym_env``; the arguments
+  choose the policy and the episodes);
+- a name an installed package registers under the entry-point group ``sigmascope.landscapes``
+  (in its pyproject: ``[project.entry-points."sigmascope.landscapes"] mytask =
+  "mypkg.tasks:make"``), called like a ``module:attribute``.
+
+What made the landscape is its ``reference`` (the spec, the arguments, and the package and its
+version where there is one), which the run record keeps; ``rebuild`` makes the same landscape in
+a Ray worker. A reference that no longer imports is one clear ``LandscapeError`` naming it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import importlib
+import json
+from importlib import metadata
+from typing import Any
+
+from sigmascope.landscapes.base import Landscape, LandscapeError
+
+ENTRY_POINTS = "sigmascope.landscapes"
+GYM = "gym:"
+
+
+def is_reference(spec: str) -> bool:
+    """Whether ``spec`` names something other than a built-in landscape."""
+    return ":" in spec or spec in entry_point_names()
+
+
+def resolve(spec: str, args: dict | None = None) -> Landscape:
+    """The landscape ``spec`` refers to, made with ``args``; its ``reference`` and ``rebuild`` set."""
+    args = dict(args or {})
+    _check_json(spec, args)
+    if spec.startswith(GYM):
+        from sigmascope.landscapes import gym_env
+
+        landscape, reference = _call(gym_env.make, spec, [spec[len(GYM):]], args), {"spec": spec, "args": args}
+    elif ":" in spec:
+        landscape, reference = _call(_imported(spec), spec, [], args), {"spec": spec, "args": args, **_package(spec)}
+    else:
+        point = _entry_point(spec)
+        reference = {"spec": spec, "args": args, "entry_point": point.value, **_package(point.value)}
+        landscape = _call(_loaded(point), spec, [], args)
+    return dataclasses.replace(landscape, reference=reference, rebuild=functools.partial(resolve, spec, args))
+
+
+def from_reference(reference: dict) -> Landscape:
+    """A landscape made again from a run record's ``reference``."""
+    if not isinstance(reference, dict) or not isinstance(reference.get("spec"), str):
+        raise LandscapeError("the record's landscape reference is not one sigmascope wrote")
+    if reference.get("function"):
+        from sigmascope.landscapes.functions import from_function
+
+        return from_function(_imported(reference["spec"]), **reference.get("args", {}))
+    return resolve(reference["spec"], reference.get("args"))
+
+
+def entry_point_names() -> list[str]:
+    return sorted(point.name for point in metadata.entry_points(group=ENTRY_POINTS))
+
+
+def _entry_point(name: str):
+    for point in metadata.entry_points(group=ENTRY_POINTS):
+        if point.name == name:
+            return point
+    raise LandscapeError(f"no landscape {name!r}: not built in and no installed package registers it")
+
+
+def _loaded(point):
+    try:
+        return point.load()
+    except Exception as error:  # the package's own import error, whatever it is
+        raise LandscapeError(f"the landscape {point.name!r} of an installed package ({point.value}) does not "
+                             f"import: {type(error).__name__}: {error}") from None
+
+
+def _imported(spec: str):
+    """The object ``module:attribute`` names (the attribute may be dotted: ``Class.method``)."""
+    module_name, _, attribute = spec.partition(":")
+    if not module_name or not attribute:
+        raise LandscapeError(f"a landscape reference looks like module:attribute, got {spec!r}")
+    try:
+        target = importlib.import_module(module_name)
+    except Exception as error:  # the module's own import error, whatever it is
+        raise LandscapeError(f"the landscape reference {spec!r} does not import: {type(error).__name__}: "
+                             f"{error}") from None
+    for part in attribute.split("."):
+        if not hasattr(target, part):
+            raise LandscapeError(f"the landscape reference {spec!r}: {module_name} has no {attribute!r}")
+        target = getattr(target, part)
+    return target
+
+
+def _call(target, spec: str, positional: list, args: dict) -> Landscape:
+    """``target`` if it is a landscape (then without arguments), else ``target(*positional, **args)``."""
+    if isinstance(target, Landscape):
+        if args:
+            raise LandscapeError(f"{spec!r} is a landscape, not a function of arguments: drop the arguments")
+        return target
+    if not callable(target):
+        raise LandscapeError(f"{spec!r} is neither a Landscape nor a callable that returns one")
+    try:
+        made = target(*positional, **args)
+    except LandscapeError:
+        raise
+    except TypeError as error:  # wrong arguments, or not a factory at all: the user's to fix
+        raise LandscapeError(f"{spec!r} cannot be called with {args or 'no arguments'} ({error}); a reference "
+                             "names a Landscape or a function that returns one (for a fitness function, use "
+                             "landscapes.from_function)") from None
+    if not isinstance(made, Landscape):
+        raise LandscapeError(f"{spec!r} returned a {type(made).__name__}, not a Landscape (for a fitness function "
+                             "use landscapes.from_function)")
+    return made
+
+
+def _package(spec: str) -> dict[str, Any]:
+    """The installed distribution that provides ``spec``'s top-level module, and its version."""
+    top = spec.partition(":")[0].split(".")[0]
+    for name in metadata.packages_distributions().get(top, []):
+        return {"package": name, "version": metadata.version(name)}
+    return {}
+
+
+def _check_json(spec: str, args: dict) -> None:
+    try:
+        json.dumps(args, allow_nan=False)
+    except (TypeError, ValueError) as error:
+        raise LandscapeError(f"the arguments of {spec!r} must be JSON (a record keeps them): {error}") from None

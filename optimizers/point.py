@@ -1,0 +1,77 @@
+"""A solution found elsewhere (an evosax or EvoTorch run, a policy trained by another library) as
+a one-point run record, so that robustness studies, reports and viewers take it like a run.
+
+The record has one iteration: its mean, and its final mean, are the point; its fitness is
+measured once on the landscape (with the evaluation key of seed 0 of the drivers, so a
+stochastic landscape gives what an ask/tell run's first evaluation of that point would); it has
+no search distribution (sigma 0) and no population (the expected fitness is NaN).
+``run["runner"]`` is ``"point"`` and ``run["source"]`` says where the point came from.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers.base import OptimizerError
+from sigmascope.optimizers.records import SUFFIX, RecordError, RunRecord
+
+
+def point_record(landscape: Landscape, theta, source: str = "a parameter vector", label: str = "point") -> RunRecord:
+    """The one-point run record of ``theta`` (n,) on ``landscape``."""
+    import jax
+
+    from sigmascope.optimizers.run_setup import run_keys, versions
+
+    theta = np.asarray(theta, dtype=float)
+    if theta.shape != (landscape.dimension,):
+        raise OptimizerError(f"{landscape.name!r} takes {landscape.dimension} parameters; the point has shape "
+                             f"{theta.shape}")
+    state = landscape.state()  # before the evaluation: what it is measured with
+    fitness = float(np.asarray(landscape.fitness(theta[None], jax.random.fold_in(run_keys(0)[1], 0)))[0])
+    arrays = {"mean": theta[None], "fitness": np.array([fitness]), "expected_fitness": np.array([np.nan]),
+              "sigma": np.zeros(1), "evaluations": np.ones(1, dtype=np.int32), "wall_time": np.zeros(1),
+              "nonfinite": np.array([int(not np.isfinite(fitness))], dtype=np.int32), "final_mean": theta}
+    return RunRecord(landscape=landscape.config(),
+                     optimizer={"name": label, "sigma": None, "population_size": 1, "iterations": 1},
+                     seed=0, arrays=arrays, final_fitness=fitness, final_expected_fitness=float("nan"),
+                     run={"runner": "point", "source": source, "label": label, **versions()},
+                     landscape_state=state)
+
+
+def load_point(path: str | Path) -> tuple[np.ndarray, RunRecord | None]:
+    """A parameter vector from a file: a ``.npy`` vector, an ``.npz`` holding one array (or one
+    named ``theta`` or ``final_mean``), or a run record (its final mean, and the record itself)."""
+    path = Path(path)
+    try:
+        if path.name.endswith(SUFFIX):
+            record = RunRecord.load(path)
+            return np.asarray(record.final_mean, dtype=float), record
+        if path.suffix == ".npz":
+            return _from_npz(path), None
+        return _vector(np.load(path, allow_pickle=False), path), None
+    except (ValueError, OSError, zipfile.BadZipFile, RecordError) as error:
+        if isinstance(error, (FileNotFoundError, RecordError, OptimizerError)):
+            raise
+        raise OptimizerError(f"cannot read a parameter vector from {path}: {error}") from None
+
+
+def _from_npz(path: Path) -> np.ndarray:
+    with np.load(path, allow_pickle=False) as archive:
+        names = list(archive.files)
+        for name in ("theta", "final_mean"):
+            if name in names:
+                return _vector(archive[name], path)
+        if len(names) == 1:
+            return _vector(archive[names[0]], path)
+    raise OptimizerError(f"{path} holds {', '.join(names) or 'nothing'}: name the vector theta (or keep one array)")
+
+
+def _vector(values, path: Path) -> np.ndarray:
+    values = np.asarray(values)
+    if values.ndim != 1 or not np.issubdtype(values.dtype, np.number):
+        raise OptimizerError(f"{path} must hold one vector of numbers, got {values.dtype} of shape {values.shape}")
+    return values.astype(float)

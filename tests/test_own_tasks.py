@@ -1,0 +1,143 @@
+"""Bring your own task: a function in one call, a landscape by reference (module:attribute, an
+installed package's entry point), records of them that every command makes again, and a
+solution found elsewhere scored as a one-point run."""
+
+import json
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sigmascope import cli, landscapes, optimizers
+from sigmascope.landscapes import LandscapeError
+from sigmascope.optimizers.point import load_point, point_record
+
+PACKAGE = '''
+import jax.numpy as jnp
+import numpy as np
+from sigmascope import landscapes
+
+def rastrigin(x):
+    return 10 * x.shape[-1] + jnp.sum(x ** 2 - 10 * jnp.cos(2 * jnp.pi * x), axis=-1)
+
+def numpy_sphere(x):
+    return -np.sum(np.asarray(x) ** 2, axis=-1)
+
+def make(dimension=3):
+    return landscapes.from_function(rastrigin, dimension=dimension, start=[2.0] * dimension, maximize=False,
+                                    name="rastrigin")
+
+TASK = landscapes.from_function(numpy_sphere, dimension=2, start=[1.0, -1.0], name="numpy-sphere")
+'''
+
+
+@pytest.fixture
+def package(tmp_path, monkeypatch):
+    """``yourtasks``, an installed package (a dist-info with an entry point) on the path."""
+    root = tmp_path / "site"
+    (root / "yourtasks").mkdir(parents=True)
+    (root / "yourtasks" / "__init__.py").write_text(PACKAGE)
+    info = root / "yourtasks-1.2.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: yourtasks\nVersion: 1.2\n")
+    (info / "entry_points.txt").write_text("[sigmascope.landscapes]\nrastrigin-3 = yourtasks:make\n")
+    (info / "top_level.txt").write_text("yourtasks\n")
+    monkeypatch.syspath_prepend(str(root))
+    return root
+
+
+def _run(arguments, root, cwd):
+    env = {"PYTHONPATH": str(root), "SIGMASCOPE_CACHE_DIR": "", "PATH": "/usr/bin:/bin"}
+    return subprocess.run([sys.executable, "-m", "sigmascope", *arguments], capture_output=True, text=True,
+                          timeout=300, cwd=cwd, env=env)
+
+
+def test_a_jax_function_is_a_pure_landscape_and_a_loss_is_negated(package):
+    import yourtasks
+
+    loss = landscapes.from_function(yourtasks.rastrigin, dimension=2, maximize=False)
+    assert loss.pure_jax and loss.name == "rastrigin"
+    np.testing.assert_allclose(loss.fitness([[0.0, 0.0], [1.0, 1.0]]), [0.0, -2.0], atol=1e-12)
+    assert "-fn" in loss.config()["constants"]["objective"]  # the record says fitness is the negated loss
+    records = optimizers.run_fused(optimizers.OpenES(sigma=0.1, population_size=20, learning_rate=0.05), loss, 50,
+                                   seeds=[0, 1], starts=[[0.2, -0.1]] * 2)
+    assert all(r.final_fitness > loss.fitness([[0.2, -0.1]])[0] for r in records)  # towards the minimum at 0
+    again = landscapes.from_config(records[0].landscape)  # made again from the record
+    np.testing.assert_array_equal(np.asarray(again.fitness(records[0].final_mean[None])),
+                                  np.asarray(loss.fitness(records[0].final_mean[None])))
+
+
+def test_a_numpy_function_runs_ask_tell_and_a_lambda_is_refused_later_with_one_line(package):
+    import yourtasks
+
+    assert not yourtasks.TASK.pure_jax
+    with pytest.raises(optimizers.OptimizerError, match="not pure JAX"):
+        optimizers.run_fused(optimizers.OpenES(sigma=0.1, population_size=4), yourtasks.TASK, 3)
+    record = optimizers.run(optimizers.OpenES(sigma=0.1, population_size=4), yourtasks.TASK, 3)
+    assert landscapes.from_config(record.landscape).name == "numpy-sphere"
+    local = landscapes.from_function(lambda x: -jnp.sum(x ** 2, axis=-1), dimension=2)
+    record = optimizers.run(optimizers.OpenES(sigma=0.1, population_size=4), local, 2)
+    with pytest.raises(LandscapeError, match="cannot be imported"):
+        landscapes.from_config(record.landscape)
+
+
+def test_a_function_of_the_wrong_shape_is_refused_at_once():
+    with pytest.raises(LandscapeError, match=r"a batch of 3 gave shape \(3, 2\)"):
+        landscapes.from_function(lambda x: x * 2.0, dimension=2)
+
+
+def test_references_say_what_made_them_and_fail_with_one_line(package):
+    made = landscapes.get("yourtasks:make", {"dimension": 4})
+    assert made.dimension == 4
+    assert made.config()["reference"] == {"spec": "yourtasks:make", "args": {"dimension": 4},
+                                          "package": "yourtasks", "version": "1.2"}
+    by_entry = landscapes.get("rastrigin-3")  # an installed package's entry point
+    assert by_entry.dimension == 3 and by_entry.config()["reference"]["entry_point"] == "yourtasks:make"
+    assert landscapes.get("donut").config().get("reference") is None  # built-ins: records unchanged
+    for spec, message in [("nosuchmodule:make", "does not import: ModuleNotFoundError"),
+                          ("yourtasks:missing", "has no 'missing'"),
+                          ("yourtasks:rastrigin", "a reference names a Landscape or a function that returns one")]:
+        with pytest.raises(LandscapeError, match=message):
+            landscapes.get(spec)
+    with pytest.raises(LandscapeError, match="takes no arguments"):
+        landscapes.get("donut", {"x": 1})
+
+
+def test_the_command_line_runs_studies_and_resumes_a_referenced_landscape(package, tmp_path):
+    out = tmp_path / "runs"
+    run = ["run", "--landscape", "yourtasks:make", "--landscape-args", '{"dimension": 5}', "--optimizer", "es",
+           "--sigma", "0.1", "--iterations", "20", "--seeds", "0-1", "--out", str(out)]
+    result = _run(run, package, tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert json.loads((out / "run.json").read_text())["landscape_args"] == {"dimension": 5}
+    study = _run(["robustness", str(out), "--sigma", "0.05", "--perturbations", "50", "--baseline", "-300",
+                  "--json"], package, tmp_path)
+    assert study.returncode == 0, study.stderr
+    assert [row["landscape"] for row in json.loads(study.stdout)["runs"]] == ["rastrigin", "rastrigin"]
+    resumed = _run(["run", "--resume", str(out)], package, tmp_path)
+    assert resumed.returncode == 0 and "already finished" in resumed.stdout, resumed.stderr
+    gone = _run(["robustness", str(out), "--sigma", "0.05"], tmp_path / "nothing", tmp_path)  # the package is gone
+    assert gone.returncode == 2 and gone.stderr.count("\n") == 1
+    assert "yourtasks:make" in gone.stderr and "does not import" in gone.stderr
+
+
+def test_a_solution_found_elsewhere_is_scored_as_a_one_point_run(package, tmp_path):
+    theta = np.full(5, 0.01)
+    np.save(tmp_path / "solution.npy", theta)
+    landscape = landscapes.get("yourtasks:make", {"dimension": 5})
+    record = point_record(landscape, theta, source="solution.npy")
+    assert record.iterations == 1 and record.final_fitness == float(landscape.fitness(theta[None])[0])
+    assert record.run["runner"] == "point" and np.isnan(record.final_expected_fitness)
+    np.testing.assert_array_equal(load_point(tmp_path / "solution.npy")[0], theta)
+    assert cli.main(["robustness", "--landscape", "yourtasks:make", "--landscape-args", '{"dimension": 5}',
+                     "--theta", str(tmp_path / "solution.npy"), "--sigma", "0.05", "--perturbations", "50",
+                     "--baseline", "-300", "--out", str(tmp_path / "study.json")]) == 0
+    study = json.loads((tmp_path / "study.json").read_text())
+    assert study["unperturbed"] == pytest.approx(record.final_fitness) and 0 < study["score"] <= 1
+    assert cli.main(["robustness", "--theta", str(tmp_path / "solution.npy"), "--sigma", "0.05"]) == 2
+    (tmp_path / "matrix.npy").write_bytes(b"")
+    np.save(tmp_path / "matrix.npy", np.zeros((2, 5)))
+    with pytest.raises(optimizers.OptimizerError, match="one vector"):
+        load_point(tmp_path / "matrix.npy")
