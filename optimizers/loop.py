@@ -56,6 +56,10 @@ class Iteration(NamedTuple):
     fitness: np.ndarray  # (P,)
     fitness_at_mean: float
     expected_fitness: float
+    # Trailing, with defaults, so that building one from the seven fields above and reading
+    # them by name keep working: what a scalar log or a live table needs of the record's row.
+    evaluations: int = 0  # cumulative candidate evaluations after iteration t (the record's)
+    wall_time: float = 0.0  # cumulative wall-clock seconds after iteration t (the record's)
 
 
 def run(
@@ -216,9 +220,10 @@ class _AskTellLoop:
     def _record(self, t: int, proposal: Proposal):
         """Tell the proposal; record the iteration; show it to the watcher."""
         state, row, _ = self.step.advance(proposal)
-        self.recorder.add(t, row, proposal, time.perf_counter() - self.began)
+        wall_time = time.perf_counter() - self.began
+        self.recorder.add(t, row, proposal, wall_time)
         if self.watch is not None:
-            self.watch(_iteration(t, row, proposal))
+            self.watch(_iteration(t, row, proposal, wall_time))
         return state
 
     def _final(self, t: int, proposal: Proposal, landscape_state) -> _Final:
@@ -268,6 +273,7 @@ def _ask_tell_step(optimizer: Optimizer, landscape: Landscape, surrogate_key, ev
     return Step(ask=lambda state, t: ask(state), evaluate=evaluate, tell=tell, sigma_of=optimizer.sigma_of)
 
 
-def _iteration(t: int, row: Row, proposal: Proposal) -> Iteration:
+def _iteration(t: int, row: Row, proposal: Proposal, wall_time: float) -> Iteration:
     return Iteration(t, np.asarray(row.mean), float(np.asarray(row.sigma)), np.asarray(proposal.candidates),
-                     np.asarray(proposal.fitness), float(row.fitness), float(row.expected_fitness))
+                     np.asarray(proposal.fitness), float(row.fitness), float(row.expected_fitness),
+                     int(np.asarray(row.evaluations)), float(wall_time))

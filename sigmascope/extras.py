@@ -1,9 +1,9 @@
 """Optional parts of sigmascope and the extras that install them.
 
 The core install runs ``sigmascope reproduce lehman2018``; MuJoCo, the viewer, rerun, the rig's
-serial port, PNG export and Ray come with extras named for what they enable. Code that needs one
-calls ``require("mujoco")`` before importing it: a missing extra then raises
-``MissingExtraError``, whose one-line message names the exact ``pip install`` to run (the
+serial port, PNG export, Ray and TensorBoard event files come with extras named for what they
+enable. Code that needs one calls ``require("mujoco")`` before importing it: a missing extra then
+raises ``MissingExtraError``, whose one-line message names the exact ``pip install`` to run (the
 command line prints it and exits 2), instead of a bare ``ModuleNotFoundError`` from deep inside.
 """
 
@@ -14,11 +14,15 @@ import importlib.util
 # extra -> (the modules it provides, what it enables: for the message)
 EXTRAS: dict[str, tuple[tuple[str, ...], str]] = {
     "mujoco": (("mujoco", "gymnasium"), "MuJoCo (the pendulum swing-up and humanoid tasks)"),
+    # gymnasium alone, for its classic-control environments; its MuJoCo ones need [mujoco].
+    "gym": (("gymnasium",), "gymnasium environments (gym:ENV_ID)"),
     "viewer": (("viser",), "the browser viewer"),
     "rerun": (("rerun",), "rerun recording"),
     "hardware": (("serial",), "the rig's serial port"),
     "png": (("kaleido",), "PNG export"),
     "ray": (("ray",), "the Ray backend"),
+    # Optional even where it is used: `--log` writes CSV without it, and says once what it lacks.
+    "tensorboard": (("tensorboardX",), "TensorBoard event files"),
 }
 
 

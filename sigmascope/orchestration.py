@@ -10,7 +10,10 @@ run`` does, as a library (the command only parses flags and prints).
   evaluation: one fused call of all seeds (seconds, no checkpoints). Otherwise one ask/tell run
   per seed, checkpointed to ``checkpoint_path`` every ``checkpoint_every`` iterations and on
   Ctrl-C, so that running the same plan again resumes it;
-- ``save``: a record under ``record_name``, and its checkpoint removed.
+- ``save``: a record under ``record_name``, and its checkpoint removed;
+- with a ``scalar_log.ScalarLog``, each run's per-iteration scalars under its record's name:
+  streamed as an ask/tell run goes (a resumed one rewrites its rows from its checkpoint), written
+  from the records when a fused call returns.
 """
 
 from __future__ import annotations
@@ -55,17 +58,29 @@ def record_name(record: RunRecord) -> str:
     """e.g. donut_openai-es_sigma0.16_lr0.005_3fa2c1_seed0: readable knobs, then a short hash
     of the whole configuration, so different runs never overwrite each other in one folder
     (and re-running the same configuration and seed replaces its record)."""
-    config = record.optimizer
-    parts = [_file_safe(record.landscape["name"]), config["name"]]
+    return _name(record.landscape, record.optimizer, record.seed)
+
+
+def planned_name(plan: RunPlan, landscape, seed: int) -> str:
+    """The ``record_name`` the plan's run of ``seed`` on ``landscape`` will have, before it runs
+    (the optimizer's config as ``finished_seeds`` compares it)."""
+    from sigmascope.optimizers.run_setup import optimizer_config
+
+    config = optimizer_config(plan.optimizer.for_landscape(landscape), landscape, plan.iterations, {})
+    return _name(landscape.config(), config, seed)
+
+
+def _name(landscape_config: dict, config: dict, seed: int) -> str:
+    parts = [_file_safe(landscape_config["name"]), config["name"]]
     if config.get("sigma") is not None:
         parts.append(f"sigma{config['sigma']:g}")
     if config.get("learning_rate") is not None:
         parts.append(f"lr{config['learning_rate']:g}")
     if config.get("momentum"):
         parts.append(f"momentum{config['momentum']:g}")
-    described = json.dumps([record.landscape, config], sort_keys=True)
+    described = json.dumps([landscape_config, config], sort_keys=True)
     parts.append(hashlib.sha256(described.encode()).hexdigest()[:6])
-    return "_".join(parts + [f"seed{record.seed}"])
+    return "_".join(parts + [f"seed{seed}"])
 
 
 def _file_safe(name: str) -> str:
@@ -118,12 +133,30 @@ class Reporter:
         """The ``progress(done, total)`` of an ask/tell run of ``seed``."""
         return None
 
+    def watch(self, seed: int) -> Callable | None:
+        """The ``watch(optimizers.loop.Iteration)`` of an ask/tell run of ``seed``."""
+        return None
+
+
+def watching(*watchers: Callable | None) -> Callable | None:
+    """One ``watch`` that calls each of ``watchers`` that is not None (None if none is)."""
+    chosen = [w for w in watchers if w is not None]
+    if len(chosen) <= 1:
+        return chosen[0] if chosen else None
+
+    def each(iteration) -> None:
+        for watcher in chosen:
+            watcher(iteration)
+
+    return each
+
 
 def execute(plan: RunPlan, seeds: list[int], backend, on_record: Callable[[RunRecord, Path], None],
-            reporter: Reporter | None = None) -> None:
+            reporter: Reporter | None = None, log=None) -> None:
     """Run ``seeds`` of the plan; ``on_record(record, path)`` after each is saved. A Ctrl-C in an
-    ask/tell run leaves its checkpoint and propagates."""
-    from sigmascope import landscapes, optimizers
+    ask/tell run leaves its checkpoint and propagates. ``log`` (a ``scalar_log.ScalarLog``)
+    gets each run's scalars."""
+    from sigmascope import landscapes, optimizers, scalar_log
 
     reporter = reporter or Reporter()
     landscape = landscapes.get(plan.landscape, plan.landscape_args)
@@ -133,12 +166,23 @@ def execute(plan: RunPlan, seeds: list[int], backend, on_record: Callable[[RunRe
                                            seeds=seeds, population_every=plan.population_every,
                                            mean_every=plan.mean_every)
         for record in records:
-            on_record(record, save(plan, record))
+            path = save(plan, record)
+            if log is not None:
+                scalar_log.write_record(log, record, record_name(record))
+            on_record(record, path)
         return
     for seed in seeds:
-        record = optimizers.run(  # a fresh landscape: a stateful one's state is the run's own
-            plan.optimizer, landscapes.get(plan.landscape, plan.landscape_args), plan.iterations, seed=seed,
-            population_every=plan.population_every, mean_every=plan.mean_every, progress=reporter.seed(seed),
-            backend=backend, checkpoint=checkpoint_path(plan, seed), checkpoint_every=plan.checkpoint_every,
-        )
+        fresh = landscapes.get(plan.landscape, plan.landscape_args)  # a stateful landscape's state is the run's own
+        stream = log.run(planned_name(plan, fresh, seed), checkpoint_path(plan, seed)) if log is not None else None
+        try:
+            record = optimizers.run(
+                plan.optimizer, fresh, plan.iterations, seed=seed,
+                population_every=plan.population_every, mean_every=plan.mean_every, progress=reporter.seed(seed),
+                watch=watching(reporter.watch(seed), stream), backend=backend,
+                checkpoint=checkpoint_path(plan, seed), checkpoint_every=plan.checkpoint_every,
+            )
+        finally:
+            if stream is not None:
+                stream.close()
+        scalar_log.finish(stream, record, record_name(record))
         on_record(record, save(plan, record))

@@ -68,6 +68,7 @@ MISSING = {
     "run pendulum": (["run", "--landscape", "pendulum-swingup", "--optimizer", "es", "--iterations", "1",
                       "--out", "runs"], "mujoco"),
     "run humanoid": (["run", "--landscape", "humanoid-200", "--optimizer", "ga", "--out", "runs"], "mujoco"),
+    "run gym:": (["run", "--landscape", "gym:CartPole-v1", "--optimizer", "es", "--out", "runs"], "gym"),
     "reproduce kurenkov2021": (["reproduce", "kurenkov2021", "--out", "out"], "mujoco"),
     "reproduce lehman2018-humanoid": (["reproduce", "lehman2018-humanoid", "--out", "out"], "mujoco"),
     "run --backend ray": (["run", "--landscape", "donut", "--optimizer", "cma-es", "--backend", "ray", "--out", "runs"],

@@ -1,5 +1,6 @@
 """``sigmascope reproduce PAPER --out DIR``: a paper's runs, figures, summary and report, in one
-command. The recipes are declared in ``sigmascope.recipes.RECIPES``."""
+command. The recipes are declared in ``sigmascope.recipes.RECIPES``. ``--log DIR`` also writes each
+run's per-iteration scalars (``sigmascope.scalar_log``) from its record, when the recipe's runs return."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from sigmascope.commands.common import (
     positive_int,
     wants_ray,
 )
+from sigmascope.commands.run import open_log
 from sigmascope.files import write_text
 
 NAME = "reproduce"
@@ -32,6 +34,9 @@ def add_arguments(parser) -> None:
     add_backend_flags(parser)
     parser.add_argument("--iterations", type=positive_int,
                         help=f"override the recipe's budget (iterations; {budgets})")
+    parser.add_argument("--log", type=Path, metavar="DIR",
+                        help="also write each run's per-iteration scalars to DIR: <run>.csv, and TensorBoard event "
+                             "files in <run>/ with the tensorboard extra")
 
 
 def extras(args) -> list[str]:
@@ -46,6 +51,7 @@ def run(args) -> int:
         raise UsageError(f"{args.paper} runs as compiled JAX calls in this process; --backend ray applies to "
                          f"the recipes of MuJoCo tasks ({takers})")
     check_writable(args.out)
+    log = open_log(args.log)
     recipe = declared.load()
     out = console()
     began = time.perf_counter()
@@ -54,6 +60,9 @@ def run(args) -> int:
     out.print(f"[bold]{recipe.TITLE}[/bold]")
     out.print(f"{len(recipe.configurations())} configurations x {len(seeds)} seeds, {iterations} {declared.budget}")
     results, written = _run_and_write(recipe, declared, args, seeds, iterations, out, began)
+    if log is not None:
+        names = _write_scalars(log, [record for _, record in results])
+        out.print(f"scalars  {args.log}/  ({len(names)} runs, {log.formats})")
     summary = args.out / "summary.json"
     write_text(summary, json.dumps(recipe.summarize(results), indent=1))
     out.print(f"wrote {len(written['records'])} run records under {args.out}/")
@@ -88,6 +97,24 @@ def _run_and_write(recipe, declared, args, seeds, iterations, out, began):
             results = recipe.run_all(seeds=seeds, iterations=iterations, progress=progress, **options)
         written = recipe.write(results, args.out, progress=progress)
     return results, written
+
+
+def _write_scalars(log, records) -> list[str]:
+    """Each record's scalars under its ``record_name``; a name that two runs of the recipe share
+    (the same landscape, configuration and seed) gets a counter, so neither overwrites the other."""
+    from sigmascope.orchestration import record_name
+    from sigmascope.scalar_log import write_record
+
+    names: list[str] = []
+    for record in records:
+        name = base = record_name(record)
+        copies = 1
+        while name in names:
+            copies += 1
+            name = f"{base}-{copies}"
+        write_record(log, record, name)
+        names.append(name)
+    return names
 
 
 def _report(recipe, results, written, folder: Path, out, began) -> None:

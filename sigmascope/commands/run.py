@@ -4,6 +4,10 @@ The hyperparameter flags come from the optimizers' declarations (``commands.hype
 the runs themselves are ``sigmascope.orchestration``'s. ``--out DIR`` gets ``run.json``, the
 run's own arguments, so that ``run --resume DIR`` runs the same runs again: finished seeds are
 skipped, interrupted ones continue from their checkpoints.
+
+``--log DIR`` writes each run's per-iteration scalars as CSV (and TensorBoard event files with the
+tensorboard extra; ``sigmascope.scalar_log``), streamed while an ask/tell run goes. On a terminal,
+ask/tell runs also show a table of their latest iteration under the progress bars.
 """
 
 from __future__ import annotations
@@ -55,6 +59,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--checkpoint-every", type=positive_int, default=20, metavar="N",
                         help="ask/tell runs: a checkpoint every N iterations, and on Ctrl-C (default 20)")
     add_backend_flags(parser)
+    parser.add_argument("--log", type=Path, metavar="DIR",
+                        help="also write each run's per-iteration scalars to DIR: <run>.csv, and TensorBoard event "
+                             "files in <run>/ with the tensorboard extra (ask/tell runs: live)")
     parser.add_argument("--rerun", type=Path, metavar="FILE.rrd", help="also write the runs as a rerun recording")
     parser.add_argument("--view", action="store_true",
                         help="stream the runs into the browser viewer while they run (2-D landscapes), then serve them")
@@ -132,6 +139,7 @@ def run(args) -> int:
     landscape = landscapes.get(args.landscape, args.landscape_args)
     plan = _plan(args)
     check_writable(args.out)
+    log = open_log(args.log)
     write_text(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
     done = orchestration.finished_seeds(plan, landscape) if args.resume else set()
     todo = [seed for seed in plan.seeds if seed not in done]
@@ -150,10 +158,12 @@ def run(args) -> int:
         if not todo:
             print("every run is finished already")
         elif args.view:
-            live_port = _run_live(args, plan, landscape, todo, chosen, finished)
+            live_port = _run_live(args, plan, landscape, todo, chosen, finished, log)
         else:
-            _execute(plan, todo, chosen, finished, landscape)
+            _execute(plan, todo, chosen, finished, landscape, log)
     print(f"wrote {len(records)} run record(s) to {args.out} in {time.perf_counter() - began:.1f} s")
+    if log is not None:
+        print(f"scalars of {len(records)} run(s) in {args.log} ({log.formats})")
     if args.rerun:
         from sigmascope.viewer import rerun_log
 
@@ -166,21 +176,42 @@ def run(args) -> int:
     return 0
 
 
-def _execute(plan, seeds, chosen, finished, landscape) -> None:
-    """The plan's runs, with a status line (fused) or a bar per seed (ask/tell)."""
+def open_log(folder: Path | None):
+    """The ``--log`` folder's writer (``sigmascope.scalar_log.ScalarLog``), or None without the
+    flag; an unwritable folder is a usage error before any work."""
+    if folder is None:
+        return None
+    from sigmascope.scalar_log import ScalarLog
+
+    try:
+        return ScalarLog(folder)
+    except OSError as error:
+        raise UsageError(f"cannot write to --log {folder}: {error.strerror or error}") from None
+
+
+def _execute(plan, seeds, chosen, finished, landscape, log=None) -> None:
+    """The plan's runs, with a status line (fused) or a bar per seed (ask/tell), and on a
+    terminal a table of the ask/tell runs' latest iterations under the bars."""
     import contextlib
 
     from sigmascope import orchestration
 
     out = console()
+    table = None
     with contextlib.ExitStack() as stack:
         if orchestration.fusable(landscape, plan.optimizer, chosen):
             bars = None
-        else:
+        elif out.is_terminal:
+            from rich.console import Group
+            from rich.live import Live
+
+            bars, table = progress_bars(out), _LiveTable()
+            stack.enter_context(Live(Group(bars, table), console=out, refresh_per_second=8))
+        else:  # logs: one line per run, no table
             bars = stack.enter_context(progress_bars(out))
-        reporter = _Reporter(out, bars, plan, landscape.name)
+        reporter = _Reporter(out, bars, plan, landscape.name, table)
         try:
-            orchestration.execute(plan, seeds, chosen, finished, reporter)
+            orchestration.execute(plan, seeds, chosen, finished, reporter, log)
         except KeyboardInterrupt:
             if bars is not None:
                 print(f"interrupted; continue with: sigmascope run --resume {plan.out}", file=sys.stderr)
@@ -188,10 +219,12 @@ def _execute(plan, seeds, chosen, finished, landscape) -> None:
 
 
 class _Reporter:
-    """Rich's status line around a fused call, a progress bar per ask/tell seed."""
+    """Rich's status line around a fused call, a progress bar per ask/tell seed (and the live
+    table's rows, when there is one)."""
 
-    def __init__(self, out, bars, plan, landscape_name: str):
+    def __init__(self, out, bars, plan, landscape_name: str, table=None):
         self.out, self.bars, self.plan, self.landscape_name = out, bars, plan, landscape_name
+        self.table = table
 
     def fused(self, seeds):
         return self.out.status(f"{len(seeds)} run(s) of {self.plan.optimizer.name} on {self.landscape_name}, "
@@ -201,11 +234,56 @@ class _Reporter:
         task = self.bars.add_task(f"seed {seed}", total=self.plan.iterations)
         return lambda done, total: self.bars.update(task, completed=done)
 
+    def watch(self, seed):
+        return self.table.watch(seed) if self.table is not None else None
 
-def _run_live(args, plan, landscape, seeds, chosen, finished) -> int:
+
+class _LiveTable:
+    """A pycma-style table under the progress bars: per seed, its latest iteration, the best
+    fitness evaluated so far (candidates and means, finite values, seen by this process), the
+    fitness at the mean, the expected fitness, sigma and evaluations per second (the run's
+    average). Rendered by rich's Live from its refresh thread; a row is replaced whole."""
+
+    SHOWN = 8  # rows of the latest seeds
+
+    def __init__(self):
+        self.rows: dict[int, tuple] = {}
+
+    def watch(self, seed: int):
+        import numpy as np
+
+        best = -np.inf
+
+        def take(iteration) -> None:
+            nonlocal best
+            seen = np.append(np.asarray(iteration.fitness, dtype=float), iteration.fitness_at_mean)
+            seen = seen[np.isfinite(seen)]
+            best = max(best, float(seen.max())) if seen.size else best
+            rate = iteration.evaluations / iteration.wall_time if iteration.wall_time > 0 else float("nan")
+            self.rows[seed] = (iteration.t, best, iteration.fitness_at_mean, iteration.expected_fitness,
+                               iteration.sigma, rate)
+
+        return take
+
+    def __rich__(self):
+        from rich import box
+        from rich.table import Table
+
+        table = Table(box=box.SIMPLE_HEAD, padding=(0, 1), show_edge=False)
+        for heading in ("seed", "iteration", "best so far", "fitness at mean", "expected fitness", "sigma",
+                        "evaluations/s"):
+            table.add_column(heading, justify="right")
+        for seed, (t, best, at_mean, expected, sigma, rate) in list(self.rows.items())[-self.SHOWN:]:
+            table.add_row(str(seed), str(t), *(f"{value:.6g}" for value in (best, at_mean, expected, sigma)),
+                          f"{rate:.4g}")
+        return table
+
+
+def _run_live(args, plan, landscape, seeds, chosen, finished, log=None) -> int:
     """The runs one after another through the ask/tell runner, each iteration sent to the
     browser; the port the viewer listened on."""
     from sigmascope import optimizers, orchestration
+    from sigmascope.scalar_log import finish
     from sigmascope.viewer.live_view import LiveView
     from sigmascope.viewer.server import start
 
@@ -223,9 +301,15 @@ def _run_live(args, plan, landscape, seeds, chosen, finished) -> int:
             time.sleep(0.1)
         for seed in seeds:
             live.begin(f"seed {seed}")
-            record = optimizers.run(plan.optimizer, landscape, plan.iterations, seed=seed,
-                                    population_every=plan.population_every, mean_every=plan.mean_every,
-                                    watch=live, backend=chosen)
+            stream = log.run(orchestration.planned_name(plan, landscape, seed)) if log is not None else None
+            try:
+                record = optimizers.run(plan.optimizer, landscape, plan.iterations, seed=seed,
+                                        population_every=plan.population_every, mean_every=plan.mean_every,
+                                        watch=orchestration.watching(live, stream), backend=chosen)
+            finally:
+                if stream is not None:
+                    stream.close()
+            finish(stream, record, orchestration.record_name(record))
             live.end()
             finished(record, orchestration.save(plan, record))
     finally:
