@@ -38,6 +38,7 @@ import numpy as np
 
 from sigmascope.extras import require
 from sigmascope.landscapes.base import Landscape, LandscapeError, Parts
+from sigmascope.landscapes.mujoco.policy import NormalizedObservations
 
 NORMALIZE_FRACTION = 0.1  # of a fitness call's episodes (at least one) feed the observation statistics
 
@@ -270,27 +271,16 @@ class _GymLandscape:
             constants=_constants(self), task=self, rebuild=self.rebuild)
 
 
-class _NormalizedGym(_GymLandscape):
+class _NormalizedGym(NormalizedObservations, _GymLandscape):
     """With observation normalization: a ``Stateful`` task whose state is the normalizer's
     running statistics (Salimans et al. 2017)."""
 
-    def state(self) -> dict:
-        return {"normalizer": self.normalizer.state()}
+    @property
+    def observation_size(self) -> int:
+        return self.task.observation_size
 
-    def load_state(self, state: dict) -> None:
-        if not self.learns:
-            raise LandscapeError(f"landscape {self.name!r} is frozen at its statistics and learns no more")
-        self.normalizer.load(state["normalizer"])
-
-    def frozen(self, state: dict) -> Landscape:
-        """The same landscape evaluating with the statistics of ``state``, never updating them."""
-        from sigmascope.landscapes.mujoco.policy import ObservationNormalizer
-
-        restored = ObservationNormalizer.from_state(state["normalizer"])
-        if restored.size != self.task.observation_size:
-            raise ValueError(f"observation statistics of size {restored.size}, {self.task.env_id} has "
-                             f"{self.task.observation_size}")
-        return self._copy(restored, False)
+    def with_statistics(self, normalizer) -> Landscape:
+        return self._copy(normalizer, False)
 
 
 class _Replaying:

@@ -37,9 +37,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from sigmascope.extras import require
-from sigmascope.landscapes.base import Landscape, LandscapeError, Parts
+from sigmascope.landscapes.base import Landscape, Parts
 from sigmascope.landscapes.mujoco import bodies
-from sigmascope.landscapes.mujoco.policy import ObservationNormalizer, Policy, PolicyError, normalize
+from sigmascope.landscapes.mujoco.policy import (
+    NormalizedObservations,
+    ObservationNormalizer,
+    Policy,
+    PolicyError,
+    normalize,
+)
 
 FRAME_SKIP = 5
 EPISODE_STEPS = 1000
@@ -358,24 +364,14 @@ class _HumanoidLandscape:
         )
 
 
-class _NormalizedHumanoid(_HumanoidLandscape):
+class _NormalizedHumanoid(NormalizedObservations, _HumanoidLandscape):
     """The humanoid with observation normalization: a ``Stateful`` task, whose state is the
     normalizer's running statistics."""
 
-    def state(self) -> dict:
-        return {"normalizer": self.normalizer.state()}
+    observation_size = OBSERVATIONS
 
-    def load_state(self, state: dict) -> None:
-        if not self.learns:
-            raise LandscapeError(f"landscape {self.name!r} is frozen at its statistics and learns no more")
-        self.normalizer.load(state["normalizer"])
-
-    def frozen(self, state: dict) -> Landscape:
-        """The same landscape evaluating with the statistics of ``state``, never updating them."""
-        restored = ObservationNormalizer.from_state(state["normalizer"])
-        if restored.size != OBSERVATIONS:
-            raise ValueError(f"observation statistics of size {restored.size}, the humanoid has {OBSERVATIONS}")
-        return _NormalizedHumanoid(self.task, restored, False, self.name, self.hidden,
+    def with_statistics(self, normalizer: ObservationNormalizer) -> Landscape:
+        return _NormalizedHumanoid(self.task, normalizer, False, self.name, self.hidden,
                                    self.normalize_observations).landscape()
 
 

@@ -204,3 +204,26 @@ class ObservationNormalizer:
 
 def normalize(observations: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
     return np.clip((observations - mean) / std, -OBSERVATION_CLIP, OBSERVATION_CLIP)
+
+
+class NormalizedObservations:
+    """What makes a policy task with observation normalization (Salimans et al. 2017) a
+    ``Stateful`` landscape task: its state is its normalizer's running statistics. A task class
+    mixes this in and provides ``normalizer``, ``learns`` (whether evaluations still update the
+    statistics), ``name``, ``observation_size`` and ``with_statistics(normalizer)``: the same
+    landscape evaluating with those statistics and never updating them."""
+
+    def state(self) -> dict:
+        return {"normalizer": self.normalizer.state()}
+
+    def load_state(self, state: dict) -> None:
+        if not self.learns:
+            raise LandscapeError(f"landscape {self.name!r} is frozen at its statistics and learns no more")
+        self.normalizer.load(state["normalizer"])
+
+    def frozen(self, state: dict):
+        """The same landscape evaluating with the statistics of ``state``, never updating them."""
+        restored = ObservationNormalizer.from_state(state["normalizer"])
+        if restored.size != self.observation_size:
+            raise ValueError(f"observation statistics of size {restored.size}, {self.name} has {self.observation_size}")
+        return self.with_statistics(restored)
