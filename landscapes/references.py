@@ -9,6 +9,9 @@ A landscape spec is one of
   arguments (``--landscape-args JSON``);
 - ``gym:ENV_ID``: a gymnasium environment with a policy (``landscapes.gym_env``; the arguments
   choose the policy and the episodes);
+- ``jax:ENV_ID``: one of gymnasium's classic-control environments written in JAX
+  (``landscapes.jax_control``), the same policy and fitness as ``gym:ENV_ID``, pure JAX, so
+  that every seed and configuration of an experiment fuses into one compiled call;
 - a name an installed package registers under the entry-point group ``sigmascope.landscapes``
   (in its pyproject: ``[project.entry-points."sigmascope.landscapes"] mytask =
   "mypkg.tasks:make"``), called like a ``module:attribute``.
@@ -30,7 +33,7 @@ from typing import Any
 from sigmascope.landscapes.base import Landscape, LandscapeError
 
 ENTRY_POINTS = "sigmascope.landscapes"
-GYM = "gym:"
+GYM, JAX = "gym:", "jax:"
 
 
 def is_reference(spec: str) -> bool:
@@ -42,10 +45,11 @@ def resolve(spec: str, args: dict | None = None) -> Landscape:
     """The landscape ``spec`` refers to, made with ``args``; its ``reference`` and ``rebuild`` set."""
     args = dict(args or {})
     _check_json(spec, args)
-    if spec.startswith(GYM):
-        from sigmascope.landscapes import gym_env
+    if spec.startswith((GYM, JAX)):
+        from sigmascope.landscapes import gym_env, jax_control
 
-        landscape, reference = _call(gym_env.make, spec, [spec[len(GYM):]], args), {"spec": spec, "args": args}
+        make = gym_env.make if spec.startswith(GYM) else jax_control.make
+        landscape, reference = _call(make, spec, [spec[len(GYM):]], args), {"spec": spec, "args": args}
     elif ":" in spec:
         landscape, reference = _call(_imported(spec), spec, [], args), {"spec": spec, "args": args, **_package(spec)}
     else:

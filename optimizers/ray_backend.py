@@ -260,7 +260,7 @@ class _RayEvaluator(Evaluator):
             # part, or another program, can differ in the last bit; and a pure-JAX batch costs
             # microseconds, so cutting it would buy nothing.
             key_data = np.asarray(jax.random.key_data(self.eval_key))
-            args = (mean, candidates if draws is None else None, np.asarray(state.params.get("sigma", 0.0)),
+            args = (mean, candidates if draws is None else None, np.asarray(getattr(state.params, "sigma", 0.0)),
                     *(draws if draws is not None else (None, None)), key_data, int(t))
             traffic["tasks"] += len(ray.cloudpickle.dumps(args))
             pieces = [(0, size)]

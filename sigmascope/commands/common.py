@@ -140,7 +140,8 @@ def landscape_arguments(text: str) -> dict:
 def add_landscape_flags(parser, required: str = "") -> None:
     parser.add_argument("--landscape", metavar="SPEC",
                         help="a built-in name (see `sigmascope list`), module:attribute (a Landscape or a function "
-                             "returning one), gym:ENV_ID, or an installed package's landscape" + required)
+                             "returning one), gym:ENV_ID, jax:ENV_ID (classic control in JAX), or an installed "
+                             "package's landscape" + required)
     parser.add_argument("--landscape-args", type=landscape_arguments, metavar="JSON",
                         help="keyword arguments of a module:attribute or gym: landscape, as a JSON object")
 
