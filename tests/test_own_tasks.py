@@ -3,6 +3,7 @@ installed package's entry point), records of them that every command makes again
 solution found elsewhere scored as a one-point run."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -49,7 +50,7 @@ def package(tmp_path, monkeypatch):
 
 
 def _run(arguments, root, cwd):
-    env = {"PYTHONPATH": str(root), "SIGMASCOPE_CACHE_DIR": "", "PATH": "/usr/bin:/bin"}
+    env = {"PYTHONPATH": str(root), "SIGMASCOPE_CACHE_DIR": os.environ["SIGMASCOPE_CACHE_DIR"], "PATH": "/usr/bin:/bin"}
     return subprocess.run([sys.executable, "-m", "sigmascope", *arguments], capture_output=True, text=True,
                           timeout=300, cwd=cwd, env=env)
 
