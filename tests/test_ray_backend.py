@@ -72,6 +72,18 @@ def test_openai_es_on_the_humanoid_gives_the_local_record(backend):
     assert local.run["backend"] == {"name": "local"}
 
 
+@pytest.mark.parametrize("spec, args", [("gym:CartPole-v1", {"normalize_observations": True}),
+                                        ("jax:Pendulum-v1", {"hidden": [4]})])
+def test_a_users_referenced_landscape_on_ray_gives_the_local_record(backend, spec, args):
+    """Workers make the landscape again from its reference (a gymnasium environment with learnt
+    observation statistics; the JAX classic control), not from a built-in name."""
+    es = optimizers.OpenES(sigma=0.1, population_size=10, learning_rate=0.05)
+    local = optimizers.run(es, landscapes.get(spec, args), 3, seed=1)
+    distributed = optimizers.run(es, landscapes.get(spec, args), 3, seed=1, backend=backend)
+    assert_same_record(local, distributed)
+    assert distributed.landscape["reference"] == {"spec": spec, "args": args}
+
+
 def test_bytes_per_candidate_do_not_grow_with_the_policy(backend):
     """OpenES's candidates travel as offsets: beyond the one put of the mean, a task's bytes are
     the same for 10 and 10,000 parameters; other optimizers' candidates are put whole."""
