@@ -38,6 +38,7 @@ from sigmascope.files import write_text
 NAME = "run"
 HELP = "run one optimizer on one landscape, one record per seed"
 RUN_FILE = "run.json"  # in --out: what `run --resume` needs to run the same runs again
+ALWAYS_SAVED = {"landscape", "optimizer", "iterations", "population_every", "mean_every", "seed", "seeds"}
 LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
 
 
@@ -100,10 +101,11 @@ def _resumed(args):
         raise UsageError(f"{args.resume} holds no {RUN_FILE}: not the --out of a `sigmascope run`") from None
     except (OSError, ValueError) as error:
         raise UsageError(f"cannot read {args.resume / RUN_FILE}: {error}") from None
-    if isinstance(saved, dict):
-        saved.setdefault("landscape_args", None)  # run files of 0.2.0 took built-in landscapes only
-    if not isinstance(saved, dict) or set(saved) != set(_resumable()):
+    # A flag added since the run file was written (an algorithm's new hyperparameter, landscape
+    # arguments) was not given then: None. A key this version does not know is another program's.
+    if not isinstance(saved, dict) or not set(saved) <= set(_resumable()) or not ALWAYS_SAVED <= set(saved):
         raise UsageError(f"{args.resume / RUN_FILE} is not a run file of this version of sigmascope")
+    saved = {key: saved.get(key) for key in _resumable()}
     vars(args).update(saved, out=args.resume)
     return args
 
