@@ -22,6 +22,14 @@ def run(args) -> int:
     for name in landscapes.names():
         tags = ", ".join(sorted(landscapes.tags(name)))
         print(f"  {name:18s} {landscapes.describe(name)}  [{tags}]")
+    from sigmascope.landscapes.references import entry_point_names
+
+    installed = entry_point_names()
+    if installed:
+        print("landscapes of installed packages (entry points):")
+        for name in installed:
+            print(f"  {name}")
+    print("  and by reference: module:attribute, gym:ENV_ID, jax:ENV_ID (sigmascope run --help)")
     print("optimizers:")
     aliases = {v: k for k, v in ALIASES.items()}
     for name in optimizers.names():
