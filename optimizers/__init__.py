@@ -6,6 +6,7 @@
     >>> records = optimizers.run_fused(es, landscapes.get("donut"), 500, seeds=range(10))
 """
 
+from sigmascope.optimizers.asebo import ASEBO
 from sigmascope.optimizers.base import Info, Optimizer, OptimizerError, State
 from sigmascope.optimizers.cma_es import CMAES
 from sigmascope.optimizers.dgs_es import DGSES
@@ -20,6 +21,7 @@ from sigmascope.optimizers.registry import make, names, resolve
 from sigmascope.optimizers.surrogate_descent import SurrogateDescent
 
 __all__ = [
+    "ASEBO",
     "CMAES",
     "DGSES",
     "FiniteDifference",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from sigmascope.names import UnknownNameError
+from sigmascope.optimizers.asebo import ASEBO
 from sigmascope.optimizers.base import Optimizer
 from sigmascope.optimizers.cma_es import CMAES
 from sigmascope.optimizers.dgs_es import DGSES
@@ -13,7 +14,8 @@ from sigmascope.optimizers.guided_es import GuidedES
 from sigmascope.optimizers.surrogate_descent import SurrogateDescent
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {
-    cls.name: cls for cls in (OpenES, FiniteDifference, GuidedES, DGSES, CMAES, GeneticAlgorithm, SurrogateDescent)
+    cls.name: cls
+    for cls in (OpenES, FiniteDifference, GuidedES, DGSES, ASEBO, CMAES, GeneticAlgorithm, SurrogateDescent)
 }
 
 # Short names people type.
