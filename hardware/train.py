@@ -41,13 +41,17 @@ def train(landscape: Landscape, optimizer, iterations: int, out: Path, seed: int
     """``iterations`` of ``optimizer`` on ``landscape`` (a rig's, one episode per evaluation) from
     ``start``, resuming from ``out``; the run record (also saved as ``out/run.run.npz``). A run
     already finished in ``out`` is returned as it is."""
-    from sigmascope.optimizers import RunRecord
+    from sigmascope.optimizers import OptimizerError, RunRecord
     from sigmascope.optimizers.loop import run
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if (out / RECORD).exists():
-        return RunRecord.load(out / RECORD)
+        record = RunRecord.load(out / RECORD)
+        if record.iterations != iterations or record.seed != seed or record.optimizer["name"] != optimizer.name:
+            raise OptimizerError(f"{out} holds a finished run of another kind ({record.optimizer['name']}, "
+                                 f"{record.iterations} iterations, seed {record.seed}): give another --out")
+        return record
     record = run(optimizer, landscape, iterations, seed=seed, start=start,
                  backend=EpisodeBackend(out, iterations, progress), checkpoint=out / CHECKPOINT, checkpoint_every=1)
     record.save(out / RECORD)

@@ -12,7 +12,7 @@ import time
 import pytest
 from record_checks import assert_same_record
 
-from sigmascope.optimizers import RunRecord
+from sigmascope.optimizers import OptimizerError, RunRecord
 
 TRAIN = [sys.executable, "-m", "sigmascope", "hardware", "train", "--emulate", "--iterations", "3",
          "--episode-steps", "100"]
@@ -102,3 +102,5 @@ def test_resuming_asks_for_the_same_candidates_and_repairs_the_log(tmp_path):
     calls.update(count=0)
     assert_same_record(train(toy, es, 3, tmp_path / "cut", seed=4), whole)
     assert calls["count"] == 0  # a finished run runs no episode
+    with pytest.raises(OptimizerError, match="finished run of another kind"):
+        train(toy, es, 5, tmp_path / "cut", seed=4)
