@@ -25,3 +25,10 @@ def require_playwright() -> None:
     require(shutil.which("node") is not None, "node", "apt-get install nodejs")
     require((ROOT / "node_modules" / "playwright-core").is_dir(), "playwright-core", "npm ci")
     require(Path(CHROMIUM).exists(), "Chromium", "apt-get install chromium")
+
+
+def require_module(name: str, extra: str) -> None:
+    """A peer package the test compares against (evosax): failing in CI, skipped loudly outside."""
+    import importlib.util
+
+    require(importlib.util.find_spec(name) is not None, name, f"pip install -e '.[{extra}]'")

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from needed_tools import require_module
 from scipy import stats
 
 from sigmascope import landscapes, optimizers
@@ -228,7 +229,7 @@ def test_final_values_match_evosax_asebo(cost, learning_rate, generations):
     """20 dimensions, 20 candidates, sigma 0.05 per coordinate, Adam, 10 seeds each. evosax's
     fixed subspace of 5 dimensions (a buffer of 6 gradients, 6 warm-up generations) against
     ours chosen by epsilon = 0.995 from 20 gradients after the same 6 warm-up iterations."""
-    pytest.importorskip("evosax")
+    require_module("evosax", "dev")
     seeds = list(range(10))
     settings = dict(dimension=20, population=20, sigma=0.05, learning_rate=learning_rate, generations=generations,
                     seeds=seeds)
