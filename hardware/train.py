@@ -1,7 +1,7 @@
 """Training on a rig, one real episode at a time, on the same ask/tell driver as every other run
 (``optimizers.loop.run``): interruption (Ctrl-C, a lost cable, a crash, a kill) loses nothing,
-and the run ends in an ordinary run record (``run.run.npz``), which ``inspect``, ``robustness``
-and ``report`` read like any other.
+and the run ends in an ordinary run record (``run.run.npz``); ``inspect`` reads it, and its
+policy is studied in the simulator with ``--theta`` (docs/hardware.md).
 
 Two files make it resumable. The driver's checkpoint (``checkpoint.npz``) holds the optimizer's
 state after every completed iteration. The evaluator here (``EpisodeBackend``) keeps every
@@ -52,12 +52,30 @@ def train(landscape: Landscape, optimizer, iterations: int, out: Path, seed: int
             raise OptimizerError(f"{out} holds a finished run of another kind ({record.optimizer['name']}, "
                                  f"{record.iterations} iterations, seed {record.seed}): give another --out")
         return record
+    _refuse_an_old_checkpoint(out / CHECKPOINT)
     record = run(optimizer, landscape, iterations, seed=seed, start=start,
                  backend=EpisodeBackend(out, iterations, progress), checkpoint=out / CHECKPOINT, checkpoint_every=1)
     record.save(out / RECORD)
     (out / CHECKPOINT).unlink(missing_ok=True)
     (out / EVALUATED).unlink(missing_ok=True)
     return record
+
+
+def _refuse_an_old_checkpoint(path: Path) -> None:
+    """sigmascope 0.2.0's trainer kept its own checkpoint (the state before an iteration and that
+    iteration's episodes); this one is the driver's. Say so, rather than that it is unreadable."""
+    from sigmascope.optimizers import OptimizerError
+
+    if not path.exists():
+        return
+    try:
+        with np.load(path, allow_pickle=False) as old:
+            written_by_0_2 = "meta" not in old.files and "done" in old.files
+    except (OSError, ValueError):
+        return  # the driver says what is wrong with it
+    if written_by_0_2:
+        raise OptimizerError(f"{path} was written by sigmascope 0.2.0's rig trainer: finish that training with "
+                             "0.2.0, or start this one in another --out")
 
 
 def costs(record) -> list[float]:

@@ -19,6 +19,7 @@ be split over workers). A plain function is a landscape with none of them.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, NamedTuple, Protocol, runtime_checkable
 
@@ -192,7 +193,8 @@ class Landscape:
         landscape, or no state, returns itself."""
         if state is None or not self.stateful:
             return self
-        return self.task.frozen(state)
+        # What made it, made it frozen too: a record of a study of it names the same reference.
+        return dataclasses.replace(self.task.frozen(state), reference=self.reference)
 
     def rollout(self, theta, seed: int = 0) -> dict:
         """One recorded episode of ``theta`` (a MuJoCo task's), for viewers: ``model`` (the

@@ -32,6 +32,8 @@ def from_function(fn: Callable[[Any], Any], dimension: int, start=None, name: st
     if not isinstance(dimension, int) or dimension < 1:
         raise LandscapeError(f"dimension must be an integer >= 1, got {dimension!r}")
     start = tuple(float(v) for v in (np.zeros(dimension) if start is None else np.ravel(start)))
+    if box is not None:  # plain floats: the record keeps it as JSON
+        box = tuple((float(low), float(high)) for low, high in box)
     name = name or getattr(fn, "__name__", "function")
     pure_jax = _traces(fn, dimension)
     if not pure_jax:

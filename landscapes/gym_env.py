@@ -114,9 +114,7 @@ class GymEpisodes:
     def __init__(self, env_id: str, probe, policy, actions: ActionMap, episode_steps: int, threads: int):
         self.env_id, self.policy, self.actions, self.episode_steps = env_id, policy, actions, episode_steps
         self.observation_shape, self.observation_size = tuple(probe.observation_space.shape), policy.sizes[0]
-        from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
-
-        self.mujoco, self.threads = isinstance(probe.unwrapped, MujocoEnv), threads
+        self.mujoco, self.threads = _is_mujoco(probe), threads
         self.pool = ThreadPoolExecutor(threads) if threads > 1 else None  # kept for the landscape's life
         self.envs, self._lock = [probe], threading.Lock()
 
@@ -313,15 +311,31 @@ def _description(landscape: _GymLandscape) -> str:
             f"{', observation normalization' if landscape.normalizer is not None else ''}")
 
 
+def _is_mujoco(env) -> bool:
+    """Whether ``env`` is one of gymnasium's MuJoCo environments (classic control needs no mujoco)."""
+    import gymnasium
+
+    try:
+        from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+    except (ImportError, gymnasium.error.Error):  # mujoco absent: nothing made is a MuJoCo env
+        return False
+    return isinstance(env.unwrapped, MujocoEnv)
+
+
+def _mujoco_version() -> str:
+    import mujoco
+
+    return mujoco.__version__
+
+
 def _constants(landscape: _GymLandscape) -> dict:
     """Everything that decides the fitness, for records to be checked against (the registry)."""
     import gymnasium
-    import mujoco
 
     task, policy, normalized = landscape.task, landscape.policy, landscape.normalizer is not None
     return {
         "env_id": task.env_id, "gymnasium_version": gymnasium.__version__,
-        **({"mujoco_version": mujoco.__version__} if task.mujoco else {}),
+        **({"mujoco_version": _mujoco_version()} if task.mujoco else {}),
         "observation_shape": list(task.observation_shape), "policy_sizes": list(policy.sizes),
         "layers": policy.layers, "hidden_activation": "tanh", "squash": policy.squash,
         "episode_steps": task.episode_steps, "episodes": landscape.episode_count,

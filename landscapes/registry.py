@@ -109,9 +109,13 @@ def for_record(record) -> Landscape:
 
 
 def _without_tags(config: dict) -> str:
-    """Configs as JSON, the way a record stores them (tuples as lists, tags ignored: they are
-    labels, not maths)."""
-    return canonical_json({k: v for k, v in config.items() if k != "tags"})
+    """Configs as JSON, the way a record stores them (tuples as lists), without what is not
+    maths: tags (labels) and the package version of a reference (an upgrade that changed the
+    maths changes the constants, which are compared)."""
+    config = {k: v for k, v in config.items() if k != "tags"}
+    if isinstance(config.get("reference"), dict):
+        config["reference"] = {k: v for k, v in config["reference"].items() if k != "version"}
+    return canonical_json(config)
 
 
 def _entry(name: str):

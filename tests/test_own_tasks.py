@@ -142,3 +142,39 @@ def test_a_solution_found_elsewhere_is_scored_as_a_one_point_run(package, tmp_pa
     np.save(tmp_path / "matrix.npy", np.zeros((2, 5)))
     with pytest.raises(optimizers.OptimizerError, match="one vector"):
         load_point(tmp_path / "matrix.npy")
+
+
+def test_a_box_of_numpy_numbers_is_kept_as_json(package, tmp_path):
+    import yourtasks
+
+    task = landscapes.from_function(yourtasks.rastrigin, dimension=2, box=np.array([[-3, 3], [-3, 3]]))
+    record = optimizers.run(optimizers.OpenES(sigma=0.1, population_size=4), task, 2)
+    saved = record.save(tmp_path / "boxed")
+    assert optimizers.RunRecord.load(saved).landscape["box"] == [[-3.0, 3.0], [-3.0, 3.0]]
+
+
+def test_a_stateful_referenced_landscape_is_studied_from_its_record_alone(tmp_path):
+    """gym: with observation statistics: the record is frozen at them, still naming its reference,
+    so --theta of the record (no --landscape) studies the policy on what it was trained on."""
+    spec, args = "gym:CartPole-v1", {"normalize_observations": True}
+    record = optimizers.run(optimizers.OpenES(sigma=0.1, population_size=6), landscapes.get(spec, args), 2)
+    frozen = landscapes.for_record(record)
+    assert frozen.reference == record.landscape["reference"] and frozen.state() == record.landscape_state
+    path = record.save(tmp_path / "cartpole")
+    assert cli.main(["robustness", "--theta", str(path), "--sigma", "0.05", "--perturbations", "10",
+                     "--out", str(tmp_path / "study.json")]) == 0
+
+
+def test_run_files_of_0_2_keep_their_checkpoint_names():
+    """The run id (which names a run's checkpoints) of a run file 0.2.0 wrote is the one 0.2.0
+    computed: flags added since (new hyperparameters, landscape arguments) count only when given."""
+    import hashlib
+
+    from sigmascope.commands import run as command
+
+    for optimizer in ("es", "cma", "ga", "dgs-es"):
+        args = cli.build_parser().parse_args(["run", "--landscape", "donut", "--optimizer", optimizer,
+                                              "--out", "unused", "--seeds", "0-1"])
+        then = {key: getattr(args, key) for key in command.RUN_FILE_0_2 - {"seed", "seeds"}}
+        expected = hashlib.sha256(json.dumps(then, sort_keys=True).encode()).hexdigest()[:8]
+        assert command._plan(args).run_id == expected

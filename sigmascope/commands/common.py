@@ -134,7 +134,7 @@ def landscape_arguments(text: str) -> dict:
         raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r} ({error})") from None
     if not isinstance(value, dict):
         raise argparse.ArgumentTypeError(f"expected a JSON object such as '{{\"hidden\": [16]}}', got {text!r}")
-    return value
+    return value or None  # {}: no arguments
 
 
 def add_landscape_flags(parser, required: str = "") -> None:

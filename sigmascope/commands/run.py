@@ -38,6 +38,11 @@ from sigmascope.files import write_text
 NAME = "run"
 HELP = "run one optimizer on one landscape, one record per seed"
 RUN_FILE = "run.json"  # in --out: what `run --resume` needs to run the same runs again
+# The run file of 0.2.0 (what its run ids were computed from).
+RUN_FILE_0_2 = {"landscape", "optimizer", "sigma", "learning_rate", "momentum", "population", "update", "shaping",
+                "weight_decay", "epsilon", "scheme", "alpha", "beta", "subspace", "radius", "order", "gamma",
+                "truncation", "diagonal", "mean_learning_rate", "elite_candidates", "elite_episodes", "iterations",
+                "population_every", "mean_every", "seed", "seeds"}
 ALWAYS_SAVED = {"landscape", "optimizer", "iterations", "population_every", "mean_every", "seed", "seeds"}
 LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
 
@@ -92,7 +97,8 @@ def _resumed(args):
         if not args.landscape or not args.optimizer or args.out is None:
             raise UsageError("run needs --landscape, --optimizer and --out (or --resume DIR)")
         return args
-    given = [flag for flag in ("--landscape", "--optimizer", "--out") if getattr(args, flag[2:]) is not None]
+    given = [flag for flag in ("--landscape", "--landscape-args", "--optimizer", "--out")
+             if getattr(args, flag[2:].replace("-", "_")) is not None]
     if given:
         raise UsageError(f"--resume takes the runs from {args.resume / RUN_FILE}; drop {', '.join(given)}")
     try:
@@ -124,10 +130,10 @@ def _plan(args):
         raise UsageError("--population-every must be >= 0")
     if args.view and args.resume:
         raise UsageError("--view streams fresh runs; resume without it, then `sigmascope view` the records")
-    # Checkpoints are named by the run's arguments (not its seeds); without landscape arguments,
-    # as before they existed, so that runs begun by 0.2.0 still find theirs.
+    # Checkpoints are named by the run's arguments (not its seeds). Arguments that 0.2.0 did not
+    # have count only when given, so that runs begun by 0.2.0 still find their checkpoints.
     arguments = {k: v for k, v in _run_arguments(args).items()
-                 if k not in ("seed", "seeds") and not (k == "landscape_args" and v is None)}
+                 if k not in ("seed", "seeds") and (k in RUN_FILE_0_2 or v is not None)}
     return RunPlan(landscape=args.landscape, landscape_args=args.landscape_args, optimizer=optimizer,
                    seeds=tuple(seeds), iterations=args.iterations,
                    out=args.out, run_id=run_id(arguments), population_every=args.population_every,
