@@ -33,6 +33,7 @@ import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
+from importlib import metadata
 
 import numpy as np
 
@@ -322,12 +323,6 @@ def _is_mujoco(env) -> bool:
     return isinstance(env.unwrapped, MujocoEnv)
 
 
-def _mujoco_version() -> str:
-    import mujoco
-
-    return mujoco.__version__
-
-
 def _constants(landscape: _GymLandscape) -> dict:
     """Everything that decides the fitness, for records to be checked against (the registry)."""
     import gymnasium
@@ -335,7 +330,7 @@ def _constants(landscape: _GymLandscape) -> dict:
     task, policy, normalized = landscape.task, landscape.policy, landscape.normalizer is not None
     return {
         "env_id": task.env_id, "gymnasium_version": gymnasium.__version__,
-        **({"mujoco_version": _mujoco_version()} if task.mujoco else {}),
+        **({"mujoco_version": metadata.version("mujoco")} if task.mujoco else {}),
         "observation_shape": list(task.observation_shape), "policy_sizes": list(policy.sizes),
         "layers": policy.layers, "hidden_activation": "tanh", "squash": policy.squash,
         "episode_steps": task.episode_steps, "episodes": landscape.episode_count,
