@@ -94,7 +94,9 @@ def steps_of(fitness, expected):
     return float(np.sum(np.asarray(fitness) + POPULATION * np.asarray(expected)))
 
 
-def work_sigmascope(seeds, iterations, start):
+def _sigmascope_runs(spec: str, run) -> dict:
+    """Time ``run(optimizers, landscape, es)`` (a list of records) on ``spec``, compilation
+    counted apart; sigmascope is imported after JAX is configured."""
     jax = start_jax(x64=False)
     import numpy as np
 
@@ -104,8 +106,7 @@ def work_sigmascope(seeds, iterations, start):
     clock = CompileClock(jax)
     clock.phase = "run"
     began = time.perf_counter()
-    landscape = landscapes.get("jax:CartPole-v1", {"hidden": [HIDDEN]})
-    records = optimizers.run_fused(sigmascope_es(), landscape, iterations, seeds=list(seeds))
+    records = run(optimizers, landscapes.get(spec, {"hidden": [HIDDEN]}), sigmascope_es())
     seconds = time.perf_counter() - began
     clock.phase = None
     return {
@@ -117,32 +118,16 @@ def work_sigmascope(seeds, iterations, start):
         "env_steps": [steps_of(r.arrays["fitness"], r.arrays["expected_fitness"]) for r in records],
         "dtype": str(records[0].arrays["final_mean"].dtype),
     }
+
+
+def work_sigmascope(seeds, iterations, start):
+    return _sigmascope_runs("jax:CartPole-v1", lambda optimizers, landscape, es: optimizers.run_fused(
+        es, landscape, iterations, seeds=list(seeds)))
 
 
 def work_gymnasium(seeds, iterations, start):
-    jax = start_jax(x64=False)
-    import numpy as np
-
-    from sigmascope import landscapes, optimizers
-
-    imported, imports = peak_rss_mib(), time.perf_counter() - STARTED
-    clock = CompileClock(jax)
-    clock.phase = "run"
-    began = time.perf_counter()
-    landscape = landscapes.get("gym:CartPole-v1", {"hidden": [HIDDEN]})
-    es = sigmascope_es()
-    records = [optimizers.run(es, landscape, iterations, seed=seed) for seed in seeds]
-    seconds = time.perf_counter() - began
-    clock.phase = None
-    return {
-        "seconds": seconds,
-        "compile": clock.seconds.get("run", 0.0),
-        "imports": imports, "peak_imported": imported, "peak": peak_rss_mib(),
-        "final_means": [np.asarray(r.arrays["final_mean"], float).tolist() for r in records],
-        "final_returns": [float(r.final_fitness) for r in records],
-        "env_steps": [steps_of(r.arrays["fitness"], r.arrays["expected_fitness"]) for r in records],
-        "dtype": str(records[0].arrays["final_mean"].dtype),
-    }
+    return _sigmascope_runs("gym:CartPole-v1", lambda optimizers, landscape, es: [
+        optimizers.run(es, landscape, iterations, seed=seed) for seed in seeds])
 
 
 def work_evosax(seeds, iterations, start):

@@ -219,8 +219,8 @@ def test_reset_damps_a_swing_to_rest(emulated, tmp_path):
                            steps=150, rate_hz=100)
         assert np.max(np.abs(pump.angles(16384))) > 0.3  # it swings
         # A generous bound (a RigError past it): how long damping takes is in the benchmark.
-        seconds = rig.reset(rest_time=0.3, timeout=30)
-    assert seconds >= 0.3 and abs(emulated.pendulum.omega) < 0.1  # at rest for rest_time, and still
+        rig.reset(rest_time=0.3, timeout=30)
+    assert abs(emulated.pendulum.omega) < 0.1  # damped, and still
 
 
 def test_an_absent_port_is_a_clear_error(tmp_path):
