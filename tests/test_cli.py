@@ -79,7 +79,7 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
         (["run", "--landscape", "donut", "--optimizer", "es", "--iterations", "0", "--out", "x"], "expected an integer >= 1"),
         (["run", "--landscape", "donut", "--optimizer", "es"], "--out"),
         (["reproduce", "lehman2019", "--out", "x"],
-         "unknown paper 'lehman2019'; valid: kurenkov2021, kurenkov2021-massspring, lehman2018, lehman2018-humanoid, maheswaranathan2019"),
+         "unknown paper 'lehman2019'; valid: kurenkov2021, kurenkov2021-massspring, lehman2018, lehman2018-humanoid, maheswaranathan2019, zhang2020"),
         (["frobnicate"], "invalid choice"),
         (["run", "--landscape", "donut", "--optimizer", "ga", "--learning-rate", "0.1", "--out", "x"], "--learning-rate does not apply to ga"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--epsilon", "0.1", "--out", "x"],

@@ -55,6 +55,7 @@ CASES = [
     # A PD controller balances all 500 steps (truncation): the upright pole doubles any rounding
     # difference every 10 steps, so states agree to 1e-9 for 150 steps; return and length whole.
     ("CartPole-v1", (), np.array([0, 0, 0, 0, 0.1, 0.5, 10, 1, 0, 0]), 0, 150),
+    ("CartPole-v0", (), np.array([0, 0, 0, 0, 0.1, 0.5, 10, 1, 0, 0]), 0, 150),  # truncated at 200 steps
     ("Pendulum-v1", (), (0.5, 1), 0, None),
     ("Pendulum-v1", (8,), (1.0, 2), 1, None),  # tanh hidden layer and squashed torque
     ("MountainCarContinuous-v0", (), (2.0, 1), 0, None),  # 999 steps (truncation)
@@ -104,6 +105,28 @@ def test_every_environment_has_gymnasiums_spaces_limits_and_gym_policy():
         assert landscape.name == f"jax:{env_id}" and landscape.pure_jax and not landscape.deterministic
         assert landscape.constants["dynamics"] == "gymnasium 1.4.0 classic_control, in JAX"
     assert make("Pendulum-v1", name="mine", squash=False).name == "mine"
+
+
+def test_observation_bounds_are_gymnasiums_and_scaling_is_an_affine_change_of_the_policy():
+    """``observation_low``/``high`` equal gymnasium's observation spaces; ``scale_observations``
+    maps them onto [-1, 1], so a linear policy W, b on scaled observations is the policy
+    W / h, b - W c / h on raw ones (c, h: centre and half-width): the same episode."""
+    for env_id, env in ENVIRONMENTS.items():
+        space = gymnasium.make(env_id).observation_space
+        np.testing.assert_array_equal(np.asarray(env.observation_low, np.float32), space.low, err_msg=env_id)
+        np.testing.assert_array_equal(np.asarray(env.observation_high, np.float32), space.high, err_msg=env_id)
+    scaled, raw = make("MountainCarContinuous-v0", squash=False, scale_observations=True), \
+        make("MountainCarContinuous-v0", squash=False)
+    assert "observation_scaling" in scaled.constants and "observation_scaling" not in raw.constants
+    assert scaled.description.endswith("scaled observations")
+    weights, bias = np.array([0.3, 2.0]), -0.1  # pushes with the (scaled) velocity: reaches the goal
+    centre, half = np.array([-0.3, 0.0]), np.array([0.9, 0.07])
+    state = np.array([-0.5, 0.0])
+    ours = episode(scaled, np.append(weights, bias), state)
+    same = episode(raw, np.append(weights / half, bias - weights @ (centre / half)), state)
+    assert ours["return"] > 90 and int(ours["length"]) == int(same["length"]) < 999
+    np.testing.assert_allclose(ours["actions"], same["actions"], atol=1e-9)
+    np.testing.assert_allclose(ours["observations"], same["observations"], atol=1e-12)  # recorded raw
 
 
 @pytest.mark.parametrize("sizes, squash", [((4, 2), False), ((3, 8, 8, 1), True), ((6, 5, 3), False)])
@@ -159,7 +182,7 @@ def test_openai_es_learns_cartpole_in_one_fused_call():
 
 def test_errors():
     with pytest.raises(LandscapeError, match="unknown JAX classic-control environment 'Hopper-v5'.*"
-                                             "CartPole-v1, Pendulum-v1, MountainCarContinuous-v0, Acrobot-v1"):
+                                             "CartPole-v1, CartPole-v0, Pendulum-v1, MountainCarContinuous-v0"):
         make("Hopper-v5")
     with pytest.raises(LandscapeError, match="episode_steps must be an integer >= 1"):
         make("CartPole-v1", episode_steps=0)
@@ -167,5 +190,7 @@ def test_errors():
         make("CartPole-v1", episodes=1.5)
     with pytest.raises(LandscapeError, match="stochastic: pass a random key"):
         make("Acrobot-v1").fitness(np.zeros((1, 21)))
+    with pytest.raises(LandscapeError, match="scale_observations must be true or false"):
+        make("Pendulum-v1", scale_observations="yes")
     with pytest.raises(LandscapeError, match="not a JAX classic-control landscape"):
         episode(gym_env.make("CartPole-v1"), np.zeros(10), np.zeros(4))

@@ -6,7 +6,7 @@
 - ``expected_vs_mean_png``: fitness at the mean against expected fitness along runs
   (Lehman et al. 2018, Figure 3).
 - ``curves_png``: any per-iteration quantity, one line per run (e.g. loss - loss*).
-- ``bands_png``: median and interquartile band over seeds against what was spent
+- ``bands_png``: median and a quantile band (interquartile, or min-max) over seeds against what was spent
   (Kurenkov & Maksudov 2021, Figures 1 and 2).
 - ``mass_spring_png``: a mass-spring robot's episode as a strip of instants, one row per
   controller (DiffTaichi's drawing: masses as dots, actuated springs thicker).
@@ -130,16 +130,19 @@ def bands_png(
     log: bool = False,
     title: str | None = None,
     log_x: bool = False,
+    band: tuple[float, float] = (0.25, 0.75),
 ) -> Path:
-    """Per (label, x (K,), values (seeds, K)): the median over seeds as a line and the
-    interquartile range as a band (Kurenkov & Maksudov's Figure 1), and a dashed threshold.
-    ``log`` and ``log_x`` put the values' and the spending's axis on a log scale."""
+    """Per (label, x (K,), values (seeds, K)): the median over seeds as a line and the band
+    between the ``band`` quantiles: the interquartile range by default (Kurenkov & Maksudov's
+    Figure 1), (0, 1) for minimum to maximum (Zhang et al.'s); and a dashed threshold. ``log``
+    and ``log_x`` put the values' and the spending's axis on a log scale."""
     figure, axes = plt.subplots(figsize=(7.5, 4.8), dpi=110)
     colours = plt.get_cmap("tab10")
+    band_name = {(0.25, 0.75): "IQR", (0.0, 1.0): "min-max"}.get(tuple(band), f"{band[0]:g}-{band[1]:g} quantiles")
     for index, (label, x, values) in enumerate(series):
-        low, median, high = np.quantile(np.asarray(values, dtype=float), [0.25, 0.5, 0.75], axis=0)
+        low, median, high = np.quantile(np.asarray(values, dtype=float), [band[0], 0.5, band[1]], axis=0)
         axes.fill_between(x, low, high, color=colours(index % 10), alpha=0.2, lw=0)
-        axes.plot(x, median, color=colours(index % 10), lw=1.6, label=f"{label} (median, IQR)")
+        axes.plot(x, median, color=colours(index % 10), lw=1.6, label=f"{label} (median, {band_name})")
     if threshold is not None:
         axes.axhline(threshold, color="0.3", lw=0.8, ls="--", label=f"threshold {threshold:.3g}")
     if log:

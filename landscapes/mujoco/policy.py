@@ -143,6 +143,18 @@ class Policy:
         return np.concatenate(pieces)
 
 
+    def initial_uniform(self, seed: int = 0) -> np.ndarray:
+        """A starting vector as PyTorch's ``nn.Linear`` draws one by default: every weight and
+        bias of a layer uniform in (-1 / sqrt(fan_in), 1 / sqrt(fan_in)) (its Kaiming-uniform
+        rule with a = sqrt(5)), the output layer included: the first actions are not small.
+        Zhang et al. 2020's policies were PyTorch networks."""
+        rng = np.random.default_rng(seed)
+        pieces = []
+        for fan_in, fan_out in zip(self.sizes[:-1], self.sizes[1:]):
+            bound = 1.0 / np.sqrt(fan_in)
+            pieces += [rng.uniform(-bound, bound, fan_out * fan_in), rng.uniform(-bound, bound, fan_out)]
+        return np.concatenate(pieces)
+
 @dataclass
 class ObservationNormalizer:
     """Running mean and standard deviation of observations (Salimans et al. 2017).

@@ -42,6 +42,7 @@ RECIPES: dict[str, Recipe] = {
         Recipe("lehman2018", "lehman2018"),
         Recipe("lehman2018-humanoid", "lehman2018_humanoid", takes_backend=True, extras=("mujoco",)),
         Recipe("maheswaranathan2019", "maheswaranathan2019"),
+        Recipe("zhang2020", "zhang2020"),
     )
 }
 

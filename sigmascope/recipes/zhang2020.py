@@ -1,0 +1,261 @@
+"""Recipe: Zhang, Tran & Zhang (2020), "Accelerating Reinforcement Learning with a
+Directional-Gaussian-Smoothing Evolution Strategy", Figure 1: DGS-ES against ES and ASEBO on
+three of gym's classic-control tasks, average return of the policy against iterations.
+
+Tasks (``jax:`` landscapes: every seed of a method on a task is one compiled call):
+
+- CartPole-v0, episodes of at most 200 steps, discrete actions (the argmax of two outputs);
+  solved at the maximum return, 200.
+- Pendulum-v1 (gymnasium has no v0 any more; the dynamics and reward are v0's), 200 steps.
+- MountainCarContinuous-v0, 999 steps; the success return is 90. Twice: with the observations
+  as gym gives them (the paper's "original environment settings"), and with them scaled from
+  the observation space's bounds onto [-1, 1] (``scale_observations``). The paper does not say
+  how observations reach its network; raw, the velocity (|v| <= 0.07) is all but invisible to
+  a tanh unit with weights of order 1, and the task cannot be solved without it (a force that
+  depends on the position alone does no net work over a swing).
+
+The policy is the paper's: one hidden layer of 16 tanh units; continuous actions clipped to
+the action space. Each seed starts from its own PyTorch-style initialization
+(``Policy.initial_uniform``: the paper's networks were PyTorch's), the same five starts for
+every method. Fitness is one episode's return from a random reset; the per-iteration curves
+are those single episodes of the mean policy (the paper's "average return"), and every final
+policy is evaluated again on ``FINAL_EPISODES`` episodes.
+
+Methods, each with its own published settings, never tuned here:
+
+- DGS-ES, the paper's: M = 7 Gauss-Hermite points, r = 1, beta = 0.2, alpha = 2, gamma = 0.01,
+  Adam at 0.1; M d episodes per iteration (d the policy's parameter count).
+- ES as the paper ran it, estool's OpenES with the settings of estool's ``train.py``: 32
+  candidates (8 workers x 4 trials) in antithetic pairs, centred ranks, sigma 0.1, Adam at 0.01,
+  weight decay 0.005.
+- ASEBO as its authors' code defaults (``asebo/train.py``): 100 antithetic pairs, sigma 0.1,
+  Adam at 0.05 on the gradient rescaled to length d, 70 isotropic warm-up iterations, the
+  subspace explaining 99.5 % of the decayed (0.99) gradient history, z-scored fitness.
+
+Where sigmascope differs from those codes (``DEVIATIONS``, also in ``summary.json``): estool
+anneals sigma (x 0.999 per iteration, to at least 0.02) and adds its weight decay to the ranked
+rewards; ASEBO's authors sense a varying number of directions of unit length, and keep every
+past gradient. The robustness report of the final policies is written at ES's sigma.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import jax
+import numpy as np
+
+from sigmascope import landscapes
+from sigmascope.optimizers import ASEBO, DGSES, OpenES, Optimizer, run_fused
+from sigmascope.recipes.curves import Progress
+from sigmascope.viewer import static
+
+NAME = "zhang2020"
+TITLE = "Zhang et al. 2020, Figure 1: DGS-ES vs ES vs ASEBO on classic control"
+ITERATIONS = 500  # per run, every task and method: the paper's MountainCar claim is "within 500"
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+HIDDEN = 16
+FINAL_EPISODES = 20  # episodes of each final policy behind the summary's final returns
+REPORT = {"sigma": 0.1, "perturbations": 100}  # ES's sigma; perturbation scores of the final policies
+DEVIATIONS = (
+    "ES: sigma fixed at 0.1 (estool anneals it by 0.999 per iteration down to 0.02); weight decay 0.005 as "
+    "Salimans et al.'s L2 coefficient (estool subtracts 0.005 mean(theta^2) from the ranked rewards)",
+    "ASEBO: always 100 antithetic pairs (the authors' code senses as many directions as the subspace has, "
+    "at least 10, after the warm-up), directions of length sigma sqrt(d) (theirs: unit length), the PCA "
+    "over the last 70 gradients (theirs: all of them, decayed)",
+    "Pendulum-v1 for the paper's Pendulum-v0 (the same dynamics and reward; gymnasium dropped v0)",
+    "the policy's initialization is PyTorch's nn.Linear default (the paper does not give one)",
+)
+
+
+@dataclass(frozen=True)
+class Task:
+    label: str
+    slug: str  # its folder under --out
+    env_id: str
+    threshold: float | None  # the success return (None: the final medians are reported instead)
+    scale_observations: bool = False
+
+    def landscape_args(self) -> dict:
+        args = {"hidden": [HIDDEN], "squash": False}
+        if self.scale_observations:
+            # Its own name, so that the report and the records keep the two MountainCar runs apart.
+            args.update(scale_observations=True, name=f"jax:{self.env_id}/scaled-observations")
+        return args
+
+    def landscape(self):
+        return landscapes.get(f"jax:{self.env_id}", self.landscape_args())
+
+
+TASKS = (
+    Task("CartPole-v0", "cartpole", "CartPole-v0", 200.0),
+    Task("Pendulum-v1", "pendulum", "Pendulum-v1", None),
+    Task("MountainCarContinuous-v0", "mountaincar", "MountainCarContinuous-v0", 90.0),
+    Task("MountainCarContinuous-v0, scaled observations", "mountaincar-scaled", "MountainCarContinuous-v0", 90.0,
+         scale_observations=True),
+)
+
+
+@dataclass(frozen=True)
+class Method:
+    label: str
+    slug: str
+
+    def optimizer(self) -> Optimizer:
+        if self.slug == "dgs-es":
+            return DGSES(order=7, radius=1.0, beta=0.2, alpha=2.0, gamma=0.01, learning_rate=0.1, update="adam")
+        if self.slug == "es":
+            return OpenES(sigma=0.1, population_size=32, shaping="centered_ranks", learning_rate=0.01,
+                          update="adam", weight_decay=0.005)
+        return ASEBO(sigma=0.1, population_size=200, shaping="z_score", learning_rate=0.05, update="adam",
+                     normalize=True, warmup=70, history=70, explained_variance=0.995, gradient_decay=0.99)
+
+
+METHODS = (Method("DGS-ES", "dgs-es"), Method("ES", "es"), Method("ASEBO", "asebo"))
+
+
+@dataclass(frozen=True)
+class Configuration:
+    task: Task
+    method: Method
+
+    @property
+    def label(self) -> str:
+        return f"{self.method.label} on {self.task.label}"
+
+
+def configurations() -> list[Configuration]:
+    return [Configuration(task, method) for task in TASKS for method in METHODS]
+
+
+def work_units(seeds: Sequence[int]) -> int:
+    return len(configurations()) * len(seeds) + 1
+
+
+def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None):
+    """Every method on every task, all seeds of one (task, method) in one compiled call; each
+    record's ``run`` also holds its final policy's mean return over ``FINAL_EPISODES`` episodes."""
+    results = []
+    for config in configurations():
+        landscape = config.task.landscape()
+        if progress:
+            progress(f"{config.label}: {len(seeds)} runs, one compiled call", 0)
+        starts = [landscape.task.policy.initial_uniform(seed=int(seed)) for seed in seeds]
+        records = run_fused(config.method.optimizer(), landscape, iterations, seeds=[int(s) for s in seeds],
+                            starts=starts)
+        finals = final_returns(landscape, [record.final_mean for record in records])
+        for record, final in zip(records, finals):
+            record.run.update({"recipe": NAME, "label": config.method.label, "slug": config.method.slug,
+                               "task": config.task.slug, "final_return": float(final),
+                               "final_return_episodes": FINAL_EPISODES})
+            results.append((config, record))
+        if progress:
+            progress("", len(seeds))
+    return results
+
+
+def final_returns(landscape, policies, episodes: int = FINAL_EPISODES, seed: int = 12345) -> np.ndarray:
+    """The mean return of each policy (n,) over ``episodes`` episodes from fresh resets, the
+    same resets for every policy (one evaluation key; episode j of a batch of ``episodes``
+    copies starts from the j-th reset the key gives)."""
+    key = jax.random.key(seed)
+    return np.array([np.mean(np.asarray(landscape.fitness_fn(np.repeat(np.asarray(theta)[None], episodes, 0), key)))
+                     for theta in policies])
+
+
+def curve(record) -> np.ndarray:
+    """The return of the mean policy at iterations 0 .. T (the last: the final mean's)."""
+    return np.append(record.fitness, record.final_fitness)
+
+
+def write(results, out: Path, progress: Progress | None = None) -> dict[str, list[Path]]:
+    """Records under ``out/<task>/<method>_seed<k>`` and one figure per task: the median over
+    seeds of the return against iterations, with the band from the minimum to the maximum."""
+    written: dict[str, list[Path]] = {"records": [], "pictures": []}
+    if progress:
+        progress(f"writing {len(results)} run records and {len(TASKS)} figures", 0)
+    for config, record in results:
+        written["records"].append(record.save(out / config.task.slug / f"{config.method.slug}_seed{record.seed}"))
+    for task in TASKS:
+        series = []
+        for method in METHODS:
+            curves = np.array([curve(r) for c, r in results if c.task == task and c.method == method])
+            series.append((method.label, np.arange(curves.shape[1]), curves))
+        written["pictures"].append(static.bands_png(
+            series, out / f"fig1-{task.slug}.png", xlabel="iteration", ylabel="return of the mean policy",
+            threshold=task.threshold, title=f"{task.label}: {TITLE}", band=(0.0, 1.0)))
+    if progress:
+        progress("", 1)
+    return written
+
+
+def first_reaching(values: np.ndarray, threshold: float) -> int | None:
+    """The first iteration whose value is at least ``threshold``; None if none is."""
+    hits = np.nonzero(values >= threshold)[0]
+    return int(hits[0]) if hits.size else None
+
+
+def _or_budget(iteration: int | None, budget: int) -> int:
+    return budget if iteration is None else iteration  # a run that never reaches it counts as the budget
+
+
+def summarize(results) -> dict:
+    """Per task and method: iterations to the threshold (of the median curve and of each seed),
+    final returns, episodes per iteration; then the paper's three claims, each marked held or not."""
+    budget = results[0][1].iterations
+    tasks = []
+    for task in TASKS:
+        rows = []
+        for method in METHODS:
+            records = [r for c, r in results if c.task == task and c.method == method]
+            curves = np.array([curve(r) for r in records])
+            median = np.median(curves, axis=0)
+            row = {
+                "label": method.label, "seeds": [r.seed for r in records],
+                "episodes_per_iteration": int(records[0].evaluations[1] - records[0].evaluations[0])
+                if records[0].iterations > 1 else None,
+                "final_median_return": float(median[-1]),
+                "final_returns": [r.run["final_return"] for r in records],
+                "final_return_median": float(np.median([r.run["final_return"] for r in records])),
+                "median_return_at": {str(t): float(median[t]) for t in sorted({0, budget // 4, budget // 2, budget})},
+            }
+            if task.threshold is not None:
+                reached = first_reaching(median, task.threshold)
+                row["median_reached_threshold"] = reached is not None
+                row["iterations_to_threshold_of_median"] = _or_budget(reached, budget)
+                row["iterations_to_threshold"] = [_or_budget(first_reaching(c, task.threshold), budget)
+                                                  for c in curves]
+            rows.append(row)
+        tasks.append({"task": task.label, "slug": task.slug, "landscape": task.landscape_args(),
+                      "threshold": task.threshold, "methods": rows})
+    return {"recipe": NAME, "title": TITLE, "iterations": budget, "hidden_units": HIDDEN,
+            "final_return_episodes": FINAL_EPISODES, "tasks": tasks, "claims": claims(tasks, budget),
+            "deviations": list(DEVIATIONS),
+            "not_run": "Figure 2 (PyBullet locomotion) is not part of this recipe's default run"}
+
+
+def claims(tasks: list[dict], budget: int) -> list[dict]:
+    """The paper's qualitative results of Figure 1 as checks on the summary's numbers."""
+    by_slug = {task["slug"]: {row["label"]: row for row in task["methods"]} for task in tasks}
+    found = []
+    for slug in ("mountaincar", "mountaincar-scaled"):
+        rows = by_slug[slug]
+        iterations = {label: row["iterations_to_threshold_of_median"] for label, row in rows.items()}
+        dgs = rows["DGS-ES"]
+        found.append({
+            "claim": f"{slug}: DGS-ES's median return reaches 90 within 500 iterations, in fewer than ES's and "
+                     "ASEBO's (never reached counts as the budget)",
+            "held": bool(dgs["median_reached_threshold"] and iterations["DGS-ES"] <= 500
+                         and all(iterations["DGS-ES"] < iterations[label] for label in ("ES", "ASEBO"))),
+            "iterations": iterations, "budget": budget})
+    reached = {label: row["median_reached_threshold"] for label, row in by_slug["cartpole"].items()}
+    found.append({"claim": "cartpole: every method's median return reaches the maximum, 200",
+                  "held": bool(all(reached.values())), "reached": reached})
+    pendulum = by_slug["pendulum"]
+    finals = {label: row["final_return_median"] for label, row in pendulum.items()}
+    found.append({"claim": "pendulum: DGS-ES's final median return is above ES's (final policies, "
+                           f"{FINAL_EPISODES} episodes each)",
+                  "held": bool(finals["DGS-ES"] > finals["ES"]), "final_return_medians": finals})
+    return found
