@@ -34,6 +34,9 @@ def add_arguments(parser) -> None:
     add_backend_flags(parser)
     parser.add_argument("--iterations", type=positive_int,
                         help=f"override the recipe's budget (iterations; {budgets})")
+    fulls = "; ".join(f"{r.name}: {r.full}" for r in recipes.RECIPES.values() if r.full)
+    parser.add_argument("--full", action="store_true",
+                        help=f"the paper's own scale, not the scaled-down default ({fulls})")
     parser.add_argument("--log", type=Path, metavar="DIR",
                         help="also write each run's per-iteration scalars to DIR: <run>.csv, and TensorBoard event "
                              "files in <run>/ with the tensorboard extra")
@@ -50,16 +53,21 @@ def run(args) -> int:
         takers = ", ".join(r.name for r in recipes.RECIPES.values() if r.takes_backend)
         raise UsageError(f"{args.paper} runs as compiled JAX calls in this process; --backend ray applies to "
                          f"the recipes of MuJoCo tasks ({takers})")
+    if args.full and not declared.full:
+        with_full = ", ".join(r.name for r in recipes.RECIPES.values() if r.full)
+        raise UsageError(f"{args.paper} has no --full variant (recipes with one: {with_full})")
     check_writable(args.out)
     log = open_log(args.log)
     recipe = declared.load()
+    scale = {"full": True} if args.full else {}  # only recipes that declare a full variant take it
     out = console()
     began = time.perf_counter()
     seeds = args.seeds if args.seeds is not None else list(recipe.DEFAULT_SEEDS)
-    iterations = args.iterations or recipe.ITERATIONS
-    out.print(f"[bold]{recipe.TITLE}[/bold]")
-    out.print(f"{len(recipe.configurations())} configurations x {len(seeds)} seeds, {iterations} {declared.budget}")
-    results, written = _run_and_write(recipe, declared, args, seeds, iterations, out, began)
+    iterations = args.iterations or getattr(recipe, "FULL_ITERATIONS" if args.full else "ITERATIONS")
+    out.print(f"[bold]{recipe.TITLE}[/bold]" + (" (--full)" if args.full else ""))
+    out.print(f"{len(recipe.configurations(**scale))} configurations x {len(seeds)} seeds, {iterations} "
+              f"{declared.budget}")
+    results, written = _run_and_write(recipe, declared, args, seeds, iterations, out, began, scale)
     if log is not None:
         names = _write_scalars(log, [record for _, record in results])
         out.print(f"scalars  {args.log}/  ({len(names)} runs, {log.formats})")
@@ -74,7 +82,7 @@ def run(args) -> int:
     return 0
 
 
-def _run_and_write(recipe, declared, args, seeds, iterations, out, began):
+def _run_and_write(recipe, declared, args, seeds, iterations, out, began, scale):
     """The recipe's runs and files, with one progress bar (one line per stage in logs)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -83,7 +91,7 @@ def _run_and_write(recipe, declared, args, seeds, iterations, out, began):
         TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
     )
     with Progress(*columns, console=out) as bar:
-        task = bar.add_task("starting", total=recipe.work_units(seeds))
+        task = bar.add_task("starting", total=recipe.work_units(seeds, **scale))
 
         def progress(message: str, done: int) -> None:
             if message:
@@ -94,7 +102,7 @@ def _run_and_write(recipe, declared, args, seeds, iterations, out, began):
 
         with backend(args) as chosen:
             options = {"backend": chosen} if declared.takes_backend else {}
-            results = recipe.run_all(seeds=seeds, iterations=iterations, progress=progress, **options)
+            results = recipe.run_all(seeds=seeds, iterations=iterations, progress=progress, **options, **scale)
         written = recipe.write(results, args.out, progress=progress)
     return results, written
 

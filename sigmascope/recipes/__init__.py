@@ -3,8 +3,8 @@
 A recipe module provides ``NAME``, ``TITLE``, ``ITERATIONS``, ``DEFAULT_SEEDS``, ``REPORT`` (the
 robustness study its report runs: ``robustness.report.build``'s keywords),
 ``configurations()``, ``work_units(seeds)``, ``run_all(seeds, iterations, progress)`` (with a
-``backend`` keyword when it takes one), ``write(results, out, progress)`` and
-``summarize(results)``.
+``backend`` keyword when it takes one, and ``full`` in all three when it has a ``--full``
+variant), ``write(results, out, progress)`` and ``summarize(results)``.
 
 What the command line must know before it imports a recipe (the recipes import JAX and MuJoCo,
 ``--help`` must not) is declared here, once, in ``RECIPES``: the unit of its budget, whether it
@@ -28,6 +28,9 @@ class Recipe:
     budget: str = "iterations"  # what --iterations counts
     takes_backend: bool = False  # ask/tell runs a backend (Ray) can spread; the others are compiled calls
     extras: tuple[str, ...] = ()  # optional parts it needs (sigmascope.extras), checked before any work
+    # What --full runs instead of the default, scaled-down experiment ("": the recipe has no such
+    # variant). A recipe that has one takes ``full`` in configurations, work_units and run_all.
+    full: str = ""
 
     def load(self) -> ModuleType:
         return importlib.import_module(f"{__name__}.{self.module}")
@@ -43,6 +46,9 @@ RECIPES: dict[str, Recipe] = {
         Recipe("lehman2018-humanoid", "lehman2018_humanoid", takes_backend=True, extras=("mujoco",)),
         Recipe("maheswaranathan2019", "maheswaranathan2019"),
         Recipe("zhang2020", "zhang2020"),
+        Recipe("zhang2020-mujoco", "zhang2020_mujoco", takes_backend=True, extras=("mujoco",),
+               full="the paper's 16-unit policies, ASEBO's 100 pairs, Hopper-v5 too, 400 iterations: for a Ray "
+                    "cluster"),
     )
 }
 

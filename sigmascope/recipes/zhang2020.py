@@ -161,7 +161,7 @@ def final_returns(landscape, policies, episodes: int = FINAL_EPISODES, seed: int
     same resets for every policy (one evaluation key; episode j of a batch of ``episodes``
     copies starts from the j-th reset the key gives)."""
     key = jax.random.key(seed)
-    return np.array([np.mean(np.asarray(landscape.fitness_fn(np.repeat(np.asarray(theta)[None], episodes, 0), key)))
+    return np.array([np.mean(np.asarray(landscape.fitness(np.repeat(np.asarray(theta)[None], episodes, 0), key)))
                      for theta in policies])
 
 
@@ -201,39 +201,44 @@ def _or_budget(iteration: int | None, budget: int) -> int:
     return budget if iteration is None else iteration  # a run that never reaches it counts as the budget
 
 
+def task_summary(task, runs, budget: int) -> dict:
+    """One task's block of ``summary.json`` from its (method, record) pairs: per method, the
+    iterations to the threshold (of the median curve and of each seed; the budget if never),
+    final returns and episodes per iteration."""
+    rows = []
+    for method in dict.fromkeys(method for method, _ in runs):
+        records = [r for m, r in runs if m == method]
+        curves = np.array([curve(r) for r in records])
+        median = np.median(curves, axis=0)
+        finals = [r.run["final_return"] for r in records]
+        row = {
+            "label": method.label, "seeds": [r.seed for r in records],
+            "episodes_per_iteration": int(records[0].evaluations[1] - records[0].evaluations[0])
+            if records[0].iterations > 1 else None,
+            "final_median_return": float(median[-1]), "final_returns": finals,
+            "final_return_median": float(np.median(finals)),
+            "median_return_at": {str(t): float(median[t]) for t in sorted({0, budget // 4, budget // 2, budget})},
+        }
+        if task.threshold is not None:
+            reached = first_reaching(median, task.threshold)
+            row["median_reached_threshold"] = reached is not None
+            row["iterations_to_threshold_of_median"] = _or_budget(reached, budget)
+            row["iterations_to_threshold"] = [_or_budget(first_reaching(c, task.threshold), budget) for c in curves]
+        rows.append(row)
+    return {"task": task.label, "slug": task.slug, "threshold": task.threshold, "methods": rows}
+
+
 def summarize(results) -> dict:
-    """Per task and method: iterations to the threshold (of the median curve and of each seed),
-    final returns, episodes per iteration; then the paper's three claims, each marked held or not."""
+    """Per task, ``task_summary``; then the paper's three claims, each marked held or not."""
     budget = results[0][1].iterations
     tasks = []
     for task in TASKS:
-        rows = []
-        for method in METHODS:
-            records = [r for c, r in results if c.task == task and c.method == method]
-            curves = np.array([curve(r) for r in records])
-            median = np.median(curves, axis=0)
-            row = {
-                "label": method.label, "seeds": [r.seed for r in records],
-                "episodes_per_iteration": int(records[0].evaluations[1] - records[0].evaluations[0])
-                if records[0].iterations > 1 else None,
-                "final_median_return": float(median[-1]),
-                "final_returns": [r.run["final_return"] for r in records],
-                "final_return_median": float(np.median([r.run["final_return"] for r in records])),
-                "median_return_at": {str(t): float(median[t]) for t in sorted({0, budget // 4, budget // 2, budget})},
-            }
-            if task.threshold is not None:
-                reached = first_reaching(median, task.threshold)
-                row["median_reached_threshold"] = reached is not None
-                row["iterations_to_threshold_of_median"] = _or_budget(reached, budget)
-                row["iterations_to_threshold"] = [_or_budget(first_reaching(c, task.threshold), budget)
-                                                  for c in curves]
-            rows.append(row)
-        tasks.append({"task": task.label, "slug": task.slug, "landscape": task.landscape_args(),
-                      "threshold": task.threshold, "methods": rows})
+        block = task_summary(task, [(c.method, r) for c, r in results if c.task == task], budget)
+        tasks.append({**block, "landscape": task.landscape_args()})
     return {"recipe": NAME, "title": TITLE, "iterations": budget, "hidden_units": HIDDEN,
             "final_return_episodes": FINAL_EPISODES, "tasks": tasks, "claims": claims(tasks, budget),
             "deviations": list(DEVIATIONS),
-            "not_run": "Figure 2 (PyBullet locomotion) is not part of this recipe's default run"}
+            "figure_2": "reproduce zhang2020-mujoco (the MuJoCo tasks, scaled down; needs the mujoco extra)"}
 
 
 def claims(tasks: list[dict], budget: int) -> list[dict]:

@@ -1,0 +1,175 @@
+"""Recipe: Zhang, Tran & Zhang (2020), Figure 2, scaled down to two cores: DGS-ES against ES and
+ASEBO on MuJoCo locomotion and control, return of the mean policy against iterations.
+
+The paper's tasks are PyBullet's (HopperBulletEnv-v0, InvertedPendulumBulletEnv-v0 and
+ReacherBulletEnv-v0: 1000, 1000 and 150 steps); here they are gymnasium's MuJoCo
+InvertedPendulum-v5 (1000 steps), Reacher-v5 (50 steps) and, with ``--full``, Hopper-v5 (1000
+steps), ``gym:`` landscapes with their own observations and rewards, continuous actions clipped
+to the action space. Methods and settings are ``zhang2020``'s (DGS-ES as the paper, ES as
+estool's ``train.py``, ASEBO as its authors' code).
+
+What is scaled by default (``SCALED``, also in ``summary.json``), so that the run takes minutes:
+
+- linear policies (InvertedPendulum 5 parameters, Reacher 22) instead of the paper's 16 tanh
+  hidden units (97 and 210): DGS-ES evaluates M d = 7 d episodes per iteration, so this is about
+  20 and 10 times fewer episodes;
+- ASEBO senses 10 antithetic pairs (its authors' code's least number of directions) instead of
+  100: a linear policy of 5 or 22 parameters has no 100-dimensional subspace to find;
+- ``ITERATIONS`` iterations (the paper plots InvertedPendulum reaching 1000 at about 30).
+
+``--full`` runs the paper's 16 hidden units, ASEBO's 100 pairs, Hopper-v5 too and
+``FULL_ITERATIONS`` iterations: DGS-ES then needs 7 x 243 = 1701 Hopper episodes per iteration,
+a job for ``--backend ray`` on a cluster. The paper's reinforcement-learning baselines (PPO,
+TRPO, DDPG, TD3) are not run: sigmascope has no policy-gradient trainer yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from sigmascope import landscapes
+from sigmascope.optimizers import Optimizer, run
+from sigmascope.recipes import zhang2020
+from sigmascope.recipes.curves import Progress
+from sigmascope.recipes.zhang2020 import curve, final_returns
+from sigmascope.viewer import static
+
+NAME = "zhang2020-mujoco"
+TITLE = "Zhang et al. 2020, Figure 2, scaled: DGS-ES vs ES vs ASEBO on MuJoCo tasks"
+ITERATIONS = 40
+FULL_ITERATIONS = 400  # the paper's Hopper: DGS-ES highest of all within 400 iterations
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+FINAL_EPISODES = 10
+SCALED_ASEBO_PAIRS = 10
+REPORT = {"sigma": 0.1, "perturbations": 50}
+SCALED = (
+    "linear policies instead of 16 tanh hidden units (InvertedPendulum-v5: 5 parameters instead of 97, "
+    "Reacher-v5: 22 instead of 210); DGS-ES's M d episodes per iteration shrink with d",
+    f"ASEBO senses {SCALED_ASEBO_PAIRS} antithetic pairs, not 100 (its code's least number of directions)",
+    f"{ITERATIONS} iterations; Hopper-v5 only with --full",
+    "gymnasium's MuJoCo tasks (v5) instead of PyBullet's; Reacher's episodes are 50 steps (PyBullet's: 150)",
+)
+NOT_RUN = "PPO, TRPO, DDPG and TD3, the paper's reinforcement-learning baselines: no policy-gradient trainer yet"
+
+
+@dataclass(frozen=True)
+class Task:
+    label: str
+    slug: str
+    env_id: str
+    threshold: float | None  # the maximum return, or None (final medians reported)
+
+    def landscape(self, hidden: Sequence[int]):
+        return landscapes.get(f"gym:{self.env_id}", {"hidden": list(hidden), "squash": False})
+
+
+TASKS = (Task("InvertedPendulum-v5", "invertedpendulum", "InvertedPendulum-v5", 1000.0),
+         Task("Reacher-v5", "reacher", "Reacher-v5", None))
+HOPPER = Task("Hopper-v5", "hopper", "Hopper-v5", None)
+
+
+@dataclass(frozen=True)
+class Configuration:
+    task: Task
+    method: zhang2020.Method
+
+    @property
+    def label(self) -> str:
+        return f"{self.method.label} on {self.task.label}"
+
+    def optimizer(self, full: bool) -> Optimizer:
+        optimizer = self.method.optimizer()
+        if self.method.slug == "asebo" and not full:
+            optimizer = replace(optimizer, population_size=2 * SCALED_ASEBO_PAIRS)
+        return optimizer
+
+
+def configurations(full: bool = False) -> list[Configuration]:
+    tasks = (*TASKS, HOPPER) if full else TASKS
+    return [Configuration(task, method) for task in tasks for method in zhang2020.METHODS]
+
+
+def work_units(seeds: Sequence[int], full: bool = False) -> int:
+    return len(configurations(full)) * len(seeds) + 1
+
+
+def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int | None = None, progress: Progress | None = None,
+            backend=None, full: bool = False):
+    """Every method on every task and seed, ask/tell (``backend`` evaluates the episodes: this
+    process by default, or Ray actors); each record's ``run`` holds its final policy's mean
+    return over ``FINAL_EPISODES`` episodes."""
+    iterations = iterations or (FULL_ITERATIONS if full else ITERATIONS)
+    hidden = [zhang2020.HIDDEN] if full else []
+    results = []
+    for config in configurations(full):
+        for seed in seeds:
+            if progress:
+                progress(f"{config.label}, seed {seed}", 0)
+            landscape = config.task.landscape(hidden)
+            start = landscape.task.policy.initial_uniform(seed=int(seed))
+            record = run(config.optimizer(full), landscape, iterations, seed=int(seed), start=start, backend=backend)
+            final = final_returns(landscape, [record.final_mean], episodes=FINAL_EPISODES)[0]
+            record.run.update({"recipe": NAME, "label": config.method.label, "slug": config.method.slug,
+                               "task": config.task.slug, "final_return": float(final),
+                               "final_return_episodes": FINAL_EPISODES, "full": full})
+            results.append((config, record))
+            if progress:
+                progress("", 1)
+    return results
+
+
+def write(results, out: Path, progress: Progress | None = None) -> dict[str, list[Path]]:
+    """Records under ``out/<task>/<method>_seed<k>``; one figure per task, median and min-max band."""
+    written: dict[str, list[Path]] = {"records": [], "pictures": []}
+    if progress:
+        progress(f"writing {len(results)} run records", 0)
+    for config, record in results:
+        written["records"].append(record.save(out / config.task.slug / f"{config.method.slug}_seed{record.seed}"))
+    for task in dict.fromkeys(config.task for config, _ in results):
+        series = []
+        for method in zhang2020.METHODS:
+            curves = np.array([curve(r) for c, r in results if c.task == task and c.method == method])
+            series.append((method.label, np.arange(curves.shape[1]), curves))
+        written["pictures"].append(static.bands_png(
+            series, out / f"fig2-{task.slug}.png", xlabel="iteration", ylabel="return of the mean policy",
+            threshold=task.threshold, title=f"{task.label}: {TITLE}", band=(0.0, 1.0)))
+    if progress:
+        progress("", 1)
+    return written
+
+
+def summarize(results) -> dict:
+    budget = results[0][1].iterations
+    full = bool(results[0][1].run["full"])
+    tasks = [zhang2020.task_summary(task, [(c.method, r) for c, r in results if c.task == task], budget)
+             for task in dict.fromkeys(config.task for config, _ in results)]
+    return {"recipe": NAME, "title": TITLE, "iterations": budget, "full": full,
+            "final_return_episodes": FINAL_EPISODES, "tasks": tasks, "claims": claims(tasks),
+            "scaled": [] if full else list(SCALED), "deviations": list(zhang2020.DEVIATIONS[:2]),
+            "not_run": NOT_RUN}
+
+
+def claims(tasks: list[dict]) -> list[dict]:
+    """Figure 2's qualitative results: InvertedPendulum, DGS-ES reaches the maximum first;
+    Reacher, DGS-ES's final return at least ES's; Hopper (``--full``), DGS-ES's the highest."""
+    by_slug = {task["slug"]: {row["label"]: row for row in task["methods"]} for task in tasks}
+    rows = by_slug["invertedpendulum"]
+    iterations = {label: row["iterations_to_threshold_of_median"] for label, row in rows.items()}
+    found = [{"claim": "invertedpendulum: DGS-ES's median return reaches the maximum, 1000, in fewer iterations "
+                       "than ES's and ASEBO's (never reached counts as the budget)",
+              "held": bool(rows["DGS-ES"]["median_reached_threshold"]
+                           and all(iterations["DGS-ES"] < iterations[label] for label in ("ES", "ASEBO"))),
+              "iterations": iterations}]
+    finals = {label: row["final_return_median"] for label, row in by_slug["reacher"].items()}
+    found.append({"claim": "reacher: DGS-ES's final median return is at least ES's",
+                  "held": bool(finals["DGS-ES"] >= finals["ES"]), "final_return_medians": finals})
+    if "hopper" in by_slug:
+        finals = {label: row["final_return_median"] for label, row in by_slug["hopper"].items()}
+        found.append({"claim": "hopper: DGS-ES's final median return is the highest of the three",
+                      "held": bool(finals["DGS-ES"] == max(finals.values())), "final_return_medians": finals})
+    return found
+
