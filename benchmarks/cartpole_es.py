@@ -68,7 +68,7 @@ import sys
 import time
 from pathlib import Path
 
-from harness import CompileClock, peak_rss_mib, start_jax, take_turns
+from harness import CompileClock, peak_rss_mib, run_worker, start_jax, take_turns
 
 STARTED = time.perf_counter()  # in a worker: before any library is imported
 ROOT = Path(__file__).resolve().parent.parent
@@ -221,20 +221,9 @@ WORKERS = {"sigmascope": work_sigmascope, "evosax": work_evosax, "gymnasium": wo
 
 
 def run_part(part, python, seeds, iterations, start, timeout):
-    """One part in a fresh process of ``python`` (this script's ``--worker``), its JSON result
-    with ``startup``: the process's time outside its timed ``seconds``; bounded by ``timeout``."""
-    command = [str(python), __file__, "--worker", part, "--seed-list", ",".join(map(str, seeds)),
-               "--iterations", str(iterations), "--start", json.dumps(start)]
-    began = time.perf_counter()
-    try:
-        done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        sys.exit(f"the {part} worker took more than {timeout:g} s and was stopped")
-    if done.returncode:
-        sys.exit(f"the {part} worker failed:\n{done.stderr}")
-    result = json.loads(done.stdout.splitlines()[-1])
-    result["startup"] = time.perf_counter() - began - result["seconds"]
-    return result
+    """One part in a fresh process of ``python`` (this script's ``--worker``), bounded by ``timeout``."""
+    return run_worker(__file__, part, "--seed-list", ",".join(map(str, seeds)), "--iterations", str(iterations),
+                      "--start", json.dumps(start), python=python, timeout=timeout)
 
 
 def check_returns(runs, seeds):

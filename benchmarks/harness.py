@@ -55,13 +55,18 @@ class CompileClock:
             self.seconds[self.phase] = self.seconds.get(self.phase, 0.0) + duration
 
 
-def run_worker(script: str, part: str, *arguments: str) -> dict:
-    """Run ``script --worker part arguments...`` in a fresh process and return its JSON result,
-    with ``startup``: the process's time outside its timed ``seconds`` (interpreter, imports,
-    JAX's start, exit) and any ``phases`` it reports beyond them (``extra_phases``)."""
-    command = [sys.executable, script, "--worker", part, *arguments]
+def run_worker(script: str, part: str, *arguments: str, python=None, timeout: float | None = None) -> dict:
+    """Run ``script --worker part arguments...`` in a fresh process of ``python`` (default: this
+    interpreter; a peer's virtualenv for evosax + gymnax), stopped after ``timeout`` seconds, and
+    return its JSON result, with ``startup``: the process's time outside its timed ``seconds``
+    (interpreter, imports, JAX's start, exit) and any ``phases`` it reports beyond them
+    (``extra_phases``)."""
+    command = [str(python or sys.executable), script, "--worker", part, *arguments]
     began = time.perf_counter()
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
+    try:
+        done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        sys.exit(f"the {part} worker took more than {timeout:g} s and was stopped")
     if done.returncode:
         sys.exit(f"the {part} worker failed:\n{done.stderr}")
     result = json.loads(done.stdout.splitlines()[-1])

@@ -62,7 +62,9 @@ def run(args) -> int:
     scale = {"full": True} if args.full else {}  # only recipes that declare a full variant take it
     out = console()
     began = time.perf_counter()
-    seeds = args.seeds if args.seeds is not None else list(recipe.DEFAULT_SEEDS)
+    # A recipe with a --full variant also has FULL_SEEDS and FULL_ITERATIONS.
+    prefix = "FULL_" if args.full else "DEFAULT_"
+    seeds = args.seeds if args.seeds is not None else list(getattr(recipe, f"{prefix}SEEDS"))
     iterations = args.iterations or getattr(recipe, "FULL_ITERATIONS" if args.full else "ITERATIONS")
     out.print(f"[bold]{recipe.TITLE}[/bold]" + (" (--full)" if args.full else ""))
     out.print(f"{len(recipe.configurations(**scale))} configurations x {len(seeds)} seeds, {iterations} "

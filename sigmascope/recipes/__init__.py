@@ -47,8 +47,7 @@ RECIPES: dict[str, Recipe] = {
         Recipe("maheswaranathan2019", "maheswaranathan2019"),
         Recipe("zhang2020", "zhang2020"),
         Recipe("zhang2020-mujoco", "zhang2020_mujoco", takes_backend=True, extras=("mujoco",),
-               full="the paper's 16-unit policies, ASEBO's 100 pairs, Hopper-v5 too, 400 iterations: for a Ray "
-                    "cluster"),
+               full="5 seeds, Hopper-v5 too, 400 iterations: for a Ray cluster"),
     )
 }
 

@@ -6,7 +6,8 @@ Tasks (``jax:`` landscapes: every seed of a method on a task is one compiled cal
 
 - CartPole-v0, episodes of at most 200 steps, discrete actions (the argmax of two outputs);
   solved at the maximum return, 200.
-- Pendulum-v1 (gymnasium has no v0 any more; the dynamics and reward are v0's), 200 steps.
+- Pendulum-v1, 200 steps (gymnasium keeps only v1: v0's reward, torque limit and time step, with
+  details of the step revised).
 - MountainCarContinuous-v0, 999 steps; the success return is 90. Twice: with the observations
   as gym gives them (the paper's "original environment settings"), and with them scaled from
   the observation space's bounds onto [-1, 1] (``scale_observations``). The paper does not say
@@ -65,7 +66,8 @@ DEVIATIONS = (
     "ASEBO: always 100 antithetic pairs (the authors' code senses as many directions as the subspace has, "
     "at least 10, after the warm-up), directions of length sigma sqrt(d) (theirs: unit length), the PCA "
     "over the last 70 gradients (theirs: all of them, decayed)",
-    "Pendulum-v1 for the paper's Pendulum-v0 (the same dynamics and reward; gymnasium dropped v0)",
+    "Pendulum-v1 for the paper's Pendulum-v0 (gymnasium keeps only v1: the same reward, torque limit and time "
+    "step, details of the step revised)",
     "the policy's initialization is PyTorch's nn.Linear default (the paper does not give one)",
 )
 
@@ -171,24 +173,32 @@ def curve(record) -> np.ndarray:
 
 
 def write(results, out: Path, progress: Progress | None = None) -> dict[str, list[Path]]:
-    """Records under ``out/<task>/<method>_seed<k>`` and one figure per task: the median over
-    seeds of the return against iterations, with the band from the minimum to the maximum."""
+    """Records under ``out/<task>/<method>_seed<k>`` and one figure per task (``figures``)."""
     written: dict[str, list[Path]] = {"records": [], "pictures": []}
     if progress:
         progress(f"writing {len(results)} run records and {len(TASKS)} figures", 0)
     for config, record in results:
         written["records"].append(record.save(out / config.task.slug / f"{config.method.slug}_seed{record.seed}"))
-    for task in TASKS:
-        series = []
-        for method in METHODS:
-            curves = np.array([curve(r) for c, r in results if c.task == task and c.method == method])
-            series.append((method.label, np.arange(curves.shape[1]), curves))
-        written["pictures"].append(static.bands_png(
-            series, out / f"fig1-{task.slug}.png", xlabel="iteration", ylabel="return of the mean policy",
-            threshold=task.threshold, title=f"{task.label}: {TITLE}", band=(0.0, 1.0)))
+    written["pictures"] = figures(results, out, "fig1", TITLE)
     if progress:
         progress("", 1)
     return written
+
+
+def figures(results, out: Path, prefix: str, title: str) -> list[Path]:
+    """Per task of ``results`` ((configuration, record) pairs), ``out/<prefix>-<task>.png``: per
+    method the median over seeds of the return against iterations, the band from the minimum
+    to the maximum (the paper's figures), and the task's threshold."""
+    pictures = []
+    for task in dict.fromkeys(config.task for config, _ in results):
+        series = []
+        for method in dict.fromkeys(config.method for config, _ in results):
+            curves = np.array([curve(r) for c, r in results if c.task == task and c.method == method])
+            series.append((method.label, np.arange(curves.shape[1]), curves))
+        pictures.append(static.bands_png(
+            series, out / f"{prefix}-{task.slug}.png", xlabel="iteration", ylabel="return of the mean policy",
+            threshold=task.threshold, title=f"{task.label}: {title}", band=(0.0, 1.0)))
+    return pictures
 
 
 def first_reaching(values: np.ndarray, threshold: float) -> int | None:

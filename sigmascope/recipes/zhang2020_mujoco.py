@@ -8,51 +8,46 @@ steps), ``gym:`` landscapes with their own observations and rewards, continuous 
 to the action space. Methods and settings are ``zhang2020``'s (DGS-ES as the paper, ES as
 estool's ``train.py``, ASEBO as its authors' code).
 
-What is scaled by default (``SCALED``, also in ``summary.json``), so that the run takes minutes:
+What is scaled by default (``SCALED``, also in ``summary.json``), so that the run takes minutes
+on 2 cores: 3 seeds instead of 5 and ``ITERATIONS`` iterations (the paper plots InvertedPendulum
+reaching 1000 at about 30). The policy (16 tanh hidden units) and every method's settings are
+the paper's: DGS-ES evaluates M d = 7 x 97 = 679 InvertedPendulum episodes per iteration (up to
+1000 steps each) and 7 x 210 = 1470 Reacher episodes. A linear policy would have made the run
+about 20 times cheaper, but it changes the comparison: with 5 and 22 parameters a radius-1
+perturbation of one weight saturates the action, and DGS-ES then made no progress on Reacher
+in 40 iterations (median return -100 throughout, measured), where with the hidden layer it
+reaches -10 in two.
 
-- linear policies (InvertedPendulum 5 parameters, Reacher 22) instead of the paper's 16 tanh
-  hidden units (97 and 210): DGS-ES evaluates M d = 7 d episodes per iteration, so this is about
-  20 and 10 times fewer episodes;
-- ASEBO senses 10 antithetic pairs (its authors' code's least number of directions) instead of
-  100: a linear policy of 5 or 22 parameters has no 100-dimensional subspace to find;
-- ``ITERATIONS`` iterations (the paper plots InvertedPendulum reaching 1000 at about 30).
-
-``--full`` runs the paper's 16 hidden units, ASEBO's 100 pairs, Hopper-v5 too and
-``FULL_ITERATIONS`` iterations: DGS-ES then needs 7 x 243 = 1701 Hopper episodes per iteration,
-a job for ``--backend ray`` on a cluster. The paper's reinforcement-learning baselines (PPO,
-TRPO, DDPG, TD3) are not run: sigmascope has no policy-gradient trainer yet.
+``--full`` runs 5 seeds, Hopper-v5 too and ``FULL_ITERATIONS`` iterations: DGS-ES then needs
+7 x 243 = 1701 Hopper episodes of up to 1000 steps per iteration, a job for ``--backend ray``
+on a cluster. The paper's reinforcement-learning baselines (PPO, TRPO, DDPG, TD3) are not run:
+sigmascope has no policy-gradient trainer yet.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
-
 from sigmascope import landscapes
-from sigmascope.optimizers import Optimizer, run
+from sigmascope.optimizers import run
 from sigmascope.recipes import zhang2020
 from sigmascope.recipes.curves import Progress
-from sigmascope.recipes.zhang2020 import curve, final_returns
-from sigmascope.viewer import static
+from sigmascope.recipes.zhang2020 import final_returns
 
 NAME = "zhang2020-mujoco"
 TITLE = "Zhang et al. 2020, Figure 2, scaled: DGS-ES vs ES vs ASEBO on MuJoCo tasks"
-ITERATIONS = 40
+ITERATIONS = 15
+DEFAULT_SEEDS = (0, 1, 2)
 FULL_ITERATIONS = 400  # the paper's Hopper: DGS-ES highest of all within 400 iterations
-DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+FULL_SEEDS = (0, 1, 2, 3, 4)
 FINAL_EPISODES = 10
-SCALED_ASEBO_PAIRS = 10
 REPORT = {"sigma": 0.1, "perturbations": 50}
 SCALED = (
-    "linear policies instead of 16 tanh hidden units (InvertedPendulum-v5: 5 parameters instead of 97, "
-    "Reacher-v5: 22 instead of 210); DGS-ES's M d episodes per iteration shrink with d",
-    f"ASEBO senses {SCALED_ASEBO_PAIRS} antithetic pairs, not 100 (its code's least number of directions)",
-    f"{ITERATIONS} iterations; Hopper-v5 only with --full",
-    "gymnasium's MuJoCo tasks (v5) instead of PyBullet's; Reacher's episodes are 50 steps (PyBullet's: 150)",
+    f"{len(DEFAULT_SEEDS)} seeds instead of 5, {ITERATIONS} iterations, Hopper-v5 only with --full",
 )
+DIFFERENT = "gymnasium's MuJoCo tasks (v5) instead of PyBullet's; Reacher's episodes are 50 steps (PyBullet's: 150)"
 NOT_RUN = "PPO, TRPO, DDPG and TD3, the paper's reinforcement-learning baselines: no policy-gradient trainer yet"
 
 
@@ -81,12 +76,6 @@ class Configuration:
     def label(self) -> str:
         return f"{self.method.label} on {self.task.label}"
 
-    def optimizer(self, full: bool) -> Optimizer:
-        optimizer = self.method.optimizer()
-        if self.method.slug == "asebo" and not full:
-            optimizer = replace(optimizer, population_size=2 * SCALED_ASEBO_PAIRS)
-        return optimizer
-
 
 def configurations(full: bool = False) -> list[Configuration]:
     tasks = (*TASKS, HOPPER) if full else TASKS
@@ -103,15 +92,14 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int | None = None,
     process by default, or Ray actors); each record's ``run`` holds its final policy's mean
     return over ``FINAL_EPISODES`` episodes."""
     iterations = iterations or (FULL_ITERATIONS if full else ITERATIONS)
-    hidden = [zhang2020.HIDDEN] if full else []
     results = []
     for config in configurations(full):
         for seed in seeds:
             if progress:
                 progress(f"{config.label}, seed {seed}", 0)
-            landscape = config.task.landscape(hidden)
+            landscape = config.task.landscape([zhang2020.HIDDEN])
             start = landscape.task.policy.initial_uniform(seed=int(seed))
-            record = run(config.optimizer(full), landscape, iterations, seed=int(seed), start=start, backend=backend)
+            record = run(config.method.optimizer(), landscape, iterations, seed=int(seed), start=start, backend=backend)
             final = final_returns(landscape, [record.final_mean], episodes=FINAL_EPISODES)[0]
             record.run.update({"recipe": NAME, "label": config.method.label, "slug": config.method.slug,
                                "task": config.task.slug, "final_return": float(final),
@@ -129,14 +117,7 @@ def write(results, out: Path, progress: Progress | None = None) -> dict[str, lis
         progress(f"writing {len(results)} run records", 0)
     for config, record in results:
         written["records"].append(record.save(out / config.task.slug / f"{config.method.slug}_seed{record.seed}"))
-    for task in dict.fromkeys(config.task for config, _ in results):
-        series = []
-        for method in zhang2020.METHODS:
-            curves = np.array([curve(r) for c, r in results if c.task == task and c.method == method])
-            series.append((method.label, np.arange(curves.shape[1]), curves))
-        written["pictures"].append(static.bands_png(
-            series, out / f"fig2-{task.slug}.png", xlabel="iteration", ylabel="return of the mean policy",
-            threshold=task.threshold, title=f"{task.label}: {TITLE}", band=(0.0, 1.0)))
+    written["pictures"] = zhang2020.figures(results, out, "fig2", TITLE)
     if progress:
         progress("", 1)
     return written
@@ -149,7 +130,8 @@ def summarize(results) -> dict:
              for task in dict.fromkeys(config.task for config, _ in results)]
     return {"recipe": NAME, "title": TITLE, "iterations": budget, "full": full,
             "final_return_episodes": FINAL_EPISODES, "tasks": tasks, "claims": claims(tasks),
-            "scaled": [] if full else list(SCALED), "deviations": list(zhang2020.DEVIATIONS[:2]),
+            "scaled": [] if full else list(SCALED), "tasks_differ": DIFFERENT,
+            "deviations": list(zhang2020.DEVIATIONS[:2]),
             "not_run": NOT_RUN}
 
 
