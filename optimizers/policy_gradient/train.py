@@ -1,0 +1,154 @@
+"""Training a policy-gradient baseline (TRPO or PPO) on an episodic landscape, kept as an
+ordinary run record, so that ``robustness``, ``report``, ``view`` and ``--log`` read it as they
+read an ES run.
+
+Per iteration t the record holds what an ES record holds, with these meanings:
+
+- ``mean``: the mean network's parameters theta before the update (the deterministic policy,
+  a point of the landscape), and ``fitness`` its fitness there, one evaluation of the landscape
+  with the iteration's key, as the ES runners measure their mean;
+- ``expected_fitness``: the mean return of the training episodes that ended in the iteration's
+  batch (the stochastic policy's; NaN when none ended);
+- ``evaluations``: training episodes ended so far (``run["env_steps"]`` lists the environment
+  steps so far, per iteration: the count the issue compares ES with);
+- ``sigma``: 0 (the policy's noise is in action space, not parameter space; its
+  ``log_std`` is in ``run["log_std"]`` after the last update), ``nonfinite``: 0.
+
+The value network and the optimizers' states are not kept: the record describes the policy.
+Observations reach the policy as the landscape gives them (a ``jax:`` task's scaling included),
+so the recorded theta is scored by the landscape exactly as trained. Rollouts: ``rollouts``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers.base import OptimizerError
+from sigmascope.optimizers.policy_gradient.advantages import MLP, Batch, gae
+from sigmascope.optimizers.policy_gradient.ppo import PPOSettings, ppo_init, ppo_update
+from sigmascope.optimizers.policy_gradient.rollouts import JaxRollouts
+from sigmascope.optimizers.policy_gradient.trpo import TRPOSettings, fit_value, trpo_step
+from sigmascope.optimizers.records import RunRecord
+from sigmascope.optimizers.run_setup import check_budget, check_seed, versions
+
+METHODS = {"trpo": TRPOSettings, "ppo": PPOSettings}
+ENVIRONMENTS = 8  # parallel environments of a batch (baselines runs one per MPI worker)
+
+
+def rollouts_for(landscape: Landscape, environments: int) -> JaxRollouts:
+    """The rollout collector of ``landscape``, or an error naming what is episodic."""
+    from sigmascope.landscapes.jax_control import ControlEpisodes
+
+    if not isinstance(landscape.task, ControlEpisodes):
+        raise OptimizerError(f"trpo and ppo train policies on episodic landscapes (jax: tasks for now); "
+                             f"{landscape.name!r} is not one")
+    return JaxRollouts(landscape.task, environments)
+
+
+def train(method: str, landscape: Landscape, iterations: int, seed: int = 0, start=None, settings=None,
+          environments: int = ENVIRONMENTS, progress: Callable[[int, int], None] | None = None) -> RunRecord:
+    """``iterations`` updates of ``method`` ("trpo" or "ppo", with ``settings``: its Settings,
+    baselines' MuJoCo defaults by default) from ``start`` (default: the landscape's start), each
+    on a batch of ``environments`` x (transitions per update / environments) steps."""
+    if method not in METHODS:
+        raise OptimizerError(f"unknown policy-gradient method {method!r}; valid: {', '.join(METHODS)}")
+    check_budget(iterations, 0)
+    check_seed(seed)
+    settings = settings or METHODS[method]()
+    rollouts = rollouts_for(landscape, environments)
+    per_update = settings.timesteps_per_batch if method == "trpo" else settings.nsteps
+    steps = max(1, per_update // environments)
+    trainer = _Trainer(method, settings, rollouts, landscape, steps, seed, start)
+    rows, began = [], time.perf_counter()
+    for t in range(iterations):
+        rows.append(trainer.iteration(t, iterations, began))
+        if progress:
+            progress(t + 1, iterations)
+    return trainer.record(rows, iterations)
+
+
+class _Trainer:
+    """The state of one training run: policy and value parameters, optimizer states, keys."""
+
+    def __init__(self, method, settings, rollouts: JaxRollouts, landscape, steps, seed, start):
+        self.method, self.settings, self.rollouts, self.landscape = method, settings, rollouts, landscape
+        self.steps, self.seed = steps, int(seed)
+        dtype = jnp.result_type(float)
+        theta = jnp.asarray(landscape.start if start is None else start, dtype)
+        actions = rollouts.task.actions.outputs
+        self.params = {"theta": theta} if rollouts.discrete else {"theta": theta, "log_std": jnp.zeros(actions, dtype)}
+        observations = rollouts.task.policy.sizes[0]
+        self.value_net = MLP((observations, *settings.hidden_sizes, 1))
+        key = jax.random.key(seed)
+        value_key, start_key, self.key = jax.random.split(key, 3)
+        self.value_params = self.value_net.init(value_key, dtype)
+        self.environments = rollouts.start(start_key)
+        self.opt_state = ppo_init(self.params, self.value_params, settings) if method == "ppo" else None
+        self.collect = jax.jit(rollouts.collect, static_argnums=3)
+        self.values = jax.jit(self.value_net.values)
+        self.episodes = self.env_steps = 0
+        self.env_steps_so_far: list[int] = []
+
+    def iteration(self, t: int, iterations: int, began: float) -> dict:
+        collect_key, update_key, evaluation_key = jax.random.split(jax.random.fold_in(self.key, t), 3)
+        theta = np.asarray(self.params["theta"])
+        fitness = float(np.asarray(self.landscape.fitness(theta[None], evaluation_key))[0])
+        self.environments, trajectory = self.collect(self.params, self.environments, collect_key, self.steps)
+        batch, returns = self._batch(trajectory)
+        self._update(batch, update_key, t, iterations)
+        ended = np.asarray(trajectory.episode_returns)
+        ended = ended[np.isfinite(ended)]
+        self.episodes += int(ended.size)
+        self.env_steps += int(np.prod(trajectory.rewards.shape))
+        self.env_steps_so_far.append(self.env_steps)
+        return {"mean": theta, "fitness": fitness, "expected_fitness": float(ended.mean()) if ended.size else np.nan,
+                "evaluations": self.episodes, "wall_time": time.perf_counter() - began}
+
+    def _batch(self, trajectory) -> tuple[Batch, jnp.ndarray]:
+        steps, count = trajectory.rewards.shape
+        flat = trajectory.observations.reshape(steps * count, -1)
+        values = self.values(self.value_params, flat).reshape(steps, count)
+        following = self.values(self.value_params, trajectory.next_observations.reshape(steps * count, -1))
+        gamma, lam = self.settings.gamma, self.settings.lam
+        advantages, returns = gae(trajectory.rewards, values, following.reshape(steps, count), trajectory.terminated,
+                                  trajectory.ended, gamma, lam)
+        actions = trajectory.actions.reshape(steps * count, *trajectory.actions.shape[2:])
+        return Batch(flat, actions, trajectory.log_probs.ravel(), advantages.ravel(), returns.ravel()), returns
+
+    def _update(self, batch: Batch, key, t: int, iterations: int) -> None:
+        if self.method == "trpo":
+            policy_key, value_key = jax.random.split(key)
+            self.params, _ = trpo_step(self.params, batch, self.rollouts.outputs, self.settings)
+            self.value_params, self.opt_state, _ = fit_value(self.value_params, self.value_net.values,
+                                                             batch.observations, batch.returns, value_key,
+                                                             self.settings, self.opt_state)
+        else:  # ppo2 anneals its learning rate linearly to 0 over the run
+            self.params, self.value_params, self.opt_state, _ = ppo_update(
+                self.params, self.value_params, self.opt_state, batch, self.rollouts.outputs, self.value_net.values,
+                key, self.settings, learning_rate_fraction=1.0 - t / iterations)
+
+    def record(self, rows: list[dict], iterations: int) -> RunRecord:
+        theta = np.asarray(self.params["theta"])
+        final_key = jax.random.fold_in(self.key, iterations)
+        final = float(np.asarray(self.landscape.fitness(theta[None], final_key))[0])
+        arrays = {name: np.asarray([row[name] for row in rows]) for name in ("fitness", "expected_fitness",
+                                                                            "evaluations", "wall_time")}
+        arrays.update(mean=np.stack([row["mean"] for row in rows]), sigma=np.zeros(iterations),
+                      nonfinite=np.zeros(iterations, int), final_mean=theta)
+        config = {"name": self.method, **self.settings._asdict(), "sigma": None, "iterations": iterations,
+                  "environments": self.rollouts.count, "steps_per_environment": self.steps,
+                  "population_size": self.rollouts.count * self.steps}
+        config["hidden_sizes"] = list(config["hidden_sizes"])
+        log_std = self.params.get("log_std")
+        run = {"runner": "policy-gradient", "wall_time": "measured per iteration", **versions(),
+               "env_steps": self.env_steps_so_far,
+               "log_std": None if log_std is None else np.asarray(log_std).tolist()}
+        return RunRecord(landscape=self.landscape.config(), optimizer=config, seed=self.seed,
+                         arrays=arrays, final_fitness=final,
+                         final_expected_fitness=float(arrays["expected_fitness"][-1]), run=run)

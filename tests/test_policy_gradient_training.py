@@ -1,0 +1,83 @@
+"""Training TRPO and PPO on ``jax:`` tasks (``optimizers.policy_gradient.train``): the rollouts
+step the landscape's own environment and policy, the record is an ordinary run record whose
+means the landscape scores, and both methods learn small tasks (brax-style: tiny task, return
+threshold)."""
+
+import jax
+import numpy as np
+import pytest
+
+from sigmascope import landscapes
+from sigmascope.landscapes.jax_control import episode
+from sigmascope.optimizers import RunRecord
+from sigmascope.optimizers.base import OptimizerError
+from sigmascope.optimizers.policy_gradient import PPOSettings
+from sigmascope.optimizers.policy_gradient.rollouts import JaxRollouts
+from sigmascope.optimizers.policy_gradient.train import train
+
+
+def test_rollouts_step_the_landscapes_episodes_and_reset_at_their_end():
+    """With log_std -30 a Gaussian policy is the landscape's deterministic one: each
+    environment's first episode then has the landscape's own return and length, ends where the
+    episode does, and the next one starts from a fresh reset."""
+    landscape = landscapes.get("jax:Pendulum-v1", {"hidden": [4], "squash": False, "episode_steps": 30})
+    theta = landscape.task.policy.initial_uniform(seed=3)
+    rollouts = JaxRollouts(landscape.task, environments=3)
+    environments = rollouts.start(jax.random.key(0))
+    params = {"theta": theta, "log_std": np.full(1, -30.0)}
+    _, trajectory = jax.jit(rollouts.collect, static_argnums=3)(params, environments, jax.random.key(1), 45)
+    for n in range(3):
+        ours = episode(landscape, theta, np.asarray(environments.states[n]))
+        assert float(trajectory.episode_returns[29, n]) == pytest.approx(float(ours["return"]), rel=1e-9)
+        np.testing.assert_allclose(trajectory.observations[:30, n], ours["observations"][:30], atol=1e-9)
+        assert np.all(np.isnan(np.asarray(trajectory.episode_returns[:29, n])))
+    assert np.asarray(trajectory.ended)[:, 0].nonzero()[0].tolist() == [29]
+    assert not np.asarray(trajectory.terminated).any()  # Pendulum only truncates
+    # The second episodes start from new states, not from where the first ones ended.
+    assert not np.allclose(trajectory.observations[30], trajectory.next_observations[29])
+
+
+def test_the_record_is_a_run_record_the_landscape_scores(tmp_path):
+    """The means are the deterministic policies, scored by the landscape with the iteration's
+    key; episodes and environment steps are counted; the record saves and loads."""
+    landscape = landscapes.get("jax:CartPole-v1", {"hidden": [8]})
+    settings = PPOSettings(nsteps=256, nminibatches=4, noptepochs=2)
+    record = train("ppo", landscape, 3, seed=2, settings=settings, environments=4)
+    assert record.iterations == 3 and record.mean.shape == (3, landscape.dimension)
+    np.testing.assert_array_equal(record.mean[0], landscape.start)  # theta before the first update
+    assert not np.array_equal(record.mean[1], record.mean[0])
+    assert record.run["env_steps"] == [256, 512, 768] and record.optimizer["name"] == "ppo"
+    assert np.all(np.diff(record.evaluations) >= 0) and record.evaluations[-1] > 0
+    assert record.run["log_std"] is None  # a discrete policy has none
+    loaded = RunRecord.load(record.save(tmp_path / "ppo"))
+    assert loaded.optimizer == record.optimizer and loaded.final_fitness == record.final_fitness
+    np.testing.assert_array_equal(loaded.mean, record.mean)
+
+
+def test_errors():
+    with pytest.raises(OptimizerError, match="episodic landscapes.*'donut' is not one"):
+        train("trpo", landscapes.get("donut"), 2)
+    with pytest.raises(OptimizerError, match="unknown policy-gradient method 'a2c'; valid: trpo, ppo"):
+        train("a2c", landscapes.get("jax:CartPole-v1"), 2)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method, iterations", [("ppo", 10), ("trpo", 25)])
+def test_both_learn_cartpole(method, iterations, tmp_path):
+    """CartPole-v1 with a 4-16-2 policy (the ES tasks' shape) from a PyTorch-style start, with
+    baselines' MuJoCo settings (PPO 2048 and TRPO 1024 transitions per update): the final
+    deterministic policy balances at least 400 of 500 steps on average over 10 fresh episodes,
+    where the start falls within 30 (measured over seeds 0-4: PPO 393-500 after 10 updates,
+    TRPO 455-500 after 30). The record saves and loads, and the robustness study reads it."""
+    from sigmascope.robustness import runs as robust
+
+    landscape = landscapes.get("jax:CartPole-v1", {"hidden": [16]})
+    record = train(method, landscape, iterations, seed=0, start=landscape.task.policy.initial_uniform(seed=0))
+    returns = np.asarray(landscape.fitness(np.repeat(record.final_mean[None], 10, 0), jax.random.key(7)))
+    assert returns.mean() >= 400, (method, returns)
+    assert record.fitness[0] < 30
+    path = record.save(tmp_path / "cartpole")
+    loaded = RunRecord.load(path)
+    np.testing.assert_array_equal(loaded.final_mean, record.final_mean)
+    (entry, perturbed), = robust.study_runs([("run", loaded)], [0.05], perturbations=10)[0]
+    assert entry["optimizer"] == method and perturbed.shape == (10,)
