@@ -81,3 +81,28 @@ def test_both_learn_cartpole(method, iterations, tmp_path):
     np.testing.assert_array_equal(loaded.final_mean, record.final_mean)
     (entry, perturbed), = robust.study_runs([("run", loaded)], [0.05], perturbations=10)[0]
     assert entry["optimizer"] == method and perturbed.shape == (10,)
+
+
+def test_sigmascope_run_trains_trpo_into_records_the_other_commands_read(tmp_path, capsys):
+    """`run --optimizer trpo` writes one record per seed and the scalars of --log; `robustness`
+    and `inspect` read the records; what does not apply is refused with one line, exit 2."""
+    from sigmascope import cli
+
+    out = tmp_path / "pg"
+    assert cli.main(["run", "--optimizer", "trpo", "--landscape", "jax:CartPole-v1", "--iterations", "2",
+                     "--seeds", "0,1", "--out", str(out), "--log", str(tmp_path / "log")]) == 0
+    saved = sorted(out.glob("*.run.npz"))
+    assert [p.name.split("_")[-1] for p in saved] == ["seed0.run.npz", "seed1.run.npz"]
+    assert len(list((tmp_path / "log").glob("*.csv"))) == 2
+    assert cli.main(["robustness", str(out), "--sigma", "0.05", "--perturbations", "5"]) == 0
+    assert cli.main(["inspect", str(saved[0])]) == 0
+    capsys.readouterr()
+    for argv, message in (
+        (["--landscape", "donut"], "'donut' is not one"),
+        (["--landscape", "jax:CartPole-v1", "--sigma", "0.1"], "--sigma does not apply to trpo"),
+        (["--landscape", "jax:CartPole-v1", "--population-every", "2"], "--population-every does not apply"),
+    ):
+        assert cli.main(["run", "--optimizer", "trpo", *argv, "--out", str(tmp_path / "x")]) == 2
+        assert message in capsys.readouterr().err
+    assert cli.main(["run", "--resume", str(out)]) == 2
+    assert "not checkpointed" in capsys.readouterr().err

@@ -35,4 +35,9 @@ def run(args) -> int:
     for name in optimizers.names():
         alias = f" (alias {aliases[name]})" if name in aliases else ""
         print(f"  {name:18s} {optimizers.resolve(name).description}{alias}")
+    from sigmascope.commands.policy_gradient import METHODS
+
+    print("policy-gradient baselines (episodic landscapes, jax: tasks):")
+    for name, description in METHODS.items():
+        print(f"  {name:18s} {description}")
     return 0

@@ -49,7 +49,8 @@ LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
 
 def add_arguments(parser) -> None:
     add_landscape_flags(parser, "; required unless --resume")
-    parser.add_argument("--optimizer", help="optimizer name (see `sigmascope list`); required unless --resume")
+    parser.add_argument("--optimizer", help="optimizer name (see `sigmascope list`), or trpo or ppo on an episodic "
+                                            "landscape; required unless --resume")
     parser.add_argument("--iterations", type=positive_int, default=1000, help="iterations (default 1000)")
     hyperparameters.add_flags(parser, hyperparameters.flags())
     parser.add_argument("--population-every", type=int, default=0, metavar="K",
@@ -142,8 +143,11 @@ def _plan(args):
 
 def run(args) -> int:
     from sigmascope import landscapes, orchestration
+    from sigmascope.commands import policy_gradient
 
     args = _resumed(args)
+    if args.optimizer in policy_gradient.METHODS:  # trpo, ppo: not ask/tell, a trainer of their own
+        return policy_gradient.run(args)
     landscape = landscapes.get(args.landscape, args.landscape_args)
     plan = _plan(args)
     check_writable(args.out)
