@@ -64,6 +64,10 @@ class JaxRollouts:
         """The network's outputs y (B, a) for observations (B, d): the Gaussian's mean or the logits."""
         return jax.vmap(self.task.policy.act_jax, in_axes=(None, 0))(theta, observations)
 
+    def collector(self):
+        """``collect``, compiled (``steps`` static)."""
+        return jax.jit(self.collect, static_argnums=3)
+
     def start(self, key) -> Environments:
         dtype = jnp.result_type(float)
         keys = jax.random.split(key, self.count)

@@ -41,14 +41,24 @@ METHODS = {"trpo": TRPOSettings, "ppo": PPOSettings}
 ENVIRONMENTS = 8  # parallel environments of a batch (baselines runs one per MPI worker)
 
 
-def rollouts_for(landscape: Landscape, environments: int) -> JaxRollouts:
-    """The rollout collector of ``landscape``, or an error naming what is episodic."""
+def rollouts_for(landscape: Landscape, environments: int):
+    """The rollout collector of ``landscape`` (a ``jax:`` or a ``gym:`` task), or an error
+    naming what is episodic."""
+    from sigmascope.landscapes.gym_env import GymEpisodes
     from sigmascope.landscapes.jax_control import ControlEpisodes
 
-    if not isinstance(landscape.task, ControlEpisodes):
-        raise OptimizerError(f"trpo and ppo train policies on episodic landscapes (jax: tasks for now); "
-                             f"{landscape.name!r} is not one")
-    return JaxRollouts(landscape.task, environments)
+    task = landscape.task
+    if isinstance(task, ControlEpisodes):
+        return JaxRollouts(task, environments)
+    if isinstance(getattr(task, "task", None), GymEpisodes):
+        if task.normalizer is not None:
+            raise OptimizerError(f"trpo and ppo do not yet keep a landscape's observation statistics: run "
+                                 f"{landscape.name!r} without normalize_observations")
+        from sigmascope.optimizers.policy_gradient.gym_rollouts import GymRollouts
+
+        return GymRollouts(task, environments)
+    raise OptimizerError(f"trpo and ppo train policies on episodic landscapes (jax: and gym: tasks for now); "
+                         f"{landscape.name!r} is not one")
 
 
 def train(method: str, landscape: Landscape, iterations: int, seed: int = 0, start=None, settings=None,
@@ -90,7 +100,7 @@ class _Trainer:
         self.value_params = self.value_net.init(value_key, dtype)
         self.environments = rollouts.start(start_key)
         self.opt_state = ppo_init(self.params, self.value_params, settings) if method == "ppo" else None
-        self.collect = jax.jit(rollouts.collect, static_argnums=3)
+        self.collect = rollouts.collector()
         self.values = jax.jit(self.value_net.values)
         self.episodes = self.env_steps = 0
         self.env_steps_so_far: list[int] = []
