@@ -122,3 +122,18 @@ def test_both_solve_gymnasiums_inverted_pendulum(method, iterations):
     returns = np.asarray(landscape.fitness(np.repeat(record.final_mean[None], 10, 0), jax.random.key(7)))
     assert returns.mean() >= 950, (method, returns)
     assert record.fitness[0] < 20 and record.run["env_steps"][-1] == iterations * (2048 if method == "ppo" else 1024)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method, iterations, kept", [("trpo", 60, 0.6), ("ppo", 30, 0.8)])
+def test_both_improve_pendulum(method, iterations, kept):
+    """jax:Pendulum-v1 with a 3-16-1 policy, about 61,000 environment steps: the final policy's
+    mean return over 20 fresh episodes is above ``kept`` times the start's (returns are
+    negative: a cost that shrank by at least 40 % for TRPO, 20 % for PPO; measured, seeds 0
+    and 1: TRPO -1630 to -788 and -1625 to -650, PPO to -1134 and -1182)."""
+    landscape = landscapes.get("jax:Pendulum-v1", {"hidden": [16], "squash": False})
+    start = landscape.task.policy.initial_uniform(seed=0)
+    record = train(method, landscape, iterations, seed=0, start=start)
+    before, after = (float(np.mean(np.asarray(landscape.fitness(np.repeat(theta[None], 20, 0), jax.random.key(7)))))
+                     for theta in (start, record.final_mean))
+    assert after > kept * before, (method, before, after)
