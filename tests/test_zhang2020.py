@@ -90,25 +90,29 @@ def test_the_mujoco_recipe_adds_hopper_only_with_full():
 
     default, full = mujoco.configurations(), mujoco.configurations(full=True)
     assert {c.task.slug for c in default} == {"invertedpendulum", "reacher"}
-    assert {c.task.slug for c in full} == {"invertedpendulum", "reacher", "hopper"} and len(full) == 9
-    assert mujoco.work_units([0, 1], full=True) == 9 * 2 + 1
+    assert {c.task.slug for c in full} == {"invertedpendulum", "reacher", "hopper"} and len(full) == 15
+    assert {c.method.label for c in full} == {"DGS-ES", "ES", "ASEBO", "TRPO", "PPO"}
+    assert mujoco.work_units([0, 1], full=True) == 15 * 2 + 1
 
 
 @pytest.mark.slow
 def test_reproduce_zhang2020_mujoco_at_a_small_budget(tmp_path):
-    """One seed, 2 iterations of the paper's 16-unit policies on gymnasium's MuJoCo tasks: the
-    files, DGS-ES's M d episodes per iteration, the summary saying what was scaled and not run,
+    """One seed, 2 iterations of the paper's 16-unit policies on gymnasium's MuJoCo tasks, the
+    three evolution strategies and TRPO and PPO: the files, what an iteration of each costs,
+    the summary saying what was scaled and not run,
     and DGS-ES improving Reacher from the start's return (measured: about -60 to -9)."""
     require_module("mujoco", "mujoco")  # skips loudly outside CI, fails in CI
     out = tmp_path / "zm"
     assert cli.main(["reproduce", "zhang2020-mujoco", "--out", str(out), "--iterations", "2", "--seeds", "0"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert sorted(p.name for p in out.glob("fig2-*.png")) == ["fig2-invertedpendulum.png", "fig2-reacher.png"]
-    assert len(list(out.glob("*/*.run.npz"))) == 2 * 3 and (out / "report.html").exists()
+    assert len(list(out.glob("*/*.run.npz"))) == 2 * 5 and (out / "report.html").exists()
     rows = {(t["slug"], r["label"]): r for t in summary["tasks"] for r in t["methods"]}
     assert rows["reacher", "DGS-ES"]["episodes_per_iteration"] == 7 * (10 * 16 + 16 + 16 * 2 + 2)
     assert rows["invertedpendulum", "ASEBO"]["episodes_per_iteration"] == 200
+    assert rows["reacher", "TRPO"]["env_steps_per_iteration"] == 1024
+    assert rows["reacher", "PPO"]["env_steps_per_iteration"] == 2048
     reacher = rows["reacher", "DGS-ES"]["median_return_at"]
     assert reacher["2"] > reacher["0"] + 20
-    assert summary["scaled"] and "PPO" in summary["not_run"] and not summary["full"]
+    assert summary["scaled"] and "DDPG" in summary["not_run"] and not summary["full"]
     assert [c["held"] in (True, False) for c in summary["claims"]] == [True, True]

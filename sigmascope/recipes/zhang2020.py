@@ -223,8 +223,7 @@ def task_summary(task, runs, budget: int) -> dict:
         finals = [r.run["final_return"] for r in records]
         row = {
             "label": method.label, "seeds": [r.seed for r in records],
-            "episodes_per_iteration": int(records[0].evaluations[1] - records[0].evaluations[0])
-            if records[0].iterations > 1 else None,
+            **_spending(records[0]),
             "final_median_return": float(median[-1]), "final_returns": finals,
             "final_return_median": float(np.median(finals)),
             "median_return_at": {str(t): float(median[t]) for t in sorted({0, budget // 4, budget // 2, budget})},
@@ -236,6 +235,15 @@ def task_summary(task, runs, budget: int) -> dict:
             row["iterations_to_threshold"] = [_or_budget(first_reaching(c, task.threshold), budget) for c in curves]
         rows.append(row)
     return {"task": task.label, "slug": task.slug, "threshold": task.threshold, "methods": rows}
+
+
+def _spending(record) -> dict:
+    """What one iteration costs: an ES iteration's episodes (its candidates), a policy-gradient
+    update's environment steps (its episodes end where they may)."""
+    if record.run.get("runner") == "policy-gradient":
+        return {"env_steps_per_iteration": int(record.run["env_steps"][0])}
+    steps = int(record.evaluations[1] - record.evaluations[0]) if record.iterations > 1 else None
+    return {"episodes_per_iteration": steps}
 
 
 def summarize(results) -> dict:

@@ -20,8 +20,9 @@ reaches -10 in two.
 
 ``--full`` runs 5 seeds, Hopper-v5 too and ``FULL_ITERATIONS`` iterations: DGS-ES then needs
 7 x 243 = 1701 Hopper episodes of up to 1000 steps per iteration, a job for ``--backend ray``
-on a cluster. The paper's reinforcement-learning baselines (PPO, TRPO, DDPG, TD3) are not run:
-sigmascope has no policy-gradient trainer yet.
+on a cluster. Of the paper's reinforcement-learning baselines, TRPO and PPO run
+(``optimizers.policy_gradient``, OpenAI baselines' MuJoCo settings, one iteration one policy
+update, always in this process); DDPG and TD3 do not.
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ SCALED = (
     f"{len(DEFAULT_SEEDS)} seeds instead of 5, {ITERATIONS} iterations, Hopper-v5 only with --full",
 )
 DIFFERENT = "gymnasium's MuJoCo tasks (v5) instead of PyBullet's; Reacher's episodes are 50 steps (PyBullet's: 150)"
-NOT_RUN = "PPO, TRPO, DDPG and TD3, the paper's reinforcement-learning baselines: no policy-gradient trainer yet"
+NOT_RUN = ("DDPG and TD3, two of the paper's reinforcement-learning baselines (off-policy: no trainer here); "
+           "TRPO and PPO run, each iteration one policy update of baselines' MuJoCo batch (1024 and 2048 steps)")
 
 
 @dataclass(frozen=True)
@@ -68,9 +70,28 @@ HOPPER = Task("Hopper-v5", "hopper", "Hopper-v5", None)
 
 
 @dataclass(frozen=True)
+class PolicyGradient:
+    """A reinforcement-learning baseline of the paper's Figure 2, trained by
+    ``optimizers.policy_gradient`` with OpenAI baselines' MuJoCo settings (the paper ran
+    baselines' own code); one of its iterations is one policy update (1024 transitions for
+    TRPO, 2048 for PPO)."""
+
+    label: str
+    slug: str
+
+    def train(self, landscape, iterations: int, seed: int, start):
+        from sigmascope.optimizers.policy_gradient.train import train
+
+        return train(self.slug, landscape, iterations, seed=seed, start=start)
+
+
+RL_BASELINES = (PolicyGradient("TRPO", "trpo"), PolicyGradient("PPO", "ppo"))
+
+
+@dataclass(frozen=True)
 class Configuration:
     task: Task
-    method: zhang2020.Method
+    method: zhang2020.Method | PolicyGradient
 
     @property
     def label(self) -> str:
@@ -79,7 +100,7 @@ class Configuration:
 
 def configurations(full: bool = False) -> list[Configuration]:
     tasks = (*TASKS, HOPPER) if full else TASKS
-    return [Configuration(task, method) for task in tasks for method in zhang2020.METHODS]
+    return [Configuration(task, method) for task in tasks for method in (*zhang2020.METHODS, *RL_BASELINES)]
 
 
 def work_units(seeds: Sequence[int], full: bool = False) -> int:
@@ -88,9 +109,10 @@ def work_units(seeds: Sequence[int], full: bool = False) -> int:
 
 def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int | None = None, progress: Progress | None = None,
             backend=None, full: bool = False):
-    """Every method on every task and seed, ask/tell (``backend`` evaluates the episodes: this
-    process by default, or Ray actors); each record's ``run`` holds its final policy's mean
-    return over ``FINAL_EPISODES`` episodes."""
+    """Every method on every task and seed: the evolution strategies ask/tell (``backend``
+    evaluates their episodes: this process by default, or Ray actors), TRPO and PPO in this
+    process; each record's ``run`` holds its final policy's mean return over ``FINAL_EPISODES``
+    episodes."""
     iterations = iterations or (FULL_ITERATIONS if full else ITERATIONS)
     results = []
     for config in configurations(full):
@@ -99,7 +121,11 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int | None = None,
                 progress(f"{config.label}, seed {seed}", 0)
             landscape = config.task.landscape([zhang2020.HIDDEN])
             start = landscape.task.policy.initial_uniform(seed=int(seed))
-            record = run(config.method.optimizer(), landscape, iterations, seed=int(seed), start=start, backend=backend)
+            if isinstance(config.method, PolicyGradient):
+                record = config.method.train(landscape, iterations, int(seed), start)
+            else:
+                record = run(config.method.optimizer(), landscape, iterations, seed=int(seed), start=start,
+                             backend=backend)
             final = final_returns(landscape, [record.final_mean], episodes=FINAL_EPISODES)[0]
             record.run.update({"recipe": NAME, "label": config.method.label, "slug": config.method.slug,
                                "task": config.task.slug, "final_return": float(final),
@@ -141,10 +167,11 @@ def claims(tasks: list[dict]) -> list[dict]:
     by_slug = {task["slug"]: {row["label"]: row for row in task["methods"]} for task in tasks}
     rows = by_slug["invertedpendulum"]
     iterations = {label: row["iterations_to_threshold_of_median"] for label, row in rows.items()}
+    others = [label for label in iterations if label != "DGS-ES"]
     found = [{"claim": "invertedpendulum: DGS-ES's median return reaches the maximum, 1000, in fewer iterations "
-                       "than ES's and ASEBO's (never reached counts as the budget)",
+                       f"than {', '.join(others)} (never reached counts as the budget)",
               "held": bool(rows["DGS-ES"]["median_reached_threshold"]
-                           and all(iterations["DGS-ES"] < iterations[label] for label in ("ES", "ASEBO"))),
+                           and all(iterations["DGS-ES"] < iterations[label] for label in others)),
               "iterations": iterations}]
     finals = {label: row["final_return_median"] for label, row in by_slug["reacher"].items()}
     found.append({"claim": "reacher: DGS-ES's final median return is at least ES's",
