@@ -58,8 +58,15 @@ def test_the_record_is_a_run_record_the_landscape_scores(tmp_path):
 def test_errors():
     with pytest.raises(OptimizerError, match="episodic landscapes.*'donut' is not one"):
         train("trpo", landscapes.get("donut"), 2)
+    cartpole = landscapes.get("jax:CartPole-v1")
     with pytest.raises(OptimizerError, match="unknown policy-gradient method 'a2c'; valid: trpo, ppo"):
-        train("a2c", landscapes.get("jax:CartPole-v1"), 2)
+        train("a2c", cartpole, 2)
+    with pytest.raises(OptimizerError, match="trpo takes TRPOSettings, got PPOSettings"):
+        train("trpo", cartpole, 2, settings=PPOSettings())
+    with pytest.raises(OptimizerError, match=r"start must have shape \(10,\)"):
+        train("ppo", cartpole, 2, start=[0.0, 1.0])
+    with pytest.raises(OptimizerError, match="environments must be an integer >= 1"):
+        train("ppo", cartpole, 2, environments=0)
 
 
 @pytest.mark.slow

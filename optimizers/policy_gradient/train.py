@@ -71,6 +71,12 @@ def train(method: str, landscape: Landscape, iterations: int, seed: int = 0, sta
     check_budget(iterations, 0)
     check_seed(seed)
     settings = settings or METHODS[method]()
+    if not isinstance(settings, METHODS[method]):
+        raise OptimizerError(f"{method} takes {METHODS[method].__name__}, got {type(settings).__name__}")
+    if start is not None and np.shape(start) != (landscape.dimension,):
+        raise OptimizerError(f"start must have shape ({landscape.dimension},), got {np.shape(start)}")
+    if not isinstance(environments, int) or environments < 1:
+        raise OptimizerError(f"environments must be an integer >= 1, got {environments!r}")
     rollouts = rollouts_for(landscape, environments)
     per_update = settings.timesteps_per_batch if method == "trpo" else settings.nsteps
     steps = max(1, per_update // environments)
@@ -111,6 +117,9 @@ class _Trainer:
         fitness = float(np.asarray(self.landscape.fitness(theta[None], evaluation_key))[0])
         self.environments, trajectory = self.collect(self.params, self.environments, collect_key, self.steps)
         batch, returns = self._batch(trajectory)
+        if not all(bool(np.isfinite(np.asarray(x)).all()) for x in (batch.observations, batch.advantages)):
+            raise OptimizerError(f"{self.method} diverged at iteration {t}: non-finite observations or returns in "
+                                 "its batch (the policy's outputs or the environment's state overflowed)")
         self._update(batch, update_key, t, iterations)
         ended = np.asarray(trajectory.episode_returns)
         ended = ended[np.isfinite(ended)]
