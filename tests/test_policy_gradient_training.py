@@ -144,3 +144,17 @@ def test_both_improve_pendulum(method, iterations, kept):
     before, after = (float(np.mean(np.asarray(landscape.fitness(np.repeat(theta[None], 20, 0), jax.random.key(7)))))
                      for theta in (start, record.final_mean))
     assert after > kept * before, (method, before, after)
+
+
+def test_a_normalizing_landscapes_statistics_learn_from_the_rollouts_and_travel_with_the_record():
+    """gym:CartPole-v1 with normalize_observations: the running statistics count every observation
+    the training batches saw (none from scoring the mean), and the record keeps them, so the
+    landscape restored from it scores the final mean with the statistics it was trained with."""
+    landscape = landscapes.get("gym:CartPole-v1", {"normalize_observations": True})
+    settings = PPOSettings(nsteps=128, nminibatches=4, noptepochs=1)
+    record = train("ppo", landscape, 2, seed=0, settings=settings, environments=2)
+    state = record.landscape_state["normalizer"]
+    assert state["count"] == pytest.approx(2 * 128, abs=0.1)  # (the normalizer starts from a count of 0.01)
+    assert record.run["env_steps"][-1] == 256
+    restored = landscapes.for_record(record)
+    np.testing.assert_allclose(restored.task.normalizer.frozen()[0], landscape.task.normalizer.frozen()[0])

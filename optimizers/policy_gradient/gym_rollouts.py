@@ -8,8 +8,10 @@ policy is the landscape's network in numpy, its noise as ``rollouts``' module do
 (Gaussian on the outputs, the landscape's action map, clipped to the bounds; or a category drawn
 from softmax(outputs)). Resets take the seeds ``gym_env.episode_seeds`` draws from the
 collection's key, one per episode in the order the episodes begin, so a run is reproducible.
-Landscapes with observation normalization are not supported yet (their statistics are the
-landscape's state, which the trainer would have to keep learning and record).
+With observation normalization (a ``gym:`` landscape's ``normalize_observations``, the
+humanoid's), the landscape's running statistics normalize what the policy sees, frozen for a
+collection and then updated from all of its raw observations, as baselines' TRPO updates its
+running mean and variance from each batch.
 """
 
 from __future__ import annotations
@@ -23,21 +25,51 @@ from sigmascope.optimizers.policy_gradient.rollouts import Environments, Traject
 
 
 class GymRollouts:
-    """Collects ``Trajectory`` batches of a ``gym:`` landscape's episodes (``landscape.task``)."""
+    """Collects ``Trajectory`` batches of gymnasium episodes of one env id under the landscape's
+    policy: ``for_gym`` (a ``gym:`` landscape's task) and ``for_humanoid`` (the humanoid's, whose
+    physics, observations, reward and termination are Humanoid-v5's) make one. ``normalizer``
+    (the landscape's running observation statistics, Salimans et al. 2017): the policy sees
+    observations normalized with its statistics frozen for a collection, and ``sums`` holds the
+    collection's raw observation sums for the trainer to add to them afterwards."""
 
-    def __init__(self, landscape_task, environments: int):
+    def __init__(self, env_id: str, policy, episode_steps: int, env_actions, discrete: bool, environments: int,
+                 normalizer=None):
         from sigmascope.landscapes.gym_env import _make_env
 
-        self.episodes = landscape_task.task  # the GymEpisodes: env id, policy, action map, step limit
-        self.task = self.episodes  # what the trainer reads: .policy, .actions (outputs, discrete)
-        self.count = int(environments)
-        self.discrete = self.episodes.actions.discrete
-        self.envs = [_make_env(self.episodes.env_id) for _ in range(self.count)]
-        self.seeds = iter(())
+        self.policy, self.episode_steps, self.env_actions = policy, episode_steps, env_actions
+        self.discrete, self.count, self.normalizer = discrete, int(environments), normalizer
+        self.action_size = policy.sizes[-1]
+        self.envs = [_make_env(env_id) for _ in range(self.count)]
+        self.seeds, self.sums = iter(()), None
+
+    @classmethod
+    def for_gym(cls, landscape_task, environments: int) -> GymRollouts:
+        episodes = landscape_task.task  # the GymEpisodes: env id, policy, action map, step limit
+        space = episodes.actions
+
+        def env_actions(actions):
+            if space.discrete:
+                return (np.asarray(actions) + space.start).tolist()
+            mapped = np.clip(space.centre + space.half_width * actions, space.low, space.high)
+            return list(mapped.reshape(len(actions), *space.shape))
+
+        return cls(episodes.env_id, episodes.policy, episodes.episode_steps, env_actions, space.discrete, environments,
+                   landscape_task.normalizer)
+
+    @classmethod
+    def for_humanoid(cls, landscape_task, environments: int) -> GymRollouts:
+        task = landscape_task.task  # HumanoidTask: ctrl = the policy's output, clamped by MuJoCo to its range
+        low, high = task.model.actuator_ctrlrange.T
+
+        def env_actions(actions):
+            return list(np.clip(actions, low, high))
+
+        return cls("Humanoid-v5", task.policy, task.episode_steps, env_actions, False, environments,
+                   landscape_task.normalizer)
 
     def outputs(self, theta, observations):
         """The network's outputs (B, a), in JAX (the policy-gradient updates differentiate them)."""
-        return jax.vmap(self.episodes.policy.act_jax, in_axes=(None, 0))(theta, observations)
+        return jax.vmap(self.policy.act_jax, in_axes=(None, 0))(theta, observations)
 
     def collector(self):
         return self.collect  # numpy: nothing to compile
@@ -65,34 +97,36 @@ class GymRollouts:
         log_prob = -0.5 * (noise ** 2).sum(axis=1) - log_std.sum() - outputs.shape[1] * 0.5 * math.log(2 * math.pi)
         return outputs + std * noise, log_prob
 
-    def _env_actions(self, actions) -> list:
-        space = self.episodes.actions
-        if self.discrete:
-            return (np.asarray(actions) + space.start).tolist()
-        mapped = np.clip(space.centre + space.half_width * actions, space.low, space.high)
-        return list(mapped.reshape(len(actions), *space.shape))
-
     def collect(self, params, environments: Environments, key, steps: int) -> tuple[Environments, Trajectory]:
         """``steps`` steps of every environment under the stochastic policy of ``params``."""
-        policy, count = self.episodes.policy, self.count
+        from sigmascope.landscapes.mujoco.policy import normalize
+
+        policy, count = self.policy, self.count
+        statistics = self.normalizer.frozen() if self.normalizer is not None else None
+        seen = (lambda raw: raw) if statistics is None else (lambda raw: normalize(raw, *statistics))
         theta = np.asarray(params["theta"], float)
         log_std = None if self.discrete else np.asarray(params["log_std"], float)
         unpacked = policy.unpack(np.repeat(theta[None], count, 0))
         rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).tolist())
         observations, elapsed, returns = (np.array(a) for a in environments)
         fields = {name: [] for name in Trajectory._fields}
+        size = observations.shape[1]
+        self.sums = (np.zeros(size), np.zeros(size), 0)
         for _ in range(steps):
-            outputs = policy.act(unpacked, observations)
+            self.sums = (self.sums[0] + observations.sum(axis=0), self.sums[1] + (observations ** 2).sum(axis=0),
+                         self.sums[2] + count)
+            outputs = policy.act(unpacked, seen(observations))
             actions, log_probs = self._sample(rng, outputs, log_std)
             moved, rewards, terminated = np.empty_like(observations), np.zeros(count), np.zeros(count, bool)
-            for n, (env, action) in enumerate(zip(self.envs, self._env_actions(actions))):
+            for n, (env, action) in enumerate(zip(self.envs, self.env_actions(actions))):
                 observation, reward, terminated[n], _, _ = env.step(action)
                 moved[n], rewards[n] = np.asarray(observation, float).ravel(), float(reward)
             elapsed, returns = elapsed + 1, returns + rewards
-            ended = terminated | (elapsed >= self.episodes.episode_steps)
-            for name, value in (("observations", observations), ("actions", actions), ("log_probs", log_probs),
+            ended = terminated | (elapsed >= self.episode_steps)
+            for name, value in (("observations", seen(observations)), ("actions", actions), ("log_probs", log_probs),
                                 ("rewards", rewards), ("terminated", terminated), ("ended", ended),
-                                ("next_observations", moved), ("episode_returns", np.where(ended, returns, np.nan))):
+                                ("next_observations", seen(moved)),
+                                ("episode_returns", np.where(ended, returns, np.nan))):
                 fields[name].append(value)
             observations = np.stack([self._reset(env) if done else row
                                      for env, done, row in zip(self.envs, ended, moved)])

@@ -55,6 +55,7 @@ class JaxRollouts:
 
     def __init__(self, task, environments: int):
         self.task, self.count = task, int(environments)
+        self.policy, self.action_size, self.normalizer = task.policy, task.actions.outputs, None
         self.discrete = task.actions.discrete
         space = task.actions.space
         if not self.discrete:

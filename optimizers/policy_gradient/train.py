@@ -15,8 +15,10 @@ Per iteration t the record holds what an ES record holds, with these meanings:
   ``log_std`` is in ``run["log_std"]`` after the last update), ``nonfinite``: 0.
 
 The value network and the optimizers' states are not kept: the record describes the policy.
-Observations reach the policy as the landscape gives them (a ``jax:`` task's scaling included),
-so the recorded theta is scored by the landscape exactly as trained. Rollouts: ``rollouts``.
+Observations reach the policy as the landscape gives them (a ``jax:`` task's scaling included;
+a normalizing landscape's running statistics, which the training rollouts update and the record
+keeps as its ``landscape_state``, as ES records keep theirs), so the recorded theta is scored by
+the landscape exactly as trained. Rollouts: ``rollouts`` and ``gym_rollouts``.
 """
 
 from __future__ import annotations
@@ -42,22 +44,20 @@ ENVIRONMENTS = 8  # parallel environments of a batch (baselines runs one per MPI
 
 
 def rollouts_for(landscape: Landscape, environments: int):
-    """The rollout collector of ``landscape`` (a ``jax:`` or a ``gym:`` task), or an error
-    naming what is episodic."""
+    """The rollout collector of ``landscape`` (a ``jax:`` or ``gym:`` task, or the humanoid), or
+    an error naming what is episodic."""
     from sigmascope.landscapes.gym_env import GymEpisodes
     from sigmascope.landscapes.jax_control import ControlEpisodes
+    from sigmascope.optimizers.policy_gradient.gym_rollouts import GymRollouts
 
     task = landscape.task
     if isinstance(task, ControlEpisodes):
         return JaxRollouts(task, environments)
     if isinstance(getattr(task, "task", None), GymEpisodes):
-        if task.normalizer is not None:
-            raise OptimizerError(f"trpo and ppo do not yet keep a landscape's observation statistics: run "
-                                 f"{landscape.name!r} without normalize_observations")
-        from sigmascope.optimizers.policy_gradient.gym_rollouts import GymRollouts
-
-        return GymRollouts(task, environments)
-    raise OptimizerError(f"trpo and ppo train policies on episodic landscapes (jax: and gym: tasks for now); "
+        return GymRollouts.for_gym(task, environments)
+    if type(getattr(task, "task", None)).__name__ == "HumanoidTask":  # the humanoid needs the mujoco extra
+        return GymRollouts.for_humanoid(task, environments)
+    raise OptimizerError(f"trpo and ppo train policies on episodic landscapes (jax: and gym: tasks, the humanoid); "
                          f"{landscape.name!r} is not one")
 
 
@@ -97,9 +97,9 @@ class _Trainer:
         self.steps, self.seed = steps, int(seed)
         dtype = jnp.result_type(float)
         theta = jnp.asarray(landscape.start if start is None else start, dtype)
-        actions = rollouts.task.actions.outputs
-        self.params = {"theta": theta} if rollouts.discrete else {"theta": theta, "log_std": jnp.zeros(actions, dtype)}
-        observations = rollouts.task.policy.sizes[0]
+        log_std = jnp.zeros(rollouts.action_size, dtype)
+        self.params = {"theta": theta} if rollouts.discrete else {"theta": theta, "log_std": log_std}
+        observations = rollouts.policy.sizes[0]
         self.value_net = MLP((observations, *settings.hidden_sizes, 1))
         key = jax.random.key(seed)
         value_key, start_key, self.key = jax.random.split(key, 3)
@@ -114,8 +114,10 @@ class _Trainer:
     def iteration(self, t: int, iterations: int, began: float) -> dict:
         collect_key, update_key, evaluation_key = jax.random.split(jax.random.fold_in(self.key, t), 3)
         theta = np.asarray(self.params["theta"])
-        fitness = float(np.asarray(self.landscape.fitness(theta[None], evaluation_key))[0])
+        fitness = float(np.asarray(self._scoring().fitness(theta[None], evaluation_key))[0])
         self.environments, trajectory = self.collect(self.params, self.environments, collect_key, self.steps)
+        if self.rollouts.normalizer is not None:  # the batch's raw observations, after it ran on frozen ones
+            self.rollouts.normalizer.include_sums(*self.rollouts.sums)
         batch, returns = self._batch(trajectory)
         if not all(bool(np.isfinite(np.asarray(x)).all()) for x in (batch.observations, batch.advantages)):
             raise OptimizerError(f"{self.method} diverged at iteration {t}: non-finite observations or returns in "
@@ -128,6 +130,13 @@ class _Trainer:
         self.env_steps_so_far.append(self.env_steps)
         return {"mean": theta, "fitness": fitness, "expected_fitness": float(ended.mean()) if ended.size else np.nan,
                 "evaluations": self.episodes, "wall_time": time.perf_counter() - began}
+
+    def _scoring(self) -> Landscape:
+        """The landscape that scores the mean: with observation statistics, frozen at the
+        current ones (an evaluation must not teach them; the rollouts do)."""
+        if self.rollouts.normalizer is None:
+            return self.landscape
+        return self.landscape.task.frozen(self.landscape.task.state())
 
     def _batch(self, trajectory) -> tuple[Batch, jnp.ndarray]:
         steps, count = trajectory.rewards.shape
@@ -155,7 +164,7 @@ class _Trainer:
     def record(self, rows: list[dict], iterations: int) -> RunRecord:
         theta = np.asarray(self.params["theta"])
         final_key = jax.random.fold_in(self.key, iterations)
-        final = float(np.asarray(self.landscape.fitness(theta[None], final_key))[0])
+        final = float(np.asarray(self._scoring().fitness(theta[None], final_key))[0])
         arrays = {name: np.asarray([row[name] for row in rows]) for name in ("fitness", "expected_fitness",
                                                                             "evaluations", "wall_time")}
         arrays.update(mean=np.stack([row["mean"] for row in rows]), sigma=np.zeros(iterations),
@@ -170,4 +179,5 @@ class _Trainer:
                "log_std": None if log_std is None else np.asarray(log_std).tolist()}
         return RunRecord(landscape=self.landscape.config(), optimizer=config, seed=self.seed,
                          arrays=arrays, final_fitness=final,
-                         final_expected_fitness=float(arrays["expected_fitness"][-1]), run=run)
+                         final_expected_fitness=float(arrays["expected_fitness"][-1]), run=run,
+                         landscape_state=self.landscape.task.state() if self.rollouts.normalizer is not None else None)
