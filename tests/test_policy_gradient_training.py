@@ -158,3 +158,15 @@ def test_a_normalizing_landscapes_statistics_learn_from_the_rollouts_and_travel_
     assert record.run["env_steps"][-1] == 256
     restored = landscapes.for_record(record)
     np.testing.assert_allclose(restored.task.normalizer.frozen()[0], landscape.task.normalizer.frozen()[0])
+
+
+def test_a_run_stops_at_a_common_return_as_the_es_runs_do():
+    """stop_at with patience 2 on CartPole: the record ends at the first iteration t >= 1 after
+    two means in a row returned at least 100, that mean is the final one, and t < the budget."""
+    landscape = landscapes.get("jax:CartPole-v1", {"hidden": [16]})
+    record = train("ppo", landscape, 20, seed=0, start=landscape.task.policy.initial_uniform(seed=0),
+                   settings=PPOSettings(nsteps=512, nminibatches=8, noptepochs=4), stop_at=100.0, stop_patience=2)
+    t = record.iterations
+    assert t < 20 and record.run["stopped_early"] and record.optimizer["iterations"] == 20
+    assert record.final_fitness >= 100 and record.fitness[t - 1] >= 100  # two in a row: t - 1 and t
+    assert not np.any((record.fitness[1:t - 1] >= 100) & (record.fitness[2:t] >= 100))  # none earlier

@@ -32,6 +32,7 @@ import numpy as np
 
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.base import OptimizerError
+from sigmascope.optimizers.loop import StopRule
 from sigmascope.optimizers.policy_gradient.advantages import MLP, Batch, gae
 from sigmascope.optimizers.policy_gradient.ppo import PPOSettings, ppo_init, ppo_update
 from sigmascope.optimizers.policy_gradient.rollouts import JaxRollouts
@@ -62,10 +63,14 @@ def rollouts_for(landscape: Landscape, environments: int):
 
 
 def train(method: str, landscape: Landscape, iterations: int, seed: int = 0, start=None, settings=None,
-          environments: int = ENVIRONMENTS, progress: Callable[[int, int], None] | None = None) -> RunRecord:
+          environments: int = ENVIRONMENTS, progress: Callable[[int, int], None] | None = None,
+          stop_at: float | None = None, stop_patience: int = 1) -> RunRecord:
     """``iterations`` updates of ``method`` ("trpo" or "ppo", with ``settings``: its Settings,
     baselines' MuJoCo defaults by default) from ``start`` (default: the landscape's start), each
-    on a batch of ``environments`` x (transitions per update / environments) steps."""
+    on a batch of ``environments`` x (transitions per update / environments) steps.
+    ``stop_at`` and ``stop_patience`` end the run early as ``optimizers.run``'s do (the first
+    iteration t >= 1 after ``stop_patience`` means in a row scored at least ``stop_at``: that
+    mean is the final one, and the record has t iterations)."""
     if method not in METHODS:
         raise OptimizerError(f"unknown policy-gradient method {method!r}; valid: {', '.join(METHODS)}")
     check_budget(iterations, 0)
@@ -81,12 +86,18 @@ def train(method: str, landscape: Landscape, iterations: int, seed: int = 0, sta
     per_update = settings.timesteps_per_batch if method == "trpo" else settings.nsteps
     steps = max(1, per_update // environments)
     trainer = _Trainer(method, settings, rollouts, landscape, steps, seed, start)
+    stopping = StopRule(stop_at, stop_patience)
     rows, began = [], time.perf_counter()
-    for t in range(iterations):
-        rows.append(trainer.iteration(t, iterations, began))
+    for t in range(iterations + 1):
+        fitness = trainer.score(t)
+        if stopping.update(t, fitness) or t == iterations:
+            record = trainer.record(rows, fitness, iterations)
+            if stop_at is not None:
+                record.run.update(stop_at=float(stop_at), stopped_early=t < iterations)
+            return record
+        rows.append(trainer.iteration(t, iterations, fitness, began))
         if progress:
             progress(t + 1, iterations)
-    return trainer.record(rows, iterations)
 
 
 class _Trainer:
@@ -111,10 +122,16 @@ class _Trainer:
         self.episodes = self.env_steps = 0
         self.env_steps_so_far: list[int] = []
 
-    def iteration(self, t: int, iterations: int, began: float) -> dict:
-        collect_key, update_key, evaluation_key = jax.random.split(jax.random.fold_in(self.key, t), 3)
+    def score(self, t: int) -> float:
+        """The fitness of iteration t's mean (the deterministic policy), with t's evaluation key."""
+        evaluation_key = jax.random.split(jax.random.fold_in(self.key, t), 3)[2]
         theta = np.asarray(self.params["theta"])
-        fitness = float(np.asarray(self._scoring().fitness(theta[None], evaluation_key))[0])
+        return float(np.asarray(self._scoring().fitness(theta[None], evaluation_key))[0])
+
+    def iteration(self, t: int, iterations: int, fitness: float, began: float) -> dict:
+        """Iteration t's batch and update, and its row of the record."""
+        collect_key, update_key, _ = jax.random.split(jax.random.fold_in(self.key, t), 3)
+        theta = np.asarray(self.params["theta"])
         self.environments, trajectory = self.collect(self.params, self.environments, collect_key, self.steps)
         if self.rollouts.normalizer is not None:  # the batch's raw observations, after it ran on frozen ones
             self.rollouts.normalizer.include_sums(*self.rollouts.sums)
@@ -161,15 +178,14 @@ class _Trainer:
                 self.params, self.value_params, self.opt_state, batch, self.rollouts.outputs, self.value_net.values,
                 key, self.settings, learning_rate_fraction=1.0 - t / iterations)
 
-    def record(self, rows: list[dict], iterations: int) -> RunRecord:
-        theta = np.asarray(self.params["theta"])
-        final_key = jax.random.fold_in(self.key, iterations)
-        final = float(np.asarray(self._scoring().fitness(theta[None], final_key))[0])
+    def record(self, rows: list[dict], final: float, budget: int) -> RunRecord:
+        """The run record of ``rows``, ending at the current mean, whose fitness is ``final``."""
+        theta, iterations = np.asarray(self.params["theta"]), len(rows)
         arrays = {name: np.asarray([row[name] for row in rows]) for name in ("fitness", "expected_fitness",
                                                                             "evaluations", "wall_time")}
         arrays.update(mean=np.stack([row["mean"] for row in rows]), sigma=np.zeros(iterations),
                       nonfinite=np.zeros(iterations, int), final_mean=theta)
-        config = {"name": self.method, **self.settings._asdict(), "sigma": None, "iterations": iterations,
+        config = {"name": self.method, **self.settings._asdict(), "sigma": None, "iterations": budget,
                   "environments": self.rollouts.count, "steps_per_environment": self.steps,
                   "population_size": self.rollouts.count * self.steps}
         config["hidden_sizes"] = list(config["hidden_sizes"])
