@@ -227,7 +227,7 @@ def test_reproduce_kurenkov2021_massspring_writes_records_curves_gaits_and_a_rep
     assert [row["iterations"] for row in summary["methods"]] == [60, 60, 3, 2]  # 1, 1, 20 and 21 per iteration
 
 
-def test_reproduce_lehman2018_humanoid_trains_es_and_ga_and_compares_their_robustness(tmp_path, monkeypatch):
+def test_reproduce_lehman2018_humanoid_trains_es_ga_and_trpo_and_compares_their_robustness(tmp_path, monkeypatch):
     from sigmascope.recipes import lehman2018_humanoid as recipe
 
     monkeypatch.setattr(recipe, "STUDY_PERTURBATIONS", 8)
@@ -237,7 +237,8 @@ def test_reproduce_lehman2018_humanoid_trains_es_and_ga_and_compares_their_robus
     out = tmp_path / "lh"
     assert cli.main(["reproduce", "lehman2018-humanoid", "--out", str(out), "--seeds", "0-1", "--iterations", "2"]) == 0
     records = sorted((out / "humanoid-200").glob("*.run.npz"))
-    assert [p.name for p in records] == ["es_seed0.run.npz", "es_seed1.run.npz", "ga_seed0.run.npz", "ga_seed1.run.npz"]
+    assert [p.name for p in records] == ["es_seed0.run.npz", "es_seed1.run.npz", "ga_seed0.run.npz", "ga_seed1.run.npz",
+                                         "trpo_seed0.run.npz", "trpo_seed1.run.npz"]
     from sigmascope.optimizers import RunRecord
 
     loaded = RunRecord.load(records[0])
@@ -246,6 +247,14 @@ def test_reproduce_lehman2018_humanoid_trains_es_and_ga_and_compares_their_robus
     assert [block["sigma"] for block in summary["robustness"]] == [recipe.ES_SIGMA, recipe.GA_SIGMA]
     comparison = summary["robustness"][0]["comparisons"][0]
     assert {comparison["a"], comparison["b"]} == {"ES", "GA"} and 0 <= comparison["mann_whitney_p"] <= 1
+    pairs = [{c["a"], c["b"]} for c in summary["robustness"][0]["comparisons"]]
+    assert pairs == [{"ES", "GA"}, {"ES", "TRPO"}, {"GA", "TRPO"}]
+    assert [(c["claim"], c["sigma"]) for c in summary["claims"]] == [
+        (claim, sigma) for claim in ("ES more robust than TRPO", "ES more robust than GA", "TRPO more robust than GA")
+        for sigma in (recipe.ES_SIGMA, recipe.GA_SIGMA)]
+    trpo = next(row for row in summary["training"] if row["label"] == "TRPO")
+    assert trpo["env_steps"] == [1024 * n for n in trpo["iterations"]]
+    assert RunRecord.load(records[-1]).landscape_state["normalizer"]["count"] >= 1024  # its own statistics
     assert (out / "report.html").exists()
 
 

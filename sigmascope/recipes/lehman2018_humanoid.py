@@ -1,6 +1,7 @@
 """Recipe: Lehman, Chen, Clune & Stanley (2018), section 4 ("ES is more than a finite-difference
 approximator"): on the humanoid, ES finds policies more robust to parameter perturbation than
-a GA's of the same return. Scaled down to fit two cores:
+TRPO's and a GA's of the same return, and TRPO's are more robust than the GA's. Scaled down to
+fit two cores:
 
 - the task is gymnasium's Humanoid-v5 cut to 200 steps (3 s; ``humanoid-200``) with a linear
   policy on Salimans-normalized observations (5933 parameters), instead of 1000 steps and a
@@ -28,10 +29,18 @@ be a single episode every few generations), and the actions carry no noise (thei
 added in training), so that a policy's return depends on its parameters and the reset alone.
 The summary lists both (``deviations``).
 
-Robustness is then studied at each method's sigma (ES's 0.02 and the GA's), every run's final
-policy perturbed with isotropic Gaussian noise, scores = median perturbed return / unperturbed
-return, and the two methods compared (Mann-Whitney U, Welch, effect sizes) in ``summary.json``;
-the report shows the study at ES's sigma with its sweep.
+The paper's third method, TRPO (OpenAI baselines', as theirs), trains the same linear policy
+with baselines' MuJoCo settings (``optimizers.policy_gradient``: 1024 environment steps per
+update, on the same normalized observations, its running statistics learnt from its own
+rollouts) to the same common return with the same patience, at most ``ITERATIONS`` updates;
+its record counts environment steps (``run["env_steps"]``) as well as episodes.
+
+Robustness is then studied at ES's sigma (0.02) and at the GA's, every run's final policy
+perturbed with isotropic Gaussian noise, scores = median perturbed return / unperturbed return,
+and the methods compared pairwise (Mann-Whitney U, Welch, Cliff's delta) in ``summary.json``,
+with the paper's three claims (ES more robust than TRPO, ES more robust than the GA, TRPO more
+robust than the GA) each checked at both sigmas; the report shows the study at ES's sigma
+with its sweep.
 """
 
 from __future__ import annotations
@@ -44,12 +53,13 @@ import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.optimizers import GeneticAlgorithm, OpenES, Optimizer, run
+from sigmascope.optimizers.policy_gradient.train import train
 from sigmascope.recipes.curves import Progress
 from sigmascope.robustness import runs as robust
 from sigmascope.viewer import static
 
 NAME = "lehman2018-humanoid"
-TITLE = "Lehman et al. 2018, section 4, scaled down: ES vs GA policies on Humanoid-v5 (200 steps), robustness"
+TITLE = "Lehman et al. 2018, section 4, scaled down: ES vs GA vs TRPO policies on Humanoid-v5 (200 steps), robustness"
 ITERATIONS = 150  # at most, per run
 DEFAULT_SEEDS = (0, 1, 2, 3)
 LANDSCAPE = "humanoid-200"
@@ -78,7 +88,7 @@ REPORT = {"sigma": ES_SIGMA, "perturbations": 60}
 class Method:
     label: str
     slug: str
-    sigma: float
+    sigma: float | None  # its search distribution's spread; TRPO has none in parameter space
 
     def optimizer(self) -> Optimizer:
         if self.slug == "es":
@@ -87,8 +97,19 @@ class Method:
         return GeneticAlgorithm(sigma=self.sigma, population_size=POPULATION, truncation=8,
                                 elite_candidates=ELITE_CANDIDATES, elite_episodes=ELITE_EPISODES)
 
+    def run(self, iterations: int, seed: int, backend=None):
+        """One run to the common return, on a fresh landscape (its observation statistics are the
+        run's own). TRPO runs in this process whatever the backend."""
+        landscape = landscapes.get(LANDSCAPE)
+        if self.slug == "trpo":
+            return train("trpo", landscape, iterations, seed=seed, stop_at=COMMON_RETURN, stop_patience=PATIENCE)
+        return run(self.optimizer(), landscape, iterations, seed=seed, stop_at=COMMON_RETURN,
+                   stop_patience=PATIENCE, backend=backend)
 
-METHODS = (Method("ES", "es", ES_SIGMA), Method("GA", "ga", GA_SIGMA))
+
+METHODS = (Method("ES", "es", ES_SIGMA), Method("GA", "ga", GA_SIGMA), Method("TRPO", "trpo", None))
+STUDY_SIGMAS = (ES_SIGMA, GA_SIGMA)  # the studies: at ES's sigma and at the GA's (Lehman et al.'s two)
+CLAIMS = (("ES", "TRPO"), ("ES", "GA"), ("TRPO", "GA"))  # the paper's: the first more robust than the second
 
 
 def configurations() -> list[Method]:
@@ -108,9 +129,7 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, 
         for seed in seeds:
             if progress:
                 progress(f"{method.label}, seed {seed}: to a return of {COMMON_RETURN:g}", 0)
-            # A fresh landscape per run: its observation statistics are the run's own.
-            record = run(method.optimizer(), landscapes.get(LANDSCAPE), iterations, seed=int(seed),
-                         stop_at=COMMON_RETURN, stop_patience=PATIENCE, backend=backend)
+            record = method.run(iterations, int(seed), backend)
             record.run.update({"recipe": NAME, "label": method.label, "slug": method.slug})
             results.append((method, record))
             if progress:
@@ -125,8 +144,8 @@ def write(results, out: Path, progress: Progress | None = None) -> dict[str, lis
     for method, record in results:
         written["records"].append(record.save(out / LANDSCAPE / f"{method.slug}_seed{record.seed}"))
     curves = [(method.label, np.append(record.fitness, record.final_fitness)) for method, record in results]
-    written["pictures"].append(static.curves_png(curves, out / "training-returns.png",
-                                                 ylabel="return of the mean (ES) or elite (GA)", title=TITLE))
+    ylabel = "return of the mean (ES; TRPO's deterministic policy) or elite (GA)"
+    written["pictures"].append(static.curves_png(curves, out / "training-returns.png", ylabel=ylabel, title=TITLE))
     if progress:
         progress("", 1)
     return written
@@ -144,17 +163,39 @@ def summarize(results) -> dict:
             "reached_common_return": [bool(r.final_fitness >= COMMON_RETURN) for r in records],
             "iterations": [r.iterations for r in records],
             "episodes": [int(r.evaluations[-1]) for r in records],
+            **({"env_steps": [int(r.run["env_steps"][-1]) if r.iterations else 0 for r in records]}
+               if method.slug == "trpo" else {}),
             "final_returns": [r.final_fitness for r in records],
         })
     robustness = []
-    sigmas = [method.sigma for method in METHODS]
-    studied = robust.study_runs(loaded, sigmas, perturbations=STUDY_PERTURBATIONS)
-    for k, sigma in enumerate(sigmas):
+    studied = robust.study_runs(loaded, STUDY_SIGMAS, perturbations=STUDY_PERTURBATIONS)
+    for k, sigma in enumerate(STUDY_SIGMAS):
         entries = [per_sigma[k][0] for per_sigma in studied]
         rows = robust.methods(entries)
         robustness.append({"sigma": sigma, "methods": rows, "comparisons": robust.comparisons(rows)})
     return {"recipe": NAME, "title": TITLE, "landscape": LANDSCAPE, "common_return": COMMON_RETURN,
-            "training": training, "robustness": robustness, "deviations": list(DEVIATIONS)}
+            "training": training, "robustness": robustness, "claims": claims(robustness),
+            "deviations": list(DEVIATIONS)}
+
+
+def claims(robustness: list[dict], level: float = 0.05) -> list[dict]:
+    """Each of the paper's three claims at each studied sigma: "A is more robust than B" held
+    when A's median score is the higher and the two-sided Mann-Whitney U test rejects at
+    ``level`` (Welch's p and Cliff's delta beside it)."""
+    found = []
+    for first, second in CLAIMS:
+        for block in robustness:
+            medians = {row["label"]: row["median_score"] for row in block["methods"]}
+            pair = next((c for c in block["comparisons"] if {c["a"], c["b"]} == {first, second}), None)
+            p = pair["mann_whitney_p"] if pair else None
+            delta = None if pair is None or pair["cliffs_delta"] is None else \
+                pair["cliffs_delta"] * (1 if pair["a"] == first else -1)
+            higher = None not in (medians.get(first), medians.get(second)) and medians[first] > medians[second]
+            found.append({"claim": f"{first} more robust than {second}", "sigma": block["sigma"],
+                          "held": bool(higher and p is not None and p < level), "median_scores": medians,
+                          "mann_whitney_p": p, "welch_p": pair["welch_p"] if pair else None,
+                          "cliffs_delta": delta})
+    return found
 
 
 def scores(summary: dict, sigma: float) -> dict[str, list[float]]:
