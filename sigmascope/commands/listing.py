@@ -37,7 +37,7 @@ def run(args) -> int:
         print(f"  {name:18s} {optimizers.resolve(name).description}{alias}")
     from sigmascope.commands.policy_gradient import METHODS
 
-    print("policy-gradient baselines (episodic landscapes: jax: and gym: tasks):")
+    print("policy-gradient baselines (episodic landscapes: jax: and gym: tasks, the humanoid):")
     for name, description in METHODS.items():
         print(f"  {name:18s} {description}")
     return 0

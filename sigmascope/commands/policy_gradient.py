@@ -1,6 +1,6 @@
 """``sigmascope run --optimizer trpo|ppo``: a policy-gradient baseline on an episodic landscape
-(``jax:`` and ``gym:`` tasks, the humanoid),
-one ordinary run record per seed (``optimizers.policy_gradient.train``).
+(``jax:`` and ``gym:`` tasks, the humanoid), one ordinary run record per seed
+(``optimizers.policy_gradient.train``).
 
 The methods run with OpenAI baselines' MuJoCo settings; the evolution strategies'
 hyperparameter flags, ``--population-every``, ``--mean-every``, Ray, ``--view`` and ``--resume``
