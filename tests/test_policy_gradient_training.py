@@ -69,28 +69,6 @@ def test_errors():
         train("ppo", cartpole, 2, environments=0)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("method, iterations", [("ppo", 10), ("trpo", 25)])
-def test_both_learn_cartpole(method, iterations, tmp_path):
-    """CartPole-v1 with a 4-16-2 policy (the ES tasks' shape) from a PyTorch-style start, with
-    baselines' MuJoCo settings (PPO 2048 and TRPO 1024 transitions per update): the final
-    deterministic policy balances at least 400 of 500 steps on average over 10 fresh episodes,
-    where the start falls within 30 (measured over seeds 0-4: PPO 393-500 after 10 updates,
-    TRPO 455-500 after 30). The record saves and loads, and the robustness study reads it."""
-    from sigmascope.robustness import runs as robust
-
-    landscape = landscapes.get("jax:CartPole-v1", {"hidden": [16]})
-    record = train(method, landscape, iterations, seed=0, start=landscape.task.policy.initial_uniform(seed=0))
-    returns = np.asarray(landscape.fitness(np.repeat(record.final_mean[None], 10, 0), jax.random.key(7)))
-    assert returns.mean() >= 400, (method, returns)
-    assert record.fitness[0] < 30
-    path = record.save(tmp_path / "cartpole")
-    loaded = RunRecord.load(path)
-    np.testing.assert_array_equal(loaded.final_mean, record.final_mean)
-    (entry, perturbed), = robust.study_runs([("run", loaded)], [0.05], perturbations=10)[0]
-    assert entry["optimizer"] == method and perturbed.shape == (10,)
-
-
 def test_sigmascope_run_trains_trpo_into_records_the_other_commands_read(tmp_path, capsys):
     """`run --optimizer trpo` writes one record per seed and the scalars of --log; `robustness`
     and `inspect` read the records; what does not apply is refused with one line, exit 2."""

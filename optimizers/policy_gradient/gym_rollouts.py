@@ -21,7 +21,7 @@ import math
 import jax
 import numpy as np
 
-from sigmascope.optimizers.policy_gradient.rollouts import Environments, Trajectory
+from sigmascope.optimizers.policy_gradient.rollouts import Environments, Trajectory, network_outputs
 
 
 class GymRollouts:
@@ -67,9 +67,10 @@ class GymRollouts:
         return cls("Humanoid-v5", task.policy, task.episode_steps, env_actions, False, environments,
                    landscape_task.normalizer)
 
-    def outputs(self, theta, observations):
+    @property
+    def outputs(self):
         """The network's outputs (B, a), in JAX (the policy-gradient updates differentiate them)."""
-        return jax.vmap(self.policy.act_jax, in_axes=(None, 0))(theta, observations)
+        return network_outputs(self.policy)
 
     def collector(self):
         return self.collect  # numpy: nothing to compile

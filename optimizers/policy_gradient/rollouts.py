@@ -20,6 +20,7 @@ count them: one per ``env.step``.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -27,6 +28,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from sigmascope.optimizers.policy_gradient.distributions import policy_distribution
+
+
+@functools.lru_cache(maxsize=64)
+def network_outputs(policy):
+    """``outputs_fn(theta, observations (B, d)) -> (B, a)`` of a landscape policy (a frozen,
+    hashable ``Policy``), one function object per policy shape: the updates take it as a static
+    argument, so every run of the same policy shape reuses their compiled programs."""
+    def outputs(theta, observations):
+        return jax.vmap(policy.act_jax, in_axes=(None, 0))(theta, observations)
+
+    return outputs
 
 
 class Environments(NamedTuple):
@@ -61,9 +73,10 @@ class JaxRollouts:
         if not self.discrete:
             self.low, self.high = np.asarray(space.low, float), np.asarray(space.high, float)
 
-    def outputs(self, theta, observations):
+    @property
+    def outputs(self):
         """The network's outputs y (B, a) for observations (B, d): the Gaussian's mean or the logits."""
-        return jax.vmap(self.task.policy.act_jax, in_axes=(None, 0))(theta, observations)
+        return network_outputs(self.policy)
 
     def collector(self):
         """``collect``, compiled (``steps`` static)."""

@@ -23,6 +23,7 @@ the landscape exactly as trained. Rollouts: ``rollouts`` and ``gym_rollouts``.
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Callable
 
@@ -36,7 +37,7 @@ from sigmascope.optimizers.loop import StopRule
 from sigmascope.optimizers.policy_gradient.advantages import MLP, Batch, gae
 from sigmascope.optimizers.policy_gradient.ppo import PPOSettings, ppo_init, ppo_update
 from sigmascope.optimizers.policy_gradient.rollouts import JaxRollouts
-from sigmascope.optimizers.policy_gradient.trpo import TRPOSettings, fit_value, trpo_step
+from sigmascope.optimizers.policy_gradient.trpo import TRPOSettings, fit_value, trpo_step, value_optimizer
 from sigmascope.optimizers.records import RunRecord
 from sigmascope.optimizers.run_setup import check_budget, check_seed, versions
 
@@ -100,6 +101,21 @@ def train(method: str, landscape: Landscape, iterations: int, seed: int = 0, sta
             progress(t + 1, iterations)
 
 
+_compiled_gae = jax.jit(gae)  # outside jit its scan would compile again at every call
+
+
+@functools.lru_cache(maxsize=64)
+def _value_fn(value_net: MLP):
+    """One value function object per network shape (a static argument of the updates: equal
+    shapes reuse their compiled programs)."""
+    return value_net.values
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled_values(value_net: MLP):
+    return jax.jit(_value_fn(value_net))
+
+
 class _Trainer:
     """The state of one training run: policy and value parameters, optimizer states, keys."""
 
@@ -116,9 +132,13 @@ class _Trainer:
         value_key, start_key, self.key = jax.random.split(key, 3)
         self.value_params = self.value_net.init(value_key, dtype)
         self.environments = rollouts.start(start_key)
-        self.opt_state = ppo_init(self.params, self.value_params, settings) if method == "ppo" else None
+        # The optimizers' states from the start, so the first update compiles the same program as the rest.
+        self.opt_state = ppo_init(self.params, self.value_params, settings) if method == "ppo" else \
+            value_optimizer(settings).init(self.value_params)
         self.collect = rollouts.collector()
-        self.values = jax.jit(self.value_net.values)
+        # A pure-JAX landscape scores the mean in one compiled call (not one compilation per iteration).
+        self.compiled_fitness = jax.jit(landscape.fitness_fn) if landscape.pure_jax else None
+        self.values = _compiled_values(self.value_net)
         self.episodes = self.env_steps = 0
         self.env_steps_so_far: list[int] = []
 
@@ -126,6 +146,8 @@ class _Trainer:
         """The fitness of iteration t's mean (the deterministic policy), with t's evaluation key."""
         evaluation_key = jax.random.split(jax.random.fold_in(self.key, t), 3)[2]
         theta = np.asarray(self.params["theta"])
+        if self.compiled_fitness is not None:
+            return float(np.asarray(self.compiled_fitness(theta[None], evaluation_key))[0])
         return float(np.asarray(self._scoring().fitness(theta[None], evaluation_key))[0])
 
     def iteration(self, t: int, iterations: int, fitness: float, began: float) -> dict:
@@ -161,8 +183,8 @@ class _Trainer:
         values = self.values(self.value_params, flat).reshape(steps, count)
         following = self.values(self.value_params, trajectory.next_observations.reshape(steps * count, -1))
         gamma, lam = self.settings.gamma, self.settings.lam
-        advantages, returns = gae(trajectory.rewards, values, following.reshape(steps, count), trajectory.terminated,
-                                  trajectory.ended, gamma, lam)
+        advantages, returns = _compiled_gae(trajectory.rewards, values, following.reshape(steps, count),
+                                            trajectory.terminated, trajectory.ended, gamma, lam)
         actions = trajectory.actions.reshape(steps * count, *trajectory.actions.shape[2:])
         return Batch(flat, actions, trajectory.log_probs.ravel(), advantages.ravel(), returns.ravel()), returns
 
@@ -170,12 +192,12 @@ class _Trainer:
         if self.method == "trpo":
             policy_key, value_key = jax.random.split(key)
             self.params, _ = trpo_step(self.params, batch, self.rollouts.outputs, self.settings)
-            self.value_params, self.opt_state, _ = fit_value(self.value_params, self.value_net.values,
+            self.value_params, self.opt_state, _ = fit_value(self.value_params, _value_fn(self.value_net),
                                                              batch.observations, batch.returns, value_key,
                                                              self.settings, self.opt_state)
         else:  # ppo2 anneals its learning rate linearly to 0 over the run
             self.params, self.value_params, self.opt_state, _ = ppo_update(
-                self.params, self.value_params, self.opt_state, batch, self.rollouts.outputs, self.value_net.values,
+                self.params, self.value_params, self.opt_state, batch, self.rollouts.outputs, _value_fn(self.value_net),
                 key, self.settings, learning_rate_fraction=1.0 - t / iterations)
 
     def record(self, rows: list[dict], final: float, budget: int) -> RunRecord:
