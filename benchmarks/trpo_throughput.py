@@ -40,7 +40,7 @@ per repetition):
 
    Besides the end-to-end timing, each worker times the phases of further iterations
    (untimed as a whole): for ``jax`` and ``gym`` by driving the trainer's own steps
-   (``train._Trainer``: the mean's ``landscape.fitness``, ``collect``, ``_batch``, ``_update``)
+   (``train._Trainer``: the mean's ``score``, ``collect``, ``_batch``, ``_update``)
    with ``jax.block_until_ready`` after each; the loop times its own. JAX's compile events
    per phase are summed, after the warm-up.
 
@@ -132,11 +132,10 @@ def work_train(spec, iterations, warmup, start):
     total = warmup + max(2, iterations - warmup)
     for t in range(total):
         label = "warm-up" if t < warmup else "measured"
-        collect_key, update_key, evaluation_key = jax.random.split(jax.random.fold_in(trainer.key, t), 3)
-        theta = np.asarray(trainer.params["theta"])
+        collect_key, update_key, _ = jax.random.split(jax.random.fold_in(trainer.key, t), 3)
 
-        def mean(theta=theta, key=evaluation_key):
-            return float(np.asarray(landscape.fitness(theta[None], key))[0])
+        def mean(t=t):
+            return trainer.score(t)  # as train() scores the mean (compiled where the landscape is JAX)
 
         def rollout(key=collect_key):
             trainer.environments, trajectory = trainer.collect(trainer.params, trainer.environments, key, STEPS)
