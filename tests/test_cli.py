@@ -255,6 +255,9 @@ def test_reproduce_lehman2018_humanoid_trains_es_ga_and_trpo_and_compares_their_
     trpo = next(row for row in summary["training"] if row["label"] == "TRPO")
     assert trpo["env_steps"] == [1024 * n for n in trpo["iterations"]]
     assert RunRecord.load(records[-1]).landscape_state["normalizer"]["count"] >= 1024  # its own statistics
+    lines = json.loads((out / "report.json").read_text())["summary"]
+    assert "  held: ES more robust than TRPO (sigma 0.02)" in lines or \
+        "  NOT held: ES more robust than TRPO (sigma 0.02)" in lines
     assert (out / "report.html").exists()
 
 

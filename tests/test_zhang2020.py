@@ -78,6 +78,8 @@ def test_reproduce_zhang2020_at_a_small_budget(tmp_path):
     assert rows["mountaincar-scaled", "DGS-ES"]["median_reached_threshold"]
     assert not rows["mountaincar", "ES"]["median_reached_threshold"]
     assert [c["held"] in (True, False) for c in summary["claims"]] == [True] * 4
+    lines = json.loads((out / "report.json").read_text())["summary"]  # the claims are in the report too
+    assert sum(line.startswith(("  held: ", "  NOT held: ")) for line in lines) == 4
     record = RunRecord.load(out / "mountaincar-scaled" / "dgs-es_seed1.run.npz")
     rebuilt = landscapes.from_config(record.landscape)
     assert rebuilt.name == "jax:MountainCarContinuous-v0/scaled-observations"

@@ -74,12 +74,13 @@ def run(args) -> int:
         names = _write_scalars(log, [record for _, record in results])
         out.print(f"scalars  {args.log}/  ({len(names)} runs, {log.formats})")
     summary = args.out / "summary.json"
-    write_text(summary, json.dumps(recipe.summarize(results), indent=1))
+    summarized = recipe.summarize(results)
+    write_text(summary, json.dumps(summarized, indent=1))
     out.print(f"wrote {len(written['records'])} run records under {args.out}/")
     for picture in written["pictures"]:
         out.print(f"picture  {picture}")
     out.print(f"summary  {summary}")
-    _report(recipe, results, written, args.out, out, began)
+    _report(recipe, results, written, args.out, out, began, claim_lines(summarized.get("claims", [])))
     out.print(f"done in {time.perf_counter() - began:.1f} s")
     return 0
 
@@ -127,13 +128,27 @@ def _write_scalars(log, records) -> list[str]:
     return names
 
 
-def _report(recipe, results, written, folder: Path, out, began) -> None:
-    """The robustness studies of the recipe's runs, and its HTML report."""
+def claim_lines(claims: list[dict]) -> list[str]:
+    """The paper's claims a recipe checked (its summary's ``claims``), one line each, for the
+    report's summary: held or not, and the claim."""
+    if not claims:
+        return []
+    lines = ["", "The paper's claims, as this run checked them (summary.json has the numbers):"]
+    for claim in claims:
+        where = f" (sigma {claim['sigma']:g})" if "sigma" in claim else ""
+        lines.append(f"  {'held' if claim['held'] else 'NOT held'}: {claim['claim']}{where}")
+    return lines
+
+
+def _report(recipe, results, written, folder: Path, out, began, extra_lines=()) -> None:
+    """The robustness studies of the recipe's runs, and its HTML report; ``extra_lines`` join
+    the report's summary (the paper's claims)."""
     from sigmascope.robustness import report
 
     out.print(f"  [{time.perf_counter() - began:6.1f} s] robustness studies and the report")
     loaded = [(str(path), record) for path, (_, record) in zip(written["records"], results)]
     built = report.build(loaded, title=recipe.TITLE, **recipe.REPORT)
+    built.summary.extend(extra_lines)
     page = report.write(built, folder / "report.html")
     for line in built.summary:
         out.print(line, markup=False)
