@@ -60,7 +60,6 @@ is printed beside it.
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import statistics
 import subprocess
@@ -68,6 +67,7 @@ import sys
 import time
 from pathlib import Path
 
+from evosax_peer import flax_params, open_es_runs, ours_layout
 from harness import CompileClock, peak_rss_mib, run_worker, start_jax, take_turns
 
 STARTED = time.perf_counter()  # in a worker: before any library is imported
@@ -135,8 +135,6 @@ def work_evosax(seeds, iterations, start):
     jax = start_jax(x64=False)
     import jax.numpy as jnp
     import numpy as np
-    import optax
-    from evosax.algorithms import Open_ES
     from evosax.problems import GymnaxProblem
     from evosax.problems.networks import MLP
 
@@ -151,34 +149,9 @@ def work_evosax(seeds, iterations, start):
     policy = MLP(layer_sizes=(HIDDEN, 2), output_fn=argmax_output_fn)  # tanh hidden layer, evosax's default
     problem = GymnaxProblem(env_name="CartPole-v1", policy=policy, episode_length=EPISODE_STEPS,
                             num_rollouts=1, use_normalize_obs=False)
-    solution = flax_params(np.asarray(start, np.float32))
-    es = Open_ES(population_size=POPULATION, solution=solution, use_antithetic_sampling=True,
-                 optimizer=optax.sgd(learning_rate=LEARNING_RATE), std_schedule=optax.constant_schedule(SIGMA))
-    params = es.default_params
-
-    def one_run(seed):
-        key = jax.random.key(seed)
-        key, init_key, problem_key, final_key = jax.random.split(key, 4)
-        state = es.init(init_key, solution, params)
-        problem_state = problem.init(problem_key)
-
-        def step(carry, key):
-            state, problem_state = carry
-            key_ask, key_eval, key_tell = jax.random.split(key, 3)
-            population, state = es.ask(key_ask, state, params)
-            batch = jax.tree.map(lambda m, p: jnp.concatenate([m[None], p]), es.get_mean(state), population)
-            returns, problem_state, _ = problem.eval(key_eval, batch, problem_state)
-            state, _ = es.tell(key_tell, population, -returns[1:], state, params)  # evosax minimizes
-            return (state, problem_state), (returns[0], jnp.mean(returns[1:]))
-
-        keys = jax.random.split(key, iterations)
-        (state, problem_state), trace = jax.lax.scan(step, (state, problem_state), keys)
-        final_mean = es.get_mean(state)
-        final, _, _ = problem.eval(final_key, jax.tree.map(lambda m: m[None], final_mean), problem_state)
-        return final_mean, final[0], trace
-
-    means, finals, (at_mean, expected) = jax.jit(jax.vmap(one_run))(jnp.asarray(seeds))
-    jax.block_until_ready(means)
+    solution = flax_params(np.asarray(start, np.float32), (4, HIDDEN, 2))
+    means, finals, (at_mean, expected) = open_es_runs(problem, solution, POPULATION, LEARNING_RATE, SIGMA, seeds,
+                                                      iterations)
     seconds = time.perf_counter() - began
     clock.phase = None
     return {
@@ -191,30 +164,6 @@ def work_evosax(seeds, iterations, start):
         "env_steps": [steps_of(a, e) for a, e in zip(at_mean, expected)],
         "dtype": str(jax.tree.leaves(means)[0].dtype),
     }
-
-
-def flax_params(theta):
-    """sigmascope's policy vector (per layer W (out, in) row-major, then b) as evosax's MLP
-    parameters (flax Dense: kernel (in, out) = W^T, bias)."""
-    sizes, offset, tree = (4, HIDDEN, 2), 0, {}
-    for index, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
-        weights = theta[offset:offset + fan_in * fan_out].reshape(fan_out, fan_in)
-        offset += fan_in * fan_out
-        tree[f"Dense_{index}"] = {"kernel": weights.T.copy(), "bias": theta[offset:offset + fan_out].copy()}
-        offset += fan_out
-    return {"params": tree}
-
-
-def ours_layout(tree):
-    """The inverse of ``flax_params``."""
-    import numpy as np
-
-    layers = tree["params"]
-    pieces = []
-    for index in range(len(layers)):
-        layer = layers[f"Dense_{index}"]
-        pieces += [np.asarray(layer["kernel"], float).T.ravel(), np.asarray(layer["bias"], float)]
-    return np.concatenate(pieces)
 
 
 WORKERS = {"sigmascope": work_sigmascope, "evosax": work_evosax, "gymnasium": work_gymnasium}

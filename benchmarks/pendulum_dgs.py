@@ -62,7 +62,7 @@ import sys
 import time
 from pathlib import Path
 
-from cartpole_es import ours_layout
+from evosax_peer import flax_params, open_es_runs, ours_layout
 from harness import CompileClock, peak_rss_mib, run_worker, start_jax, take_turns
 
 STARTED = time.perf_counter()  # in a worker: before any library is imported
@@ -159,8 +159,6 @@ def work_evosax(seeds, iterations, start):
     jax = start_jax(x64=False)
     import jax.numpy as jnp
     import numpy as np
-    import optax
-    from evosax.algorithms import Open_ES
     from evosax.problems import GymnaxProblem
     from evosax.problems.networks import MLP
 
@@ -174,31 +172,9 @@ def work_evosax(seeds, iterations, start):
 
     problem = GymnaxProblem(env_name="Pendulum-v1", policy=MLP(layer_sizes=SIZES[1:], output_fn=torque),
                             episode_length=200, num_rollouts=1, use_normalize_obs=False)
-    solution = flax_params(np.asarray(start, np.float32))
-    es = Open_ES(population_size=POPULATION, solution=solution, use_antithetic_sampling=True,
-                 optimizer=optax.sgd(learning_rate=LEARNING_RATE), std_schedule=optax.constant_schedule(SIGMA))
-    params = es.default_params
-
-    def one_run(seed):
-        key, init_key, problem_key, final_key = jax.random.split(jax.random.key(seed), 4)
-        state, problem_state = es.init(init_key, solution, params), problem.init(problem_key)
-
-        def step(carry, key):
-            state, problem_state = carry
-            key_ask, key_eval, key_tell = jax.random.split(key, 3)
-            population, state = es.ask(key_ask, state, params)
-            batch = jax.tree.map(lambda m, p: jnp.concatenate([m[None], p]), es.get_mean(state), population)
-            returns, problem_state, _ = problem.eval(key_eval, batch, problem_state)
-            state, _ = es.tell(key_tell, population, -returns[1:], state, params)  # evosax minimizes
-            return (state, problem_state), jnp.mean(returns[1:])
-
-        (state, problem_state), expected = jax.lax.scan(step, (state, problem_state), jax.random.split(key, iterations))
-        final_mean = es.get_mean(state)
-        final, _, _ = problem.eval(final_key, jax.tree.map(lambda m: m[None], final_mean), problem_state)
-        return final_mean, final[0], expected[0]
-
-    means, finals, first = jax.jit(jax.vmap(one_run))(jnp.asarray(seeds))
-    jax.block_until_ready(means)
+    solution = flax_params(np.asarray(start, np.float32), SIZES)
+    means, finals, (_, expected) = open_es_runs(problem, solution, POPULATION, LEARNING_RATE, SIGMA, seeds, iterations)
+    first = expected[:, 0]
     seconds = time.perf_counter() - began
     clock.phase = None
     return {"seconds": seconds, "compile": clock.seconds.get("run", 0.0), "imports": imports,
@@ -207,17 +183,6 @@ def work_evosax(seeds, iterations, start):
                             for i in range(len(seeds))],
             "final_returns": [float(f) for f in finals], "first_expected": [float(f) for f in first],
             "dtype": str(jax.tree.leaves(means)[0].dtype)}
-
-
-def flax_params(theta):
-    """sigmascope's vector (per layer W (out, in), then b) as flax Dense parameters (kernel = W^T)."""
-    offset, tree = 0, {}
-    for index, (fan_in, fan_out) in enumerate(zip(SIZES[:-1], SIZES[1:])):
-        weights = theta[offset:offset + fan_in * fan_out].reshape(fan_out, fan_in)
-        offset += fan_in * fan_out
-        tree[f"Dense_{index}"] = {"kernel": weights.T.copy(), "bias": theta[offset:offset + fan_out].copy()}
-        offset += fan_out
-    return {"params": tree}
 
 
 WORKERS = {"dgs": work_dgs, "loop": work_loop, "es": work_es, "evosax": work_evosax}

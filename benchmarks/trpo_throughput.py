@@ -150,7 +150,7 @@ def work_train(spec, iterations, warmup, start):
         clock.phase = f"{label} rollout"
         seconds_rollout, trajectory = _timed(rollout)
         clock.phase = f"{label} advantages"
-        seconds_advantages, (batch, _) = _timed(trainer._batch, trajectory)
+        seconds_advantages, batch = _timed(trainer._batch, trajectory)
         clock.phase = f"{label} update"
         seconds_update, _ = _timed(update, batch)
         clock.phase = None

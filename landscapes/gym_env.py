@@ -98,7 +98,7 @@ class ActionMap:
                        + ("" if self.squash else "; clipped to [low, high]")}
 
 
-def _make_env(env_id: str):
+def make_env(env_id: str):
     """One instance of ``env_id`` without gymnasium's TimeLimit, order enforcing and checker
     (the episodes count their own steps), any other wrapper of its spec kept."""
     import gymnasium
@@ -132,7 +132,7 @@ class GymEpisodes:
             raise LandscapeError(f"{len(thetas)} episodes need {len(thetas)} seeds, got {len(seeds)}")
         with self._lock, np.errstate(invalid="ignore", over="ignore"):
             while len(self.envs) < len(thetas):
-                self.envs.append(_make_env(self.env_id))
+                self.envs.append(make_env(self.env_id))
             return _Lockstep(self, self.envs[:len(thetas)], thetas, seeds, keep, record).run(normalization)
 
 
@@ -374,7 +374,7 @@ def make(env_id: str, hidden=(), episode_steps: int | None = None, episodes: int
 
     spec = _spec(env_id)
     try:
-        probe = _make_env(env_id)
+        probe = make_env(env_id)
     except (gymnasium.error.Error, ImportError) as error:
         raise LandscapeError(f"gymnasium environment {env_id!r} cannot be made: {str(error).splitlines()[0]}") from None
     space = probe.observation_space

@@ -13,10 +13,11 @@ CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 
 def require(ready: bool, what: str, remedy: str) -> None:
     """Fail in CI when ``what`` is missing; outside CI, skip loudly."""
-    in_ci = bool(os.environ.get("CI"))
-    if not ready and in_ci:
+    if ready:
+        return
+    if os.environ.get("CI"):
         pytest.fail(f"{what} is missing in CI: {remedy} (.ci/run must install it)")
-    if not ready and not in_ci:  # outside CI only
+    else:  # outside CI only
         pytest.skip(f"SKIPPED LOUDLY: {what} is missing ({remedy}); in CI this test fails")
 
 

@@ -34,12 +34,12 @@ class GymRollouts:
 
     def __init__(self, env_id: str, policy, episode_steps: int, env_actions, discrete: bool, environments: int,
                  normalizer=None):
-        from sigmascope.landscapes.gym_env import _make_env
+        from sigmascope.landscapes.gym_env import make_env
 
         self.policy, self.episode_steps, self.env_actions = policy, episode_steps, env_actions
         self.discrete, self.count, self.normalizer = discrete, int(environments), normalizer
         self.action_size = policy.sizes[-1]
-        self.envs = [_make_env(env_id) for _ in range(self.count)]
+        self.envs = [make_env(env_id) for _ in range(self.count)]
         self.seeds, self.sums = iter(()), None
 
     @classmethod

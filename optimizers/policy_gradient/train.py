@@ -50,6 +50,7 @@ def rollouts_for(landscape: Landscape, environments: int):
     an error naming what is episodic."""
     from sigmascope.landscapes.gym_env import GymEpisodes
     from sigmascope.landscapes.jax_control import ControlEpisodes
+    from sigmascope.landscapes.mujoco.humanoid import HumanoidTask
     from sigmascope.optimizers.policy_gradient.gym_rollouts import GymRollouts
 
     task = landscape.task
@@ -57,7 +58,7 @@ def rollouts_for(landscape: Landscape, environments: int):
         return JaxRollouts(task, environments)
     if isinstance(getattr(task, "task", None), GymEpisodes):
         return GymRollouts.for_gym(task, environments)
-    if type(getattr(task, "task", None)).__name__ == "HumanoidTask":  # the humanoid needs the mujoco extra
+    if isinstance(getattr(task, "task", None), HumanoidTask):
         return GymRollouts.for_humanoid(task, environments)
     raise OptimizerError(f"trpo and ppo train policies on episodic landscapes (jax: and gym: tasks, the humanoid); "
                          f"{landscape.name!r} is not one")
@@ -157,7 +158,7 @@ class _Trainer:
         self.environments, trajectory = self.collect(self.params, self.environments, collect_key, self.steps)
         if self.rollouts.normalizer is not None:  # the batch's raw observations, after it ran on frozen ones
             self.rollouts.normalizer.include_sums(*self.rollouts.sums)
-        batch, returns = self._batch(trajectory)
+        batch = self._batch(trajectory)
         if not all(bool(np.isfinite(np.asarray(x)).all()) for x in (batch.observations, batch.advantages)):
             raise OptimizerError(f"{self.method} diverged at iteration {t}: non-finite observations or returns in "
                                  "its batch (the policy's outputs or the environment's state overflowed)")
@@ -177,7 +178,7 @@ class _Trainer:
             return self.landscape
         return self.landscape.task.frozen(self.landscape.task.state())
 
-    def _batch(self, trajectory) -> tuple[Batch, jnp.ndarray]:
+    def _batch(self, trajectory) -> Batch:
         steps, count = trajectory.rewards.shape
         flat = trajectory.observations.reshape(steps * count, -1)
         values = self.values(self.value_params, flat).reshape(steps, count)
@@ -186,7 +187,7 @@ class _Trainer:
         advantages, returns = _compiled_gae(trajectory.rewards, values, following.reshape(steps, count),
                                             trajectory.terminated, trajectory.ended, gamma, lam)
         actions = trajectory.actions.reshape(steps * count, *trajectory.actions.shape[2:])
-        return Batch(flat, actions, trajectory.log_probs.ravel(), advantages.ravel(), returns.ravel()), returns
+        return Batch(flat, actions, trajectory.log_probs.ravel(), advantages.ravel(), returns.ravel())
 
     def _update(self, batch: Batch, key, t: int, iterations: int) -> None:
         if self.method == "trpo":

@@ -60,8 +60,9 @@ class Task:
     env_id: str
     threshold: float | None  # the maximum return, or None (final medians reported)
 
-    def landscape(self, hidden: Sequence[int]):
-        return landscapes.get(f"gym:{self.env_id}", {"hidden": list(hidden), "squash": False})
+    def landscape(self):
+        """The paper's policy: 16 tanh hidden units, continuous actions clipped."""
+        return landscapes.get(f"gym:{self.env_id}", {"hidden": [zhang2020.HIDDEN], "squash": False})
 
 
 TASKS = (Task("InvertedPendulum-v5", "invertedpendulum", "InvertedPendulum-v5", 1000.0),
@@ -119,7 +120,7 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int | None = None,
         for seed in seeds:
             if progress:
                 progress(f"{config.label}, seed {seed}", 0)
-            landscape = config.task.landscape([zhang2020.HIDDEN])
+            landscape = config.task.landscape()
             start = landscape.task.policy.initial_uniform(seed=int(seed))
             if isinstance(config.method, PolicyGradient):
                 record = config.method.train(landscape, iterations, int(seed), start)
