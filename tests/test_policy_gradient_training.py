@@ -38,6 +38,43 @@ def test_rollouts_step_the_landscapes_episodes_and_reset_at_their_end():
     assert not np.allclose(trajectory.observations[30], trajectory.next_observations[29])
 
 
+@pytest.mark.parametrize("name, args", [("gym:Pendulum-v1", {"hidden": [4], "episode_steps": 30, "threads": 2}),
+                                        ("pendulum-swingup", {}), ("humanoid-200", {})])
+def test_stepped_rollouts_play_the_episodes_the_landscape_scores(name, args):
+    """With log_std -30 the Gaussian policy is the landscape's deterministic one: each slot's
+    first episode returns what the landscape's own episode runner (the ES path: gymnasium
+    instances stepped by the landscape's threads, the humanoid's batch, the pendulum rig's
+    batched physics) gives for the same policy and reset seed, and ends at the same step."""
+    from sigmascope.landscapes.gym_env import episode_seeds
+    from sigmascope.optimizers.policy_gradient.train import rollouts_for
+
+    if name != "gym:Pendulum-v1":
+        require_module("mujoco", "mujoco")
+    landscape = landscapes.get(name, args)
+    rollouts = rollouts_for(landscape, 2)
+    theta = np.asarray(landscape.start, float) if name == "pendulum-swingup" else \
+        rollouts.policy.initial_uniform(seed=1)
+    if name == "humanoid-200":  # actions inside the +-0.4 the rollouts clip to (the landscape leaves them to MuJoCo)
+        theta = 0.05 * theta
+    params = {"theta": theta, "log_std": np.full(rollouts.action_size, -30.0)}
+    key = jax.random.key(5)
+    environments = rollouts.start(key)
+    _, trajectory = rollouts.collect(params, environments, jax.random.key(6), rollouts.episode_steps)
+    ended = np.asarray(trajectory.ended)
+    firsts = [int(np.flatnonzero(ended[:, n])[0]) for n in range(2)]
+    ours = np.array([trajectory.episode_returns[t, n] for n, t in enumerate(firsts)])
+    thetas, seeds = np.repeat(theta[None], 2, 0), episode_seeds(key, 2**20)[:2]
+    if name == "pendulum-swingup":
+        reference, lengths = np.asarray(landscape.fitness(thetas)), [500, 500]
+    else:
+        normalization = landscape.task.normalizer.frozen() if landscape.task.normalizer is not None else None
+        result = landscape.task.task.episodes(thetas, seeds, normalization)
+        reference, lengths = (result["returns"], result["lengths"]) if isinstance(result, dict) else \
+            (result.returns, result.lengths)
+    np.testing.assert_allclose(ours, reference, rtol=1e-8)
+    assert [t + 1 for t in firsts] == list(lengths)
+
+
 def test_the_record_is_a_run_record_the_landscape_scores(tmp_path):
     """The means are the deterministic policies, scored by the landscape with the iteration's
     key; episodes and environment steps are counted; the record saves and loads."""

@@ -228,6 +228,30 @@ def test_a_mujoco_run_plays_with_perturbed_copies_beside_it():
         viewer.close()
 
 
+def test_a_trpo_record_plays_in_the_mujoco_view(tmp_path):
+    """A policy-gradient run is an ordinary record: TRPO's pendulum record, saved and loaded,
+    plays in the MuJoCo view, the deterministic policy it kept doing what the landscape's own
+    episode of that policy does."""
+    from sigmascope.optimizers import RunRecord
+    from sigmascope.optimizers.policy_gradient.train import train
+    from sigmascope.viewer import mujoco_view
+
+    task = landscapes.get("pendulum-swingup")
+    record = RunRecord.load(train("trpo", task, 2, seed=0).save(tmp_path / "trpo"))
+    assert record.optimizer["name"] == "trpo" and record.iterations == 2
+    viewer = view_runs([("trpo", record)], port=0, copies=1)
+    try:
+        view = viewer.views["pendulum-swingup"]
+        assert isinstance(view, mujoco_view.MujocoView) and len(view.episodes) == 2
+        np.testing.assert_array_equal(view.thetas()[0], record.final_mean)
+        episode = task.rollout(record.final_mean, seed=0)
+        view.scrubber.value = 120
+        np.testing.assert_allclose(view.bodies[0][1].wxyz, episode["xquat"][120, 1], atol=1e-9)
+        assert "return so far" in view.readout.content
+    finally:
+        viewer.close()
+
+
 def test_the_viewer_in_headless_chromium_draws_and_follows_the_slider(viewer, tmp_path):
     """Debian's Chromium (no network but loopback) opens the viewer: the canvas shows the
     surface and the trajectories, and typing an iteration into the slider's box moves the

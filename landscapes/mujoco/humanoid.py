@@ -111,6 +111,14 @@ class _EpisodeBatch:
         self.step_time = task.model.opt.timestep * FRAME_SKIP  # s per env step
         self._mj_step, self._mj_rne_post_constraint = mujoco.mj_step, mujoco.mj_rnePostConstraint
         self._bad_acceleration = mujoco.mjtWarning.mjWARN_BADQACC
+        self._reset = task.reset
+
+    def restart(self, i: int, seed: int) -> None:
+        """Begin a new episode in slot i from reset seed ``seed`` (the policy-gradient rollouts
+        reuse a slot when its episode ends, as gymnasium's vector environments do)."""
+        self._reset(self.datas[i], seed)  # MuJoCo's reset clears the previous episode's warnings too
+        np.concatenate(self.views[i].observed, out=self.observations[i])
+        self.returns[i], self.lengths[i], self.alive[i], self.unstable[i] = 0.0, 0, True, False
 
     def end_broken(self, actions: np.ndarray) -> None:
         """End, as unstable, the running episodes whose policy gave a non-finite action."""

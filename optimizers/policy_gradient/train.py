@@ -18,7 +18,7 @@ The value network and the optimizers' states are not kept: the record describes 
 Observations reach the policy as the landscape gives them (a ``jax:`` task's scaling included;
 a normalizing landscape's running statistics, which the training rollouts update and the record
 keeps as its ``landscape_state``, as ES records keep theirs), so the recorded theta is scored by
-the landscape exactly as trained. Rollouts: ``rollouts`` and ``gym_rollouts``.
+the landscape exactly as trained. Rollouts: ``rollouts`` and ``stepped_rollouts``.
 """
 
 from __future__ import annotations
@@ -46,22 +46,26 @@ ENVIRONMENTS = 8  # parallel environments of a batch (baselines runs one per MPI
 
 
 def rollouts_for(landscape: Landscape, environments: int):
-    """The rollout collector of ``landscape`` (a ``jax:`` or ``gym:`` task, or the humanoid), or
-    an error naming what is episodic."""
+    """The rollout collector of ``landscape`` (a ``jax:`` or ``gym:`` task, the humanoid, the
+    MuJoCo pendulum), or an error naming what is episodic."""
     from sigmascope.landscapes.gym_env import GymEpisodes
     from sigmascope.landscapes.jax_control import ControlEpisodes
     from sigmascope.landscapes.mujoco.humanoid import HumanoidTask
-    from sigmascope.optimizers.policy_gradient.gym_rollouts import GymRollouts
+    from sigmascope.landscapes.mujoco.pendulum import PendulumRig
+    from sigmascope.optimizers.policy_gradient.stepped_rollouts import SteppedRollouts
 
     task = landscape.task
     if isinstance(task, ControlEpisodes):
         return JaxRollouts(task, environments)
-    if isinstance(getattr(task, "task", None), GymEpisodes):
-        return GymRollouts.for_gym(task, environments)
-    if isinstance(getattr(task, "task", None), HumanoidTask):
-        return GymRollouts.for_humanoid(task, environments)
-    raise OptimizerError(f"trpo and ppo train policies on episodic landscapes (jax: and gym: tasks, the humanoid); "
-                         f"{landscape.name!r} is not one")
+    episodes = getattr(task, "task", None)  # the episode runner behind a landscape's fitness
+    if isinstance(episodes, GymEpisodes):
+        return SteppedRollouts.for_gym(task, environments)
+    if isinstance(episodes, HumanoidTask):
+        return SteppedRollouts.for_humanoid(task, environments)
+    if isinstance(episodes, PendulumRig):
+        return SteppedRollouts.for_pendulum(task, environments)
+    raise OptimizerError(f"trpo and ppo train policies on episodic landscapes (jax: and gym: tasks, the humanoid, "
+                         f"the MuJoCo pendulum); {landscape.name!r} is not one")
 
 
 def train(method: str, landscape: Landscape, iterations: int, seed: int = 0, start=None, settings=None,

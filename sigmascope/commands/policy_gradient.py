@@ -3,9 +3,11 @@
 (``optimizers.policy_gradient.train``).
 
 The methods run with OpenAI baselines' MuJoCo settings; the evolution strategies'
-hyperparameter flags, ``--population-every``, ``--mean-every``, Ray, ``--view`` and ``--resume``
+hyperparameter flags, ``--population-every``, ``--mean-every``, ``--view`` and ``--resume``
 do not apply (the runs are not checkpointed: a stopped one is run again) and are refused with
 one line. ``--log`` writes each record's scalars, ``--rerun`` a recording, as for ES runs.
+``--backend ray`` (``--workers``, ``--address``) trains the seeds in parallel, one Ray task per
+seed (``optimizers.policy_gradient.on_ray``), to the records a local run writes.
 """
 
 from __future__ import annotations
@@ -14,7 +16,15 @@ import json
 import time
 
 from sigmascope.commands import hyperparameters
-from sigmascope.commands.common import UsageError, check_writable, console, point, progress_bars, wants_ray
+from sigmascope.commands.common import (
+    UsageError,
+    backend,
+    check_writable,
+    console,
+    point,
+    progress_bars,
+    wants_ray,
+)
 from sigmascope.files import write_text
 
 METHODS = {"trpo": "TRPO (Schulman et al. 2015) as OpenAI baselines' trpo_mpi runs it on MuJoCo",
@@ -25,12 +35,10 @@ def _refuse_what_does_not_apply(args) -> None:
     given = [flag.flag for flag in hyperparameters.flags().values() if getattr(args, flag.dest) is not None]
     given += [flag for flag, value in (("--population-every", args.population_every), ("--view", args.view),
                                        ("--mean-every", args.mean_every != 1)) if value]
-    if wants_ray(args):
-        given.append("--backend ray")
     if given:
         raise UsageError(f"{', '.join(given)} does not apply to {args.optimizer}, which runs with baselines' "
                          "settings; it takes --landscape, --landscape-args, --iterations, --seed(s), --out, --log, "
-                         "--rerun")
+                         "--rerun, --backend")
 
 
 def run(args) -> int:
@@ -52,17 +60,28 @@ def run(args) -> int:
     log = open_log(args.log)
     write_text(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
     out, records, began = console(), [], time.perf_counter()
-    with progress_bars(out) as bars:
-        for seed in seeds:
-            task = bars.add_task(f"{args.optimizer} seed {seed}", total=args.iterations)
-            record = train(args.optimizer, landscapes.get(args.landscape, args.landscape_args), args.iterations,
-                           seed=seed, progress=lambda done, total, task=task: bars.update(task, completed=done))
-            path = record.save(args.out / record_name(record))
-            if log is not None:
-                scalar_log.write_record(log, record, record_name(record))
-            records.append(record)
-            out.print(f"{path}  final fitness {record.final_fitness:.6g}  "
-                      f"after {record.run['env_steps'][-1]} environment steps  at {point(record.final_mean)}")
+
+    def keep(record) -> None:
+        path = record.save(args.out / record_name(record))
+        if log is not None:
+            scalar_log.write_record(log, record, record_name(record))
+        records.append(record)
+        out.print(f"{path}  final fitness {record.final_fitness:.6g}  "
+                  f"after {record.run['env_steps'][-1]} environment steps  at {point(record.final_mean)}")
+
+    if wants_ray(args):
+        from sigmascope.optimizers.policy_gradient.on_ray import train_seeds
+
+        with backend(args) as ray_backend:
+            out.print(f"training {len(seeds)} seed(s) on Ray, one task each ({ray_backend.workers} workers)")
+            for record in train_seeds(ray_backend, args.optimizer, landscape, args.iterations, seeds):
+                keep(record)
+    else:
+        with progress_bars(out) as bars:
+            for seed in seeds:
+                task = bars.add_task(f"{args.optimizer} seed {seed}", total=args.iterations)
+                keep(train(args.optimizer, landscapes.get(args.landscape, args.landscape_args), args.iterations,
+                           seed=seed, progress=lambda done, total, task=task: bars.update(task, completed=done)))
     print(f"wrote {len(records)} run record(s) to {args.out} in {time.perf_counter() - began:.1f} s")
     if args.rerun:
         from sigmascope.viewer import rerun_log
