@@ -27,7 +27,7 @@ per repetition):
    - ``jax``: ``train("trpo", jax:Pendulum-v1, --iterations, seed=0, start=...)``; durations
      from the record's ``wall_time`` (cumulative, so its differences).
    - ``gym``: the same on ``gym:Pendulum-v1`` (gymnasium's PendulumEnv stepped in numpy by
-     ``gym_rollouts.GymRollouts``).
+     ``stepped_rollouts.SteppedRollouts``).
    - ``loop``: the plain loop, written here: 8 ``gymnasium.make("Pendulum-v1")`` envs (with
      gymnasium's default wrappers: TimeLimit 200, order enforcing, env checker) stepped one
      after another in a Python loop, the policy a numpy forward pass of the same MLP, Gaussian
