@@ -5,6 +5,8 @@
 - ``hardware/firmware/``: the reference device side in C, unit-tested with gcc on the same
   vectors (``hardware/test_vectors.txt``); ``hardware.device``: the same device logic in Python;
 - ``hardware.emulator``: an emulated rig on a pseudo-terminal, faults included;
+  ``hardware.firmware_emulator``: the reference firmware itself behind one (its main loop built
+  for this computer with ``firmware/host_hal.c``);
 - ``hardware.driver``: the host's driver, ``Rig`` (safety, reconnection), built of
   ``hardware.link`` (the serial port, its reader thread, requests), ``hardware.control`` (the
   fixed-rate episode and the reset), ``hardware.journal`` and ``hardware.errors``; its public

@@ -13,6 +13,7 @@ the device polls for what it waits for, with a generous bound.
 import json
 import math
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -20,6 +21,7 @@ import time
 
 import numpy as np
 import pytest
+from needed_tools import require
 
 from sigmascope.hardware import protocol as p
 from sigmascope.hardware.driver import Journal, LinkLost, Rig, RigError, RigRebooted
@@ -32,6 +34,28 @@ def emulated(request):
     options = getattr(request, "param", EmulatorOptions())
     with Emulator(options) as emulator:
         yield emulator
+
+
+@pytest.fixture(params=["python", "firmware"])
+def either(request):
+    """The Python emulator in this process, or the reference C firmware in its own
+    (``hardware.firmware_emulator``, built once per session into the session's cache), with
+    the test's options; for driver tests that look at the device only through the line."""
+    kind, options = (request.param, EmulatorOptions()) if isinstance(request.param, str) else request.param
+    if kind == "firmware":
+        _need_a_compiler()
+        from sigmascope.hardware.firmware_emulator import FirmwareEmulator
+
+        with FirmwareEmulator(options) as emulator:
+            yield emulator
+    else:
+        with Emulator(options) as emulator:
+            yield emulator
+
+
+def _need_a_compiler():
+    require(shutil.which("gcc") is not None or shutil.which("cc") is not None, "a C compiler",
+            "apt-get install gcc libc6-dev")
 
 
 def _rig(emulator, tmp_path, **options) -> Rig:
@@ -82,8 +106,8 @@ def emulator_process():
             process.wait()
 
 
-def test_an_episode_at_100_hz_acknowledges_every_command(emulated, tmp_path):
-    with _rig(emulated, tmp_path).session() as rig:
+def test_an_episode_at_100_hz_acknowledges_every_command(either, tmp_path):
+    with _rig(either, tmp_path).session() as rig:
         info = rig.info
         assert (info.counts_per_rev, info.current_limit_ma, info.watchdog_ms) == (16384, 1000, 50)
         rig.zero()
@@ -96,8 +120,15 @@ def test_an_episode_at_100_hz_acknowledges_every_command(emulated, tmp_path):
     assert len(_journal(tmp_path, "missing sample")) == episode.missing
     assert set(episode.applied_ma[2:]) == {300}  # the device drives what was asked
     angles = episode.angles(info.counts_per_rev)
-    # 0.3 A x 0.065 N m/A = 0.0195 N m against m g l = 0.19 N m: the arm leans, about 0.1 rad.
-    assert 0.02 < np.max(np.abs(angles)) < 0.3
+    # A constant torque tau from rest swings the arm out to the angle where the work done equals
+    # the potential energy gained, tau phi = m g l (1 - cos phi), about 2 tau / (m g l) for small
+    # angles; Coulomb friction c takes c from tau on the way (viscous friction, over half a
+    # swing, a few per cent more): 0.3 A x 0.065 N m/A - 0.001 N m against m g l = 0.19 N m.
+    from sigmascope.landscapes.mujoco.pendulum import RigParameters
+
+    rig_model = RigParameters()
+    torque = 0.3 * rig_model.torque_constant - rig_model.coulomb_friction
+    assert np.max(np.abs(angles)) == pytest.approx(2 * torque / rig_model.mgl, rel=0.06)
     # A fixed rate, not as fast as possible: no step is sent before its deadline, so the k-th
     # recorded sample (of step k or a later one, if some went missing) was sent at k x 10 ms or
     # after. Being late is the machine's; the median interval is in the benchmark.
@@ -105,8 +136,11 @@ def test_an_episode_at_100_hz_acknowledges_every_command(emulated, tmp_path):
     assert np.all(sent >= np.arange(len(sent)) * 0.01 - 1e-6) and np.all(np.diff(sent) > 0)
 
 
-def test_an_episode_at_500_hz_against_the_emulator_process(emulator_process, tmp_path):
-    port, report = emulator_process()
+@pytest.mark.parametrize("firmware", [[], ["--firmware"]], ids=["python", "firmware"])
+def test_an_episode_at_500_hz_against_the_emulator_process(emulator_process, tmp_path, firmware):
+    if firmware:
+        _need_a_compiler()
+    port, report = emulator_process(*firmware)
     with Rig(port, tmp_path / "journal").session() as rig:
         rig.zero()
         episode = rig.episode(lambda state: 200.0, steps=500, rate_hz=500)
@@ -165,15 +199,17 @@ def test_an_unplug_stops_the_motor_within_the_watchdog_and_the_journal_survives(
     assert received.endswith(b"\x00")
 
 
-@pytest.mark.parametrize("emulated", [EmulatorOptions(reboot_at=0.6)], indirect=True)
-def test_a_reboot_is_detected_by_its_boot_id(emulated, tmp_path):
-    rig = _rig(emulated, tmp_path)
+@pytest.mark.parametrize("either", [(kind, EmulatorOptions(reboot_at=0.6)) for kind in ("python", "firmware")],
+                         indirect=True, ids=["python", "firmware"])
+def test_a_reboot_is_detected_by_its_boot_id(either, tmp_path):
+    rig = _rig(either, tmp_path)
     rig.connect()
     first = rig.info.boot_id
     rig.zero()
     episode = rig.episode(lambda state: 100.0, steps=100, rate_hz=100)  # the reboot disarms it midway
     assert not episode.valid and episode.aborted == "the rig refused CMD: not armed"
-    assert any(event == "reboot" for event, _ in emulated.events)
+    if isinstance(either, Emulator):  # the firmware's process says so when it stops (below)
+        assert any(event == "reboot" for event, _ in either.events)
     # It stopped at the step the rebooted device refused, and every step before it is accounted
     # for (how many ran before the reboot at 0.6 s of device time is the machine's speed).
     (refused,) = _journal(tmp_path, "refused")
@@ -183,6 +219,8 @@ def test_a_reboot_is_detected_by_its_boot_id(emulated, tmp_path):
     assert rig.info.boot_id != first and not rig.zeroed
     rig.close()
     rig.journal.close()
+    if not isinstance(either, Emulator):
+        assert either.stop()["reboots"] == 1
 
 
 def test_the_host_clamps_to_the_smaller_limit_and_refuses_non_finite_commands(emulated, tmp_path):
@@ -228,8 +266,11 @@ def test_an_absent_port_is_a_clear_error(tmp_path):
         Rig("/dev/nonexistent-rig", tmp_path / "journal").open()
 
 
-def test_hardware_check_from_the_command_line(emulator_process):
-    port, report = emulator_process()
+@pytest.mark.parametrize("firmware", [[], ["--firmware"]], ids=["python", "firmware"])
+def test_hardware_check_from_the_command_line(emulator_process, firmware):
+    if firmware:
+        _need_a_compiler()
+    port, report = emulator_process(*firmware)
     result = subprocess.run([sys.executable, "-m", "sigmascope", "hardware", "check", "--port", port, "--pings", "50",
                              "--json"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr

@@ -23,6 +23,9 @@ def add_arguments(parser) -> None:
     emulate.add_argument("--unplug-at", type=number, help="the line goes dead at this time (s)")
     emulate.add_argument("--reboot-at", type=number, help="the firmware reboots at this time (s)")
     emulate.add_argument("--seed", type=int, default=0, help="seed of the faults and the sensor noise")
+    emulate.add_argument("--firmware", action="store_true",
+                         help="run the reference C firmware (built with the system's C compiler, cached) instead of "
+                              "the Python emulator; its faults: --reboot-at")
     check = actions.add_parser("check", help="INFO, sensor sanity and round-trip latency of a rig")
     check.add_argument("--port", required=True, help="the serial port (e.g. /dev/ttyACM0, or an emulator's)")
     check.add_argument("--pings", type=positive_int, default=200, help="round trips to time (default 200)")
@@ -97,6 +100,8 @@ def _emulate(args) -> int:
     options = EmulatorOptions(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate, stall_at=args.stall_at,
                               stall_for=args.stall_for, unplug_at=args.unplug_at, reboot_at=args.reboot_at,
                               seed=args.seed)
+    if args.firmware:
+        return _emulate_firmware(options)
     emulator = Emulator(options)
     path = emulator.start()
     try:
@@ -110,6 +115,24 @@ def _emulate(args) -> int:
                           "last_received_us": emulator.last_received_us, "zero_current_us": emulator.zero_current_us,
                           "device_time_us": emulator.now_us, "rejected_frames": emulator.receiver.rejected_total}),
               flush=True)
+
+
+def _emulate_firmware(options) -> int:
+    """The reference firmware behind a pseudo-terminal (``hardware.firmware_emulator``), until
+    Ctrl-C or SIGTERM; its closing report in the Python emulator's keys, and its own."""
+    from sigmascope.hardware.firmware_emulator import FirmwareEmulator
+
+    emulator = FirmwareEmulator(options)  # refuses, in one line, what the firmware cannot emulate
+    path = emulator.start()  # builds the program first if this tree's build is not in the cache
+    try:
+        print(f"emulated rig on {path}  (the reference firmware, {emulator.program.name}; Ctrl-C to stop)", flush=True)
+        until_interrupted()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        report = emulator.stop() or {}
+        events = [["watchdog", at] for at in report.get("watchdog_us", [])]
+        print(json.dumps({"events": events, "event_count": len(events), **report}), flush=True)
 
 
 def _check(args) -> int:
