@@ -59,6 +59,30 @@ class EmulatorOptions:
     seed: int = 0
 
 
+def damaged(frame: bytes, options: EmulatorOptions, rng, events: list, now_us: int) -> bytes | None:
+    """What of a frame the device sends reaches the host: None when the line loses it
+    (``drop_rate``), else the frame with bytes of its body altered (``corrupt_rate``; never into
+    a zero, and the delimiter is left alone, so each corrupted frame is one frame the host must
+    reject). The loss or damage goes into ``events`` at ``now_us``."""
+    if options.drop_rate and rng.random() < options.drop_rate:
+        events.append(("dropped frame", now_us))
+        return None
+    data = bytearray(frame)
+    if options.corrupt_rate:
+        hits = np.nonzero(rng.random(len(data) - 1) < options.corrupt_rate)[0]
+        for i in hits:
+            data[i] = (data[i] ^ int(rng.integers(1, 256))) or 1
+        if len(hits):
+            events.append(("corrupted frame", now_us))
+    return bytes(data)
+
+
+def stalled(options: EmulatorOptions, now_us: int) -> bool:
+    """Whether the firmware is not reading at ``now_us`` (``stall_at``, ``stall_for``)."""
+    begins = options.stall_at
+    return begins is not None and begins * 1e6 <= now_us < (begins + options.stall_for) * 1e6
+
+
 class Pendulum:
     """The arm's state (phi rad, phi' rad/s) and an RK4 step of dt seconds at a current in A."""
 
@@ -175,25 +199,14 @@ class Emulator:
         self._tick += 1
 
     def _stalled(self) -> bool:
-        o = self.options
-        return o.stall_at is not None and o.stall_at * 1e6 <= self.now_us < (o.stall_at + o.stall_for) * 1e6
+        return stalled(self.options, self.now_us)
 
     def _send(self, frame: bytes) -> None:
-        o = self.options
-        if o.drop_rate and self.rng.random() < o.drop_rate:
-            self.events.append(("dropped frame", self.now_us))
+        data = damaged(frame, self.options, self.rng, self.events, self.now_us)
+        if data is None:
             return
-        data = bytearray(frame)
-        if o.corrupt_rate:
-            # Bytes of the frame's body are altered (never into a zero, and the delimiter is
-            # left alone), so each corrupted frame is one frame the host must reject.
-            hits = np.nonzero(self.rng.random(len(data) - 1) < o.corrupt_rate)[0]
-            for i in hits:
-                data[i] = (data[i] ^ int(self.rng.integers(1, 256))) or 1
-            if len(hits):
-                self.events.append(("corrupted frame", self.now_us))
         try:
-            os.write(self._master, bytes(data))
+            os.write(self._master, data)
         except OSError:
             pass
 

@@ -11,9 +11,10 @@ tree never does. The folder is ``$SIGMASCOPE_CACHE_DIR/firmware`` when that vari
 
 ``FirmwareEmulator(options)`` runs it: the same physics and sensors as the Python emulator
 (``hardware.emulator``: RK4 at 1 kHz, 14-bit encoder, current noise, actuation delay, the
-rig model's parameters) and the same firmware rules, which are now the firmware's own. Of the
-faults it takes ``reboot_at`` (a signal makes the board reset: new boot id, disarmed, zero
-lost); the line faults (corrupt, drop, stall, unplug) are the Python emulator's.
+rig model's parameters) and the same firmware rules, which are now the firmware's own. The
+faults: ``reboot_at`` (a signal makes the board reset: new boot id, disarmed, zero lost); the
+line faults (corrupt, drop, stall, unplug) by a relay in front of the firmware's port
+(``fault_relay``), whose pseudo-terminal is then the one the host opens.
 """
 
 from __future__ import annotations
@@ -27,11 +28,13 @@ import signal
 import subprocess
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 from sigmascope.hardware import FIRMWARE
 from sigmascope.hardware.emulator import EmulatorOptions
 from sigmascope.hardware.errors import RigError
+from sigmascope.hardware.fault_relay import FaultRelay
 
 SOURCES = ("protocol.h", "protocol.c", "device.h", "device.c", "main_example.c", "host_hal.c")
 FIRMWARE_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic")  # the board's code, as its unit tests build it
@@ -98,10 +101,6 @@ def _arguments(options: EmulatorOptions) -> list[str]:
         if getattr(options, name) != value:
             raise RigError(f"the firmware emulator runs the board's {name} = {value} (main_example.c); "
                            f"{name} = {getattr(options, name)} needs the Python emulator")
-    line_faults = [name for name in ("corrupt_rate", "drop_rate") if getattr(options, name)]
-    line_faults += [name for name in ("stall_at", "unplug_at") if getattr(options, name) is not None]
-    if line_faults:
-        raise RigError(f"{', '.join(line_faults)}: the line faults are the Python emulator's (no --firmware)")
     rig = options.rig
     values = {"--seed": options.seed, "--noise-ma": options.current_noise_ma, "--delay-ticks": options.delay_ticks,
               "--velocity-window": options.velocity_window, "--mass": rig.mass, "--length": rig.length,
@@ -116,7 +115,7 @@ class FirmwareEmulator:
     the pseudo-terminal's path (also ``path``); ``stop()`` ends it and returns its closing
     report (also ``report``): ``device_time_us``, ``watchdog_us`` (the device times at which the
     watchdog tripped), ``last_received_us``, ``zero_current_us``, ``rejected_frames``,
-    ``reboots``."""
+    ``reboots``. With line faults, ``path`` is the relay's port and ``events`` what it did."""
 
     def __init__(self, options: EmulatorOptions = EmulatorOptions(), program: Path | None = None):
         self.options, self.arguments = options, _arguments(options)
@@ -124,21 +123,32 @@ class FirmwareEmulator:
         self.process: subprocess.Popen | None = None
         self.path: str | None = None
         self.report: dict | None = None
+        self.relay: FaultRelay | None = None
         self._reboot: threading.Timer | None = None
+
+    @property
+    def events(self) -> list[tuple[str, int]]:
+        """What the fault relay did to the line (device times in us); none without line faults."""
+        return self.relay.events if self.relay is not None else []
 
     def start(self) -> str:
         self.program = self.program or build()
+        epoch = time.monotonic()  # the device's clock starts within a few ms of this
         self.process = subprocess.Popen([str(self.program), *self.arguments], stdin=subprocess.DEVNULL,
                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ready = threading.Event()
         threading.Thread(target=lambda: (ready.wait(START_TIMEOUT) or self.process.kill()), daemon=True).start()
         line = self.process.stdout.readline().strip()
         ready.set()
-        if not line.startswith("/dev/"):
+        if not line.startswith("/dev/"):  # (the line is the firmware's own port)
             self.process.kill()
             _, error = self.process.communicate(timeout=10)
             raise RigError(f"the firmware emulator did not start: {(error or line).strip()[:500]}")
         self.path = line
+        o = self.options
+        if o.corrupt_rate or o.drop_rate or o.stall_at is not None or o.unplug_at is not None:
+            self.relay = FaultRelay(line, o, epoch)
+            self.path = self.relay.start()
         if self.options.reboot_at is not None:  # the board's reset, as the Python emulator's reboot_at
             self._reboot = threading.Timer(self.options.reboot_at, self._send, (signal.SIGUSR1,))
             self._reboot.daemon = True
@@ -155,6 +165,8 @@ class FirmwareEmulator:
             return self.report
         if self._reboot is not None:
             self._reboot.cancel()
+        if self.relay is not None:
+            self.relay.stop()
         self._send(signal.SIGTERM)
         try:
             _, error = self.process.communicate(timeout=20)

@@ -88,6 +88,3 @@ def test_without_a_compiler_the_firmware_emulator_says_what_to_install(tmp_path,
                           capture_output=True, text=True, timeout=120,
                           env={**os.environ, "SIGMASCOPE_CACHE_DIR": str(tmp_path / "empty")})
     assert done.returncode == 2 and "no C compiler was found" in done.stderr and "Traceback" not in done.stderr
-    refused = subprocess.run([sys.executable, "-m", "sigmascope", "hardware", "emulate", "--firmware",
-                              "--drop-rate", "0.1"], capture_output=True, text=True, timeout=120)
-    assert refused.returncode == 2 and "line faults are the Python emulator's" in refused.stderr

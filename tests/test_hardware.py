@@ -53,9 +53,32 @@ def either(request):
             yield emulator
 
 
+def on_both(options: EmulatorOptions):
+    """Run the test against the Python emulator and the reference firmware, both with ``options``."""
+    return pytest.mark.parametrize("either", [("python", options), ("firmware", options)], indirect=True,
+                                   ids=["python", "firmware"])
+
+
 def _need_a_compiler():
     require(shutil.which("gcc") is not None or shutil.which("cc") is not None, "a C compiler",
             "apt-get install gcc libc6-dev")
+
+
+def _device_after_the_watchdog(either) -> dict:
+    """What the device did, once its watchdog has tripped: ``events`` (the line's faults and the
+    watchdog, with device times in us), ``last_received_us``, ``zero_current_us``. The Python
+    emulator is polled; the firmware's process reports when it stops (after a tick, so a trip
+    that is due has happened by then)."""
+    if isinstance(either, Emulator):
+        assert _eventually(lambda: any(event == "watchdog" for event, _ in either.events))
+        assert either.device.applied_ma == 0 and not either.device.status & p.ARMED
+        return {"events": either.events, "last_received_us": either.last_received_us,
+                "zero_current_us": either.zero_current_us}
+    time.sleep(0.1)  # not a bound: the device's clock is its own; the report comes at the next tick
+    report = either.stop()
+    events = either.events + [("watchdog", at) for at in report["watchdog_us"]]
+    return {"events": events, "last_received_us": report["last_received_us"],
+            "zero_current_us": report["zero_current_us"]}
 
 
 def _rig(emulator, tmp_path, **options) -> Rig:
@@ -154,13 +177,13 @@ def test_an_episode_at_500_hz_against_the_emulator_process(emulator_process, tmp
     assert len(episode.latency_s) == len(episode.position) and set(episode.applied_ma[2:]) <= {200}
 
 
-@pytest.mark.parametrize("emulated", [EmulatorOptions(corrupt_rate=0.01, seed=3)], indirect=True)
-def test_with_one_percent_of_bytes_corrupted_every_bad_frame_is_rejected_and_counted(emulated, tmp_path):
-    with _rig(emulated, tmp_path).session() as rig:
+@on_both(EmulatorOptions(corrupt_rate=0.01, seed=3))
+def test_with_one_percent_of_bytes_corrupted_every_bad_frame_is_rejected_and_counted(either, tmp_path):
+    with _rig(either, tmp_path).session() as rig:
         rig.zero()
         episode = rig.episode(lambda state: 100.0, steps=200, rate_hz=100)
         rejected = rig.decoder.rejected_total
-    corrupted = sum(1 for event, _ in emulated.events if event == "corrupted frame")
+    corrupted = sum(1 for event, _ in either.events if event == "corrupted frame")
     assert corrupted > 5
     assert rejected == corrupted  # every corrupted frame, and only those
     assert episode.missing >= 1 and not episode.valid  # their samples are missing, and said so
@@ -170,27 +193,27 @@ def test_with_one_percent_of_bytes_corrupted_every_bad_frame_is_rejected_and_cou
     assert sum('"missing sample"' in line for line in lines) == episode.missing
 
 
-@pytest.mark.parametrize("emulated", [EmulatorOptions(drop_rate=0.02, seed=1)], indirect=True)
-def test_a_lost_frame_makes_a_missing_sample_and_an_invalid_episode(emulated, tmp_path):
-    with _rig(emulated, tmp_path).session() as rig:
+@on_both(EmulatorOptions(drop_rate=0.02, seed=1))
+def test_a_lost_frame_makes_a_missing_sample_and_an_invalid_episode(either, tmp_path):
+    with _rig(either, tmp_path).session() as rig:
         episode = rig.episode(lambda state: 0.0, steps=150, rate_hz=100)
-    dropped = sum(1 for event, _ in emulated.events if event == "dropped frame")
+    dropped = sum(1 for event, _ in either.events if event == "dropped frame")
     assert dropped >= 1 and episode.missing >= 1 and not episode.valid
     assert episode.sequence_gaps >= 1  # the device's sequence numbers show the loss
 
 
-@pytest.mark.parametrize("emulated", [EmulatorOptions(unplug_at=1.0)], indirect=True)
-def test_an_unplug_stops_the_motor_within_the_watchdog_and_the_journal_survives(emulated, tmp_path):
-    rig = _rig(emulated, tmp_path)
+@on_both(EmulatorOptions(unplug_at=1.0))
+def test_an_unplug_stops_the_motor_within_the_watchdog_and_the_journal_survives(either, tmp_path):
+    rig = _rig(either, tmp_path)
     with pytest.raises(LinkLost, match="journal is in"):
         with rig.session():
             rig.episode(lambda state: 400.0, steps=300, rate_hz=100)
     # Device time goes on after the unplug, until the watchdog trips.
-    assert _eventually(lambda: any(event == "watchdog" for event, _ in emulated.events))
-    watchdog = [at for event, at in emulated.events if event == "watchdog"]
-    assert watchdog and emulated.last_received_us is not None
-    assert 0 < watchdog[0] - emulated.last_received_us <= 51_000  # 50 ms of device time, one tick's rounding
-    assert emulated.device.applied_ma == 0 and not emulated.device.status & p.ARMED
+    device = _device_after_the_watchdog(either)
+    watchdog = [at for event, at in device["events"] if event == "watchdog"]
+    assert watchdog and device["last_received_us"] is not None
+    assert 0 < watchdog[0] - device["last_received_us"] <= 51_000  # 50 ms of device time, one tick's rounding
+    assert device["zero_current_us"] is not None and device["zero_current_us"] <= watchdog[0] + 1000  # stopped
     records = Journal.read_bytes(tmp_path / "journal" / "bytes.log")
     received = b"".join(data for direction, _, data in records if direction == Journal.RECEIVED)
     decoder = p.Decoder()
@@ -199,8 +222,7 @@ def test_an_unplug_stops_the_motor_within_the_watchdog_and_the_journal_survives(
     assert received.endswith(b"\x00")
 
 
-@pytest.mark.parametrize("either", [(kind, EmulatorOptions(reboot_at=0.6)) for kind in ("python", "firmware")],
-                         indirect=True, ids=["python", "firmware"])
+@on_both(EmulatorOptions(reboot_at=0.6))
 def test_a_reboot_is_detected_by_its_boot_id(either, tmp_path):
     rig = _rig(either, tmp_path)
     rig.connect()
@@ -236,19 +258,28 @@ def test_the_host_clamps_to_the_smaller_limit_and_refuses_non_finite_commands(em
     assert emulated.device.applied_ma == 0 and not emulated.device.status & p.ARMED
 
 
-def test_leaving_a_session_by_an_exception_disarms_the_rig(emulated, tmp_path):
+def test_leaving_a_session_by_an_exception_disarms_the_rig(either, tmp_path):
     # A watchdog far longer than any stall of a loaded machine: only the host's disarm can stop
     # the motor here, so the test sees that it did (with 50 ms the watchdog could do it instead).
-    rig = _rig(emulated, tmp_path, watchdog_ms=30_000)
+    rig = _rig(either, tmp_path, watchdog_ms=30_000)
+    driven = []
     with pytest.raises(ZeroDivisionError):
         with rig.session():
             rig.arm()
-            rig.send("CMD", current_ma=500)
-            assert _eventually(lambda: emulated.device.applied_ma == 500)  # the motor is driven
-            assert emulated.device.status & p.ARMED
+
+            def driving() -> bool:  # the device's own answer: the current it drives
+                driven.append(rig.request("CMD", current_ma=500))
+                return driven[-1]["applied_ma"] == 500 and bool(driven[-1]["status"] & p.ARMED)
+
+            assert _eventually(driving)  # the motor is driven
             1 / 0
-    assert not emulated.device.status & p.ARMED and emulated.device.applied_ma == 0
-    assert not any(event == "watchdog" for event, _ in emulated.events)
+    if isinstance(either, Emulator):
+        assert not either.device.status & p.ARMED and either.device.applied_ma == 0
+        assert not any(event == "watchdog" for event, _ in either.events)
+    else:  # the firmware's report: the current went to zero after it was driven, and stayed there
+        report = either.stop()
+        assert report["zero_current_us"] is not None and report["zero_current_us"] > driven[-1].timestamp_us
+        assert report["watchdog_us"] == []
 
 
 def test_reset_damps_a_swing_to_rest(emulated, tmp_path):
@@ -306,14 +337,14 @@ def test_a_watchdog_tripped_by_a_host_stall_is_cleared_and_the_episode_run_again
     assert task.episodes == 1 + len(_journal(tmp_path, "episode repeated"))
 
 
-@pytest.mark.parametrize("emulated", [EmulatorOptions(stall_at=0.5, stall_for=0.2)], indirect=True)
-def test_a_stalled_firmware_trips_its_watchdog_and_the_episode_says_so(emulated, tmp_path):
+@on_both(EmulatorOptions(stall_at=0.5, stall_for=0.2))
+def test_a_stalled_firmware_trips_its_watchdog_and_the_episode_says_so(either, tmp_path):
     """The firmware stops reading for 200 ms mid-episode: no CMD reaches it, so its watchdog
     stops the motor after 50 ms; the host counts the unanswered steps as missing, and once the
     firmware reads again its refusals (latched) end the episode, invalid."""
-    with _rig(emulated, tmp_path).session() as rig:
+    with _rig(either, tmp_path).session() as rig:
         episode = rig.episode(lambda state: 200.0, steps=150, rate_hz=100)
-    watchdog = [at for event, at in emulated.events if event == "watchdog"]
+    watchdog = [at for event, at in _device_after_the_watchdog(either)["events"] if event == "watchdog"]
     assert watchdog and 0.5e6 < watchdog[0] <= 0.5e6 + 61_000  # 50 ms after the last CMD before the stall
     assert episode.aborted == "the rig refused CMD: watchdog latched" and not episode.valid
     # The CMDs of the stall went unanswered (how many the host sent in 200 ms is its speed), and

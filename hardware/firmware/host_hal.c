@@ -15,8 +15,8 @@
  * --velocity-window N, --boot-id N, --mass, --length, --inertia, --gravity, --torque-constant,
  * --viscous-friction, --coulomb-friction, --coulomb-smoothing (SI units).
  *
- * The process ends on SIGTERM or SIGINT (and on Linux when its parent dies), printing one JSON line
- * on stderr of what happened: device time, the watchdog trips, the last frame received, when the
+ * The process ends on SIGTERM or SIGINT (and on Linux when its parent dies), at the next control tick,
+ * printing one JSON line on stderr of what happened: device time, the watchdog trips, the last frame received, when the
  * driven current last became zero, the corrupt frames dropped. SIGUSR1 reboots the firmware (a new
  * boot id, disarmed, the zero lost; the pseudo-terminal stays): rig_main is left by a longjmp and
  * entered again, as a board's reset would. */
@@ -123,7 +123,6 @@ static void report_and_exit(void);
 int hal_uart_read(uint8_t *byte) {
     static uint8_t buffer[4096];
     static ssize_t have = 0, at = 0;
-    if (stopping) report_and_exit();
     if (rebooting) {
         rebooting = 0;
         have = at = 0;
@@ -182,6 +181,7 @@ void hal_drive_current(int16_t milliamps) {
     physics_step(delay_line[0] / 1000.0, TICK_US / 1e6);
     memmove(counts_history, counts_history + 1, sizeof counts_history[0] * (size_t)opt.velocity_window);
     counts_history[opt.velocity_window] = (int32_t)lround(phi / (2 * M_PI) * COUNTS);
+    if (stopping) report_and_exit(); /* after a tick: the report has the device as of the signal */
 }
 
 uint32_t hal_boot_id(void) {

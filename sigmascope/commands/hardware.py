@@ -25,7 +25,7 @@ def add_arguments(parser) -> None:
     emulate.add_argument("--seed", type=int, default=0, help="seed of the faults and the sensor noise")
     emulate.add_argument("--firmware", action="store_true",
                          help="run the reference C firmware (built with the system's C compiler, cached) instead of "
-                              "the Python emulator; its faults: --reboot-at")
+                              "the Python emulator, the line faults by a relay in front of it")
     check = actions.add_parser("check", help="INFO, sensor sanity and round-trip latency of a rig")
     check.add_argument("--port", required=True, help="the serial port (e.g. /dev/ttyACM0, or an emulator's)")
     check.add_argument("--pings", type=positive_int, default=200, help="round trips to time (default 200)")
@@ -122,7 +122,7 @@ def _emulate_firmware(options) -> int:
     Ctrl-C or SIGTERM; its closing report in the Python emulator's keys, and its own."""
     from sigmascope.hardware.firmware_emulator import FirmwareEmulator
 
-    emulator = FirmwareEmulator(options)  # refuses, in one line, what the firmware cannot emulate
+    emulator = FirmwareEmulator(options)
     path = emulator.start()  # builds the program first if this tree's build is not in the cache
     try:
         print(f"emulated rig on {path}  (the reference firmware, {emulator.program.name}; Ctrl-C to stop)", flush=True)
@@ -131,7 +131,8 @@ def _emulate_firmware(options) -> int:
         return 0
     finally:
         report = emulator.stop() or {}
-        events = [["watchdog", at] for at in report.get("watchdog_us", [])]
+        events = sorted([list(event) for event in emulator.events] +
+                        [["watchdog", at] for at in report.get("watchdog_us", [])], key=lambda event: event[1])
         print(json.dumps({"events": events, "event_count": len(events), **report}), flush=True)
 
 
