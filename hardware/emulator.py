@@ -59,6 +59,28 @@ class EmulatorOptions:
     seed: int = 0
 
 
+def raw_pty() -> tuple[int, int, str]:
+    """A new pseudo-terminal in raw mode (no echo, no line discipline: bytes pass as they are):
+    its master (non-blocking) and slave descriptors, and the slave's path, the port a host opens."""
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    tty.setraw(master)
+    os.set_blocking(master, False)
+    return master, slave, os.ttyname(slave)
+
+
+def close(*descriptors) -> None:
+    """Close each descriptor that is open (None and closed ones are skipped)."""
+    for fd in descriptors:
+        if fd is not None:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
 def damaged(frame: bytes, options: EmulatorOptions, rng, events: list, now_us: int) -> bytes | None:
     """What of a frame the device sends reaches the host: None when the line loses it
     (``drop_rate``), else the frame with bytes of its body altered (``corrupt_rate``; never into
@@ -134,13 +156,7 @@ class Emulator:
     # -- the pseudo-terminal -------------------------------------------------------------------
 
     def start(self) -> str:
-        import tty
-
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)  # no echo, no line discipline: bytes pass as they are
-        tty.setraw(self._master)
-        os.set_blocking(self._master, False)
-        self.path = os.ttyname(self._slave)
+        self._master, self._slave, self.path = raw_pty()
         self._began = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="rig-emulator", daemon=True)
         self._thread.start()
@@ -150,12 +166,7 @@ class Emulator:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2)
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
+        close(self._master, self._slave)
         self._master = self._slave = None
 
     def __enter__(self) -> "Emulator":
@@ -213,11 +224,7 @@ class Emulator:
     def _unplug(self) -> None:
         self.unplugged = True
         self.events.append(("unplugged", self.now_us))
-        for fd in (self._master, self._slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+        close(self._master, self._slave)
         self._master = self._slave = None
 
     def _run(self) -> None:

@@ -26,7 +26,7 @@ import tty
 
 import numpy as np
 
-from sigmascope.hardware.emulator import EmulatorOptions, damaged, stalled
+from sigmascope.hardware.emulator import EmulatorOptions, close, damaged, raw_pty, stalled
 from sigmascope.hardware.errors import RigError
 
 
@@ -54,11 +54,7 @@ class FaultRelay:
         except OSError as error:
             raise RigError(f"the fault relay cannot open {self.device_path}: {error.strerror}") from None
         tty.setraw(self._device)
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)  # no echo, no line discipline, as the emulators' ports
-        tty.setraw(self._master)
-        os.set_blocking(self._master, False)
-        self.path = os.ttyname(self._slave)
+        self._master, self._slave, self.path = raw_pty()
         self._thread = threading.Thread(target=self._run, name="rig-fault-relay", daemon=True)
         self._thread.start()
         return self.path
@@ -68,17 +64,11 @@ class FaultRelay:
         if self._thread is not None:
             self._thread.join(timeout=2)
         self._close_host()
-        if self._device is not None:
-            os.close(self._device)
-            self._device = None
+        close(self._device)
+        self._device = None
 
     def _close_host(self) -> None:
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
+        close(self._master, self._slave)
         self._master = self._slave = None
 
     def _write(self, fd, data: bytes) -> None:
