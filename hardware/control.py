@@ -3,8 +3,12 @@ step does not push the later ones back): an episode of a controller, and the res
 the swing to rest between episodes.
 
 An episode sends CMD and waits, until the next step's deadline, for the STATE whose ack_seq is
-that CMD. A sample that does not arrive is counted as missing and the episode flagged invalid;
-it is never silently dropped. Gaps in the device's sequence numbers (frames lost on the line)
+that CMD. Faster than real time (``Rig.speed`` above 1, against an emulator in lock-step) the
+deadlines come ``speed`` times closer, a STATE is awaited for at least ``REPLY_TIMEOUT``
+whatever the deadline, and the reset counts its time in control periods, the device's time.
+
+A sample that does not arrive is counted as missing and the episode flagged invalid; it is
+never silently dropped. Gaps in the device's sequence numbers (frames lost on the line)
 and corrupt frames are counted too. A NaN or infinite command becomes zero and aborts the
 episode; a NACK (the device disarmed itself: a watchdog, a reboot) aborts it and says why.
 """
@@ -26,6 +30,8 @@ from sigmascope.hardware.link import answers
 if TYPE_CHECKING:
     from sigmascope.hardware.driver import Rig
 
+REPLY_TIMEOUT = 0.25  # s for a STATE faster than real time, where the deadlines are closer than a round trip
+
 
 @dataclass
 class Episode:
@@ -37,6 +43,7 @@ class Episode:
     command_ma: list[int] = field(default_factory=list)
     applied_ma: list[int] = field(default_factory=list)
     host_time: list[float] = field(default_factory=list)  # s since the episode began
+    device_time_us: list[int] = field(default_factory=list)  # the STATE's own timestamp, the device's clock
     missing: int = 0  # steps whose STATE never came
     missed_deadlines: int = 0  # steps that began late
     sequence_gaps: int = 0  # device frames lost on the line
@@ -58,14 +65,15 @@ class Episode:
 def run_episode(rig: Rig, controller: Callable[[p.Message], float], steps: int, rate_hz: float) -> Episode:
     """``steps`` control steps at ``rate_hz`` (``Rig.episode``): armed for the episode, disarmed
     and the journal synced after it, however it ends."""
-    period = 1.0 / rate_hz
+    period = 1.0 / rate_hz / rig.speed  # wall seconds per step (0 at infinite speed)
     result = Episode(rate_hz)
     gaps0, rejected0 = rig.sequence_gaps, rig.decoder.rejected_total
     rig.arm()
     began = time.monotonic()
     try:
         for step in range(steps):
-            _wait_for_deadline(result, began + step * period, period)
+            if period:
+                _wait_for_deadline(result, began + step * period, period)
             if not _control_step(rig, controller, result, step, began, period):
                 break
     except LinkLost as error:
@@ -104,7 +112,10 @@ def _control_step(rig: Rig, controller: Callable[[p.Message], float], result: Ep
         return False
     sent_at = time.monotonic()
     seq = rig.send("CMD", current_ma=wanted)
-    state = rig.wait_for(lambda m: answers(m, seq), began + (step + 1) * period)
+    deadline = began + (step + 1) * period
+    if rig.speed != 1.0:
+        deadline = max(deadline, sent_at + REPLY_TIMEOUT)
+    state = rig.wait_for(lambda m: answers(m, seq), deadline)
     if state is not None and state.kind == "NACK":  # disarmed under us: a watchdog, a reboot
         result.aborted = f"the rig refused CMD: {p.NACK_REASONS.get(state['reason'], state['reason'])}"
         rig.journal.note(event="refused", step=step, seq=seq, reason=result.aborted)
@@ -119,6 +130,7 @@ def _control_step(rig: Rig, controller: Callable[[p.Message], float], result: Ep
     result.command_ma.append(wanted)
     result.applied_ma.append(state["applied_ma"])
     result.host_time.append(sent_at - began)
+    result.device_time_us.append(state.timestamp_us)
     rig.journal.note(step=step, seq=seq, command_ma=wanted, position=state["position"],
                      velocity=state["velocity"], applied_ma=state["applied_ma"], status=state["status"])
     return True
@@ -134,25 +146,32 @@ def damp_to_rest(rig: Rig, gain_ma_per_rad_s: float, rest_speed: float, rest_tim
     rig.arm()
     began = time.monotonic()
     resting_since = None
+    real_time = rig.speed == 1.0
     try:
         step = 0
         while True:
-            now = time.monotonic()
-            if now - began > timeout:
+            # Seconds since the reset began: the wall clock's in real time, else the control periods run.
+            now = time.monotonic() - began if real_time else step / rate_hz
+            if now > timeout:
                 raise RigError(f"the arm did not come to rest within {timeout:.0f} s")
             velocity = rig.last_state["velocity"] * scale if rig.last_state is not None else 0.0
             if abs(velocity) < rest_speed:
                 resting_since = resting_since if resting_since is not None else now
                 if now - resting_since >= rest_time:
-                    return now - began
+                    return now
             else:
                 resting_since = None
             seq = rig.send("CMD", current_ma=rig.command(-gain_ma_per_rad_s * velocity)[0])
-            reply = rig.wait_for(lambda m, seq=seq: answers(m, seq), began + (step + 1) / rate_hz)
+            period = 1.0 / rate_hz / rig.speed
+            deadline = began + (step + 1) * period
+            if not real_time:
+                deadline = max(deadline, time.monotonic() + REPLY_TIMEOUT)
+            reply = rig.wait_for(lambda m, seq=seq: answers(m, seq), deadline)
             if reply is not None and reply.kind == "NACK":
                 raise Refused("the reset's CMD", reply["reason"])
             step += 1
-            time.sleep(max(0.0, began + step / rate_hz - time.monotonic()))
+            if period:
+                time.sleep(max(0.0, began + step * period - time.monotonic()))
     finally:
         with contextlib.suppress(RigError):
             rig.disarm()

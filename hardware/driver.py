@@ -60,9 +60,15 @@ class Rig(Link):
     ``session()`` so that it is disarmed whatever happens."""
 
     def __init__(self, port: str, journal: Path, current_limit_ma: int = 1000, watchdog_ms: int = 50,
-                 slew_ma_per_ms: int = 0, link_timeout: float = 0.5, baudrate: int = 1_000_000):
+                 slew_ma_per_ms: int = 0, link_timeout: float = 0.5, baudrate: int = 1_000_000, speed: float = 1.0):
         super().__init__(port, journal, link_timeout=link_timeout, baudrate=baudrate)
+        if not speed >= 1.0:
+            raise RigError(f"speed must be at least 1 (real time), got {speed!r}")
         self.host_limit_ma, self.watchdog_ms, self.slew_ma_per_ms = current_limit_ma, watchdog_ms, slew_ma_per_ms
+        # 1: real time, a real rig's. Above 1 only against an emulator in lock-step (its device time
+        # moves one control period per CMD): the steps' deadlines come ``speed`` times closer
+        # (math.inf: each step as soon as the last one's STATE is in).
+        self.speed = float(speed)
         self.info: Info | None = None
         self.limit_ma = current_limit_ma
         self.zeroed = False
@@ -152,8 +158,9 @@ class Rig(Link):
         return int(round(max(-self.limit_ma, min(self.limit_ma, current_ma)))), None
 
     def episode(self, controller: Callable[[p.Message], float], steps: int, rate_hz: float) -> Episode:
-        """``steps`` control steps at ``rate_hz`` on absolute deadlines. Each step sends
-        ``controller(last STATE)`` (mA) and waits, until the next deadline, for its STATE."""
+        """``steps`` control steps at ``rate_hz`` on absolute deadlines (``speed`` times closer
+        than real time). Each step sends ``controller(last STATE)`` (mA) and waits, until the
+        next deadline, for its STATE (faster than real time: at least ``control.REPLY_TIMEOUT``)."""
         return run_episode(self, controller, steps, rate_hz)
 
     def reset(self, gain_ma_per_rad_s: float = 300.0, rest_speed: float = 0.05, rest_time: float = 0.5,

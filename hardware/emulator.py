@@ -11,8 +11,15 @@ by RK4 at the tick rate (1 kHz), and around it:
   current the firmware drives and the torque;
 - the firmware's current limit, slew and watchdog (50 ms by default, latched).
 
-The clock is the wall clock: ticks are run as real time passes, so a host driving it at 500 Hz
-must keep up. Faults, each from a seed so a test is repeatable:
+The clock is the wall clock by default: ticks are run as real time passes, so a host driving it
+at 500 Hz must keep up. With ``lockstep_ticks`` it is a virtual clock instead: the device time
+moves only when something moves it (and the tick at the instant it is moved to runs then, as
+the firmware's main loop runs it), by ``lockstep_ticks`` ticks after each CMD is answered (the
+host's control period: the lock-step mode, in which an episode runs as fast as the host's round
+trips allow and exactly as it would in real time), and by ``advance(seconds)``, which a test
+calls to let device time pass, so that what it asserts about device time is exact whatever the
+machine's load. Faults, each from a seed so a test is repeatable (in device time, which on the
+virtual clock passes only as it is moved):
 
 - ``corrupt_rate``: each byte of a sent frame's body is altered with this probability (the
   delimiter never is);
@@ -57,6 +64,7 @@ class EmulatorOptions:
     unplug_at: float | None = None
     reboot_at: float | None = None
     seed: int = 0
+    lockstep_ticks: int | None = None  # None: the wall clock; else the virtual clock, moved this much per CMD
 
 
 def raw_pty() -> tuple[int, int, str]:
@@ -145,6 +153,8 @@ class Emulator:
         self._thread: threading.Thread | None = None
         self._began = 0.0
         self._tick = 0
+        self._target = 0  # the virtual clock: the tick the device runs up to
+        self._moved = threading.Condition()
         self.unplugged = False
         self.last_received_us: int | None = None
         self.zero_current_us: int | None = None  # when the driven current last became zero
@@ -164,6 +174,8 @@ class Emulator:
 
     def stop(self) -> None:
         self._stop.set()
+        with self._moved:
+            self._moved.notify_all()
         if self._thread is not None:
             self._thread.join(timeout=2)
         close(self._master, self._slave)
@@ -179,8 +191,28 @@ class Emulator:
     # -- the rig ---------------------------------------------------------------------------------
 
     @property
+    def virtual(self) -> bool:
+        return self.options.lockstep_ticks is not None
+
+    def advance(self, seconds: float, timeout: float = 30.0) -> None:
+        """Virtual clock: let ``seconds`` of device time pass (whole ticks), and return once the
+        device has run them."""
+        from sigmascope.hardware.errors import RigError
+
+        if not self.virtual:
+            raise RigError("advance() moves the virtual clock: make the emulator with lockstep_ticks")
+        with self._moved:
+            self._target += int(round(seconds * self.options.tick_rate_hz))
+            target = self._target
+            if not self._moved.wait_for(lambda: self._tick > target or self._stop.is_set(), timeout):
+                raise RigError(f"the emulator did not run {seconds} s of device time within {timeout} s")
+
+    @property
     def now_us(self) -> int:
-        return self._tick * 1_000_000 // self.options.tick_rate_hz
+        """The device time: on the wall clock, the ticks run; on the virtual clock, where it was
+        moved to (the tick at that instant has run, as the firmware's main loop runs it)."""
+        ticks = self._target if self.virtual else self._tick
+        return ticks * 1_000_000 // self.options.tick_rate_hz
 
     def sensors(self) -> Sensors:
         counts = self._counts_history[-1]
@@ -191,7 +223,7 @@ class Emulator:
 
     def _run_tick(self) -> None:
         o = self.options
-        now = self.now_us
+        now = self._tick * 1_000_000 // o.tick_rate_hz  # this tick's own time
         if o.reboot_at is not None and now >= o.reboot_at * 1e6 and not any(e == "reboot" for e, _ in self.events):
             self.device = self._boot()
             self.events.append(("reboot", now))
@@ -227,20 +259,31 @@ class Emulator:
         close(self._master, self._slave)
         self._master = self._slave = None
 
+    def _catch_up(self) -> None:
+        """Run the ticks that are due: by the wall clock, or up to the virtual clock's target
+        (the device time is the number of ticks run)."""
+        if self.virtual:
+            with self._moved:
+                while self._tick <= self._target:  # the tick at the target instant included
+                    self._run_tick()
+                self._moved.notify_all()
+            return
+        due = int((time.monotonic() - self._began) * self.options.tick_rate_hz)
+        while self._tick < due:
+            self._run_tick()
+
     def _run(self) -> None:
         o = self.options
         period = 1.0 / o.tick_rate_hz
         while not self._stop.is_set():
-            # Catch up with the wall clock (the device time is the number of ticks run).
-            due = int((time.monotonic() - self._began) / period)
-            while self._tick < due:
-                self._run_tick()
+            self._catch_up()
             if o.unplug_at is not None and not self.unplugged and self.now_us >= o.unplug_at * 1e6:
                 self._unplug()
             if self.unplugged:  # the line is dead; the firmware goes on (its watchdog too)
                 time.sleep(period)
                 continue
-            wait = max(0.0, self._began + (self._tick + 1) * period - time.monotonic())
+            # Until the next tick is due (the virtual clock's come from advance() or a CMD: poll).
+            wait = 0.002 if self.virtual else max(0.0, self._began + (self._tick + 1) * period - time.monotonic())
             if self._stalled():
                 time.sleep(wait)
                 continue
@@ -255,4 +298,8 @@ class Emulator:
             for message in self.receiver.feed(data):
                 self.last_received_us = self.now_us
                 self._send(self.device.handle(message, self.now_us, self.sensors()))
+                if self.virtual and message.kind == "CMD":  # lock-step: one control period passes
+                    with self._moved:
+                        self._target += o.lockstep_ticks
+                    self._catch_up()  # before the next message is read
             self.device.rejected = self.receiver.rejected_total

@@ -102,12 +102,13 @@ def _arguments(options: EmulatorOptions) -> list[str]:
             raise RigError(f"the firmware emulator runs the board's {name} = {value} (main_example.c); "
                            f"{name} = {getattr(options, name)} needs the Python emulator")
     rig = options.rig
+    clock = [] if options.lockstep_ticks is None else ["--lockstep-ticks", str(int(options.lockstep_ticks))]
     values = {"--seed": options.seed, "--noise-ma": options.current_noise_ma, "--delay-ticks": options.delay_ticks,
               "--velocity-window": options.velocity_window, "--mass": rig.mass, "--length": rig.length,
               "--inertia": rig.inertia, "--gravity": rig.gravity, "--torque-constant": rig.torque_constant,
               "--viscous-friction": rig.viscous_friction, "--coulomb-friction": rig.coulomb_friction,
               "--coulomb-smoothing": options.coulomb_smoothing}
-    return [str(item) for flag, value in values.items() for item in (flag, repr(float(value)))]
+    return clock + [str(item) for flag, value in values.items() for item in (flag, repr(float(value)))]
 
 
 class FirmwareEmulator:
@@ -134,7 +135,9 @@ class FirmwareEmulator:
     def start(self) -> str:
         self.program = self.program or build()
         epoch = time.monotonic()  # the device's clock starts within a few ms of this
-        self.process = subprocess.Popen([str(self.program), *self.arguments], stdin=subprocess.DEVNULL,
+        virtual = self.options.lockstep_ticks is not None  # its clock is moved through stdin
+        self.process = subprocess.Popen([str(self.program), *self.arguments],
+                                        stdin=subprocess.PIPE if virtual else subprocess.DEVNULL,
                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ready = threading.Event()
         threading.Thread(target=lambda: (ready.wait(START_TIMEOUT) or self.process.kill()), daemon=True).start()
@@ -154,6 +157,21 @@ class FirmwareEmulator:
             self._reboot.daemon = True
             self._reboot.start()
         return line
+
+    def advance(self, seconds: float, timeout: float = 30.0) -> int:
+        """Virtual clock: let ``seconds`` of device time pass and return, once the firmware has
+        run the ticks up to then, the device time (us)."""
+        import select
+
+        if self.options.lockstep_ticks is None or self.process is None:
+            raise RigError("advance() moves a running firmware emulator's virtual clock (lockstep_ticks)")
+        self.process.stdin.write(f"advance {int(round(seconds * 1e6))}\n")
+        self.process.stdin.flush()
+        ready, _, _ = select.select([self.process.stdout], [], [], timeout)
+        line = self.process.stdout.readline().strip() if ready else ""
+        if not line.startswith("at "):
+            raise RigError(f"the firmware emulator did not run {seconds} s of device time within {timeout} s")
+        return int(line.split()[1])
 
     def _send(self, number) -> None:
         if self.process is not None and self.process.poll() is None:

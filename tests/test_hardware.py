@@ -24,7 +24,7 @@ import pytest
 from needed_tools import require
 
 from sigmascope.hardware import protocol as p
-from sigmascope.hardware.driver import Journal, LinkLost, Rig, RigError, RigRebooted
+from sigmascope.hardware.driver import Journal, LinkLost, Refused, Rig, RigError, RigRebooted
 from sigmascope.hardware.emulator import Emulator, EmulatorOptions
 
 
@@ -316,25 +316,75 @@ def test_hardware_check_from_the_command_line(emulator_process, firmware):
     assert "Traceback" not in missing.stderr
 
 
+@pytest.mark.parametrize("emulated", [EmulatorOptions(lockstep_ticks=10)], indirect=True)
 def test_a_watchdog_tripped_by_a_host_stall_is_cleared_and_the_episode_run_again(emulated, tmp_path):
+    """On the virtual clock, in lock-step at 100 Hz: the host stalls while armed for 60 ms of
+    device time; the watchdog trips, and the training task's episode clears it once and runs,
+    every step answered, so it runs once and costs what hanging at rest costs."""
     from sigmascope.hardware.rig import RigTask
     from sigmascope.landscapes.mujoco import pendulum
     from sigmascope.landscapes.mujoco.policy import Policy
 
-    with _rig(emulated, tmp_path).session() as rig:
+    with _rig(emulated, tmp_path, speed=math.inf).session() as rig:
         rig.zero()
         rig.arm()
-        # The host stalls while armed, until the device's watchdog trips and latches.
-        assert _eventually(lambda: emulated.device.status & p.WATCHDOG)
-        assert not emulated.device.status & p.ARMED
+        emulated.advance(0.060)  # the host stalls while armed, until the device's watchdog trips and latches
+        assert emulated.device.status & p.WATCHDOG and not emulated.device.status & p.ARMED
         policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)
         task = RigTask(rig, policy, steps=20, rest_time=0.1)
         cost = task.cost(policy.initial(seed=0))
     assert cost == pytest.approx(20 * pendulum.RigParameters().mgl ** 2, rel=0.02)  # hanging, 20 steps
-    # The refused start is cleared once and not counted as an episode; an episode the loaded
-    # machine made invalid (a late answer) is run again and counted, and the journal says so.
+    # The refused start is cleared once and not counted as an episode; in lock-step no answer is
+    # late, so no episode is repeated.
     assert len(_journal(tmp_path, "watchdog latched; cleared")) == 1
-    assert task.episodes == 1 + len(_journal(tmp_path, "episode repeated"))
+    assert task.episodes == 1 and not _journal(tmp_path, "episode repeated")
+
+
+@on_both(EmulatorOptions(lockstep_ticks=0))
+def test_on_the_virtual_clock_the_watchdog_trips_at_the_first_tick_past_its_timeout(either, tmp_path):
+    """The device time moves only as the test moves it: armed at t0 with a 50 ms watchdog, the
+    device is still armed at t0 + 50 ms (its ticks up to then have run, and 50 ms is not more
+    than 50 ms), and the tick at t0 + 51 ms trips it: the event is at exactly that time, the
+    current is zero and the latch refuses the next CMD. (ZERO answers with the status and
+    leaves the arming alone.)"""
+    with _rig(either, tmp_path).session() as rig:
+        armed_at = rig.request("ARM").timestamp_us
+        either.advance(0.050)
+        state = rig.request("ZERO")
+        assert state["status"] & p.ARMED and not state["status"] & p.WATCHDOG
+        either.advance(0.001)
+        state = rig.request("ZERO")
+        assert state["status"] & p.WATCHDOG and not state["status"] & p.ARMED and state["applied_ma"] == 0
+        with pytest.raises(Refused, match="watchdog latched"):
+            rig.request("CMD", current_ma=100)
+    device = _device_after_the_watchdog(either)
+    assert [at for event, at in device["events"] if event == "watchdog"] == [armed_at + 51_000]
+
+
+def test_in_lock_step_every_command_is_answered_in_order_ten_ticks_apart(tmp_path):
+    """Lock-step at 100 Hz, as fast as the round trips go, on the Python emulator and on the
+    firmware: every one of 300 CMDs is answered, in order (no sequence gap), each STATE exactly
+    one control period (10 ms of device time) after the one before; the two emulators give the
+    same encoder positions, step for step (the same physics, in Python and in C), and the reset
+    after the episode ends at rest on both."""
+    from sigmascope.hardware.firmware_emulator import FirmwareEmulator
+
+    _need_a_compiler()
+    episodes, rests = [], []
+    for kind, make in (("python", Emulator), ("firmware", FirmwareEmulator)):
+        with make(EmulatorOptions(lockstep_ticks=10)) as emulated, \
+                _rig(emulated, tmp_path / kind, speed=math.inf).session() as rig:
+            rig.zero()
+            episodes.append(rig.episode(lambda state: 300.0 if state is None or state["velocity"] >= 0 else -300.0,
+                                        steps=300, rate_hz=100))
+            rests.append(rig.reset(rest_time=0.3, timeout=60))
+    for episode in episodes:
+        assert episode.valid and episode.missing == 0 and episode.sequence_gaps == 0 and episode.missed_deadlines == 0
+        assert len(episode.position) == 300 and set(np.diff(episode.device_time_us)) == {10_000}
+        assert np.max(np.abs(episode.angles(16384))) > 0.3  # it pumped a swing
+    python, firmware = episodes
+    assert python.position == firmware.position and python.applied_ma == firmware.applied_ma
+    assert rests[0] == rests[1]  # the same device seconds to rest
 
 
 @on_both(EmulatorOptions(stall_at=0.5, stall_for=0.2))

@@ -1,15 +1,18 @@
-"""``sigmascope hardware train`` against the emulated rig: Guided-ES with the JAX twin's surrogate
-(Algorithm 2) improves the cost in a few real episodes, and a run killed mid-iteration resumes
-from its checkpoint without running an episode twice."""
+"""``sigmascope hardware train`` against the emulated rig, in lock-step faster than real time (the
+Python emulator and the reference firmware): Guided-ES with the JAX twin's surrogate (Algorithm
+2) improves the cost in a few episodes, and a run killed mid-iteration resumes from its
+checkpoint without running an episode twice."""
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
 
 import pytest
+from needed_tools import require
 from record_checks import assert_same_record
 
 from sigmascope.optimizers import OptimizerError, RunRecord
@@ -24,8 +27,12 @@ def _episodes(folder):
 
 
 @pytest.mark.slow
-def test_a_short_training_on_the_emulated_rig_improves_the_cost(tmp_path):
-    result = subprocess.run([*TRAIN, "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+@pytest.mark.parametrize("emulator", [[], ["--firmware"]], ids=["python", "firmware"])
+def test_a_short_training_on_the_emulated_rig_improves_the_cost(tmp_path, emulator):
+    if emulator:
+        require(shutil.which("gcc") is not None, "gcc", "apt-get install gcc libc6-dev")
+    result = subprocess.run([*TRAIN, "--speed", "max", *emulator, "--out", str(tmp_path)], capture_output=True,
+                            text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
     episodes = _episodes(tmp_path)
     assert len(episodes) == 10  # 3 iterations x (the mean and 2 candidates), then the final mean
@@ -42,8 +49,9 @@ def test_a_short_training_on_the_emulated_rig_improves_the_cost(tmp_path):
 
 @pytest.mark.slow
 def test_a_killed_training_resumes_where_it_stopped(tmp_path):
-    process = subprocess.Popen([*TRAIN, "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True)
+    # 5 x real time: fast, and slow enough that the kill lands within the run.
+    process = subprocess.Popen([*TRAIN, "--speed", "5", "--out", str(tmp_path)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 200
         while len(_episodes(tmp_path)) < 4 and time.monotonic() < deadline:  # into iteration 1
@@ -57,7 +65,8 @@ def test_a_killed_training_resumes_where_it_stopped(tmp_path):
             process.wait()
     before = _episodes(tmp_path)
     assert len(before) >= 4 and (tmp_path / "checkpoint.npz").exists()
-    resumed = subprocess.run([*TRAIN, "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    resumed = subprocess.run([*TRAIN, "--speed", "5", "--out", str(tmp_path)], capture_output=True, text=True,
+                             timeout=300)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "resuming at iteration 1, episode" in resumed.stdout
     after = _episodes(tmp_path)

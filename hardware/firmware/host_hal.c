@@ -8,7 +8,10 @@
  *   control tick, the current acting delay_ticks ticks after the firmware drives it;
  * - the encoder quantizes phi to counts_per_rev counts per revolution, the velocity is counts per
  *   second over the last velocity_window ticks, the current sensor adds Gaussian noise;
- * - the clock is the wall clock (CLOCK_MONOTONIC).
+ * - the clock is the wall clock (CLOCK_MONOTONIC), or with --lockstep-ticks N a virtual one, which
+ *   moves only when it is moved: by N ticks after each CMD the firmware receives (the host's
+ *   control period: lock-step), and by the line "advance US" on stdin (US microseconds), which
+ *   the program answers on stdout with "at US" (the device time) once the ticks up to then ran.
  *
  * These are the Python emulator's rules (hardware/emulator.py), so the driver's tests can run
  * against either. Options (all optional): --seed N, --noise-ma X, --delay-ticks N,
@@ -58,6 +61,9 @@ static struct {
 } opt = {0.125, 0.155, 0.00475, 9.8, 0.06499, 0.00109, 0.001, 1e-2, 5.0, 1, 10, 0, 0};
 
 static int master = -1, slave = -1;
+static int virtual_clock = 0, lockstep_ticks = 0, cmd_received = 0, answer_advance = 0;
+static uint32_t virtual_us = 0, ticks_run = 0;
+static rig_receiver seen; /* the HAL's own view of the frames, to see CMDs in lock-step */
 static struct timespec epoch;
 static volatile sig_atomic_t stopping = 0, rebooting = 0;
 static jmp_buf board_reset;
@@ -113,12 +119,72 @@ static long long floor_div(long long a, long long b) { return a / b - ((a % b !=
 /* -- the board's functions ------------------------------------------------------------------ */
 
 uint32_t hal_micros(void) {
+    if (virtual_clock) return virtual_us;
     struct timespec now;
     clock_gettime(CLOCK_MONOTONIC, &now);
     return (uint32_t)((now.tv_sec - epoch.tv_sec) * 1000000ll + (now.tv_nsec - epoch.tv_nsec) / 1000);
 }
 
 static void report_and_exit(void);
+
+/* -- the virtual clock ------------------------------------------------------------------------ */
+
+/* Whether the ticks up to the virtual time have run (rig_main ticks at 0, 1000, ... us, one per
+ * pass of its loop); first, what a CMD handled since the last call moves the clock by. */
+static int virtual_step(void) {
+    if (cmd_received) {
+        cmd_received = 0;
+        virtual_us += (uint32_t)lockstep_ticks * TICK_US;
+    }
+    if (ticks_run < virtual_us / TICK_US + 1) return 0;
+    if (answer_advance) {
+        answer_advance = 0;
+        printf("at %u\n", virtual_us);
+        fflush(stdout);
+    }
+    return 1;
+}
+
+/* A received byte, as the firmware gets it; a whole CMD frame moves the clock once it is handled. */
+static int seen_byte(uint8_t byte) {
+    const uint8_t *frame;
+    size_t length;
+    uint8_t payload[RIG_MAX_PAYLOAD];
+    if (virtual_clock && rig_receiver_feed(&seen, byte, &frame, &length) &&
+        rig_frame_decode(frame, length, payload) > 0 && payload[0] == RIG_CMD)
+        cmd_received = 1;
+    return 1;
+}
+
+/* Nothing to read and no tick due: wait for bytes or a line on stdin ("advance US"). */
+static void virtual_wait(void) {
+    struct pollfd ready[2] = {{master, POLLIN, 0}, {STDIN_FILENO, POLLIN, 0}};
+    struct timespec timeout = {0, 5000000}; /* a signal is noticed within 5 ms */
+    if (ppoll(ready, 2, &timeout, NULL) <= 0) return;
+    if (ready[0].revents & (POLLHUP | POLLERR)) nanosleep(&timeout, NULL);
+    if (ready[1].revents & POLLIN) {
+        static char line[64];
+        static size_t used = 0;
+        ssize_t n = read(STDIN_FILENO, line + used, sizeof line - 1 - used);
+        if (n <= 0) { /* the controlling process is gone */
+            stopping = 1;
+            return;
+        }
+        used += (size_t)n;
+        line[used] = 0;
+        char *end;
+        while ((end = strchr(line, '\n')) != NULL) {
+            unsigned long us;
+            if (sscanf(line, "advance %lu", &us) == 1) {
+                virtual_us += (uint32_t)us;
+                answer_advance = 1;
+            }
+            used -= (size_t)(end + 1 - line);
+            memmove(line, end + 1, used + 1);
+        }
+        if (used == sizeof line - 1) used = 0; /* an overlong line is dropped */
+    }
+}
 
 int hal_uart_read(uint8_t *byte) {
     static uint8_t buffer[4096];
@@ -128,9 +194,11 @@ int hal_uart_read(uint8_t *byte) {
         have = at = 0;
         longjmp(board_reset, 1);
     }
+    if (virtual_clock && stopping) report_and_exit(); /* no time passes on its own: no tick to wait for */
+    if (virtual_clock && !virtual_step()) return 0;    /* ticks are due: the main loop runs them first */
     if (at < have) {
         *byte = buffer[at++];
-        return 1;
+        return seen_byte(*byte);
     }
     ssize_t n = read(master, buffer, sizeof buffer);
     if (n > 0) {
@@ -138,7 +206,11 @@ int hal_uart_read(uint8_t *byte) {
         at = 0;
         last_received_us = hal_micros();
         *byte = buffer[at++];
-        return 1;
+        return seen_byte(*byte);
+    }
+    if (virtual_clock) {
+        virtual_wait();
+        return 0;
     }
     /* Nothing waiting: sleep until a byte comes or the next tick is due, so that the main loop
      * does not spin a core (a board's loop would; a host shares its cores). */
@@ -181,6 +253,7 @@ void hal_drive_current(int16_t milliamps) {
     physics_step(delay_line[0] / 1000.0, TICK_US / 1e6);
     memmove(counts_history, counts_history + 1, sizeof counts_history[0] * (size_t)opt.velocity_window);
     counts_history[opt.velocity_window] = (int32_t)lround(phi / (2 * M_PI) * COUNTS);
+    ++ticks_run;
     if (stopping) report_and_exit(); /* after a tick: the report has the device as of the signal */
 }
 
@@ -235,11 +308,11 @@ static int option(int argc, char **argv, int *i, const char *name, double *value
 }
 
 int main(int argc, char **argv) {
-    double seed = 0, delay = 1, window = 10, boot = 0;
+    double seed = 0, delay = 1, window = 10, boot = 0, lockstep = -1;
     for (int i = 1; i < argc; ++i) {
         if (!(option(argc, argv, &i, "--seed", &seed) || option(argc, argv, &i, "--noise-ma", &opt.noise_ma) ||
               option(argc, argv, &i, "--delay-ticks", &delay) || option(argc, argv, &i, "--velocity-window", &window) ||
-              option(argc, argv, &i, "--boot-id", &boot) || option(argc, argv, &i, "--mass", &opt.mass) ||
+              option(argc, argv, &i, "--boot-id", &boot) || option(argc, argv, &i, "--lockstep-ticks", &lockstep) || option(argc, argv, &i, "--mass", &opt.mass) ||
               option(argc, argv, &i, "--length", &opt.length) || option(argc, argv, &i, "--inertia", &opt.inertia) ||
               option(argc, argv, &i, "--gravity", &opt.gravity) ||
               option(argc, argv, &i, "--torque-constant", &opt.torque_constant) ||
@@ -254,6 +327,11 @@ int main(int argc, char **argv) {
         fprintf(stderr, "--delay-ticks must be 0..%d, --velocity-window 1..%d, --coulomb-smoothing > 0\n", MAX_DELAY,
                 MAX_WINDOW);
         return 2;
+    }
+    if (lockstep >= 0) {
+        virtual_clock = 1;
+        lockstep_ticks = (int)lockstep;
+        rig_receiver_init(&seen);
     }
     opt.delay_ticks = (int)delay;
     opt.velocity_window = (int)window;
@@ -282,6 +360,7 @@ int main(int argc, char **argv) {
         if (running) rejected_before_reboot += running->rejected;
         running = NULL;
         last_status = 0;
+        ticks_run = virtual_us / TICK_US; /* the new main loop's first tick is at the present time */
     }
     rig_main();
     return 0;

@@ -4,10 +4,12 @@ emulated one), checkpointed after every episode."""
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 from pathlib import Path
 
-from sigmascope.commands.common import check_writable, fraction, number, positive_int, until_interrupted
+from sigmascope.commands.common import UsageError, check_writable, fraction, number, positive_int, until_interrupted
 
 NAME = "hardware"
 HELP = "the physical pendulum: emulate a rig, check one, train on one"
@@ -26,6 +28,9 @@ def add_arguments(parser) -> None:
     emulate.add_argument("--firmware", action="store_true",
                          help="run the reference C firmware (built with the system's C compiler, cached) instead of "
                               "the Python emulator, the line faults by a relay in front of it")
+    emulate.add_argument("--lockstep", type=rate_hz, metavar="HZ",
+                         help="a virtual clock in lock-step with a host controlling at HZ: each CMD moves the device "
+                              "time by one control period (the host may then run faster than real time)")
     check = actions.add_parser("check", help="INFO, sensor sanity and round-trip latency of a rig")
     check.add_argument("--port", required=True, help="the serial port (e.g. /dev/ttyACM0, or an emulator's)")
     check.add_argument("--pings", type=positive_int, default=200, help="round trips to time (default 200)")
@@ -48,8 +53,29 @@ def _add_train_arguments(train) -> None:
                        help="control steps per episode (default 500)")
     train.add_argument("--rate", type=number, default=100.0, help="control rate, Hz (default 100)")
     train.add_argument("--current-limit", type=positive_int, default=1000, help="host's current limit, mA")
+    train.add_argument("--firmware", action="store_true", help="with --emulate: the reference C firmware emulated")
+    train.add_argument("--speed", type=speed, default=1.0,
+                       help="with --emulate: the emulated rig in lock-step (its clock moves one control period per "
+                            "command) and the episodes this many times faster than real time, or 'max' (default 1: "
+                            "real time)")
     train.add_argument("--seed", type=int, default=0, help="seed of the start policy and the optimizer")
     train.add_argument("--out", required=True, type=Path, help="folder for the checkpoint, the log and the journal")
+
+
+def rate_hz(text: str) -> float:
+    value = number(text)
+    if not 0 < value <= 1000 or 1000 % value:
+        raise argparse.ArgumentTypeError(f"expected a rate that divides the rig's 1000 Hz tick, got {text!r}")
+    return value
+
+
+def speed(text: str) -> float:
+    if text == "max":
+        return math.inf
+    value = number(text)
+    if not value >= 1:
+        raise argparse.ArgumentTypeError(f"expected a speed of at least 1 (real time) or 'max', got {text!r}")
+    return value
 
 
 def extras(args) -> list[str]:
@@ -66,20 +92,28 @@ def _train(args) -> int:
 
     from sigmascope.hardware import rig as rig_task
     from sigmascope.hardware.driver import Rig
-    from sigmascope.hardware.emulator import Emulator
+    from sigmascope.hardware.emulator import Emulator, EmulatorOptions
+    from sigmascope.hardware.firmware_emulator import FirmwareEmulator
     from sigmascope.hardware.train import RECORD, costs, train
     from sigmascope.landscapes.mujoco import pendulum
     from sigmascope.landscapes.mujoco.policy import Policy
     from sigmascope.recipes import kurenkov2021
 
     method = next(m for m in kurenkov2021.METHODS if m.slug == args.optimizer)
+    if (args.firmware or args.speed != 1.0) and not args.emulate:
+        raise UsageError("--firmware and --speed apply to --emulate (a real rig runs in real time)")
+    if args.speed != 1.0:
+        rate_hz(str(args.rate))  # lock-step moves the device clock by whole ticks per command
     check_writable(args.out)
     with contextlib.ExitStack() as stack:
         port = args.port
         if args.emulate:
-            port = stack.enter_context(Emulator()).path
-            print(f"emulated rig on {port}", flush=True)
-        rig = stack.enter_context(Rig(port, args.out / "journal", current_limit_ma=args.current_limit).session())
+            options = EmulatorOptions(lockstep_ticks=None if args.speed == 1.0 else int(1000 // args.rate))
+            port = stack.enter_context(FirmwareEmulator(options) if args.firmware else Emulator(options)).path
+            pace = f", in lock-step at {args.speed:g} x real time" if args.speed != 1.0 else ""
+            print(f"emulated rig on {port}{pace}", flush=True)
+        rig = stack.enter_context(Rig(port, args.out / "journal", current_limit_ma=args.current_limit,
+                                      speed=args.speed).session())
         rig.reset(rest_time=0.5)
         rig.zero()  # hanging at rest is phi = 0, the task's frame
         policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)
@@ -97,9 +131,10 @@ def _emulate(args) -> int:
     """Run an emulated rig until Ctrl-C or SIGTERM; on the way out, one JSON line of what happened."""
     from sigmascope.hardware.emulator import Emulator, EmulatorOptions
 
+    lockstep_ticks = None if args.lockstep is None else int(1000 // args.lockstep)  # ticks per control period
     options = EmulatorOptions(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate, stall_at=args.stall_at,
                               stall_for=args.stall_for, unplug_at=args.unplug_at, reboot_at=args.reboot_at,
-                              seed=args.seed)
+                              seed=args.seed, lockstep_ticks=lockstep_ticks)
     if args.firmware:
         return _emulate_firmware(options)
     emulator = Emulator(options)
