@@ -101,6 +101,9 @@ def _arguments(options: EmulatorOptions) -> list[str]:
         if getattr(options, name) != value:
             raise RigError(f"the firmware emulator runs the board's {name} = {value} (main_example.c); "
                            f"{name} = {getattr(options, name)} needs the Python emulator")
+    if options.lockstep_ticks is not None and (options.stall_at is not None or options.unplug_at is not None):
+        raise RigError("the firmware emulator's stall and unplug are timed by the relay on the wall clock; on the "
+                       "virtual clock (lock-step) use the Python emulator for them")
     rig = options.rig
     clock = [] if options.lockstep_ticks is None else ["--lockstep-ticks", str(int(options.lockstep_ticks))]
     values = {"--seed": options.seed, "--noise-ma": options.current_noise_ma, "--delay-ticks": options.delay_ticks,
