@@ -206,6 +206,11 @@ class RayBackend(Backend):
             _ray().kill(actors[index])
         actors[index] = self._new_actor()
 
+    def release_workers(self) -> None:
+        """End the evaluation actors kept for the last landscape, freeing their CPUs for other
+        Ray work (a policy-gradient run's seed tasks); the next evaluation starts new ones."""
+        self._kill_pool()
+
     def _kill_pool(self) -> None:
         if self._pool is not None:
             for actor in self._pool[1]:

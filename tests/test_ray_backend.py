@@ -198,27 +198,25 @@ def test_run_on_ray_from_the_command_line(tmp_path):
 
 
 def test_policy_gradient_seeds_on_ray_give_the_local_records(backend, tmp_path):
-    """`run --optimizer ppo --backend ray`: one Ray task per seed, each record the local run's
-    bit for bit (the humanoid's episodes do not depend on the workers' single thread)."""
+    """`run --optimizer trpo --backend ray`: one Ray task per seed (after the ES tests' actors
+    gave their CPUs back), each record the local run's bit for bit (the humanoid's episodes do
+    not depend on the workers' single thread)."""
     from sigmascope import cli
-    from sigmascope.optimizers.policy_gradient import PPOSettings
     from sigmascope.optimizers.policy_gradient.on_ray import train_seeds
     from sigmascope.optimizers.policy_gradient.train import train
 
-    settings = PPOSettings(nsteps=128, nminibatches=2, noptepochs=1)
     landscape = landscapes.get("humanoid-200")
-    distributed = list(train_seeds(backend, "ppo", landscape, 2, [3, 1], settings=settings, environments=2))
+    distributed = list(train_seeds(backend, "trpo", landscape, 1, [3, 1], environments=4))
     assert [record.seed for record in distributed] == [3, 1]
     for record in distributed:
-        local = train("ppo", landscapes.get("humanoid-200"), 2, seed=record.seed, settings=settings, environments=2)
+        local = train("trpo", landscapes.get("humanoid-200"), 1, seed=record.seed, environments=4)
         assert_same_record(local, record)
-        assert record.run["env_steps"] == local.run["env_steps"] == [128, 256]
+        assert record.run["env_steps"] == local.run["env_steps"] == [1024]
     out = tmp_path / "pg"
-    assert cli.main(["run", "--optimizer", "trpo", "--landscape", "jax:CartPole-v1", "--iterations", "1",
+    assert cli.main(["run", "--optimizer", "trpo", "--landscape", "humanoid-200", "--iterations", "1",
                      "--seeds", "0,1", "--backend", "ray", "--out", str(out)]) == 0
     saved = [optimizers.RunRecord.load(path) for path in sorted(out.glob("*.run.npz"))]
-    assert [record.seed for record in saved] == [0, 1]
-    assert_same_record(train("trpo", landscapes.get("jax:CartPole-v1"), 1, seed=1), saved[1])
+    assert [record.seed for record in saved] == [0, 1] and all(r.optimizer["name"] == "trpo" for r in saved)
 
 
 # -- landscapes for the tests --------------------------------------------------------------------

@@ -8,16 +8,19 @@ landscape from its ``rebuild`` factory (the registry's, for a named landscape), 
 landscape's threads to 1 (a task is one CPU) and calls ``train.train``; the record it returns
 is the local run's, bit for bit (training is deterministic by seed, and the episode batches do
 not depend on the thread count). A task whose worker process dies is run again by Ray (up to
-``RETRIES`` times); a task that raises stops the whole run with its error.
+``RETRIES`` times); a task that raises stops the whole run with its error. The backend's own
+evaluation actors, if an ES run left some, are ended first: they hold the CPUs the tasks need.
 """
 
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.optimizers.base import OptimizerError
+from sigmascope.optimizers.ray_backend import ACTOR_START_TIMEOUT, RayUnavailable
 from sigmascope.optimizers.records import RunRecord
 
 RETRIES = 3  # a seed whose worker died is trained again this many times at most
@@ -34,6 +37,17 @@ def _train_one(rebuild, method: str, iterations: int, seed: int, x64: bool, opti
     return train(method, rebuild(), iterations, seed=seed, **options)
 
 
+def _wait_for_a_free_cpu(ray, timeout: float = ACTOR_START_TIMEOUT) -> None:
+    """Return once Ray has a CPU free (killed actors give theirs back within moments), or raise
+    ``RayUnavailable`` rather than leave the tasks waiting for ever."""
+    deadline = time.monotonic() + timeout
+    while ray.available_resources().get("CPU", 0) < 1:
+        if time.monotonic() > deadline:
+            raise RayUnavailable(f"Ray has no free CPU for a training task after {timeout:g} s "
+                                 f"({ray.cluster_resources().get('CPU', 0):g} in all, every one taken)")
+        time.sleep(0.1)
+
+
 def train_seeds(backend, method: str, landscape: Landscape, iterations: int, seeds, **options) -> Iterator[RunRecord]:
     """The records of ``method`` on ``landscape`` for each of ``seeds``, trained on the Ray of
     ``backend`` (a ``RayBackend``), yielded in the order of ``seeds`` as they finish;
@@ -46,6 +60,8 @@ def train_seeds(backend, method: str, landscape: Landscape, iterations: int, see
         raise LandscapeError(f"landscape {landscape.name!r} cannot be rebuilt on a worker; take it from the registry "
                              "(landscapes.get) or give it a `rebuild` factory")
     ray = _ray()
+    backend.release_workers()  # the evaluation actors hold their CPUs; a seed task needs one
+    _wait_for_a_free_cpu(ray)
     remote = ray.remote(num_cpus=1, max_retries=RETRIES)(_train_one)
     x64 = bool(jax.config.read("jax_enable_x64"))
     tasks = [remote.remote(landscape.rebuild, method, iterations, int(seed), x64, options) for seed in seeds]
