@@ -1,12 +1,15 @@
 """Benchmark: the host driver at 500 Hz against the emulated rig, for a minute; and, with
 ``--timings``, the wall-clock figures the test suite does not assert.
 
-    .venv/bin/python benchmarks/rig_500hz.py [--seconds 60] [--rate 500]
+    .venv/bin/python benchmarks/rig_500hz.py [--seconds 60] [--rate 500] [--no-load] [--emulators python,firmware]
     .venv/bin/python benchmarks/rig_500hz.py --timings [--repeats 5]
 
-The emulator runs in its own process (``sigmascope hardware emulate``), as for a user without
-a rig. The driver runs one episode of ``--seconds`` x ``--rate`` steps, a constant 200 mA
-command with the journal on, and the script reports:
+The emulator runs in its own process (``sigmascope hardware emulate``, and with ``--firmware``
+the reference C firmware behind the pseudo-terminal), as for a user without a rig, while a
+CPU-bound process (a Python busy loop, which ends by itself after the benchmark's length)
+occupies one of the machine's cores, unless ``--no-load``. Against each emulator the driver
+runs one episode of ``--seconds`` x ``--rate`` steps, a constant 200 mA command with the
+journal on, and the script reports:
 
 - missed deadlines: steps that began more than half a period late;
 - lost samples: steps whose STATE did not arrive before the next deadline;
@@ -57,8 +60,8 @@ from sigmascope.hardware.emulator import Emulator
 START_TIMEOUT = 60.0  # s for `sigmascope hardware emulate` to say its port (it imports numpy and the model)
 
 
-def emulator():
-    process = subprocess.Popen([sys.executable, "-m", "sigmascope", "hardware", "emulate"], cwd=ROOT,
+def emulator(*arguments):
+    process = subprocess.Popen([sys.executable, "-m", "sigmascope", "hardware", "emulate", *arguments], cwd=ROOT,
                                stdout=subprocess.PIPE, text=True)
     ready, _, _ = select.select([process.stdout], [], [], START_TIMEOUT)
     match = re.search(r"emulated rig on (\S+)", process.stdout.readline()) if ready else None
@@ -199,10 +202,21 @@ def timings(repeats: int) -> None:
               f"{asserted})")
 
 
+def cpu_load(seconds: float):
+    """A process that keeps one core busy for ``seconds`` and then ends by itself."""
+    program = f"import time\nend = time.monotonic() + {seconds!r}\nwhile time.monotonic() < end:\n    pass\n"
+    return subprocess.Popen([sys.executable, "-c", program])
+
+
+EMULATOR_FLAGS = {"python": [], "firmware": ["--firmware"]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--rate", type=float, default=500.0)
+    parser.add_argument("--no-load", action="store_true", help="no CPU-bound process beside the benchmark")
+    parser.add_argument("--emulators", default="python,firmware", help="which emulators, in order (python,firmware)")
     parser.add_argument("--timings", action="store_true",
                         help="the timings tests/test_hardware.py does not assert, instead of the comparison")
     parser.add_argument("--repeats", type=int, default=5, help="runs of --timings (medians over them)")
@@ -211,22 +225,35 @@ def main() -> None:
         timings(args.repeats)
         return
     steps = int(args.seconds * args.rate)
-    results = {}
-    for name, loop in (("sigmascope", ours), ("plain pyserial", plain)):
-        process, port = emulator()
-        try:
-            results[name] = loop(port, steps, args.rate)
-        finally:
-            rejected = stop(process)["rejected_frames"]
-        results[name]["emulator_rejected_frames"] = rejected
-    results["p50_ratio"] = results["sigmascope"]["p50_ms"] / results["plain pyserial"]["p50_ms"]
+    kinds = [kind.strip() for kind in args.emulators.split(",")]
+    if not kinds or any(kind not in EMULATOR_FLAGS for kind in kinds):
+        raise SystemExit(f"--emulators takes a list of {', '.join(EMULATOR_FLAGS)}")
+    combinations = [(kind, name, loop) for kind in kinds for name, loop in (("sigmascope", ours), ("plain", plain))]
+    load = None if args.no_load else cpu_load(len(combinations) * (args.seconds + 30))
+    results = {"load": "none" if load is None else "one core busy"}
+    try:
+        for kind, name, loop in combinations:
+            process, port = emulator(*EMULATOR_FLAGS[kind])
+            try:
+                result = loop(port, steps, args.rate)
+            finally:
+                result_rejected = stop(process)["rejected_frames"]
+            results[f"{name} / {kind}"] = {**result, "emulator_rejected_frames": result_rejected}
+    finally:
+        if load is not None:
+            load.kill()
+            load.wait()
     print(json.dumps(results))
-    for name in ("sigmascope", "plain pyserial"):
-        r = results[name]
-        print(f"{name:15s} {r['steps']} steps at {args.rate:.0f} Hz: missed deadlines {r['missed_deadlines']}, "
-              f"lost samples {r['lost_samples']}, round trip p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, "
+    print(f"{steps} steps at {args.rate:.0f} Hz each, load: {results['load']}")
+    for kind, name, _ in combinations:
+        r = results[f"{name} / {kind}"]
+        print(f"  {name:10s} against the {kind:8s} emulator: missed deadlines {r['missed_deadlines']}, lost samples "
+              f"{r['lost_samples']}, round trip p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, "
               f"max {r['max_ms']:.2f} ms")
-    print(f"p50 ratio sigmascope / plain: {results['p50_ratio']:.2f}")
+    for kind in kinds:
+        ratio = results[f"sigmascope / {kind}"]["p50_ms"] / results[f"plain / {kind}"]["p50_ms"]
+        print(f"  p50 ratio sigmascope / plain against the {kind} emulator: {ratio:.2f}")
+    print("  target: zero lost samples and zero missed deadlines for sigmascope against the firmware emulator")
 
 
 if __name__ == "__main__":
