@@ -43,8 +43,9 @@ def _add_train_arguments(train) -> None:
     where = train.add_mutually_exclusive_group(required=True)
     where.add_argument("--port", help="the rig's serial port")
     where.add_argument("--emulate", action="store_true", help="on an emulated rig started for the purpose")
-    train.add_argument("--optimizer", choices=("guided-es", "vanilla-es"), default="guided-es",
-                       help="kurenkov2021's Guided-ES (JAX twin surrogate) or vanilla ES, with its hyperparameters")
+    train.add_argument("--optimizer", choices=("guided-es", "vanilla-es", "cma-es"), default="guided-es",
+                       help="kurenkov2021's Guided-ES (JAX twin surrogate), vanilla ES or CMA-ES, with its "
+                            "hyperparameters (CMA-ES resumes by replaying its told populations)")
     train.add_argument("--surrogate", choices=("steps", "gradient"), default="steps",
                        help="Guided-ES's surrogate: 10 steps of its own rule in the twin (Algorithm 2) "
                             "or its raw gradient")
@@ -87,7 +88,7 @@ def run(args) -> int:
 
 
 def _train(args) -> int:
-    """Guided-ES (or vanilla ES) on a rig, one episode at a time; resumes from --out."""
+    """Guided-ES (or vanilla ES, or CMA-ES) on a rig, one episode at a time; resumes from --out."""
     import contextlib
 
     from sigmascope.hardware import rig as rig_task
@@ -118,7 +119,8 @@ def _train(args) -> int:
         rig.zero()  # hanging at rest is phi = 0, the task's frame
         policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)
         task = rig_task.RigTask(rig, policy, steps=args.episode_steps, rate_hz=args.rate)
-        rule, rule_name = method.simulator_rule()  # Algorithm 2's steps take the run's own rule
+        # Algorithm 2's steps take the run's own rule (CMA-ES has none, and never asks the twin).
+        rule, rule_name = method.simulator_rule() if method.slug != "cma-es" else (None, None)
         landscape = rig_task.make(task, surrogate=args.surrogate, simulator_rule=rule, simulator_rule_name=rule_name)
         record = train(landscape, method.optimizer(), args.iterations, args.out, seed=args.seed,
                        start=policy.initial(seed=args.seed), progress=lambda line: print(line, flush=True))
