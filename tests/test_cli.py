@@ -79,7 +79,7 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
         (["run", "--landscape", "donut", "--optimizer", "es", "--iterations", "0", "--out", "x"], "expected an integer >= 1"),
         (["run", "--landscape", "donut", "--optimizer", "es"], "--out"),
         (["reproduce", "lehman2019", "--out", "x"],
-         "unknown paper 'lehman2019'; valid: kurenkov2021, kurenkov2021-massspring, lehman2018, lehman2018-humanoid, maheswaranathan2019, zhang2020, zhang2020-mujoco"),
+         "unknown paper 'lehman2019'; valid: kurenkov2021, kurenkov2021-massspring, kurenkov2021-rig, lehman2018, lehman2018-humanoid, maheswaranathan2019, zhang2020, zhang2020-mujoco"),
         (["reproduce", "lehman2018", "--full", "--out", "x"],
          "lehman2018 has no --full variant (recipes with one: zhang2020-mujoco)"),
         (["frobnicate"], "invalid choice"),

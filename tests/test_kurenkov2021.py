@@ -58,3 +58,26 @@ def test_guided_es_beats_vanilla_es_on_a_small_budget():
                        for s in seeds]
     assert max(costs["guided-es"] + costs["vanilla-es"]) < 18.0  # both learn from the hanging start
     assert np.median(costs["guided-es"]) < np.median(costs["vanilla-es"]), costs
+
+
+@pytest.mark.slow
+def test_the_comparison_runs_on_the_emulated_rig_through_the_driver(tmp_path, capsys):
+    """``reproduce kurenkov2021-rig``: the three methods on the emulated rig in lock-step, every
+    episode the learning curves count run on the rig through the serial protocol; the recipe's
+    summary and figure, and a report whose robustness study is on the MuJoCo pendulum."""
+    import json
+
+    from sigmascope import cli
+
+    out = tmp_path / "rig"
+    assert cli.main(["reproduce", "kurenkov2021-rig", "--out", str(out), "--seeds", "0", "--iterations", "14"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["recipe"] == "kurenkov2021-rig"
+    assert [row["slug"] for row in summary["methods"]] == ["guided-es", "vanilla-es", "cma-es"]
+    # Guided-ES: 4 iterations of 3 episodes, vanilla ES 1 of 11, CMA-ES 2 of 7; then each final mean.
+    counted = {"guided-es": 4 * 3 + 1, "vanilla-es": 11 + 1, "cma-es": 2 * 7 + 1}
+    for slug, episodes in counted.items():  # every one run on the rig (and, in lock-step, none run twice)
+        assert summary["rig_episodes_run"][f"{slug} seed 0"] == episodes
+    assert (out / "fig1-pendulum.png").read_bytes()[:4] == b"\x89PNG"
+    assert "scored on pendulum-swingup-tanh" in capsys.readouterr().out
+    assert (out / "report.html").stat().st_size > 0

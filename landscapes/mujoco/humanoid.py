@@ -114,8 +114,7 @@ class _EpisodeBatch:
         self._reset = task.reset
 
     def restart(self, i: int, seed: int) -> None:
-        """Begin a new episode in slot i from reset seed ``seed`` (the policy-gradient rollouts
-        reuse a slot when its episode ends, as gymnasium's vector environments do)."""
+        """A new episode in slot i from reset seed ``seed`` (for the policy-gradient rollouts)."""
         self._reset(self.datas[i], seed)  # MuJoCo's reset clears the previous episode's warnings too
         np.concatenate(self.views[i].observed, out=self.observations[i])
         self.returns[i], self.lengths[i], self.alive[i], self.unstable[i] = 0.0, 0, True, False

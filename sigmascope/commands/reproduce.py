@@ -147,7 +147,18 @@ def _report(recipe, results, written, folder: Path, out, began, extra_lines=()) 
 
     out.print(f"  [{time.perf_counter() - began:6.1f} s] robustness studies and the report")
     loaded = [(str(path), record) for path, (_, record) in zip(written["records"], results)]
+    elsewhere = getattr(recipe, "REPORT_LANDSCAPE", None)  # a rig's episodes are too dear for the study
+    if elsewhere is not None:
+        import dataclasses
+
+        from sigmascope import landscapes
+
+        config = landscapes.get(elsewhere).config()
+        loaded = [(source, dataclasses.replace(record, landscape=config)) for source, record in loaded]
     built = report.build(loaded, title=recipe.TITLE, **recipe.REPORT)
+    if elsewhere is not None:
+        built.summary.append(f"The robustness of the final policies is scored on {elsewhere}, not where they were "
+                             "trained: perturbing each one on the rig would cost hundreds of episodes.")
     built.summary.extend(extra_lines)
     page = report.write(built, folder / "report.html")
     for line in built.summary:

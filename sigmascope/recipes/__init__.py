@@ -42,6 +42,7 @@ RECIPES: dict[str, Recipe] = {
         Recipe("kurenkov2021", "kurenkov2021", budget="real episodes per run", takes_backend=True,
                extras=("mujoco",)),
         Recipe("kurenkov2021-massspring", "kurenkov2021_massspring", budget="simulations per run"),
+        Recipe("kurenkov2021-rig", "kurenkov2021_rig", budget="real episodes per run", extras=("mujoco", "hardware")),
         Recipe("lehman2018", "lehman2018"),
         Recipe("lehman2018-humanoid", "lehman2018_humanoid", takes_backend=True, extras=("mujoco",)),
         Recipe("maheswaranathan2019", "maheswaranathan2019"),
