@@ -75,35 +75,18 @@ def test_a_killed_training_resumes_where_it_stopped(tmp_path):
     assert after[:len(before)] == before  # nothing before the kill was redone or lost
 
 
-@pytest.mark.slow
-def test_cma_es_trains_on_the_emulated_rig_and_resumes_by_replay(tmp_path):
-    """CMA-ES (pycma's state is not a pytree): killed in iteration 1, the resumed run replays the
-    told populations and runs every episode once, in order (the mean and 6 candidates per
-    iteration, then the final mean)."""
-    command = [*TRAIN[:-4], "--iterations", "2", "--episode-steps", "50", "--optimizer", "cma-es", "--speed", "5",
-               "--out", str(tmp_path)]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 200
-        while len(_episodes(tmp_path)) < 9 and time.monotonic() < deadline:  # into iteration 1
-            assert process.poll() is None, process.stderr.read()[-2000:]
-            time.sleep(0.05)
-        os.kill(process.pid, signal.SIGKILL)
-        process.wait(timeout=20)
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
-    before = _episodes(tmp_path)
-    resumed = subprocess.run(command, capture_output=True, text=True, timeout=300)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "resuming at iteration 1" in resumed.stdout
-    after = _episodes(tmp_path)
-    in_order = [(i, j) for i in range(2) for j in range(7)] + [(2, 0)]  # every episode once
-    assert [(row["iteration"], row["episode"]) for row in after] == in_order
-    assert after[:len(before)] == before
+def test_cma_es_trains_on_the_emulated_rig(tmp_path, capsys):
+    """``hardware train --optimizer cma-es`` (pycma, resumed by replay; the replay itself is
+    tests/test_checkpoint.py's): one iteration on the emulated rig in lock-step runs the mean and
+    6 candidates, then the final mean, each one episode, into an ordinary run record."""
+    from sigmascope import cli
+
+    assert cli.main(["hardware", "train", "--emulate", "--speed", "max", "--optimizer", "cma-es", "--iterations", "1",
+                     "--episode-steps", "50", "--out", str(tmp_path)]) == 0
+    assert [(row["iteration"], row["episode"]) for row in _episodes(tmp_path)] == [(0, j) for j in range(7)] + [(1, 0)]
     record = RunRecord.load(tmp_path / "run.run.npz")
-    assert record.optimizer["name"] == "cma-es" and record.iterations == 2
+    assert record.optimizer["name"] == "cma-es" and record.iterations == 1
+    assert "cost of the mean by iteration" in capsys.readouterr().out
 
 
 def test_resuming_asks_for_the_same_candidates_and_repairs_the_log(tmp_path):
