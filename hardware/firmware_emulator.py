@@ -101,9 +101,10 @@ def _arguments(options: EmulatorOptions) -> list[str]:
         if getattr(options, name) != value:
             raise RigError(f"the firmware emulator runs the board's {name} = {value} (main_example.c); "
                            f"{name} = {getattr(options, name)} needs the Python emulator")
-    if options.lockstep_ticks is not None and (options.stall_at is not None or options.unplug_at is not None):
-        raise RigError("the firmware emulator's stall and unplug are timed by the relay on the wall clock; on the "
-                       "virtual clock (lock-step) use the Python emulator for them")
+    timed = [name for name in ("stall_at", "unplug_at", "reboot_at") if getattr(options, name) is not None]
+    if options.lockstep_ticks is not None and timed:
+        raise RigError(f"{', '.join(timed)}: the firmware emulator times these on the wall clock; on the virtual "
+                       "clock (lock-step) use the Python emulator for them")
     rig = options.rig
     clock = [] if options.lockstep_ticks is None else ["--lockstep-ticks", str(int(options.lockstep_ticks))]
     values = {"--seed": options.seed, "--noise-ma": options.current_noise_ma, "--delay-ticks": options.delay_ticks,
@@ -159,7 +160,7 @@ class FirmwareEmulator:
             self._reboot = threading.Timer(self.options.reboot_at, self._send, (signal.SIGUSR1,))
             self._reboot.daemon = True
             self._reboot.start()
-        return line
+        return self.path
 
     def advance(self, seconds: float, timeout: float = 30.0) -> int:
         """Virtual clock: let ``seconds`` of device time pass and return, once the firmware has

@@ -103,15 +103,17 @@ def _train(args) -> int:
     method = next(m for m in kurenkov2021.METHODS if m.slug == args.optimizer)
     if (args.firmware or args.speed != 1.0) and not args.emulate:
         raise UsageError("--firmware and --speed apply to --emulate (a real rig runs in real time)")
-    if args.speed != 1.0:
-        rate_hz(str(args.rate))  # lock-step moves the device clock by whole ticks per command
+    if args.speed != 1.0 and (not 0 < args.rate <= 1000 or 1000 % args.rate):
+        # lock-step moves the device clock by whole ticks (1 ms) per command
+        raise UsageError(f"--speed needs a --rate that divides the rig's 1000 Hz tick, got {args.rate:g}")
     check_writable(args.out)
     with contextlib.ExitStack() as stack:
         port = args.port
         if args.emulate:
             options = EmulatorOptions(lockstep_ticks=None if args.speed == 1.0 else int(1000 // args.rate))
             port = stack.enter_context(FirmwareEmulator(options) if args.firmware else Emulator(options)).path
-            pace = f", in lock-step at {args.speed:g} x real time" if args.speed != 1.0 else ""
+            pace = "" if args.speed == 1.0 else ", in lock-step, " + (
+                "as fast as the round trips go" if math.isinf(args.speed) else f"{args.speed:g} x real time")
             print(f"emulated rig on {port}{pace}", flush=True)
         rig = stack.enter_context(Rig(port, args.out / "journal", current_limit_ma=args.current_limit,
                                       speed=args.speed).session())
