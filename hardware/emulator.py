@@ -67,6 +67,15 @@ class EmulatorOptions:
     lockstep_ticks: int | None = None  # None: the wall clock; else the virtual clock, moved this much per CMD
 
 
+def lockstep_ticks(rate_hz: float, tick_rate_hz: int = 1000) -> int:
+    """The ``lockstep_ticks`` of a host controlling at ``rate_hz``: the ticks in one control
+    period; ``ValueError`` when the period is not a whole number of ticks."""
+    ticks = tick_rate_hz / rate_hz if rate_hz > 0 else 0.0
+    if ticks < 1 or ticks != int(ticks):
+        raise ValueError(f"a control rate of {rate_hz:g} Hz is not a whole number of the rig's {tick_rate_hz} Hz ticks")
+    return int(ticks)
+
+
 def raw_pty() -> tuple[int, int, str]:
     """A new pseudo-terminal in raw mode (no echo, no line discipline: bytes pass as they are):
     its master (non-blocking) and slave descriptors, and the slave's path, the port a host opens."""

@@ -64,9 +64,13 @@ def _add_train_arguments(train) -> None:
 
 
 def rate_hz(text: str) -> float:
+    from sigmascope.hardware.emulator import lockstep_ticks
+
     value = number(text)
-    if not 0 < value <= 1000 or 1000 % value:
-        raise argparse.ArgumentTypeError(f"expected a rate that divides the rig's 1000 Hz tick, got {text!r}")
+    try:
+        lockstep_ticks(value)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
     return value
 
 
@@ -93,7 +97,7 @@ def _train(args) -> int:
 
     from sigmascope.hardware import rig as rig_task
     from sigmascope.hardware.driver import Rig
-    from sigmascope.hardware.emulator import Emulator, EmulatorOptions
+    from sigmascope.hardware.emulator import Emulator, EmulatorOptions, lockstep_ticks
     from sigmascope.hardware.firmware_emulator import FirmwareEmulator
     from sigmascope.hardware.train import RECORD, costs, train
     from sigmascope.landscapes.mujoco import pendulum
@@ -103,14 +107,17 @@ def _train(args) -> int:
     method = next(m for m in kurenkov2021.METHODS if m.slug == args.optimizer)
     if (args.firmware or args.speed != 1.0) and not args.emulate:
         raise UsageError("--firmware and --speed apply to --emulate (a real rig runs in real time)")
-    if args.speed != 1.0 and (not 0 < args.rate <= 1000 or 1000 % args.rate):
-        # lock-step moves the device clock by whole ticks (1 ms) per command
-        raise UsageError(f"--speed needs a --rate that divides the rig's 1000 Hz tick, got {args.rate:g}")
+    ticks = None  # the wall clock; with --speed, lock-step: the device clock moves whole ticks per command
+    if args.speed != 1.0:
+        try:
+            ticks = lockstep_ticks(args.rate)
+        except ValueError as error:
+            raise UsageError(f"--speed: {error}") from None
     check_writable(args.out)
     with contextlib.ExitStack() as stack:
         port = args.port
         if args.emulate:
-            options = EmulatorOptions(lockstep_ticks=None if args.speed == 1.0 else int(1000 // args.rate))
+            options = EmulatorOptions(lockstep_ticks=ticks)
             port = stack.enter_context(FirmwareEmulator(options) if args.firmware else Emulator(options)).path
             pace = "" if args.speed == 1.0 else ", in lock-step, " + (
                 "as fast as the round trips go" if math.isinf(args.speed) else f"{args.speed:g} x real time")
@@ -133,12 +140,12 @@ def _train(args) -> int:
 
 def _emulate(args) -> int:
     """Run an emulated rig until Ctrl-C or SIGTERM; on the way out, one JSON line of what happened."""
-    from sigmascope.hardware.emulator import Emulator, EmulatorOptions
+    from sigmascope.hardware.emulator import Emulator, EmulatorOptions, lockstep_ticks
 
-    lockstep_ticks = None if args.lockstep is None else int(1000 // args.lockstep)  # ticks per control period
+    ticks = None if args.lockstep is None else lockstep_ticks(args.lockstep)  # ticks per control period
     options = EmulatorOptions(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate, stall_at=args.stall_at,
                               stall_for=args.stall_for, unplug_at=args.unplug_at, reboot_at=args.reboot_at,
-                              seed=args.seed, lockstep_ticks=lockstep_ticks)
+                              seed=args.seed, lockstep_ticks=ticks)
     if args.firmware:
         return _emulate_firmware(options)
     emulator = Emulator(options)

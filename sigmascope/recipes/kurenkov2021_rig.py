@@ -51,13 +51,13 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, 
     ``journal``: the driver's journal folder (default a temporary one)."""
     from sigmascope.hardware import rig as rig_task
     from sigmascope.hardware.driver import Rig
-    from sigmascope.hardware.emulator import Emulator, EmulatorOptions
+    from sigmascope.hardware.emulator import Emulator, EmulatorOptions, lockstep_ticks
     from sigmascope.hardware.firmware_emulator import FirmwareEmulator
     from sigmascope.hardware.train import train
     from sigmascope.landscapes.mujoco import pendulum
     from sigmascope.landscapes.mujoco.policy import Policy
 
-    options = EmulatorOptions(lockstep_ticks=int(1000 // RATE_HZ))
+    options = EmulatorOptions(lockstep_ticks=lockstep_ticks(RATE_HZ))
     scratch = Path(tempfile.mkdtemp(prefix="kurenkov2021-rig-"))  # the trainer's checkpoints and episode logs
     journal = journal or scratch / "journal"
     policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)  # the recipe's, tanh output
