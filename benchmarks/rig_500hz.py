@@ -1,7 +1,8 @@
 """Benchmark: the host driver at 500 Hz against the emulated rig, for a minute; and, with
 ``--timings``, the wall-clock figures the test suite does not assert.
 
-    .venv/bin/python benchmarks/rig_500hz.py [--seconds 60] [--rate 500] [--no-load] [--emulators python,firmware]
+    .venv/bin/python benchmarks/rig_500hz.py [--seconds 60] [--rate 500] [--no-load] [--realtime]
+                                             [--emulators python,firmware]
     .venv/bin/python benchmarks/rig_500hz.py --timings [--repeats 5]
 
 The emulator runs in its own process (``sigmascope hardware emulate``, and with ``--firmware``
@@ -13,7 +14,13 @@ journal on, and the script reports:
 
 - missed deadlines: steps that began more than half a period late;
 - lost samples: steps whose STATE did not arrive before the next deadline;
-- round-trip latency p50 / p99 / max: a CMD sent to its STATE received.
+- round-trip latency p50 / p99 / max: a CMD sent to its STATE received;
+- where the lost samples went (``where_the_time_went``: the control loop, the emulator, the
+  reader thread or the hand-over to the loop), from the driver's journal;
+- the CPU time the hypervisor took from this machine meanwhile (/proc/stat's steal).
+
+With ``--realtime`` the emulators and the driver run under SCHED_FIFO (``hardware emulate
+--realtime``, ``Rig(realtime=True)``); it needs root, CAP_SYS_NICE or an rtprio limit.
 
 The peer is the plain way: the same request and response loop written directly on pyserial in
 the main thread, with no reader thread, no journal and no checks, on the same deadlines, against
@@ -39,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import select
 import signal
@@ -50,13 +58,13 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-
 from sigmascope.hardware import protocol as p
 from sigmascope.hardware.check import check
 from sigmascope.hardware.driver import Rig
 from sigmascope.hardware.emulator import Emulator
+from sigmascope.hardware.journal import Journal
 
+ROOT = Path(__file__).resolve().parent.parent
 START_TIMEOUT = 60.0  # s for `sigmascope hardware emulate` to say its port (it imports numpy and the model)
 
 
@@ -86,17 +94,71 @@ def stop(process) -> dict:
 # -- the minute-long comparison with a plain pyserial loop ---------------------------------------
 
 
-def ours(port: str, steps: int, rate: float) -> dict:
-    with Rig(port, tempfile.mkdtemp(prefix="rig-bench-")).session() as rig:
+def ours(port: str, steps: int, rate: float, realtime: bool = False) -> dict:
+    journal = Path(tempfile.mkdtemp(prefix="rig-bench-"))
+    with Rig(port, journal, realtime=realtime).session() as rig:
         episode = rig.episode(lambda state: 200.0, steps=steps, rate_hz=rate)
     latency = np.asarray(episode.latency_s) * 1e3
     return {"steps": steps, "missed_deadlines": episode.missed_deadlines, "lost_samples": episode.missing,
             "sequence_gaps": episode.sequence_gaps, "p50_ms": float(np.median(latency)),
-            "p99_ms": float(np.percentile(latency, 99)), "max_ms": float(latency.max())}
+            "p99_ms": float(np.percentile(latency, 99)), "max_ms": float(latency.max()),
+            "where": where_the_time_went(journal, episode)}
 
 
-def plain(port: str, steps: int, rate: float) -> dict:
-    """The peer: pyserial, one thread, read until the STATE of each CMD or the next deadline."""
+def where_the_time_went(journal: Path, episode) -> dict:
+    """The profile of the late steps, from the journal alone: for each step, the host times at
+    which its CMD was written and its STATE read (the reader thread stamps every chunk), and the
+    STATE's device timestamp, on the host's clock by the smallest one-way delay seen. Each lost
+    sample is put down to the first part of its round trip that ran past the step's deadline:
+
+    - ``loop``: the control loop wrote the CMD late (it woke late, or the last step overran);
+    - ``device``: the emulator answered after the deadline (its process was not running);
+    - ``reader``: the STATE was on the line in time, the reader thread read it late;
+    - ``handover``: the reader had it in time, the control loop took it from the queue late.
+
+    Beside the counts, the p99 and max over all steps of each part's delay (ms)."""
+    sent, answered, decoder = {}, {}, p.Decoder()
+    for direction, stamp, data in Journal.read_bytes(journal / "bytes.log"):
+        if direction == Journal.SENT:
+            message = p.decode(data[:-1])
+            if message.kind == "CMD":
+                sent[message.seq] = stamp
+            continue
+        for message in decoder.feed(data):
+            if message.kind == "STATE":
+                answered.setdefault(message["ack_seq"], (stamp, message.timestamp_us * 1e-6))
+    steps = [json.loads(line) for line in (journal / "samples.jsonl").read_text().splitlines()]
+    steps = sorted((r["step"], r["seq"], r.get("event") == "missing sample") for r in steps
+                   if "step" in r and "seq" in r and r.get("event") in (None, "missing sample"))
+    period = 1.0 / episode.rate_hz
+    kept = [seq for _, seq, missing in steps if not missing]
+    began = float(np.median([sent[seq] - t for seq, t in zip(kept, episode.host_time)]))  # on the journal's clock
+    offset = min(read - device for read, device in answered.values())  # device clock to host clock
+    parts = {"loop": [], "device": [], "reader": [], "handover": [
+        began + t + latency - answered[seq][0] for seq, t, latency in zip(kept, episode.host_time, episode.latency_s)]}
+    blamed = dict.fromkeys(parts, 0) | {"never answered": 0}
+    for step, seq, missing in steps:
+        start, deadline = began + step * period, began + (step + 1) * period
+        if seq not in answered:
+            blamed["never answered"] += missing
+            continue
+        read, device = answered[seq][0], answered[seq][1] + offset
+        parts["loop"].append(sent[seq] - start)
+        parts["device"].append(device - sent[seq])
+        parts["reader"].append(read - device)
+        if missing:
+            blamed["loop" if sent[seq] > deadline else "device" if device > deadline
+                   else "reader" if read > deadline else "handover"] += 1
+    delays = {part: {"p99_ms": float(np.percentile(values, 99) * 1e3), "max_ms": float(np.max(values) * 1e3)}
+              for part, values in parts.items() if values}
+    return {"lost_samples_blamed_on": blamed, "delays": delays}
+
+
+def plain(port: str, steps: int, rate: float, realtime: bool = False) -> dict:
+    """The peer: pyserial, one thread, read until the STATE of each CMD or the next deadline.
+    Always at the default policy, ``realtime`` or not: it busy-polls, and under SCHED_FIFO it
+    starves the kernel's worker that moves the pseudo-terminal's bytes (2 s of it lost 583 of
+    1000 samples so)."""
     import serial
 
     link = serial.Serial(port, 1_000_000, timeout=0)
@@ -202,6 +264,17 @@ def timings(repeats: int) -> None:
               f"{asserted})")
 
 
+def stolen_ms() -> float:
+    """The time the hypervisor has taken from this virtual machine's CPUs since boot (the
+    ``steal`` column of /proc/stat, in ms; 0 where there is none): time in which no process
+    here ran, whatever its priority."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) * 1000 / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def cpu_load(seconds: float):
     """A process that keeps one core busy for ``seconds`` and then ends by itself."""
     program = f"import time\nend = time.monotonic() + {seconds!r}\nwhile time.monotonic() < end:\n    pass\n"
@@ -217,6 +290,9 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=500.0)
     parser.add_argument("--no-load", action="store_true", help="no CPU-bound process beside the benchmark")
     parser.add_argument("--emulators", default="python,firmware", help="which emulators, in order (python,firmware)")
+    parser.add_argument("--realtime", action="store_true",
+                        help="the emulators (hardware emulate --realtime) and the driver (Rig(realtime=True)) under "
+                             "SCHED_FIFO; the plain loop stays at the default policy")
     parser.add_argument("--timings", action="store_true",
                         help="the timings tests/test_hardware.py does not assert, instead of the comparison")
     parser.add_argument("--repeats", type=int, default=5, help="runs of --timings (medians over them)")
@@ -230,26 +306,33 @@ def main() -> None:
         raise SystemExit(f"--emulators takes a list of {', '.join(EMULATOR_FLAGS)}")
     combinations = [(kind, name, loop) for kind in kinds for name, loop in (("sigmascope", ours), ("plain", plain))]
     load = None if args.no_load else cpu_load(len(combinations) * (args.seconds + 30))
-    results = {"load": "none" if load is None else "one core busy"}
+    results = {"load": "none" if load is None else "one core busy", "realtime": args.realtime}
     try:
         for kind, name, loop in combinations:
-            process, port = emulator(*EMULATOR_FLAGS[kind])
+            process, port = emulator(*EMULATOR_FLAGS[kind], *(["--realtime"] if args.realtime else []))
+            stolen = stolen_ms()
             try:
-                result = loop(port, steps, args.rate)
+                result = loop(port, steps, args.rate, args.realtime)
             finally:
                 result_rejected = stop(process)["rejected_frames"]
-            results[f"{name} / {kind}"] = {**result, "emulator_rejected_frames": result_rejected}
+            results[f"{name} / {kind}"] = {**result, "emulator_rejected_frames": result_rejected,
+                                           "stolen_ms": stolen_ms() - stolen}
     finally:
         if load is not None:
             load.kill()
             load.wait()
     print(json.dumps(results))
-    print(f"{steps} steps at {args.rate:.0f} Hz each, load: {results['load']}")
+    print(f"{steps} steps at {args.rate:.0f} Hz each, load: {results['load']}, "
+          f"{'SCHED_FIFO' if args.realtime else 'the default scheduling'}")
     for kind, name, _ in combinations:
         r = results[f"{name} / {kind}"]
         print(f"  {name:10s} against the {kind:8s} emulator: missed deadlines {r['missed_deadlines']}, lost samples "
               f"{r['lost_samples']}, round trip p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, "
-              f"max {r['max_ms']:.2f} ms")
+              f"max {r['max_ms']:.2f} ms; {r['stolen_ms']:.0f} ms stolen by the hypervisor")
+        if "where" in r:
+            delays = ", ".join(f"{part} {d['p99_ms']:.2f} / {d['max_ms']:.2f}"
+                               for part, d in r["where"]["delays"].items())
+            print(f"    lost samples blamed on {r['where']['lost_samples_blamed_on']}; p99 / max delay (ms): {delays}")
     for kind in kinds:
         ratio = results[f"sigmascope / {kind}"]["p50_ms"] / results[f"plain / {kind}"]["p50_ms"]
         print(f"  p50 ratio sigmascope / plain against the {kind} emulator: {ratio:.2f}")

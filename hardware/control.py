@@ -25,7 +25,7 @@ import numpy as np
 
 from sigmascope.hardware import protocol as p
 from sigmascope.hardware.errors import LinkLost, Refused, RigError
-from sigmascope.hardware.link import answers
+from sigmascope.hardware.link import answers, realtime_priority
 
 if TYPE_CHECKING:
     from sigmascope.hardware.driver import Rig
@@ -71,11 +71,12 @@ def run_episode(rig: Rig, controller: Callable[[p.Message], float], steps: int, 
     rig.arm()
     began = time.monotonic()
     try:
-        for step in range(steps):
-            if period:
-                _wait_for_deadline(result, began + step * period, period)
-            if not _control_step(rig, controller, result, step, began, period):
-                break
+        with realtime_priority(rig.realtime):  # the steps only: the journal's fsync below runs as before
+            for step in range(steps):
+                if period:
+                    _wait_for_deadline(result, began + step * period, period)
+                if not _control_step(rig, controller, result, step, began, period):
+                    break
     except LinkLost as error:
         result.aborted = str(error)
         raise

@@ -18,6 +18,9 @@ parts live beside it, and their public names are re-exported here:
 - **Reconnection.** ``reconnect()`` retries with exponential backoff and compares the boot id.
   A new one means the device rebooted and its zero is lost: ``zeroed`` is then false, and
   positions mean nothing until ``zero()``.
+- **Real time.** ``realtime=True`` runs the reader thread, and the control loop during
+  episodes, under SCHED_FIFO (``hardware.link.realtime_priority``), as control loops on a
+  bench are run, so that other work on the computer cannot delay a step past its deadline.
 - **Reset.** ``reset()`` damps the swing until the arm is at rest for a set time, or fails
   after a timeout.
 - **Errors** (``hardware.errors``): every one a user must act on is a ``RigError``.
@@ -60,8 +63,9 @@ class Rig(Link):
     ``session()`` so that it is disarmed whatever happens."""
 
     def __init__(self, port: str, journal: Path, current_limit_ma: int = 1000, watchdog_ms: int = 50,
-                 slew_ma_per_ms: int = 0, link_timeout: float = 0.5, baudrate: int = 1_000_000, speed: float = 1.0):
-        super().__init__(port, journal, link_timeout=link_timeout, baudrate=baudrate)
+                 slew_ma_per_ms: int = 0, link_timeout: float = 0.5, baudrate: int = 1_000_000, speed: float = 1.0,
+                 realtime: bool = False):
+        super().__init__(port, journal, link_timeout=link_timeout, baudrate=baudrate, realtime=realtime)
         if not speed >= 1.0:
             raise RigError(f"speed must be at least 1 (real time), got {speed!r}")
         self.host_limit_ma, self.watchdog_ms, self.slew_ma_per_ms = current_limit_ma, watchdog_ms, slew_ma_per_ms

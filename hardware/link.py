@@ -4,11 +4,17 @@ waiting for a reply, and requests that are retried when their answer is lost.
 
 A read error, or a silence longer than ``link_timeout`` while several messages in a row went
 unanswered, marks the link lost: the next send or wait raises ``LinkLost``, naming the journal.
+
+With ``realtime=True`` the reader thread runs, and the control loop runs during episodes, under
+Linux's SCHED_FIFO real-time policy (``realtime_priority``): a busy core then cannot keep them
+waiting for the CPU past a control period. It needs root, CAP_SYS_NICE or an ``rtprio`` limit
+(``ulimit -r``); without one, ``open()`` says so.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import queue
 import sys
 import threading
@@ -22,6 +28,29 @@ from sigmascope.hardware.errors import LinkLost, Refused, RigError
 from sigmascope.hardware.journal import Journal
 
 SWITCH_INTERVAL = 2e-4  # s
+REALTIME_PRIORITY = 50  # SCHED_FIFO priority (1-99) of the driver's threads with realtime=True
+DEVICE_PRIORITY = 60  # an emulator's with --realtime: above the driver's, as the rig's own CPU would be
+
+
+@contextlib.contextmanager
+def realtime_priority(enabled: bool = True, priority: int = REALTIME_PRIORITY):
+    """The calling thread under SCHED_FIFO at ``priority`` for the block, then as it was (Linux
+    applies a policy per thread; threads started inside the block inherit it). ``RigError``
+    when the system refuses it."""
+    if not enabled:
+        yield
+        return
+    try:
+        policy, parameters = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as error:  # AttributeError: no such call on this system
+        raise RigError(f"real-time scheduling (SCHED_FIFO) was refused ({error}): it needs root, CAP_SYS_NICE or "
+                       "an rtprio limit (ulimit -r, or 'rtprio' in /etc/security/limits.conf); or run without "
+                       "--realtime") from None
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, policy, parameters)
 
 
 def answers(message: p.Message, seq: int) -> bool:
@@ -33,8 +62,10 @@ def answers(message: p.Message, seq: int) -> bool:
 class Link:
     """The port, its reader thread and the session's journal; ``open()`` before sending."""
 
-    def __init__(self, port: str, journal: Path, link_timeout: float = 0.5, baudrate: int = 1_000_000):
+    def __init__(self, port: str, journal: Path, link_timeout: float = 0.5, baudrate: int = 1_000_000,
+                 realtime: bool = False):
         self.port, self.baudrate = port, baudrate
+        self.realtime = realtime
         self.link_timeout = link_timeout
         self.journal = Journal(Path(journal))
         self.decoder = p.Decoder()
@@ -70,8 +101,14 @@ class Link:
             raise RigError(f"cannot open {self.port}: {error}") from None
         self._lost, self._last_byte = None, time.monotonic()
         self._closing.clear()
-        self._reader = threading.Thread(target=self._read_loop, name="rig-reader", daemon=True)
-        self._reader.start()
+        reader = threading.Thread(target=self._read_loop, name="rig-reader", daemon=True)
+        try:
+            with realtime_priority(self.realtime):  # the reader inherits the policy; this thread gets its own back
+                reader.start()
+        except RigError:
+            self.close()
+            raise
+        self._reader = reader
 
     def close(self) -> None:
         self._closing.set()

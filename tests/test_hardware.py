@@ -402,3 +402,32 @@ def test_a_stalled_firmware_trips_its_watchdog_and_the_episode_says_so(either, t
     (refused,) = _journal(tmp_path, "refused")
     assert episode.missing >= 1 and len(episode.position) + episode.missing == refused["step"]
     assert len(_journal(tmp_path, "missing sample")) == episode.missing
+
+
+def test_realtime_runs_the_reader_and_the_steps_under_sched_fifo_and_gives_the_policy_back(emulated, tmp_path):
+    import os
+    import threading
+
+    from sigmascope.hardware.link import REALTIME_PRIORITY
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError:  # not root and no rtprio limit: the refusal must be a clear RigError
+        with pytest.raises(RigError, match="rtprio"):
+            _rig(emulated, tmp_path, realtime=True).open()
+        return
+    seen = []
+
+    def controller(state):
+        seen.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
+        return 100.0
+
+    with _rig(emulated, tmp_path, realtime=True).session() as rig:
+        reader = next(t for t in threading.enumerate() if t.name == "rig-reader")
+        assert os.sched_getscheduler(reader.native_id) == os.SCHED_FIFO
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's own thread only during episodes
+        episode = rig.episode(controller, steps=20, rate_hz=100)
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    assert len(episode.position) + episode.missing == 20
+    assert set(seen) == {(os.SCHED_FIFO, REALTIME_PRIORITY)}

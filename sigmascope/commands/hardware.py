@@ -31,6 +31,10 @@ def add_arguments(parser) -> None:
     emulate.add_argument("--lockstep", type=rate_hz, metavar="HZ",
                          help="a virtual clock in lock-step with a host controlling at HZ: each CMD moves the device "
                               "time by one control period (the host may then run faster than real time)")
+    emulate.add_argument("--realtime", action="store_true",
+                         help="run the emulator under the SCHED_FIFO real-time policy, above the driver's, as a "
+                              "rig's own microcontroller is never kept waiting by the host's other work (Linux; "
+                              "needs root, CAP_SYS_NICE or an rtprio limit)")
     check = actions.add_parser("check", help="INFO, sensor sanity and round-trip latency of a rig")
     check.add_argument("--port", required=True, help="the serial port (e.g. /dev/ttyACM0, or an emulator's)")
     check.add_argument("--pings", type=positive_int, default=200, help="round trips to time (default 200)")
@@ -59,6 +63,10 @@ def _add_train_arguments(train) -> None:
                        help="with --emulate: the emulated rig in lock-step (its clock moves one control period per "
                             "command) and the episodes this many times faster than real time, or 'max' (default 1: "
                             "real time)")
+    train.add_argument("--realtime", action="store_true",
+                       help="the driver's reader thread and control loop under the SCHED_FIFO real-time policy "
+                            "(and with --emulate the emulator above them), so that other work cannot delay a step "
+                            "(Linux; needs root, CAP_SYS_NICE or an rtprio limit)")
     train.add_argument("--seed", type=int, default=0, help="seed of the start policy and the optimizer")
     train.add_argument("--out", required=True, type=Path, help="folder for the checkpoint, the log and the journal")
 
@@ -99,6 +107,7 @@ def _train(args) -> int:
     from sigmascope.hardware.driver import Rig
     from sigmascope.hardware.emulator import Emulator, EmulatorOptions, lockstep_ticks
     from sigmascope.hardware.firmware_emulator import FirmwareEmulator
+    from sigmascope.hardware.link import DEVICE_PRIORITY, realtime_priority
     from sigmascope.hardware.train import RECORD, costs, train
     from sigmascope.landscapes.mujoco import pendulum
     from sigmascope.landscapes.mujoco.policy import Policy
@@ -118,12 +127,13 @@ def _train(args) -> int:
         port = args.port
         if args.emulate:
             options = EmulatorOptions(lockstep_ticks=ticks)
-            port = stack.enter_context(FirmwareEmulator(options) if args.firmware else Emulator(options)).path
+            with realtime_priority(args.realtime, DEVICE_PRIORITY):  # its threads and process inherit it
+                port = stack.enter_context(FirmwareEmulator(options) if args.firmware else Emulator(options)).path
             pace = "" if args.speed == 1.0 else ", in lock-step, " + (
                 "as fast as the round trips go" if math.isinf(args.speed) else f"{args.speed:g} x real time")
             print(f"emulated rig on {port}{pace}", flush=True)
         rig = stack.enter_context(Rig(port, args.out / "journal", current_limit_ma=args.current_limit,
-                                      speed=args.speed).session())
+                                      speed=args.speed, realtime=args.realtime).session())
         rig.reset(rest_time=0.5)
         rig.zero()  # hanging at rest is phi = 0, the task's frame
         policy = Policy.mlp(2 * pendulum.HISTORY, pendulum.HIDDEN, 1, squash=True)
@@ -140,14 +150,22 @@ def _train(args) -> int:
 
 def _emulate(args) -> int:
     """Run an emulated rig until Ctrl-C or SIGTERM; on the way out, one JSON line of what happened."""
-    from sigmascope.hardware.emulator import Emulator, EmulatorOptions, lockstep_ticks
+    from sigmascope.hardware.emulator import EmulatorOptions, lockstep_ticks
+    from sigmascope.hardware.link import DEVICE_PRIORITY, realtime_priority
 
     ticks = None if args.lockstep is None else lockstep_ticks(args.lockstep)  # ticks per control period
     options = EmulatorOptions(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate, stall_at=args.stall_at,
                               stall_for=args.stall_for, unplug_at=args.unplug_at, reboot_at=args.reboot_at,
                               seed=args.seed, lockstep_ticks=ticks)
-    if args.firmware:
-        return _emulate_firmware(options)
+    with realtime_priority(args.realtime, DEVICE_PRIORITY):  # the emulator's threads and program inherit it
+        if args.firmware:
+            return _emulate_firmware(options)
+        return _emulate_python(options)
+
+
+def _emulate_python(options) -> int:
+    from sigmascope.hardware.emulator import Emulator
+
     emulator = Emulator(options)
     path = emulator.start()
     try:
