@@ -191,7 +191,8 @@ def check_returns(runs, seeds):
 
     print(f"\nfinal returns (first repetition): each final mean's mean return over the same {CHECK_EPISODES} "
           "episodes of jax:CartPole-v1 | its own in-run return (one episode)")
-    print(f"{'method':12s} {'seeds':>5s} {'median':>7s} {'min':>7s} {'max':>7s} {'tolerance':>9s}  per seed (scored | in-run)")
+    print(f"{'method':12s} {'seeds':>5s} {'median':>7s} {'min':>7s} {'max':>7s} {'tolerance':>9s}  "
+          "per seed (scored | in-run)")
     ours = scored["sigmascope"]
     failures = []
     for part, values in scored.items():
@@ -278,8 +279,8 @@ def main(argv=None):
     def med(part, pick):
         return statistics.median(pick(r) for r in runs[part])
 
-    print(f"\n{'part':12s} {'median s':>9s} {'min s':>7s} {'max s':>7s} {'compile s':>10s} {'scaled to ' + str(len(seeds)) + ' seeds':>18s} "
-          f"{'peak MiB':>9s} {'startup s':>9s}")
+    print(f"\n{'part':12s} {'median s':>9s} {'min s':>7s} {'max s':>7s} {'compile s':>10s} "
+          f"{'scaled to ' + str(len(seeds)) + ' seeds':>18s} {'peak MiB':>9s} {'startup s':>9s}")
     for part in parts:
         times = [r["seconds"] for r in runs[part]]
         print(f"{part:12s} {statistics.median(times):9.2f} {min(times):7.2f} {max(times):7.2f} "

@@ -479,7 +479,11 @@ def main(argv=None):
             parts = tuple(p for p in parts if p in {SHORT[w] for w in wanted})
         iterations = chosen[name] or (quick if args.quick else default)
         print(f"\n{name} (CMA_diagonal={diagonal}), {iterations} iterations", flush=True)
-        runs = take_turns(parts, repeats, lambda part: run_worker(part, diagonal, iterations, words))
+
+        def one(part, diagonal=diagonal, iterations=iterations):
+            return run_worker(part, diagonal, iterations, words)
+
+        runs = take_turns(parts, repeats, one)
         failures += check_agreement(name, runs, parts)
         headlines[name] = report(name, runs, parts, iterations)
     print(f"\nload average after: {', '.join(f'{v:.2f}' for v in os.getloadavg())}")

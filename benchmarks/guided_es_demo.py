@@ -168,7 +168,8 @@ def compare_gaps(first):
     import numpy as np
 
     print("\nfinal loss - loss* (f* - fitness at the final mean), first repetition")
-    print(f"{'method':34s} {'sigmascope median':>18s} {'evosax median':>14s}  {'allowed excess':>14s}  per seed (sigmascope | evosax)")
+    print(f"{'method':34s} {'sigmascope median':>18s} {'evosax median':>14s}  {'allowed excess':>14s}  "
+          "per seed (sigmascope | evosax)")
     failures = []
     for slug in (*ES_SLUGS, "surrogate-descent"):
         ours = np.asarray(first["sigmascope"]["gaps"][slug])
@@ -235,10 +236,12 @@ def main(argv=None):
     print("\nratio of medians, evosax / sigmascope (how many times faster sigmascope is), compilation included:")
     print(f"  {ratio:.2f}x  (target >= {TARGET:g}x: {'met' if ratio >= TARGET else 'NOT met'})")
     for slug in ES_SLUGS:
-        one = med("evosax", lambda r, s=slug: r["per_config"][s]) / med("sigmascope", lambda r, s=slug: r["per_config"][s])
+        one = (med("evosax", lambda r, s=slug: r["per_config"][s])
+               / med("sigmascope", lambda r, s=slug: r["per_config"][s]))
         print(f"  {slug}: {one:.2f}x")
     print(f"  without compilation: {warm:.2f}x")
-    print("  per repetition: " + ", ".join(f"{v:.2f}x" for v in each) + f"  (min {min(each):.2f}x, max {max(each):.2f}x)")
+    print("  per repetition: " + ", ".join(f"{v:.2f}x" for v in each)
+          + f"  (min {min(each):.2f}x, max {max(each):.2f}x)")
     if failures:
         print("\nfinal loss - loss*: sigmascope is worse than evosax:\n  " + "\n  ".join(failures))
         sys.exit(1)

@@ -146,10 +146,12 @@ def main(argv=None):
     rate = {part: statistics.median(steps / r["seconds"] for r in runs[part]) for part in PARTS}
     print(f"\n{count} policies, {steps} env steps per part (medians of {repeats} fresh processes):")
     for part in PARTS:
-        print(f"  {part:12s} {rate[part]:8.0f} env steps/s   peak RSS {statistics.median(r['peak'] for r in runs[part]):.0f} MiB")
+        print(f"  {part:12s} {rate[part]:8.0f} env steps/s   "
+              f"peak RSS {statistics.median(r['peak'] for r in runs[part]):.0f} MiB")
     for part, target in TARGETS.items():
         ratio = rate["sigmascope"] / rate[part]
-        each = ", ".join(f"{(steps / s['seconds']) / (steps / o['seconds']):.2f}" for s, o in zip(runs["sigmascope"], runs[part]))
+        each = ", ".join(f"{(steps / s['seconds']) / (steps / o['seconds']):.2f}"
+                         for s, o in zip(runs["sigmascope"], runs[part]))
         print(f"  sigmascope / {part}: {ratio:.2f}x (target >= {target:g}x: {'met' if ratio >= target else 'NOT met'}; "
               f"per repetition {each})")
     if failures:

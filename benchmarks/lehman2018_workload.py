@@ -303,7 +303,8 @@ def check_agreement(runs):
     from sigmascope.recipes import lehman2018
 
     print("\nmedian final mean (x, y) per configuration, first repetition; tolerance against sigmascope")
-    print(f"{'configuration':26s} {'sigmascope':>19s} {'numpy':>19s} {'evosax':>19s}  {'tol numpy':>9s} {'tol evosax':>10s}")
+    print(f"{'configuration':26s} {'sigmascope':>19s} {'numpy':>19s} {'evosax':>19s}  "
+          f"{'tol numpy':>9s} {'tol evosax':>10s}")
     failures = []
     for config in lehman2018.configurations():
         key = key_of(config)
@@ -349,8 +350,8 @@ def main(argv=None):
     from sigmascope.recipes import lehman2018
 
     seeds, iterations = (3, 300) if args.quick else (len(lehman2018.DEFAULT_SEEDS), lehman2018.ITERATIONS)
-    print(f"lehman2018 workload: {len(lehman2018.configurations())} configurations x {seeds} seeds x {iterations} iterations, "
-          f"{args.repeats} repetitions per part, each in a fresh process")
+    print(f"lehman2018 workload: {len(lehman2018.configurations())} configurations x {seeds} seeds x "
+          f"{iterations} iterations, {args.repeats} repetitions per part, each in a fresh process")
     runs = take_turns(PARTS, args.repeats, lambda part: run_worker(part, seeds, iterations))
 
     failures = check_agreement({part: results[0] for part, results in runs.items()})

@@ -59,8 +59,8 @@ def main() -> None:
         peer = massspring.simulate_numpy(thetas)[:, massspring.HEAD, 0] - massspring.robot_b().positions[0, 0]
         agree = float(np.max(np.abs(ours - peer)))
         assert agree < 1e-9, agree
-        jax_s = median_seconds(lambda: fitness(batch, None).block_until_ready(), args.repeats)
-        numpy_s = median_seconds(lambda: massspring.simulate_numpy(thetas), max(3, args.repeats // 2))
+        jax_s = median_seconds(lambda batch=batch: fitness(batch, None).block_until_ready(), args.repeats)
+        numpy_s = median_seconds(lambda thetas=thetas: massspring.simulate_numpy(thetas), max(3, args.repeats // 2))
         rows.append({"population": population, "jax_seconds": jax_s, "numpy_seconds": numpy_s,
                      "jax_simulations_per_s": population / jax_s, "numpy_simulations_per_s": population / numpy_s,
                      "ratio": numpy_s / jax_s, "max_difference": agree})

@@ -118,7 +118,8 @@ def traffic(args, jax):
                 candidates, state = jax.jit(es.ask)(state)
                 evaluator(state, candidates, 0)
                 rows[(landscape.dimension, label)] = dict(evaluator.traffic)
-                print(f"  {landscape.dimension:6d} parameters, candidates as {label:7s}: {evaluator.traffic}", flush=True)
+                print(f"  {landscape.dimension:6d} parameters, candidates as {label:7s}: {evaluator.traffic}",
+                      flush=True)
     return {f"{n} {label}": row for (n, label), row in rows.items()}
 
 

@@ -128,8 +128,8 @@ def main(argv=None):
           f"{'met' if warm < TARGETS['study_seconds'] else 'NOT met'})")
     print(f"  sigmascope, first call (compiles) {med('study', 'first'):.2f} s")
     print(f"  plain numpy           {1e3 * plain:8.2f} ms   ratio numpy / sigmascope {plain / warm:.2f}x")
-    print(f"  scores agree: sigmascope {results['study'][0]['score']:.4f}, numpy {results['study'][0]['numpy_score']:.4f} "
-          "(different normals: equal within sampling error)")
+    print(f"  scores agree: sigmascope {results['study'][0]['score']:.4f}, "
+          f"numpy {results['study'][0]['numpy_score']:.4f} (different normals: equal within sampling error)")
     seconds, megabytes = med("report", "seconds"), med("report", "bytes") / 1e6
     one = results["report"][0]
     print(f"\nreport of {one['runs']} runs x {one['iterations']} iterations, {one['figures']} figures "
@@ -141,7 +141,8 @@ def main(argv=None):
           f"{one['json_bytes'] / 1e6:.2f} MB   target < {TARGETS['report_mb']:g} MB: "
           f"{'met' if megabytes < TARGETS['report_mb'] else 'NOT met'}")
     print(f"  peak RSS {med('report', 'peak'):.0f} MiB (records made in the same process, before the clock)")
-    failed = warm >= TARGETS["study_seconds"] or seconds >= TARGETS["report_seconds"] or megabytes >= TARGETS["report_mb"]
+    failed = (warm >= TARGETS["study_seconds"] or seconds >= TARGETS["report_seconds"]
+              or megabytes >= TARGETS["report_mb"])
     sys.exit(1 if failed else 0)
 
 

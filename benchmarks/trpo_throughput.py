@@ -344,7 +344,7 @@ def work_update(jit, calls, start):
     policy_times, value_times = [], []
     began = time.perf_counter()
     with mode:
-        for call in range((3 if jit else 1) + calls):
+        for _call in range((3 if jit else 1) + calls):
             policy_seconds, (new_params, info) = _timed(trpo_step, params, batch, outputs, settings)
             value_seconds, (new_values, _, value_info) = _timed(fit_value, value_params, value_net.values,
                                                                 batch.observations, batch.returns, key, settings,

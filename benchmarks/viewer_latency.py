@@ -33,7 +33,8 @@ def frames(raw: bytes) -> list[dict]:
     import zstandard
 
     size, packed = int.from_bytes(raw[:8], "little"), int.from_bytes(raw[8:16], "little")
-    return msgspec.msgpack.decode(zstandard.ZstdDecompressor().decompress(raw[16:16 + packed], max_output_size=size))["messages"]
+    body = zstandard.ZstdDecompressor().decompress(raw[16:16 + packed], max_output_size=size)
+    return msgspec.msgpack.decode(body)["messages"]
 
 
 def latencies(port: int, slider_label: str, last_node: str, targets: list[int]) -> list[float]:

@@ -190,7 +190,7 @@ class Emulator:
         close(self._master, self._slave)
         self._master = self._slave = None
 
-    def __enter__(self) -> "Emulator":
+    def __enter__(self) -> Emulator:
         self.start()
         return self
 

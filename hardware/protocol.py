@@ -19,8 +19,8 @@ microseconds or milliseconds as named.
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator
 
 PROTOCOL_VERSION = 1
 HEADER = struct.Struct("<BHI")  # type, seq, timestamp_us

@@ -47,7 +47,8 @@ def problem(rows: int = ROWS, columns: int = COLUMNS, seed: int = PROBLEM_SEED):
     return a, b, bias, solution, best_loss
 
 
-def make(rows: int = ROWS, columns: int = COLUMNS, seed: int = PROBLEM_SEED, noise_scale: float = NOISE_SCALE) -> Landscape:
+def make(rows: int = ROWS, columns: int = COLUMNS, seed: int = PROBLEM_SEED,
+         noise_scale: float = NOISE_SCALE) -> Landscape:
     a, b, bias, _, best_loss = problem(rows, columns, seed)
 
     def loss(thetas, dtype):

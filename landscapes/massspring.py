@@ -231,7 +231,10 @@ def simulate(theta, collision: str = "naive", robot: Robot | None = None, consta
     controller = Controller.for_robot(robot, c)
     dtype = jnp.result_type(theta)
     w1, b1, w2, b2 = controller.unpack(theta, jnp)
-    as_array = lambda values: jnp.asarray(values, dtype=dtype)
+
+    def as_array(values):
+        return jnp.asarray(values, dtype=dtype)
+
     incidence, rest = as_array(robot.incidence()), as_array(robot.rest_lengths)
     stiffness, strength = as_array(robot.stiffness), as_array(robot.actuation)
     ends_a, ends_b = robot.springs[:, 0], robot.springs[:, 1]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Callable
+from collections.abc import Callable
 
 from sigmascope.files import canonical_json
 from sigmascope.landscapes import references

@@ -225,7 +225,7 @@ class Optimizer:
             config.update(learning_rate=None, momentum=None, update=None)
         return config
 
-    def for_landscape(self, landscape) -> "Optimizer":
+    def for_landscape(self, landscape) -> Optimizer:
         """This optimizer as it runs on ``landscape``: a per-layer rule (Fromage) without layers
         of its own takes the ones the landscape names (``constants["layers"]``)."""
         layers = landscape.constants.get("layers")

@@ -17,7 +17,8 @@ runners pass them in). Without it the whole vector is one layer.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import optax

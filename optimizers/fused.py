@@ -11,7 +11,7 @@ the same extra step at t = T, so the two agree to rounding.
 from __future__ import annotations
 
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp

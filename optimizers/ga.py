@@ -140,7 +140,8 @@ class GeneticAlgorithm(Optimizer):
             elite, parents = candidates[order[0]], candidates[order[: self.truncation]]
             next_candidates = state.memory.candidates
         elite, parents, next_candidates = where_tree(
-            any_finite, (elite, parents, next_candidates), (state.mean, state.memory.individuals, state.memory.candidates))
+            any_finite, (elite, parents, next_candidates),
+            (state.mean, state.memory.individuals, state.memory.candidates))
         state, info = tallied(state, candidates, fitness, jnp.zeros((), state.mean.dtype))
         return state._replace(mean=elite, memory=Parents(parents, next_candidates)), info
 

@@ -61,11 +61,12 @@ def _ray():
 
 
 def _loopback_only(on: bool = True) -> None:
-    """Make a local Ray listen on 127.0.0.1 only (``on``), or let Ray decide again. Ray binds its servers (GCS, raylet, every
-    worker's gRPC server) to the node's address on all interfaces, and has no option to bind
-    them to loopback; but a node that is not part of a cluster takes 127.0.0.1 as its address,
-    and Ray decides that by ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER`` (read when Ray is imported,
-    and inherited by the processes it starts). tests/test_ray_backend.py checks every listener."""
+    """Make a local Ray listen on 127.0.0.1 only (``on``), or let Ray decide again. Ray binds its
+    servers (GCS, raylet, every worker's gRPC server) to the node's address on all interfaces, and
+    has no option to bind them to loopback; but a node that is not part of a cluster takes
+    127.0.0.1 as its address, and Ray decides that by ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER`` (read
+    when Ray is imported, and inherited by the processes it starts). tests/test_ray_backend.py
+    checks every listener."""
     if on:
         os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
     else:
@@ -125,7 +126,8 @@ class RayBackend(Backend):
 
     name = "ray"
 
-    def __init__(self, address: str | None = None, workers: int | None = None, parts_per_worker: int = PARTS_PER_WORKER):
+    def __init__(self, address: str | None = None, workers: int | None = None,
+                 parts_per_worker: int = PARTS_PER_WORKER):
         if workers is not None and (not isinstance(workers, int) or workers < 1):
             raise LandscapeError(f"workers must be an integer >= 1, got {workers!r}")
         self.address, self.parts_per_worker = address, parts_per_worker

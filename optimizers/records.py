@@ -14,10 +14,11 @@ fitness (T,) -- the quantity ES maximizes --, ``sigma`` (T,), ``evaluations`` cu
 after the iteration (T,), ``wall_time`` seconds since the run started, cumulative (T,),
 ``nonfinite`` fitness values seen (T,). A stateful landscape (one that normalizes observations
 with running statistics) leaves ``landscape_state`` in record.json: the state ``final_fitness``
-was measured with, which studies of the final mean restore. Then ``final_mean`` (n,) after all T updates,
-``final_fitness`` at it and ``final_expected_fitness`` of a population sampled around it. Optionally ``population`` (K, P, n) and ``population_fitness`` (K, P)
-at iterations ``population_iterations`` (K,); and for large n, ``mean`` may keep only the
-iterations ``mean_iterations`` (J,) instead of every one.
+was measured with, which studies of the final mean restore. Then ``final_mean`` (n,) after all T
+updates, ``final_fitness`` at it and ``final_expected_fitness`` of a population sampled around
+it. Optionally ``population`` (K, P, n) and ``population_fitness`` (K, P) at iterations
+``population_iterations`` (K,); and for large n, ``mean`` may keep only the iterations
+``mean_iterations`` (J,) instead of every one.
 
 Counting: ``evaluations`` counts the candidates the optimizer asked for; the diagnostic
 evaluation of the fitness at the mean is not counted (ES itself never needs it).
@@ -204,7 +205,7 @@ class RunRecord:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "RunRecord":
+    def load(cls, path: str | os.PathLike) -> RunRecord:
         path = Path(path)
         try:
             with zipfile.ZipFile(path) as archive:

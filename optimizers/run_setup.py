@@ -10,7 +10,8 @@ them here, so ask/tell and fused runs of one seed draw the same numbers.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp

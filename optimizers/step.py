@@ -16,7 +16,8 @@ vmapped over runs. What iteration t records is defined here, once:
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 

@@ -31,7 +31,8 @@ NORMALIZED_EPSILON = 1e-6  # the reference's guard against a zero gradient
 WITH_MOMENTUM = ("sgd", "momentum")
 
 
-def make_rule(name: str, layers=None, learning_rate: float = 0.0, momentum: float = 0.0) -> optax.GradientTransformation:
+def make_rule(name: str, layers=None, learning_rate: float = 0.0,
+              momentum: float = 0.0) -> optax.GradientTransformation:
     """The transformation for ``name``, its hyperparameters injected into its state: optimizers
     set theirs there (see ``init``; they may be traced), and a caller that wants the rule at
     fixed values gives them here (a simulator stepping with the run's own rule, Kurenkov &

@@ -60,7 +60,8 @@ def expected_fitness_along(record: RunRecord, landscape: Landscape, samples: int
         spread = sigmas
     key = jax.random.key(seed)
     if landscape.pure_jax:
-        values = _sampled_means(landscape.fitness_fn, jnp.asarray(means), jnp.asarray(spread, means.dtype), key, samples)
+        values = _sampled_means(landscape.fitness_fn, jnp.asarray(means), jnp.asarray(spread, means.dtype),
+                                key, samples)
     else:
         noise = np.asarray(jax.random.normal(key, (len(means), samples, landscape.dimension)))
         values = np.asarray(landscape.fitness(means[:, None] + spread[:, None, None] * noise, key)).mean(axis=1)

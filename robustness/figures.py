@@ -57,7 +57,8 @@ def landscape_map(name: str, grid: dict, trajectories: list[dict], populations: 
         data.append({
             "type": "scatter", "mode": "lines", "x": _typed(run["x"]), "y": _typed(run["y"]),
             "line": {"color": run["colour"], "width": 1.5}, "name": run["label"], "legendgroup": run["label"],
-            "showlegend": run["label"] not in shown, "hovertemplate": f"{run['label']} seed {run['seed']}<extra></extra>",
+            "showlegend": run["label"] not in shown,
+            "hovertemplate": f"{run['label']} seed {run['seed']}<extra></extra>",
         })
         shown.add(run["label"])
     layout = _layout(f"{name}: mean trajectories", "x", "y")

@@ -24,8 +24,8 @@ perturbations with fitness - baseline >= q (unperturbed - baseline).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Sequence
 
 import numpy as np
 

@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import csv
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -82,7 +82,7 @@ class ScalarLog:
         """What the folder gets, for people: "CSV and TensorBoard" or "CSV"."""
         return "CSV and TensorBoard" if self.tensorboard else "CSV"
 
-    def run(self, name: str, checkpoint: str | Path | None = None) -> "RunLog":
+    def run(self, name: str, checkpoint: str | Path | None = None) -> RunLog:
         """The files of the run ``name``; ``checkpoint`` is where a resumed run's rows come from."""
         return RunLog(self, name, checkpoint)
 

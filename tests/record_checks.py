@@ -11,4 +11,5 @@ def assert_same_record(a, b) -> None:
         if name != "wall_time":
             np.testing.assert_array_equal(a.arrays[name], b.arrays[name], err_msg=name, strict=True)
     np.testing.assert_equal((a.final_fitness, a.final_expected_fitness), (b.final_fitness, b.final_expected_fitness))
-    assert (a.landscape, a.optimizer, a.seed, a.landscape_state) == (b.landscape, b.optimizer, b.seed, b.landscape_state)
+    assert ((a.landscape, a.optimizer, a.seed, a.landscape_state)
+            == (b.landscape, b.optimizer, b.seed, b.landscape_state))

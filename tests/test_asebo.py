@@ -16,7 +16,7 @@ from sigmascope.optimizers import ASEBO, OpenES, OptimizerError
 from sigmascope.optimizers.asebo import ASEBOMemory, active_subspace
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def compiled(optimizer):
     """(ask, tell) of ``optimizer`` jitted: one compilation each instead of one per operation."""
     return jax.jit(optimizer.ask), jax.jit(optimizer.tell)

@@ -69,25 +69,34 @@ def test_finite_difference_with_momentum(tmp_path, capsys):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["run", "--landscape", "donuts", "--optimizer", "es", "--out", "x"], "unknown landscape 'donuts'; valid: donut"),
+        (["run", "--landscape", "donuts", "--optimizer", "es", "--out", "x"],
+         "unknown landscape 'donuts'; valid: donut"),
         (["run", "--landscape", "donut", "--optimizer", "cmaes2", "--out", "x"], "unknown optimizer 'cmaes2'; valid:"),
-        (["run", "--landscape", "donut", "--optimizer", "es", "--sigma", "0", "--out", "x"], "sigma must be a finite number > 0"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--sigma", "0", "--out", "x"],
+         "sigma must be a finite number > 0"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--population", "7", "--out", "x"], "even population"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--learning-rate", "nan", "--out", "x"], "learning_rate"),
-        (["run", "--landscape", "donut", "--optimizer", "fd", "--sigma", "0.1", "--out", "x"], "--sigma does not apply to finite-difference"),
+        (["run", "--landscape", "donut", "--optimizer", "fd", "--sigma", "0.1", "--out", "x"],
+         "--sigma does not apply to finite-difference"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--seeds", "9-3", "--out", "x"], "seeds must look like"),
-        (["run", "--landscape", "donut", "--optimizer", "es", "--iterations", "0", "--out", "x"], "expected an integer >= 1"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--iterations", "0", "--out", "x"],
+         "expected an integer >= 1"),
         (["run", "--landscape", "donut", "--optimizer", "es"], "--out"),
         (["reproduce", "lehman2019", "--out", "x"],
-         "unknown paper 'lehman2019'; valid: kurenkov2021, kurenkov2021-massspring, kurenkov2021-rig, lehman2018, lehman2018-humanoid, maheswaranathan2019, zhang2020, zhang2020-mujoco"),
+         "unknown paper 'lehman2019'; valid: kurenkov2021, kurenkov2021-massspring, kurenkov2021-rig, lehman2018, "
+         "lehman2018-humanoid, maheswaranathan2019, zhang2020, zhang2020-mujoco"),
         (["reproduce", "lehman2018", "--full", "--out", "x"],
          "lehman2018 has no --full variant (recipes with one: zhang2020-mujoco)"),
         (["frobnicate"], "invalid choice"),
-        (["run", "--landscape", "donut", "--optimizer", "ga", "--learning-rate", "0.1", "--out", "x"], "--learning-rate does not apply to ga"),
+        (["run", "--landscape", "donut", "--optimizer", "ga", "--learning-rate", "0.1", "--out", "x"],
+         "--learning-rate does not apply to ga"),
         (["run", "--landscape", "donut", "--optimizer", "es", "--epsilon", "0.1", "--out", "x"],
-         "--epsilon does not apply to openai-es; it takes --learning-rate, --momentum, --population, --shaping, --sigma"),
-        (["run", "--landscape", "donut", "--optimizer", "es", "--seed", "99999999999999999999", "--out", "x"], "seeds must be"),
-        (["run", "--landscape", "donut", "--optimizer", "es", "--update", "adam", "--momentum", "0.9", "--out", "x"], "momentum applies to the sgd"),
+         "--epsilon does not apply to openai-es; it takes --learning-rate, --momentum, --population, "
+         "--shaping, --sigma"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--seed", "99999999999999999999", "--out", "x"],
+         "seeds must be"),
+        (["run", "--landscape", "donut", "--optimizer", "es", "--update", "adam", "--momentum", "0.9", "--out", "x"],
+         "momentum applies to the sgd"),
     ],
 )
 def test_bad_usage_exits_2_with_a_message(args, message, capsys, tmp_path, monkeypatch):
@@ -119,7 +128,8 @@ def test_python_dash_m_and_usage_error_in_a_real_process():
 
 def test_reproduce_writes_records_pictures_and_says_where(tmp_path):
     out = tmp_path / "results"
-    code, stdout, err = sigmascope("reproduce", "lehman2018", "--out", str(out), "--seeds", "0-1", "--iterations", "300")
+    code, stdout, err = sigmascope("reproduce", "lehman2018", "--out", str(out), "--seeds", "0-1",
+                                   "--iterations", "300")
     assert code == 0, err
     records = sorted(out.rglob("*.run.npz"))
     assert len(records) == 18 * 2
@@ -153,7 +163,8 @@ def test_guided_es_runs_from_the_cli_on_a_synthetic_landscape(tmp_path, capsys):
 
 def test_reproduce_maheswaranathan2019_writes_records_and_a_picture(tmp_path):
     out = tmp_path / "ges"
-    code, stdout, err = sigmascope("reproduce", "maheswaranathan2019", "--out", str(out), "--seeds", "0", "--iterations", "50")
+    code, stdout, err = sigmascope("reproduce", "maheswaranathan2019", "--out", str(out), "--seeds", "0",
+                                   "--iterations", "50")
     assert code == 0, err
     assert len(list(out.rglob("*.run.npz"))) == 3
     assert (out / "fig1-least-squares.png").read_bytes()[:4] == b"\x89PNG"

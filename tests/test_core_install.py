@@ -38,7 +38,8 @@ def test_the_core_installs_one_package_and_no_optional_part(core, tmp_path):
     probe = ("import importlib.util, json, pathlib, sigmascope, sysconfig\n"
              "site = pathlib.Path(sysconfig.get_paths()['purelib'])\n"
              "info = next(site.glob('sigmascope-*.dist-info'))\n"
-             "print(json.dumps({'top': (info / 'top_level.txt').read_text().split() if (info / 'top_level.txt').exists() else None,"
+             "print(json.dumps({'top': (info / 'top_level.txt').read_text().split()"
+             " if (info / 'top_level.txt').exists() else None,"
              " 'entries': sorted(p.name for p in site.iterdir()), 'package': sigmascope.__file__,"
              f" 'optional': [m for m in {OPTIONAL_MODULES!r} if importlib.util.find_spec(m)]}}))")
     result = _run(core, ["-c", probe], tmp_path, python=True)

@@ -22,7 +22,8 @@ def polynomial_landscape(coefficients):
     def fitness(thetas, key=None):
         x, y = thetas[..., 0], thetas[..., 1]
         return sum(c * x**k for k, c in enumerate(coefficients)) + 0.3 * y
-    return landscapes.Landscape(name="poly", description="test polynomial", dimension=2, start=(0.0, 0.0), fitness_fn=fitness)
+    return landscapes.Landscape(name="poly", description="test polynomial", dimension=2, start=(0.0, 0.0),
+                                fitness_fn=fitness)
 
 
 def smoothed_derivative(coefficients, x, sigma):
@@ -33,7 +34,8 @@ def smoothed_derivative(coefficients, x, sigma):
         return 0.0 if j % 2 else float(np.prod(np.arange(j - 1, 0, -2))) if j else 1.0
 
     derivative = np.polynomial.polynomial.polyder(coefficients)
-    return sum(c * sum(comb(k, j) * x ** (k - j) * sigma**j * moment(j) for j in range(k + 1)) for k, c in enumerate(derivative))
+    return sum(c * sum(comb(k, j) * x ** (k - j) * sigma**j * moment(j) for j in range(k + 1))
+               for k, c in enumerate(derivative))
 
 
 @pytest.mark.parametrize("order", [3, 5, 7])
@@ -69,7 +71,8 @@ def flat_with_a_peak():
     def fitness(thetas, key=None):
         d2 = (thetas[..., 0] - PEAK[0]) ** 2 + (thetas[..., 1] - PEAK[1]) ** 2
         return jnp.maximum(1 - d2 / 1.2**2, 0.0) ** 2
-    return landscapes.Landscape(name="needle", description="flat almost everywhere", dimension=2, start=(0.0, 0.0), fitness_fn=fitness)
+    return landscapes.Landscape(name="needle", description="flat almost everywhere", dimension=2, start=(0.0, 0.0),
+                                fitness_fn=fitness)
 
 
 def test_large_radius_finds_a_peak_where_small_sigma_es_does_not_move():

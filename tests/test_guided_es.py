@@ -108,7 +108,8 @@ def test_least_squares_surrogate_is_biased_noisy_and_has_the_true_part():
     assert not np.allclose(one, two)  # fresh noise on every call
     noiseless = least_squares.make(noise_scale=0.0)
     np.testing.assert_allclose(
-        np.asarray(noiseless.surrogate_gradient(theta, jax.random.key(0))) + np.linalg.norm(true) * least_squares.problem()[2],
+        np.asarray(noiseless.surrogate_gradient(theta, jax.random.key(0)))
+        + np.linalg.norm(true) * least_squares.problem()[2],
         true, rtol=1e-6, atol=1e-9,
     )
 

@@ -272,7 +272,7 @@ def test_leaving_a_session_by_an_exception_disarms_the_rig(either, tmp_path):
                 return driven[-1]["applied_ma"] == 500 and bool(driven[-1]["status"] & p.ARMED)
 
             assert _eventually(driving)  # the motor is driven
-            1 / 0
+            raise ZeroDivisionError
     if isinstance(either, Emulator):
         assert not either.device.status & p.ARMED and either.device.applied_ma == 0
         assert not any(event == "watchdog" for event, _ in either.events)

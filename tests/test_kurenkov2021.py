@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sigmascope.optimizers import run
+from sigmascope.optimizers import RunRecord, run
 from sigmascope.recipes import kurenkov2021
 
 
@@ -30,7 +30,7 @@ def test_learning_curves_count_candidates_and_the_mean_of_every_iteration():
 def test_the_recipe_runs_every_method_within_a_tiny_budget(tmp_path):
     results = kurenkov2021.run_all(seeds=[0], iterations=30)
     assert [m.slug for m, _ in results] == ["guided-es", "vanilla-es", "cma-es"]
-    for method, record in results:
+    for _method, record in results:
         assert int(record.evaluations[-1]) + record.iterations <= 30  # candidates + means within budget
         assert np.isfinite(record.final_fitness)
     written = kurenkov2021.write(results, tmp_path)
@@ -61,16 +61,31 @@ def test_guided_es_beats_vanilla_es_on_a_small_budget():
 
 
 @pytest.mark.slow
-def test_the_comparison_runs_on_the_emulated_rig_through_the_driver(tmp_path, capsys):
+def test_the_comparison_runs_on_the_emulated_rig_through_the_driver(tmp_path, capsys, monkeypatch):
     """``reproduce kurenkov2021-rig``: the three methods on the emulated rig in lock-step, every
     episode the learning curves count run on the rig through the serial protocol; the recipe's
-    summary and figure, and a report whose robustness study is on the MuJoCo pendulum."""
+    summary and figure, and a report whose robustness study is on the MuJoCo pendulum. The link
+    is lost once, in vanilla ES's run: the recipe reconnects and resumes from the checkpoint,
+    running no episode twice."""
     import json
 
     from sigmascope import cli
+    from sigmascope.hardware import driver
 
+    episodes, real_episode = [], driver.run_episode
+
+    def losing_the_link_once(rig, controller, steps, rate_hz):
+        episodes.append(steps)
+        if len(episodes) == 13 + 5:  # the 5th episode of vanilla ES's run (Guided-ES's 13 come first)
+            raise driver.LinkLost("the line went quiet (this test)")
+        return real_episode(rig, controller, steps, rate_hz)
+
+    monkeypatch.setattr(driver, "run_episode", losing_the_link_once)
     out = tmp_path / "rig"
     assert cli.main(["reproduce", "kurenkov2021-rig", "--out", str(out), "--seeds", "0", "--iterations", "14"]) == 0
+    records = {r.run["slug"]: r for r in map(RunRecord.load, sorted(out.glob("*/*.run.npz")))}
+    assert records["vanilla-es"].run["link_losses"] == ["the line went quiet (this test)"]
+    assert records["guided-es"].run["link_losses"] == records["cma-es"].run["link_losses"] == []
     summary = json.loads((out / "summary.json").read_text())
     assert summary["recipe"] == "kurenkov2021-rig"
     assert [row["slug"] for row in summary["methods"]] == ["guided-es", "vanilla-es", "cma-es"]

@@ -113,7 +113,8 @@ def test_gradient_gap_is_flat_zero_with_better_ground_beyond():
 
 
 def test_gradient_cliff_drops_to_zero_for_good():
-    points = jax.random.uniform(jax.random.key(1), (2000, 2), minval=jnp.array([0.0, -1.0]), maxval=jnp.array([1.2, 1.0]), dtype=jnp.float64)
+    points = jax.random.uniform(jax.random.key(1), (2000, 2), minval=jnp.array([0.0, -1.0]),
+                                maxval=jnp.array([1.2, 1.0]), dtype=jnp.float64)
     assert np.all(f("gradient-cliff", points) == 0.0)
     assert f("gradient-cliff", [[-1e-3, 0.0]])[0] > 0.49
     ramp_left = f("gradient-gap", [[-0.5, 0.2]])[0]

@@ -55,7 +55,8 @@ def test_a_short_free_fall_matches_the_analytic_one():
     start = ROBOT.lifted(1.0).positions
     discrete = start[None, :, 1] + c.gravity * c.dt**2 * (n * (n + 1) / 2)[:, None]
     np.testing.assert_allclose(np.asarray(trace["positions"])[:, :, 1], discrete, atol=1e-12)
-    np.testing.assert_allclose(np.asarray(trace["positions"])[:, :, 0], np.broadcast_to(start[:, 0], (steps + 1, 14)), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(trace["positions"])[:, :, 0], np.broadcast_to(start[:, 0], (steps + 1, 14)),
+                               atol=1e-12)
     t = n * c.dt
     continuous = start[None, :, 1] + 0.5 * c.gravity * t[:, None] ** 2
     gap = np.abs(np.asarray(trace["positions"])[:, :, 1] - continuous)
@@ -72,7 +73,8 @@ def test_internal_forces_conserve_momentum_whatever_the_controller_does():
     positions = np.asarray(trace["positions"])
     np.testing.assert_allclose(positions.mean(axis=1), np.broadcast_to(positions[0].mean(axis=0), (301, 2)), atol=1e-12)
     np.testing.assert_allclose(np.asarray(trace["velocities"]).sum(axis=1), 0.0, atol=1e-10)
-    shape_change = np.abs(positions - positions.mean(axis=1, keepdims=True) - (positions[0] - positions[0].mean(axis=0)))
+    shape_change = np.abs(positions - positions.mean(axis=1, keepdims=True)
+                          - (positions[0] - positions[0].mean(axis=0)))
     assert shape_change.max() > 1e-3  # the springs did act
 
 
@@ -109,7 +111,7 @@ def test_naive_contact_lets_masses_sink_and_the_fix_stops_them_at_the_ground():
     thetas = np.stack([CONTROLLER.initial(seed) for seed in range(4)])
     lowest = {}
     for collision in ms.COLLISIONS:
-        trace = jax.vmap(lambda t: ms.simulate(t, collision, record=True))(jnp.asarray(thetas))
+        trace = jax.vmap(lambda t, collision=collision: ms.simulate(t, collision, record=True))(jnp.asarray(thetas))
         lowest[collision] = float(np.asarray(trace["positions"])[..., 1].min())
     ground = ms.Constants().ground
     assert lowest["naive"] < ground - 5e-4  # it zeroes velocities only once a mass is below

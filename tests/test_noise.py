@@ -12,7 +12,8 @@ def test_table_is_standard_normal_and_fixed():
     table = noise.noise_table(1 << 16)
     assert table.dtype == np.float32 and not table.flags.writeable
     assert stats.kstest(table, "norm").pvalue > 0.01
-    np.testing.assert_array_equal(table, np.random.default_rng(noise.TABLE_SEED).standard_normal(1 << 16, dtype=np.float32))
+    np.testing.assert_array_equal(table,
+                                  np.random.default_rng(noise.TABLE_SEED).standard_normal(1 << 16, dtype=np.float32))
 
 
 def test_offsets_are_uniform_distinct_per_iteration_and_reproducible():

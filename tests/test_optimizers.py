@@ -202,7 +202,8 @@ def test_small_sigma_es_gradient_converges_to_the_true_gradient():
     landscape = landscapes.get("fleeting-peaks")
     theta = jnp.array([-0.45, 0.05])
     true = np.asarray(jax.grad(landscape.surrogate)(theta))
-    errors = [np.linalg.norm(es_gradient(landscape, theta, s) - true) / np.linalg.norm(true) for s in (0.05, 0.005, 0.0005)]
+    errors = [np.linalg.norm(es_gradient(landscape, theta, s) - true) / np.linalg.norm(true)
+              for s in (0.05, 0.005, 0.0005)]
     assert errors[0] > 0.2  # a wide distribution sees a different, smoothed gradient
     assert errors[-1] < 0.01
     assert errors[0] > errors[1] > errors[2]

@@ -151,7 +151,8 @@ def test_a_worker_that_dies_is_replaced_and_its_part_evaluated_again(backend, tm
 
 @pytest.mark.parametrize("where", ["local", "ray"])
 def test_a_candidate_that_raises_is_named(backend, where):
-    landscape = dataclasses.replace(sphere(DIMENSION, refuse_above=1.2), rebuild=functools.partial(sphere, DIMENSION, 1.2))
+    landscape = dataclasses.replace(sphere(DIMENSION, refuse_above=1.2),
+                                    rebuild=functools.partial(sphere, DIMENSION, 1.2))
     es = optimizers.OpenES(sigma=1.0, population_size=20)
     state = es.init(np.zeros(DIMENSION), run_keys(0)[0])  # the runner's key of seed 0
     candidates, _ = es.ask(state)

@@ -152,9 +152,11 @@ def test_the_same_seed_gives_the_same_report_and_every_draw_follows_it(monkeypat
 
     (data, figures), (data_again, figures_again), (_, other_figures) = made(1), made(1), made(2)
     assert data == data_again
-    assert json.dumps(figures, default=report_module._jsonable) == json.dumps(figures_again, default=report_module._jsonable)
+    assert (json.dumps(figures, default=report_module._jsonable)
+            == json.dumps(figures_again, default=report_module._jsonable))
     frames = [f["data"] for f in figures["landscape-donut"]["frames"]]
-    assert all(len(np.frombuffer(base64.b64decode(trace["x"]["bdata"]), "<f4")) == 5 for frame in frames for trace in frame)
+    assert all(len(np.frombuffer(base64.b64decode(trace["x"]["bdata"]), "<f4")) == 5
+               for frame in frames for trace in frame)
     # The populations are only records (the same for both seeds): the draw alone follows the seed.
     assert frames != [f["data"] for f in other_figures["landscape-donut"]["frames"]]
     violins = [t for t in figures["perturbations-donut"]["data"] if t["type"] == "violin"]
@@ -220,8 +222,10 @@ def test_report_in_headless_chromium_draws_every_figure_offline(lehman_report, t
     require_playwright()
     from PIL import Image
 
-    done = subprocess.run([shutil.which("node"), str(ROOT / "tests" / "browser" / "check_report.mjs"), str(lehman_report), str(tmp_path)],
-                          capture_output=True, text=True, timeout=240, cwd=ROOT, env={**os.environ, "CHROMIUM": CHROMIUM})
+    done = subprocess.run([shutil.which("node"), str(ROOT / "tests" / "browser" / "check_report.mjs"),
+                           str(lehman_report), str(tmp_path)],
+                          capture_output=True, text=True, timeout=240, cwd=ROOT,
+                          env={**os.environ, "CHROMIUM": CHROMIUM})
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     result = json.loads(done.stdout.splitlines()[-1])
     assert result["pageErrors"] == [] and result["consoleErrors"] == []

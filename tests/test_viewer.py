@@ -263,8 +263,10 @@ def test_the_viewer_in_headless_chromium_draws_and_follows_the_slider(viewer, tm
 
     view = viewer.views["donut"]
     view.set_iteration(0)
-    done = subprocess.run(["node", str(ROOT / "tests" / "browser" / "check_viewer.mjs"), viewer.url, str(tmp_path), "40"],
-                          capture_output=True, text=True, timeout=240, cwd=ROOT, env={**os.environ, "CHROMIUM": CHROMIUM})
+    done = subprocess.run(["node", str(ROOT / "tests" / "browser" / "check_viewer.mjs"),
+                           viewer.url, str(tmp_path), "40"],
+                          capture_output=True, text=True, timeout=240, cwd=ROOT,
+                          env={**os.environ, "CHROMIUM": CHROMIUM})
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     import json
 

@@ -248,7 +248,8 @@ class LandscapeView(View):
                 for layer in self.layers:
                     layer.toggle = gui.add_checkbox(layer.label, initial_value=True)
                     layer.toggle.on_update(lambda _event, layer=layer: self._show(layer))
-        self.slider.on_update(lambda _event: self.set_iteration(int(self.slider.value)) if int(self.slider.value) != self.iteration else None)
+        self.slider.on_update(lambda _event: self.set_iteration(int(self.slider.value))
+                              if int(self.slider.value) != self.iteration else None)
         self.mode.on_update(lambda _event: self._set_mode(self.mode.value))
 
     def _show(self, layer: RunLayer) -> None:

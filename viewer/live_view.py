@@ -77,4 +77,5 @@ class LiveView:
             if len(iteration.candidates):
                 run["population"].points = self.relief.lifted(iteration.candidates, iteration.fitness)
             self.readout.content = (f"**{run['label']}**, iteration {iteration.t}: fitness at the mean "
-                                    f"{iteration.fitness_at_mean:.4g}, expected fitness {iteration.expected_fitness:.4g}")
+                                    f"{iteration.fitness_at_mean:.4g}, expected fitness "
+                                    f"{iteration.expected_fitness:.4g}")

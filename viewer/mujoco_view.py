@@ -135,9 +135,10 @@ class MujocoView(View):
         dt = self.episodes[0]["dt"]
         rows = [f"**t = {self.step * dt:.2f} s** (step {self.step} / {self.steps - 1})", "",
                 "| copy | return so far | episode |", "|---|---:|---:|"]
-        for copy, (episode, returns) in enumerate(zip(self.episodes, self.returns)):
+        for copy, (_episode, returns) in enumerate(zip(self.episodes, self.returns)):
             t = min(self.step, len(returns) - 1)
-            state = "ended" if self.step >= len(returns) - 1 and len(returns) < self.steps else f"{len(returns) - 1} steps"
+            state = ("ended" if self.step >= len(returns) - 1 and len(returns) < self.steps
+                     else f"{len(returns) - 1} steps")
             rows.append(f"| {'policy' if copy == 0 else f'perturbed {copy}'} | {returns[t]:.4g} | {state} |")
         self.readout.content = "\n".join(rows)
 
@@ -152,7 +153,8 @@ class MujocoView(View):
             self.playing = gui.add_checkbox("play", initial_value=False)
             self.speed = gui.add_slider("speed (x real time)", min=0.1, max=4.0, step=0.1, initial_value=1.0)
             self.readout = gui.add_markdown("")
-        self.scrubber.on_update(lambda _event: self.set_step(int(self.scrubber.value)) if int(self.scrubber.value) != self.step else None)
+        self.scrubber.on_update(lambda _event: self.set_step(int(self.scrubber.value))
+                                if int(self.scrubber.value) != self.step else None)
         for control in (self.run_choice, self.sigma, self.copies):
             control.on_update(lambda _event: self.replay())
 

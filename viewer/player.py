@@ -4,7 +4,7 @@ ticked, and showing or hiding a view (its scene node and its GUI folder)."""
 from __future__ import annotations
 
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 TICK = 1 / 30  # s between playback steps
 

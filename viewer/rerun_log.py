@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import re
 import socket
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 from urllib.parse import urlparse
 
 import numpy as np
@@ -123,7 +123,8 @@ def _log_run(stream, entity: str, record: RunRecord, two_d: bool) -> None:
         stream.send_columns(
             f"{entity}/population",
             indexes=[rr.TimeColumn("iteration", sequence=np.asarray(record.population_iterations))],
-            columns=rr.Points2D.columns(positions=population.reshape(-1, 2)).partition([population.shape[1]] * len(population)))
+            columns=rr.Points2D.columns(positions=population.reshape(-1, 2)).partition(
+                [population.shape[1]] * len(population)))
 
 
 def _log_episode(stream, entity: str, episode: dict) -> None:

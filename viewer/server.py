@@ -9,8 +9,8 @@ actually bound.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 from sigmascope.extras import require
 from sigmascope.landscapes.registry import for_record

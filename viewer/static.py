@@ -17,8 +17,8 @@ Viewers read run records and landscapes only; they never train.
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import matplotlib
 

@@ -20,8 +20,8 @@ batch: rollouts are deterministic whatever the batch or thread count.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -54,11 +54,11 @@ class Policy:
             raise PolicyError("discretized actions are already squashed; choose bins or squash, not both")
 
     @classmethod
-    def linear(cls, observations: int, actions: int, **options) -> "Policy":
+    def linear(cls, observations: int, actions: int, **options) -> Policy:
         return cls((observations, actions), **options)
 
     @classmethod
-    def mlp(cls, observations: int, hidden: Sequence[int], actions: int, **options) -> "Policy":
+    def mlp(cls, observations: int, hidden: Sequence[int], actions: int, **options) -> Policy:
         return cls((observations, *hidden, actions), **options)
 
     @property
@@ -209,7 +209,7 @@ class ObservationNormalizer:
         return {"count": self.count, "total": self.total.tolist(), "total_squares": self.total_squares.tolist()}
 
     @classmethod
-    def from_state(cls, state: dict) -> "ObservationNormalizer":
+    def from_state(cls, state: dict) -> ObservationNormalizer:
         total = np.asarray(state["total"], dtype=float)
         return cls(total.size, float(state["count"]), total, np.asarray(state["total_squares"], dtype=float))
 

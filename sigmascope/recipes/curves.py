@@ -4,7 +4,7 @@ figures), and the ``Progress`` callback every recipe reports to."""
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 

@@ -4,12 +4,12 @@ simulators", section 3.1 and Figure 1: the pendulum swing-up learned on "the rea
 CMA-ES.
 
 Here the real system is the MuJoCo rig (``pendulum-swingup-tanh``: the paper's rig model plus
-a Coulomb friction of 1 mN m, the policy's output squashed by tanh) and the differentiable simulator its JAX twin with the sim-to-real
-gap of ``pendulum.SURROGATE_DEFAULTS`` (torque constant 0.045 instead of 0.065 N m/A, no
-Coulomb friction). Every method starts each seed from the same policy (``Policy.initial(seed)``,
-MLP 8-64-64-1, 4801 parameters) and may spend 500 real episodes; every episode counts: the 2P
-candidates of an iteration *and* the evaluation of its mean (the learning curve's point), so an
-iteration costs 2P + 1 episodes.
+a Coulomb friction of 1 mN m, the policy's output squashed by tanh) and the differentiable
+simulator its JAX twin with the sim-to-real gap of ``pendulum.SURROGATE_DEFAULTS`` (torque
+constant 0.045 instead of 0.065 N m/A, no Coulomb friction). Every method starts each seed from
+the same policy (``Policy.initial(seed)``, MLP 8-64-64-1, 4801 parameters) and may spend 500 real
+episodes; every episode counts: the 2P candidates of an iteration *and* the evaluation of its
+mean (the learning curve's point), so an iteration costs 2P + 1 episodes.
 
 Hyperparameters: the paper picked each method's by a random search on the budget (their
 hyperparams_search.py: learning rate, pairs, optimizer, sigma, smooth output, simulator steps).
@@ -18,10 +18,10 @@ ranges, then ranges narrowed around each method's best, then for the two baselin
 sigma), on seeds 100-102, which the recipe does not report. ``METHODS`` holds each method's best trial (fewest
 median episodes to the threshold, then lowest median final cost); benchmarks/RESULTS.md has the
 numbers. What the search found: Guided-ES wants Fromage (steps of a fixed fraction of the
-parameters' norm; here the whole vector is one layer, ``WHOLE_VECTOR`` says why), one antithetic pair and alpha 0.1, i.e.
-almost all of its sampling along the simulator's gradient; with Adam it collapses, like the
-other methods at large steps, into a saturated constant current (cost 15.02, where every
-perturbation returns the same cost and learning stops).
+parameters' norm; here the whole vector is one layer, ``WHOLE_VECTOR`` says why), one antithetic
+pair and alpha 0.1, i.e. almost all of its sampling along the simulator's gradient; with Adam it
+collapses, like the other methods at large steps, into a saturated constant current (cost 15.02,
+where every perturbation returns the same cost and learning stops).
 
 Threshold: the paper's real rig went from cost 18 to below 1. On this rig no policy can: the
 energy-pumping controller, which adds energy as fast as the 1 A current limit allows, costs
@@ -31,9 +31,9 @@ energy-pumping controller, which adds energy as fast as the 1 A current limit al
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -227,6 +227,7 @@ def summarize(results) -> dict:
     guided = next((row for row in rows if row["slug"] == "guided-es"), None)
     for row in rows:
         if guided is not None:
-            row["episodes_ratio_to_guided_es"] = row["median_episodes_to_threshold"] / guided["median_episodes_to_threshold"]
+            row["episodes_ratio_to_guided_es"] = (row["median_episodes_to_threshold"]
+                                                  / guided["median_episodes_to_threshold"])
     return {"recipe": NAME, "title": TITLE, "budget_episodes": int(results[0][1].run["budget"]),
             "threshold": level, "floor": level - 1.0, "methods": rows, "deviations": list(DEVIATIONS)}

@@ -36,9 +36,9 @@ a distance of 0.16 here.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -236,9 +236,12 @@ def summarize(results) -> dict:
         comparison = {"question": "does Guided-ES reach the threshold in fewer simulations than vanilla ES?",
                       "never_reached_counts_as": "more than any run that reached it"}
         if None not in (guided["median_simulations_to_threshold"], vanilla["median_simulations_to_threshold"]):
-            comparison["median_ratio"] = vanilla["median_simulations_to_threshold"] / guided["median_simulations_to_threshold"]
+            comparison["median_ratio"] = (vanilla["median_simulations_to_threshold"]
+                                          / guided["median_simulations_to_threshold"])
         if len(guided["seeds"]) > 1:
-            never = lambda hits: [h if h is not None else np.inf for h in hits]  # ranks only: inf is "last"
+            def never(hits):  # ranks only: inf is "last"
+                return [h if h is not None else np.inf for h in hits]
+
             test = stats.mannwhitneyu(never(guided["simulations_to_threshold"]),
                                       never(vanilla["simulations_to_threshold"]), alternative="less")
             comparison.update({"mann_whitney_u": float(test.statistic), "p_one_sided": float(test.pvalue)})

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import math
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from sigmascope.recipes import kurenkov2021 as paper
 from sigmascope.recipes.curves import Progress
@@ -36,6 +36,7 @@ METHODS = paper.METHODS
 REPORT = paper.REPORT
 REPORT_LANDSCAPE = paper.LANDSCAPE  # where the report perturbs the final policies (module docstring)
 RATE_HZ, STEPS = 100.0, 500  # the recipe's episodes: 5 s at 100 Hz
+LINK_LOSSES = 3  # per run: a lost link (a write that timed out on a loaded machine) is resumed this often
 DEVIATIONS = (*paper.DEVIATIONS,
               "the episodes run on the emulated rig through the serial protocol, in lock-step; the mean is run "
               "every iteration; the report's robustness study scores the policies on the MuJoCo pendulum")
@@ -50,7 +51,7 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, 
     """Every method on every seed on one emulated rig, each within ``iterations`` real episodes;
     ``journal``: the driver's journal folder (default a temporary one)."""
     from sigmascope.hardware import rig as rig_task
-    from sigmascope.hardware.driver import Rig
+    from sigmascope.hardware.driver import LinkLost, Rig
     from sigmascope.hardware.emulator import Emulator, EmulatorOptions, lockstep_ticks
     from sigmascope.hardware.firmware_emulator import FirmwareEmulator
     from sigmascope.hardware.train import train
@@ -73,12 +74,22 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, 
                     progress(f"{method.label}, seed {seed}: {steps} iterations on the rig", 0)
                 task = rig_task.RigTask(rig, policy, steps=STEPS, rate_hz=RATE_HZ)
                 landscape = rig_task.make(task, surrogate="gradient")
-                # `hardware train`'s trainer: one episode at a time, checkpointed after each
-                record = train(landscape, method.optimizer(), steps, scratch / f"{method.slug}_seed{seed}",
-                               seed=int(seed), start=paper.start(int(seed)))
+                losses = []
+                while True:  # `hardware train`'s trainer: one episode at a time, checkpointed after each
+                    try:
+                        record = train(landscape, method.optimizer(), steps, scratch / f"{method.slug}_seed{seed}",
+                                       seed=int(seed), start=paper.start(int(seed)))
+                        break
+                    except LinkLost as error:  # as on a bench: reconnect, and resume from the checkpoint
+                        losses.append(str(error))
+                        if len(losses) > LINK_LOSSES:
+                            raise
+                        if progress:
+                            progress(f"{method.label}, seed {seed}: the link was lost; resuming", 0)
+                        rig.reconnect()
                 record.run.update({"recipe": NAME, "label": method.label, "slug": method.slug,
                                    "episodes_per_iteration": method.episodes_per_iteration, "budget": iterations,
-                                   "rig_episodes_run": task.episodes,
+                                   "rig_episodes_run": task.episodes, "link_losses": losses,
                                    "emulator": "firmware" if firmware else "python"})
                 results.append((method, record))
                 if progress:

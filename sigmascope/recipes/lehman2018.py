@@ -32,9 +32,9 @@ All ES runs are one compiled call and all finite-difference runs another.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 from sigmascope import landscapes
 from sigmascope.optimizers import FiniteDifference, OpenES, RunRecord, run_fused

@@ -41,9 +41,9 @@ past gradient. The robustness report of the final policies is written at ES's si
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import jax
 import numpy as np

@@ -27,9 +27,9 @@ update, always in this process); DDPG and TD3 do not.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 from sigmascope import landscapes
 from sigmascope.optimizers import run
