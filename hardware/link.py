@@ -28,6 +28,10 @@ from sigmascope.hardware.errors import LinkLost, Refused, RigError
 from sigmascope.hardware.journal import Journal
 
 SWITCH_INTERVAL = 2e-4  # s
+# s for a frame to leave: a frame takes well under 1 ms on the line, so this only catches a stuck
+# one. pyserial also raises when its thread got the CPU back late, after the bytes went out; 0.5 s
+# did that on a loaded 2-core machine (the device's watchdog stops the motor meanwhile anyway).
+WRITE_TIMEOUT = 2.0
 REALTIME_PRIORITY = 50  # SCHED_FIFO priority (1-99) of the driver's threads with realtime=True
 DEVICE_PRIORITY = 60  # an emulator's with --realtime: above the driver's, as the rig's own CPU would be
 
@@ -96,7 +100,7 @@ class Link:
         sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL))
 
         try:
-            self._serial = serial.Serial(self.port, self.baudrate, timeout=0.05, write_timeout=0.5)
+            self._serial = serial.Serial(self.port, self.baudrate, timeout=0.05, write_timeout=WRITE_TIMEOUT)
         except (serial.SerialException, OSError) as error:
             raise RigError(f"cannot open {self.port}: {error}") from None
         self._lost, self._last_byte = None, time.monotonic()

@@ -9,12 +9,29 @@ import pytest
 # cache, but they share one of their own, for this session only: the many `sigmascope`
 # subprocesses would otherwise compile the same programs cold, again and again. (The test of
 # the cache itself gives it a folder of its own; the core-install tests keep theirs off.)
-SESSION_CACHE = tempfile.mkdtemp(prefix="sigmascope-test-cache-")
+# pytest-xdist's workers inherit the variable from the process that made the folder, so all of
+# a run's workers share it too, and only that process removes it.
+SESSION_VARIABLE = "SIGMASCOPE_TEST_SESSION_CACHE"
+OWN_CACHE = SESSION_VARIABLE not in os.environ
+SESSION_CACHE = os.environ.setdefault(SESSION_VARIABLE, tempfile.mkdtemp(prefix="sigmascope-test-cache-"))
 os.environ["SIGMASCOPE_CACHE_DIR"] = SESSION_CACHE
+
+# Modules whose module-scoped fixtures are dear (a local Ray, a report, a viewer, a core
+# install's runs) run whole on one worker under `--dist loadgroup`; every other test goes to
+# whichever worker is free.
+ONE_WORKER = ("test_ray_backend", "test_report", "test_viewer", "test_core_install", "test_rerun", "test_records")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        module = item.module.__name__.rsplit(".", 1)[-1] if item.module is not None else ""
+        if module in ONE_WORKER:
+            item.add_marker(pytest.mark.xdist_group(module))
 
 
 def pytest_sessionfinish(session, exitstatus):
-    shutil.rmtree(SESSION_CACHE, ignore_errors=True)
+    if OWN_CACHE:
+        shutil.rmtree(SESSION_CACHE, ignore_errors=True)
 
 # Finite differences at epsilon 1e-7 need float64, as the CLI enables it.
 jax.config.update("jax_enable_x64", True)
