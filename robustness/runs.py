@@ -17,6 +17,7 @@ import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.optimizers.records import RunRecord
+from sigmascope.robustness.dynamics import EPISODES, POINTS, dynamics_score, dynamics_studies
 from sigmascope.robustness.perturb import RobustnessError, perturbation_studies
 from sigmascope.robustness.scores import score
 from sigmascope.robustness.stats import compare
@@ -42,16 +43,7 @@ def study_runs(loaded: Sequence[tuple[str, RunRecord]], sigmas: Sequence[float],
     ``per_layer`` scales perturbations per layer of a policy (the landscape's ``layers``
     constant, which policy landscapes carry), relative to each layer's magnitude."""
     result: list[list] = [[None] * len(sigmas) for _ in loaded]
-    # Runs on one landscape share a batch; a stateful landscape's runs each bring their own state
-    # (observation statistics), so those are batched per state.
-    by_landscape: dict[str, list[int]] = defaultdict(list)
-    for i, (_, record) in enumerate(loaded):
-        by_landscape[json.dumps([record.landscape, record.landscape_state], sort_keys=True, default=str)].append(i)
-    for members in by_landscape.values():
-        try:
-            landscape = landscapes.for_record(loaded[members[0]][1])
-        except landscapes.LandscapeError as error:
-            raise landscapes.LandscapeError(f"{loaded[members[0]][0] or 'run'}: {error}") from None
+    for landscape, members in _by_landscape(loaded):
         layers = None
         if per_layer:
             layers = landscape.constants.get("layers")
@@ -67,17 +59,51 @@ def study_runs(loaded: Sequence[tuple[str, RunRecord]], sigmas: Sequence[float],
             raise RobustnessError(f"{where or 'run'}: {error}") from None
         for (i, k), study in zip(pairs, studies):
             source, record = loaded[i]
-            entry = {
-                "file": source,
-                "landscape": landscape.name,
-                "label": record.label,
-                "optimizer": record.optimizer.get("name"),
-                "seed": record.seed,
-                "final_fitness": record.final_fitness,
-                **score(study, baseline_of(record, baseline)).to_dict(),
-            }
+            entry = {**_identity(source, record, landscape), **score(study, baseline_of(record, baseline)).to_dict()}
             result[i][k] = (entry, study.perturbed)
     return result
+
+
+def study_runs_dynamics(loaded: Sequence[tuple[str, RunRecord]], factors: dict[str, tuple[float, float]],
+                        points: int = POINTS, episodes: int = EPISODES, seed: int = 0, baseline=None) -> list[dict]:
+    """For each ``(source, record)``: the entry of a dynamics study of the run's final mean
+    (``robustness.dynamics``): the run's identity and every number of ``dynamics_score``, with
+    ``score``, ``unperturbed`` (nominal) and ``median`` (randomized) as ``methods`` and
+    ``comparisons`` take them. Runs on one landscape run in one batch."""
+    result: list = [None] * len(loaded)
+    for landscape, members in _by_landscape(loaded):
+        try:
+            studies = dynamics_studies(landscape, [loaded[i][1].final_mean for i in members], factors, points,
+                                       episodes, seed)
+        except RobustnessError as error:
+            raise RobustnessError(f"{loaded[members[0]][0] or 'run'}: {error}") from None
+        except ValueError as error:  # a factor the task's model has nothing for (dynamics.check_factors)
+            raise RobustnessError(f"{landscape.name}: {error}") from None
+        for i, study in zip(members, studies):
+            source, record = loaded[i]
+            result[i] = {**_identity(source, record, landscape), "kind": "dynamics",
+                         **dynamics_score(study, baseline_of(record, baseline))}
+    return result
+
+
+def _by_landscape(loaded: Sequence[tuple[str, RunRecord]]):
+    """(landscape, indices of its runs) for the runs of each landscape: they share a batch. A
+    stateful landscape's runs each bring their own state (observation statistics), so those
+    are grouped per state."""
+    groups: dict[str, list[int]] = defaultdict(list)
+    for i, (_, record) in enumerate(loaded):
+        groups[json.dumps([record.landscape, record.landscape_state], sort_keys=True, default=str)].append(i)
+    for members in groups.values():
+        try:
+            landscape = landscapes.for_record(loaded[members[0]][1])
+        except landscapes.LandscapeError as error:
+            raise landscapes.LandscapeError(f"{loaded[members[0]][0] or 'run'}: {error}") from None
+        yield landscape, members
+
+
+def _identity(source: str, record: RunRecord, landscape) -> dict:
+    return {"file": source, "landscape": landscape.name, "label": record.label,
+            "optimizer": record.optimizer.get("name"), "seed": record.seed, "final_fitness": record.final_fitness}
 
 
 def methods(entries: Sequence[dict]) -> list[dict]:

@@ -20,3 +20,25 @@ def rollout(model, dt: float, xpos, xquat, reward) -> dict:
         raise ValueError(f"poses {xpos.shape} and {xquat.shape} do not fit {len(reward)} rewards")
     return {"model": model, "body_names": body_names(model), "dt": float(dt), "xpos": xpos, "xquat": xquat,
             "reward": reward}
+
+
+class Recorder:
+    """One episode's trajectory for viewers: qpos, xpos and xquat at the reset and after every
+    env step, with each step's action and reward."""
+
+    def __init__(self, data):
+        self.frames = {"qpos": [data.qpos.copy()], "xpos": [data.xpos.copy()], "xquat": [data.xquat.copy()],
+                       "action": [], "reward": []}
+
+    def add(self, data, action: np.ndarray, reward) -> None:
+        self.frames["qpos"].append(data.qpos.copy())
+        self.frames["xpos"].append(data.xpos.copy())
+        self.frames["xquat"].append(data.xquat.copy())
+        self.frames["action"].append(action.copy())
+        self.frames["reward"].append(reward)
+
+    def arrays(self, dt: float) -> dict:
+        """The frames as arrays (one row per frame), with ``dt``, the seconds per env step."""
+        recording = {k: np.asarray(v) for k, v in self.frames.items()}
+        recording["dt"] = dt
+        return recording

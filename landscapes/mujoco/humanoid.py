@@ -39,6 +39,7 @@ import numpy as np
 from sigmascope.extras import require
 from sigmascope.landscapes.base import Landscape, Parts
 from sigmascope.landscapes.mujoco import bodies
+from sigmascope.landscapes.mujoco.dynamics import World, WorldBatch
 from sigmascope.landscapes.mujoco.policy import (
     NormalizedObservations,
     ObservationNormalizer,
@@ -94,28 +95,32 @@ class _EpisodeBatch:
     episode, reset from its seed, with its views, and per-episode (P,) arrays updated in
     place. Threads step disjoint sets of episodes, so each writes only its own rows."""
 
-    def __init__(self, task: HumanoidTask, seeds: np.ndarray):
+    def __init__(self, task: HumanoidTask, seeds: np.ndarray, worlds=None):
         import mujoco
 
         count = len(seeds)
-        self.model, self.episode_steps = task.model, task.episode_steps
-        self.datas = [mujoco.MjData(task.model) for _ in range(count)]
-        for data, seed in zip(self.datas, seeds):
-            task.reset(data, int(seed))
+        self.episode_steps = task.episode_steps
+        self.step_time = task.model.opt.timestep * FRAME_SKIP  # s per env step
+        # Each episode's world (dynamics.World; by default the nominal one), its model among them.
+        self.world = WorldBatch(worlds or [World()] * count, seeds, self.step_time, task.episode_steps, actions=ACTIONS)
+        self.models = self.world.models(task.model)
+        self.datas = [mujoco.MjData(model) for model in self.models]
+        for data, seed, model in zip(self.datas, seeds, self.models):
+            task.reset(data, int(seed), model)
         self.views = [_Views(data) for data in self.datas]  # made once: MuJoCo's buffers do not move
         self.observations = np.stack([np.concatenate(view.observed) for view in self.views])  # (P, 348)
         self.returns, self.lengths = np.zeros(count), np.zeros(count, dtype=np.int64)
         self.alive, self.unstable = np.ones(count, bool), np.zeros(count, bool)
         self.rewards = np.zeros(count)  # of the env step being taken
         self.body_mass, self.total_mass = task.model.body_mass, task.total_mass  # (bodies,) kg, kg
-        self.step_time = task.model.opt.timestep * FRAME_SKIP  # s per env step
+        self.steps_taken = 0
         self._mj_step, self._mj_rne_post_constraint = mujoco.mj_step, mujoco.mj_rnePostConstraint
         self._bad_acceleration = mujoco.mjtWarning.mjWARN_BADQACC
         self._reset = task.reset
 
     def restart(self, i: int, seed: int) -> None:
         """A new episode in slot i from reset seed ``seed`` (for the policy-gradient rollouts)."""
-        self._reset(self.datas[i], seed)  # MuJoCo's reset clears the previous episode's warnings too
+        self._reset(self.datas[i], seed, self.models[i])  # MuJoCo's reset clears the previous episode's warnings too
         np.concatenate(self.views[i].observed, out=self.observations[i])
         self.returns[i], self.lengths[i], self.alive[i], self.unstable[i] = 0.0, 0, True, False
 
@@ -132,7 +137,7 @@ class _EpisodeBatch:
 
         One Python iteration per episode per env step: everything it needs is bound to locals
         first, and the physics is MuJoCo's (which releases the GIL), so threads overlap."""
-        model, datas, views, episode_steps = self.model, self.datas, self.views, self.episode_steps
+        models, datas, views, episode_steps = self.models, self.datas, self.views, self.episode_steps
         alive, unstable, lengths, rewards = self.alive, self.unstable, self.lengths, self.rewards
         observations, body_mass, total_mass = self.observations, self.body_mass, self.total_mass
         step_time = self.step_time
@@ -143,8 +148,8 @@ class _EpisodeBatch:
             data, view = datas[i], views[i]
             before = body_mass @ view.xipos_x / total_mass  # x of the centre of mass, m
             view.ctrl[:] = actions[i]
-            mj_step(model, data, nstep=FRAME_SKIP)
-            mj_rne_post_constraint(model, data)  # cfrc_ext, for the contact cost and the observation
+            mj_step(models[i], data, nstep=FRAME_SKIP)
+            mj_rne_post_constraint(models[i], data)  # cfrc_ext, for the contact cost and the observation
             after = body_mass @ view.xipos_x / total_mass
             if data.warning[bad].number > 0 or not math.isfinite(float(view.qacc.sum())):
                 unstable[i], alive[i] = True, False
@@ -157,6 +162,14 @@ class _EpisodeBatch:
             lengths[i] += 1
             if not healthy or lengths[i] >= episode_steps:
                 alive[i] = False
+
+    def world_actions(self, actions: np.ndarray) -> np.ndarray:
+        """The actions that act in the coming env step (each world's action noise and delay),
+        its pushes set on the torsos (the policy-gradient rollouts, which restart slots at other
+        times, run in the nominal world)."""
+        self.world.push_bodies(self.datas, self.steps_taken)
+        self.steps_taken += 1
+        return self.world.delay.apply(self.world.perturb_actions(actions))
 
     def add_rewards(self, stepping: np.ndarray) -> None:
         """Add the env step's rewards of the episodes that took it (``stepping``) and stayed stable."""
@@ -187,28 +200,6 @@ class _ObservationSums:
         self.counts[rows] += 1
 
 
-class _Recorder:
-    """One episode's trajectory for viewers: qpos, xpos and xquat at the reset and after every
-    env step, with each step's action and reward."""
-
-    def __init__(self, data):
-        self.frames = {"qpos": [data.qpos.copy()], "xpos": [data.xpos.copy()], "xquat": [data.xquat.copy()],
-                       "action": [], "reward": []}
-
-    def add(self, data, action: np.ndarray, reward) -> None:
-        self.frames["qpos"].append(data.qpos.copy())
-        self.frames["xpos"].append(data.xpos.copy())
-        self.frames["xquat"].append(data.xquat.copy())
-        self.frames["action"].append(action.copy())
-        self.frames["reward"].append(reward)
-
-    def arrays(self, dt: float) -> dict:
-        """The frames as arrays (one row per frame), with ``dt``, the seconds per env step."""
-        recording = {k: np.asarray(v) for k, v in self.frames.items()}
-        recording["dt"] = dt
-        return recording
-
-
 class HumanoidTask:
     """Batched Humanoid-v5 episodes of many policies."""
 
@@ -225,40 +216,44 @@ class HumanoidTask:
         self.model = mujoco.MjModel.from_xml_path(model_path())
         self.total_mass = float(self.model.body_mass.sum())
 
-    def reset(self, data, seed: int) -> None:
+    def reset(self, data, seed: int, model=None) -> None:
+        """Humanoid-v5's reset of ``data`` from ``seed`` in ``model`` (a world's copy; default the task's)."""
         import mujoco
 
-        mujoco.mj_resetData(self.model, data)
+        model = model if model is not None else self.model
+        mujoco.mj_resetData(model, data)
         rng = np.random.default_rng(seed)
-        data.qpos[:] = self.model.qpos0 + rng.uniform(-RESET_NOISE, RESET_NOISE, self.model.nq)
-        data.qvel[:] = rng.uniform(-RESET_NOISE, RESET_NOISE, self.model.nv)
-        mujoco.mj_forward(self.model, data)
+        data.qpos[:] = model.qpos0 + rng.uniform(-RESET_NOISE, RESET_NOISE, model.nq)
+        data.qvel[:] = rng.uniform(-RESET_NOISE, RESET_NOISE, model.nv)
+        mujoco.mj_forward(model, data)
 
     def episodes(self, thetas, seeds, normalization: tuple[np.ndarray, np.ndarray] | None = None,
-                 keep: int = 0, record: bool = False) -> Episodes:
+                 keep: int = 0, record: bool = False, worlds=None) -> Episodes:
         """One episode per policy, policy i from reset seed ``seeds[i]``. ``normalization``
         (mean, std) normalizes what the policy sees (Salimans et al. 2017; frozen for the
         call); the first ``keep`` episodes sum their raw observations, step by step, for
         updating the statistics afterwards (each episode's sums depend on that episode only,
         so a batch evaluated in parts sums to the same numbers). ``record``: episode 0's
-        trajectory (``Episodes.recording``)."""
+        trajectory (``Episodes.recording``). ``worlds``: episode i in ``worlds[i]``
+        (``dynamics.World``; its noise and pushes drawn from ``seeds[i]`` too)."""
         thetas = self.policy.check(thetas)
         count = len(thetas)
         seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
         if len(seeds) != count:
             raise ValueError(f"{count} policies need {count} seeds, got {len(seeds)}")
-        batch = _EpisodeBatch(self, seeds)
+        batch = _EpisodeBatch(self, seeds, worlds)
         unpacked = self.policy.unpack(thetas)
         sums = _ObservationSums(min(int(keep), count))
-        recorder = _Recorder(batch.datas[0]) if record else None
+        recorder = bodies.Recorder(batch.datas[0]) if record else None
         # Thread k steps episodes k, k + threads, ...: a fixed split, so results never depend on timing.
         chunks = [np.arange(k, count, self.threads) for k in range(self.threads)]
         with ThreadPoolExecutor(self.threads) as pool, np.errstate(invalid="ignore", over="ignore"):
             while batch.alive.any():
                 sums.add(batch.observations, batch.alive)
                 seen = batch.observations if normalization is None else normalize(batch.observations, *normalization)
-                actions = self.policy.act(unpacked, seen)
+                actions = self.policy.act(unpacked, batch.world.observe(seen))
                 batch.end_broken(actions)
+                actions = batch.world_actions(actions)
                 stepping = batch.alive.copy()
                 batch.rewards[:] = 0.0
                 list(pool.map(batch.advance, chunks, [actions] * len(chunks)))
@@ -333,6 +328,11 @@ class _HumanoidLandscape:
         returns, extra = self.evaluate(context, flat, 0)
         self.finish(context, [extra])
         return returns.reshape(thetas.shape[:-1])
+
+    def world_returns(self, thetas, worlds, seeds) -> np.ndarray:
+        """Returns of policy ``thetas[i]`` (P, n) in ``worlds[i]`` (``dynamics.World``) from reset
+        seed ``seeds[i]`` (which also draws its noise and pushes), under the frozen statistics."""
+        return self.task.episodes(thetas, seeds, self._normalization(), worlds=worlds).returns
 
     def replay(self, theta, seed: int = 0) -> dict:
         recording = self.task.episodes(theta[None], np.array([seed], dtype=np.int64), self._normalization(),

@@ -60,7 +60,8 @@ import numpy as np
 from sigmascope.extras import require
 from sigmascope.landscapes.base import Landscape
 from sigmascope.landscapes.mujoco import bodies
-from sigmascope.landscapes.mujoco.batch import ActuationDelay, BatchedPhysics
+from sigmascope.landscapes.mujoco.batch import BatchedPhysics
+from sigmascope.landscapes.mujoco.dynamics import World, WorldBatch
 from sigmascope.landscapes.mujoco.policy import Policy, PolicyError
 
 HISTORY = 4  # (q, q') pairs the policy sees
@@ -176,38 +177,42 @@ class PendulumRig:
             xpos[t], xquat[t] = data.xpos, data.xquat
         return {"xpos": xpos, "xquat": xquat}
 
-    def episodes(self, thetas, seed: int = 0, record: bool = False) -> dict:
+    def episodes(self, thetas, seed: int = 0, record: bool = False, worlds=None, world_seeds=None) -> dict:
         """Costs (P,) and unstable flags (P,) of P policies; with ``record``, also for viewers
         the angle (the hinge's qpos), velocity, current (the action) and reward (-(E_t)^2, the
         step's share of the cost) of every step (P, T), and the first episode's body poses
-        ``xpos`` (T, bodies, 3) and ``xquat`` (T, bodies, 4) as MuJoCo places them, with ``dt``."""
+        ``xpos`` (T, bodies, 3) and ``xquat`` (T, bodies, 4) as MuJoCo places them, with ``dt``.
+        ``worlds``: episode i in ``worlds[i]`` (``dynamics.World``, drawing its noise and pushes
+        from ``world_seeds[i]``); by default every episode in the nominal world."""
         rig, thetas = self.rig, self.policy.check(thetas)
         count = len(thetas)
-        physics = BatchedPhysics(self.model, count)
+        if worlds is None:
+            worlds, world_seeds = [World()] * count, np.arange(count)
+        world = WorldBatch(worlds, world_seeds, rig.dt, rig.steps, base_delay=rig.delay)
+        physics = BatchedPhysics(self.model, count, world.models(self.model))
         unpacked = self.policy.unpack(thetas)
         history = _ObservedHistory(count, rig.sensor_noise, seed)
-        delay = ActuationDelay(rig.delay, count)
         unstable = np.zeros(count, bool)
         # Every step's angle, velocity and current, kept (for records, and for the cost, which
         # is computed once at the end rather than step by step: small numpy calls add up).
         angles, velocities, currents = (np.zeros((rig.steps, count)) for _ in range(3))
         with np.errstate(invalid="ignore", over="ignore"):
             for t in range(rig.steps):
-                command = delay.apply(self._currents(unpacked, history.seen(), unstable))
-                state = physics.step(command[:, None])
+                command = world.delay.apply(self._currents(unpacked, world.observe(history.seen()), unstable, world))
+                state = physics.step(command[:, None], world.push_forces(t))
                 angles[t], velocities[t] = state[:, physics.qpos_column], state[:, physics.qvel_column]
                 currents[t] = command
                 history.push(angles[t], velocities[t])
         return self._outcome(angles, velocities, currents, physics.state, unstable, record)
 
-    def _currents(self, unpacked, seen: np.ndarray, unstable: np.ndarray) -> np.ndarray:
-        """The policies' commanded currents (P,), A, clipped to the limit; a non-finite one
-        flags its episode in ``unstable`` and commands zero."""
+    def _currents(self, unpacked, seen: np.ndarray, unstable: np.ndarray, world: WorldBatch) -> np.ndarray:
+        """The policies' commanded currents (P,), A, with the worlds' action noise, clipped to
+        the limit; a non-finite one flags its episode in ``unstable`` and commands zero."""
         command = self.policy.act(unpacked, seen)[:, 0]
         if not np.isfinite(command).all():  # rare: only then the slower path
             unstable |= ~np.isfinite(command)
             command = np.where(np.isfinite(command), command, 0.0)
-        return np.clip(command, -self.rig.current_limit, self.rig.current_limit)
+        return np.clip(world.perturb_actions(command), -self.rig.current_limit, self.rig.current_limit)
 
     def _outcome(self, angles, velocities, currents, final_state, unstable, record: bool) -> dict:
         """``episodes``' result from the (T, P) angles (rad), velocities (rad/s) and currents (A)
@@ -325,6 +330,11 @@ class _SwingUp:
 
             seed = int(np.asarray(jax.random.key_data(key)).ravel()[-1])
         return -self.task.episodes(flat, seed=seed)["cost"].reshape(thetas.shape[:-1])
+
+    def world_returns(self, thetas, worlds, seeds) -> np.ndarray:
+        """Fitness (-cost) of policy ``thetas[i]`` (P, n) in ``worlds[i]`` (``dynamics.World``),
+        its noise and pushes drawn from ``seeds[i]``: one batch of episodes (P,)."""
+        return -self.task.episodes(thetas, worlds=worlds, world_seeds=seeds)["cost"]
 
     def replay(self, theta, seed: int = 0) -> dict:
         trace = self.task.episodes(theta[None], seed=seed, record=True)

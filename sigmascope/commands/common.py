@@ -109,10 +109,11 @@ def backend(args):
     return RayBackend(address=args.address, workers=args.workers)
 
 
-def add_study_flags(parser, sigma_required: bool) -> None:
-    """The perturbation-study flags shared by ``robustness`` and ``report``."""
+def add_study_flags(parser, sigma_required: bool, sigma_default: bool = True) -> None:
+    """The perturbation-study flags shared by ``robustness`` and ``report`` (``sigma_default``:
+    the help names report's default sigma)."""
     parser.add_argument("--sigma", type=number, required=sigma_required,
-                        help="perturbation scale, parameter units" + ("" if sigma_required else " (default 0.05)"))
+                        help="perturbation scale, parameter units" + (" (default 0.05)" if sigma_default else ""))
     parser.add_argument("--perturbations", type=positive_int, default=1000, help="N perturbations (default 1000)")
     parser.add_argument("--repeats", type=positive_int, default=1,
                         help="evaluations per point, stochastic landscapes (default 1)")
