@@ -107,7 +107,7 @@ def _draw_world(rng: np.random.Generator, factors: dict[str, tuple[float, float]
 
 
 @dataclass
-class _Plan:
+class StudyPlan:
     """The worlds and seeds of one study, and where each part's returns go."""
 
     worlds: list[World]
@@ -120,7 +120,7 @@ class _Plan:
         return len(self.worlds)
 
 
-def _plan(factors: dict[str, tuple[float, float]], points: int, episodes: int, seed: int) -> _Plan:
+def study_plan(factors: dict[str, tuple[float, float]], points: int, episodes: int, seed: int) -> StudyPlan:
     """Nominal (E), then each sweep (K E, point by point), then the randomized draws (K E)."""
     rng = np.random.default_rng(seed)
     episode_seeds = [int(s) for s in rng.integers(0, 2**62, episodes)]
@@ -136,7 +136,7 @@ def _plan(factors: dict[str, tuple[float, float]], points: int, episodes: int, s
         worlds.append(world)
         seeds.append(int(rng.integers(0, 2**62)))
         draws.append(drawn)
-    return _Plan(worlds, seeds, values, np.asarray(draws, dtype=float).reshape(-1, len(factors)))
+    return StudyPlan(worlds, seeds, values, np.asarray(draws, dtype=float).reshape(-1, len(factors)))
 
 
 def dynamics_studies(landscape: Landscape, thetas: Sequence, factors: dict[str, tuple[float, float]],
@@ -151,13 +151,13 @@ def dynamics_studies(landscape: Landscape, thetas: Sequence, factors: dict[str, 
         raise RobustnessError("give at least one dynamics factor")
     if points < 1 or episodes < 1:
         raise RobustnessError(f"points and episodes must be >= 1, got {points} and {episodes}")
-    plan = _plan(factors, points, episodes, seed)
+    plan = study_plan(factors, points, episodes, seed)
     thetas = [np.asarray(theta, dtype=float) for theta in thetas]
     returns = _evaluate(landscape, thetas, plan)
     return [_study(landscape, plan, factors, episodes, seed, row) for row in returns]
 
 
-def _evaluate(landscape: Landscape, thetas: list[np.ndarray], plan: _Plan) -> np.ndarray:
+def _evaluate(landscape: Landscape, thetas: list[np.ndarray], plan: StudyPlan) -> np.ndarray:
     """Returns (policies, plan.size): each distinct episode once (a world without randomness on
     a deterministic task is the same episode whatever its seed), in chunks."""
     keys, wanted = {}, []
@@ -176,7 +176,7 @@ def _evaluate(landscape: Landscape, thetas: list[np.ndarray], plan: _Plan) -> np
     return values[np.asarray(wanted)].reshape(len(thetas), plan.size)
 
 
-def _study(landscape, plan: _Plan, factors, episodes: int, seed: int, returns: np.ndarray) -> DynamicsStudy:
+def _study(landscape, plan: StudyPlan, factors, episodes: int, seed: int, returns: np.ndarray) -> DynamicsStudy:
     nominal, at = returns[:episodes], episodes
     sweeps = {}
     for name, values in plan.sweep_values.items():
