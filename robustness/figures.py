@@ -158,3 +158,40 @@ def sigma_sweep(name: str, curves: list[dict]) -> dict:
     sigmas = curves[0]["sigmas"] if curves else []
     layout["xaxis"].update(type="log", tickvals=sigmas, ticktext=[f"{s:g}" for s in sigmas])
     return {"data": data, "layout": layout}
+
+
+def score_scatter(name: str, pairs: list[dict], colours: dict[str, str], correlation: dict) -> dict:
+    """Each run's parameter-robustness score (x) against its dynamics-robustness score (y),
+    one colour per method; the title gives Spearman's rho and its interval."""
+    data = []
+    for label in dict.fromkeys(p["label"] for p in pairs):
+        shown = [p for p in pairs if p["label"] == label and None not in (p["parameter_score"], p["dynamics_score"])]
+        data.append({"type": "scatter", "mode": "markers", "name": label,
+                     "x": [p["parameter_score"] for p in shown], "y": [p["dynamics_score"] for p in shown],
+                     "text": [f"seed {p['seed']}" for p in shown], "marker": {"color": colours[label], "size": 9},
+                     "hovertemplate": f"{label} %{{text}}<br>parameters %{{x:.3f}}<br>world %{{y:.3f}}<extra></extra>"})
+    if correlation["rho"] is None:
+        told = correlation["notes"][0]
+    else:
+        interval = correlation["interval"]
+        told = f"Spearman rho {correlation['rho']:.2f}" + (
+            f" (95 % CI {interval[0]:.2f} to {interval[1]:.2f})" if interval else "") + f", {correlation['n']} runs"
+    return {"data": data, "layout": _layout(f"{name}: robustness to the parameters against robustness to the world; "
+                                            f"{told}", "parameter-robustness score", "dynamics-robustness score")}
+
+
+def factor_sweep(name: str, factor: str, curves: list[dict]) -> dict:
+    """Return against one dynamics factor's value: each method's median over its runs of the
+    runs' median returns, with the runs' inter-quartile band."""
+    data = []
+    for curve in curves:
+        x = np.asarray(curve["values"], dtype=float)
+        data.append({"type": "scatter", "mode": "lines", "x": np.concatenate([x, x[::-1]]).tolist(),
+                     "y": np.concatenate([curve["q75"], curve["q25"][::-1]]).tolist(), "fill": "toself",
+                     "fillcolor": curve["colour"], "opacity": 0.2, "line": {"width": 0}, "hoverinfo": "skip",
+                     "legendgroup": curve["label"], "showlegend": False, "name": f"{curve['label']} IQR"})
+        data.append({"type": "scatter", "mode": "lines+markers", "x": x.tolist(), "y": curve["median"],
+                     "name": curve["label"], "legendgroup": curve["label"],
+                     "line": {"color": curve["colour"], "width": 2}})
+    return {"data": data, "layout": _layout(f"{name}: return against {factor} (median and IQR of runs)", factor,
+                                            "return")}

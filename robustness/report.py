@@ -57,11 +57,14 @@ from sigmascope.optimizers.records import RunRecord
 from sigmascope.robustness import figures
 from sigmascope.robustness import report_model as model
 from sigmascope.robustness import report_series as series
+from sigmascope.robustness import report_world as world
 from sigmascope.robustness.report_model import (
+    EPISODES_PER_POINT,
     FRAMES,
     GRID,
     LEVEL,
     POINTS,
+    POINTS_PER_FACTOR,
     POPULATION_POINTS,
     SWEEP,
     VIOLIN_POINTS,
@@ -82,15 +85,19 @@ class ReportError(ValueError):
 
 def build(loaded: Sequence[tuple[str, RunRecord]], sigma: float = 0.05, perturbations: int = 1000,
           repeats: int = 1, seed: int = 0, baseline="auto", title: str | None = None,
-          per_layer: bool = False) -> Report:
-    """Every number and figure of the report for ``(source, record)`` pairs."""
+          per_layer: bool = False, dynamics: dict | None = None, dynamics_points: int = POINTS_PER_FACTOR,
+          dynamics_episodes: int = EPISODES_PER_POINT) -> Report:
+    """Every number and figure of the report for ``(source, record)`` pairs; with ``dynamics``
+    (factor -> (low, high), ``robustness.dynamics``) the world's robustness too, beside the
+    parameters', and how the two relate."""
     if not loaded:
         raise ReportError("no run records to report on")
     by_landscape: dict[str, list[tuple[str, RunRecord]]] = defaultdict(list)
     for source, record in loaded:
         by_landscape[record.landscape["name"]].append((source, record))
     settings = model.Settings(sigma=sigma, perturbations=perturbations, repeats=repeats, seed=seed,
-                              baseline=baseline, per_layer=per_layer)
+                              baseline=baseline, per_layer=per_layer, dynamics=dynamics,
+                              dynamics_points=dynamics_points, dynamics_episodes=dynamics_episodes)
     report = Report(title=title or "sigmascope robustness report", settings=settings, sections=[], runs=[])
     for name, group in by_landscape.items():
         report.sections.append(_section(report, name, group))
@@ -191,6 +198,13 @@ def _section(report: Report, name: str, group: list[tuple[str, RunRecord]]) -> S
     add("scores", figures.score_boxes(name, [{"label": m.label, "colour": colours[m.label], "scores": m.scores}
                                              for m in section.methods]))
     add("sweep", figures.sigma_sweep(name, series.sweep(studies, settings, labels, colours)))
+    if settings.dynamics:
+        section.world = world.world_part(group, [s.entry for s in studies.at(settings.sigma)], settings.dynamics,
+                                         settings.dynamics_points, settings.dynamics_episodes, settings.seed,
+                                         baseline, LEVEL)
+        add("robustness-kinds", figures.score_scatter(name, section.world.pairs, colours, section.world.correlation))
+        for factor, curves in world.sweep_curves(section.world, labels, colours).items():
+            add(f"world-{factor}", figures.factor_sweep(name, factor, curves))
     return section
 
 

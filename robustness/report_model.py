@@ -19,6 +19,10 @@ import numpy as np
 
 from sigmascope.optimizers.records import RunRecord
 from sigmascope.robustness import runs as robust
+from sigmascope.robustness.dynamics import EPISODES as EPISODES_PER_POINT
+from sigmascope.robustness.dynamics import POINTS as POINTS_PER_FACTOR
+from sigmascope.robustness.report_world import WorldPart
+from sigmascope.robustness.report_world import summary_lines as world_summary
 
 POINTS = 400
 FRAMES = 30
@@ -40,6 +44,10 @@ class Settings:
     seed: int  # the studies', the bootstraps' and (see robustness.report) every figure's draws
     baseline: object  # "auto", "zero", "start", None or a number, as asked
     per_layer: bool
+    # The world's robustness too (robustness.dynamics): factor -> (low, high), or None.
+    dynamics: dict | None = None
+    dynamics_points: int = POINTS_PER_FACTOR
+    dynamics_episodes: int = EPISODES_PER_POINT
 
     @property
     def sweep_sigmas(self) -> list[float]:
@@ -55,8 +63,10 @@ class Settings:
         return "per-layer" if self.per_layer else "isotropic"
 
     def to_dict(self) -> dict:
+        world = {"dynamics": {k: list(v) for k, v in self.dynamics.items()}, "dynamics_points": self.dynamics_points,
+                 "dynamics_episodes": self.dynamics_episodes} if self.dynamics else {}
         return {"sigma": self.sigma, "perturbations": self.perturbations, "repeats": self.repeats, "seed": self.seed,
-                "baseline": self.baseline, "sweep_sigmas": self.sweep_sigmas, "scale": self.scale}
+                "baseline": self.baseline, "sweep_sigmas": self.sweep_sigmas, "scale": self.scale, **world}
 
 
 @dataclass(frozen=True)
@@ -190,12 +200,14 @@ class Section:
     verdict: Verdict
     curves: list[dict] = field(default_factory=list)  # per method: fitness at the mean, expected fitness
     figure_ids: list[str] = field(default_factory=list)
+    world: WorldPart | None = None  # the dynamics robustness, when the report studies it
 
     def to_dict(self) -> dict:
         """The sidecar's entry (everything but the figure ids, which only the page needs)."""
         return {"landscape": self.landscape, "runs": self.runs, "baseline": self.baseline,
                 "methods": [asdict(m) for m in self.methods], "comparisons": [asdict(c) for c in self.comparisons],
-                "verdict": asdict(self.verdict), "curves": self.curves}
+                "verdict": asdict(self.verdict), "curves": self.curves,
+                **({"dynamics": self.world.to_dict()} if self.world is not None else {})}
 
 
 def section(name: str, studies: Studies, settings: Settings, baseline) -> Section:
@@ -279,6 +291,8 @@ def _section_summary(section: Section) -> list[str]:
                      "their perturbed fitness is in the violins.")
     if section.baseline != LEHMAN_BASELINE:
         lines.append(f"  scores against baseline {section.baseline!s} (the fitness that counts as no performance).")
+    if section.world is not None:
+        lines.extend(world_summary(name, section.world, p_value))
     return lines
 
 

@@ -3,6 +3,7 @@
 studies' determinism by seed, and the command's errors."""
 
 import dataclasses
+import json
 
 import gymnasium
 import mujoco
@@ -196,3 +197,55 @@ def test_the_command_refuses_what_it_cannot_study(tmp_path, capsys):
             code = exit_.code
         assert code == 2
         assert message in capsys.readouterr().err
+
+
+def test_the_rank_correlation_is_scipys_spearman_with_a_bootstrap_interval():
+    from scipy import stats
+
+    from sigmascope.robustness.report_world import _spearman, rank_correlation
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=12)
+    y = x + 0.8 * rng.normal(size=12)
+    y[:3] = y[3]  # ties
+    result = rank_correlation(list(zip(x, y)), seed=1)
+    assert result["rho"] == pytest.approx(stats.spearmanr(x, y).statistic)
+    assert result["p"] == pytest.approx(stats.spearmanr(x, y).pvalue)
+    assert _spearman(x, y) == pytest.approx(result["rho"])
+    low, high = result["interval"]
+    assert low < result["rho"] < high and -1 <= low and high <= 1
+    assert rank_correlation(list(zip(x[:2], y[:2])))["rho"] is None
+    assert "same for every run" in rank_correlation([(1.0, 2.0), (1.0, 3.0), (1.0, 4.0)])["notes"][0]
+
+
+def test_the_report_shows_both_robustness_kinds_and_their_correlation(tmp_path):
+    from sigmascope.optimizers import OpenES, run
+    from sigmascope.robustness import report
+
+    landscape = landscapes.get("pendulum-swingup")
+    loaded = []
+    for sigma in (0.02, 0.05):
+        for seed in range(3):
+            record = run(OpenES(sigma=sigma, learning_rate=0.01, population_size=8), landscape, iterations=2,
+                         seed=seed)
+            loaded.append((f"run-{sigma}-{seed}", record))
+    built = report.build(loaded, sigma=0.002, perturbations=8, baseline="start", dynamics={"gain": (0.5, 1.5)},
+                         dynamics_points=3, dynamics_episodes=1)
+    world = built.sections[0].world
+    assert len(world.entries) == 6 and len(world.methods) == 2 and len(world.comparisons) == 1
+    assert [p["parameter_score"] for p in world.pairs] == [e["score"] for e in built.runs]
+    assert {"robustness-kinds-pendulum-swingup", "world-gain-pendulum-swingup"} <= set(built.figures)
+    assert any("the world (gain 0.5:1.5)" in line for line in built.summary)
+    written = report.write(built, tmp_path / "report.html")
+    page = written["html"].read_text()
+    assert "Robustness to the world, by method" in page and "Dynamics scores compared" in page
+    sidecar = json.loads(written["json"].read_text())
+    assert sidecar["landscapes"][0]["dynamics"]["correlation"]["n"] == world.correlation["n"]
+
+
+def test_the_command_line_defaults_are_the_studys():
+    from sigmascope.cli import build_parser
+    from sigmascope.robustness.dynamics import EPISODES, POINTS
+
+    args = build_parser().parse_args(["robustness", "x.run.npz", "--dynamics", "mass"])
+    assert (args.points, args.episodes) == (POINTS, EPISODES)

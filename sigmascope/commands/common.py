@@ -125,6 +125,30 @@ def add_study_flags(parser, sigma_required: bool, sigma_default: bool = True) ->
                              "where fitness is positive), start (each run's fitness at its start), or a number")
 
 
+def dynamics_factors(text: str) -> dict:
+    """--dynamics: factor -> (low, high) (``robustness.dynamics.parse_factors``)."""
+    from sigmascope.robustness.dynamics import parse_factors
+
+    try:
+        return parse_factors(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def add_dynamics_flags(parser, purpose: str) -> None:
+    """The dynamics-study flags shared by ``robustness`` and ``report`` (the defaults are
+    ``robustness.dynamics``'s, written here so that building the parser imports nothing)."""
+    parser.add_argument("--dynamics", type=dynamics_factors, metavar="FACTOR=LOW:HIGH,...",
+                        help=f"{purpose} (MuJoCo tasks): factors mass, friction, damping, gain, gravity (scales), "
+                             "obs_noise, action_noise (stds), delay (control steps), push (N s), each with a range "
+                             "or alone for its default: a sweep per factor and a domain-randomized score")
+    parser.add_argument("--points", type=positive_int, default=9,
+                        help="--dynamics: values per factor's sweep (default 9)")
+    parser.add_argument("--episodes", type=positive_int, default=10,
+                        help="--dynamics: episodes per value (default 10); the randomized score takes points x "
+                             "episodes random worlds")
+
+
 def landscape_arguments(text: str) -> dict:
     """--landscape-args: a JSON object of keyword arguments."""
     import json

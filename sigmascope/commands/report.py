@@ -6,7 +6,13 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from sigmascope.commands.common import UsageError, add_runs_argument, add_study_flags, load_runs_and_points
+from sigmascope.commands.common import (
+    UsageError,
+    add_dynamics_flags,
+    add_runs_argument,
+    add_study_flags,
+    load_runs_and_points,
+)
 
 NAME = "report"
 HELP = "one self-contained HTML report of runs: landscapes, curves, robustness"
@@ -19,6 +25,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--png", type=Path, metavar="DIR", help="also every figure as PNG in DIR (kaleido, Chromium)")
     parser.add_argument("--title", help="the report's title")
     add_study_flags(parser, sigma_required=False)
+    add_dynamics_flags(parser, "also perturb the world")
 
 
 def extras(args) -> list[str]:
@@ -39,7 +46,8 @@ def run(args) -> int:
     loaded = load_runs_and_points(args)
     built = report.build(loaded, sigma=sigma, perturbations=args.perturbations, repeats=args.repeats,
                          seed=args.seed, baseline="auto" if args.baseline is None else args.baseline, title=args.title,
-                         per_layer=args.per_layer)
+                         per_layer=args.per_layer, dynamics=args.dynamics, dynamics_points=args.points,
+                         dynamics_episodes=args.episodes)
     written = report.write(built, args.out, args.png)
     print("\n".join(built.summary))
     print(f"report   {written['html']}  ({written['bytes'] / 1e6:.1f} MB, {len(built.figures)} figures)")

@@ -5,16 +5,15 @@ pairwise tests."""
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 from sigmascope.commands.common import (
     UsageError,
+    add_dynamics_flags,
     add_runs_argument,
     add_study_flags,
     load_runs_and_points,
-    positive_int,
     share,
 )
 from sigmascope.files import write_text
@@ -23,30 +22,10 @@ NAME = "robustness"
 HELP = "perturb each run's final mean (Lehman's robustness score) or its world (--dynamics)"
 
 
-def dynamics(text: str) -> dict:
-    from sigmascope.robustness.dynamics import parse_factors
-
-    try:
-        return parse_factors(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
-
-
 def add_arguments(parser) -> None:
-    from sigmascope.robustness.dynamics import EPISODES, POINTS
-
     add_runs_argument(parser, points=True)
     add_study_flags(parser, sigma_required=False, sigma_default=False)
-    parser.add_argument("--dynamics", type=dynamics, metavar="FACTOR=LOW:HIGH,...",
-                        help="instead of --sigma, perturb the world (MuJoCo tasks): factors mass, friction, damping, "
-                             "gain, gravity (scales), obs_noise, action_noise (stds), delay (control steps), push "
-                             "(N s), each with a range or alone for its default: a sweep per factor and a "
-                             "domain-randomized score")
-    parser.add_argument("--points", type=positive_int, default=POINTS,
-                        help=f"--dynamics: values per factor's sweep (default {POINTS})")
-    parser.add_argument("--episodes", type=positive_int, default=EPISODES,
-                        help=f"--dynamics: episodes per value (default {EPISODES}); the randomized score takes "
-                             "points x episodes random worlds")
+    add_dynamics_flags(parser, "instead of --sigma, perturb the world")
     parser.add_argument("--out", type=Path, metavar="FILE", help="write the results as JSON to FILE")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
 

@@ -54,7 +54,11 @@ DEFAULT_SEEDS = (0, 1, 2, 3, 4)
 # parameters. sigma 0.002 per coordinate is about 0.14 in length over 4801 parameters, about
 # 1 % of a policy's norm; costs are negative fitness, so scores are against each
 # run's start (the share of the improvement kept). 200 perturbations per run keep it to minutes.
-REPORT = {"sigma": 0.002, "perturbations": 200, "baseline": "start"}
+# And the world's: the motor's torque constant swept from half to 1.5 times the rig's (the twin
+# that steers Guided-ES has 0.69 times it): does a policy steered by a mismatched twin tolerate
+# mismatch? The rig is deterministic, so each world is one episode (robustness.dynamics).
+REPORT = {"sigma": 0.002, "perturbations": 200, "baseline": "start",
+          "dynamics": {"gain": (0.5, 1.5)}, "dynamics_points": 9, "dynamics_episodes": 4}
 
 
 # One task for every method, so that their robustness compares on one landscape: the policy's

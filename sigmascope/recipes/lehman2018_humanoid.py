@@ -80,8 +80,13 @@ DEVIATIONS = (
 )
 
 # The report: the study at ES's sigma (and its 0.25x-4x sweep), fewer perturbations than the
-# default so that it takes minutes, not an hour, on two cores.
-REPORT = {"sigma": ES_SIGMA, "perturbations": 60}
+# default so that it takes minutes, not an hour, on two cores. And the world's robustness: are
+# ES's parameter-robust walkers also robust to a heavier or lighter body, other ground friction
+# and shoves (robustness.dynamics)? 5 values x 4 episodes per factor, 20 random worlds per run:
+# 84 episodes a run.
+REPORT = {"sigma": ES_SIGMA, "perturbations": 60,
+          "dynamics": {"mass": (0.7, 1.3), "friction": (0.5, 1.5), "push": (0.0, 50.0)},
+          "dynamics_points": 5, "dynamics_episodes": 4}
 
 
 @dataclass(frozen=True)
