@@ -38,7 +38,9 @@ from importlib import metadata
 import numpy as np
 
 from sigmascope.extras import require
+from sigmascope.landscapes.action_map import ActionMap
 from sigmascope.landscapes.base import Landscape, LandscapeError, Parts
+from sigmascope.landscapes.mujoco.dynamics import WorldBatch
 from sigmascope.landscapes.mujoco.policy import NormalizedObservations
 
 NORMALIZE_FRACTION = 0.1  # of a fitness call's episodes (at least one) feed the observation statistics
@@ -58,44 +60,6 @@ def episode_seeds(key, count: int) -> np.ndarray:
     words = np.asarray(jax.random.key_data(key) if is_prng_key(key) else key, dtype=np.uint32).ravel()
     base = int(np.random.SeedSequence(words.tolist()).generate_state(1, np.uint64)[0]) % 2**62
     return (base + np.arange(count, dtype=np.int64)) % 2**62
-
-
-class ActionMap:
-    """The policy's outputs (m, outputs) -> m actions of the env's action space (module docstring)."""
-
-    def __init__(self, space, squash: bool):
-        import gymnasium
-
-        if isinstance(space, gymnasium.spaces.Discrete):
-            self.discrete, self.squash = True, False  # argmax ignores a monotone squash
-            self.n, self.start = int(space.n), int(space.start)
-            self.outputs = self.n
-        elif isinstance(space, gymnasium.spaces.Box) and np.issubdtype(space.dtype, np.floating):
-            self.discrete, self.squash, self.shape = False, bool(squash), tuple(space.shape)
-            self.low, self.high = np.asarray(space.low, float).ravel(), np.asarray(space.high, float).ravel()
-            finite = np.isfinite(self.low) & np.isfinite(self.high)
-            low, high = np.where(finite, self.low, 0.0), np.where(finite, self.high, 0.0)
-            self.centre, self.half_width = (high + low) / 2, np.where(finite, (high - low) / 2, 1.0)
-            self.outputs = int(np.prod(self.shape, dtype=np.int64))
-        else:
-            raise LandscapeError(f"unsupported action space {space}: a gymnasium landscape acts in a float Box "
-                                 "or a Discrete space")
-
-    def __call__(self, outputs: np.ndarray) -> list:
-        if self.discrete:
-            return (np.argmax(outputs, axis=1) + self.start).tolist()
-        actions = self.centre + self.half_width * outputs
-        if not self.squash:
-            actions = np.clip(actions, self.low, self.high)
-        return list(actions.reshape(len(outputs), *self.shape))
-
-    def constants(self) -> dict:
-        if self.discrete:
-            return {"space": "Discrete", "n": self.n, "start": self.start, "map": "start + argmax(y)"}
-        low, high = ([float(v) if np.isfinite(v) else None for v in bound] for bound in (self.low, self.high))
-        return {"space": "Box", "shape": list(self.shape), "low": low, "high": high,  # JSON: None where unbounded
-                "map": "(high + low) / 2 + (high - low) / 2 * y where both bounds are finite, else y"
-                       + ("" if self.squash else "; clipped to [low, high]")}
 
 
 def make_env(env_id: str):
@@ -119,13 +83,16 @@ class GymEpisodes:
         self.pool = ThreadPoolExecutor(threads) if threads > 1 else None  # kept for the landscape's life
         self.envs, self._lock = [probe], threading.Lock()
 
-    def episodes(self, thetas, seeds, normalization=None, keep: int = 0, record: bool = False) -> dict:
+    def episodes(self, thetas, seeds, normalization=None, keep: int = 0, record: bool = False, worlds=None) -> dict:
         """Episode e of policy ``thetas[e]`` from reset seed ``seeds[e]``: ``returns`` (E,) (NaN
         where the policy's output turned non-finite), ``lengths`` (E,) env steps; ``normalization``
         (mean, std) normalizes what the policy sees; ``sums``: per episode of the first ``keep``,
         the sums of its finite raw observations, of their squares, and their count ((keep, d),
         (keep, d), (keep,)); ``record`` (MuJoCo envs): ``recording``, episode 0's body poses
-        [(xpos in m, xquat)] at the reset and after each step, and each step's reward."""
+        [(xpos in m, xquat)] at the reset and after each step, and each step's reward.
+        ``worlds`` (MuJoCo envs): episode e in ``worlds[e]`` (``mujoco.dynamics.World``, its
+        noise and pushes drawn from ``seeds[e]``): each env steps its world's copy of the model
+        for the call, its own model again afterwards."""
         thetas = self.policy.check(thetas)
         seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
         if len(seeds) != len(thetas):
@@ -133,15 +100,29 @@ class GymEpisodes:
         with self._lock, np.errstate(invalid="ignore", over="ignore"):
             while len(self.envs) < len(thetas):
                 self.envs.append(make_env(self.env_id))
-            return _Lockstep(self, self.envs[:len(thetas)], thetas, seeds, keep, record).run(normalization)
+            envs = self.envs[:len(thetas)]
+            if worlds is None:
+                return _Lockstep(self, envs, thetas, seeds, keep, record).run(normalization)
+            if not self.mujoco:
+                raise LandscapeError(f"{self.env_id} is no MuJoCo environment: it has no world to perturb")
+            own = [env.unwrapped.model for env in envs]
+            world = WorldBatch(worlds, seeds, envs[0].unwrapped.dt, self.episode_steps, actions=self.actions.outputs)
+            try:
+                for env, model in zip(envs, world.models(own[0])):
+                    env.unwrapped.model = model  # MujocoEnv steps self.model: the world's copy, for this call
+                return _Lockstep(self, envs, thetas, seeds, keep, record, world).run(normalization)
+            finally:
+                for env, model in zip(envs, own):
+                    env.unwrapped.model = model
 
 
 class _Lockstep:
     """One call of ``GymEpisodes.episodes``: the per-episode arrays, and the loop."""
 
-    def __init__(self, task: GymEpisodes, envs: list, thetas: np.ndarray, seeds: np.ndarray, keep: int, record: bool):
+    def __init__(self, task: GymEpisodes, envs: list, thetas: np.ndarray, seeds: np.ndarray, keep: int, record: bool,
+                 world: WorldBatch | None = None):
         count, size = len(thetas), task.observation_size
-        self.task, self.envs, self.thetas = task, envs, thetas
+        self.task, self.envs, self.thetas, self.world = task, envs, thetas, world
         self.observations = np.zeros((count, size))  # raw, float64: what each episode sees next
         shaped = self.observations.reshape(count, *task.observation_shape)
         for e, (env, seed) in enumerate(zip(envs, seeds)):
@@ -169,14 +150,14 @@ class _Lockstep:
                 active = active[running]
                 unpacked, running = policy.unpack(self.thetas[active]), running[running]
             self._add_observations()
-            seen = self.observations[active]
+            seen = self.observations[active] if self.world is None else self.world.observe(self.observations)[active]
             outputs = policy.act(unpacked, seen if normalization is None else normalize(seen, *normalization))
             stepping, outputs = active[running], outputs[running]
             finite = np.all(np.isfinite(outputs), axis=1)
             if not finite.all():
                 self.broken[stepping[~finite]], self.alive[stepping[~finite]] = True, False
                 stepping, outputs = stepping[finite], outputs[finite]
-            actions = task.actions(outputs)
+            actions = task.actions(outputs) if self.world is None else self._world_actions(stepping, outputs)
             if task.pool is None:
                 self._step(stepping.tolist(), actions)
             else:  # thread k steps every k-th episode
@@ -201,6 +182,19 @@ class _Lockstep:
             if recording is not None and e == 0:
                 recording[0].append((first.data.xpos.copy(), first.data.xquat.copy()))
                 recording[1].append(float(reward))
+
+    def _world_actions(self, stepping: np.ndarray, outputs: np.ndarray) -> list:
+        """The actions of the ``stepping`` episodes in their worlds: each world's action noise
+        (action units, then clipped to the space's bounds) and delay; the pushes of this step
+        set on each env's root body. Every running episode steps every time, so the worlds'
+        step count is each episode's."""
+        world, mapped = self.world, self.task.actions
+        world.push_bodies([env.unwrapped.data for env in self.envs], world.steps_taken)
+        world.steps_taken += 1
+        actions = np.zeros((len(self.envs), mapped.outputs))
+        actions[stepping] = np.asarray(mapped(outputs), dtype=float).reshape(len(stepping), -1)
+        actions = world.delay.apply(np.clip(world.perturb_actions(actions), mapped.low, mapped.high))
+        return list(actions[stepping].reshape(len(stepping), *mapped.shape))
 
     def _add_observations(self) -> None:
         """Add the current observation of each kept episode still running (finite ones only)."""
@@ -283,7 +277,12 @@ class _NormalizedGym(NormalizedObservations, _GymLandscape):
 
 
 class _Replaying:
-    """A MuJoCo env's task: ``replay`` records one episode for viewers (``Landscape.rollout``)."""
+    """A MuJoCo env's task: ``replay`` records one episode for viewers (``Landscape.rollout``),
+    ``world_returns`` evaluates policies in other worlds (``robustness.dynamics``)."""
+
+    def world_returns(self, thetas, worlds, seeds) -> np.ndarray:
+        """Return of policy ``thetas[i]`` in ``worlds[i]`` from reset seed ``seeds[i]`` (P,)."""
+        return self.task.episodes(thetas, seeds, self._normalization(), worlds=worlds)["returns"]
 
     def replay(self, theta, seed: int = 0) -> dict:
         from sigmascope.landscapes.mujoco import bodies

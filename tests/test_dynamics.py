@@ -249,3 +249,45 @@ def test_the_command_line_defaults_are_the_studys():
 
     args = build_parser().parse_args(["robustness", "x.run.npz", "--dynamics", "mass"])
     assert (args.points, args.episodes) == (POINTS, EPISODES)
+
+
+def test_a_gymnasium_mujoco_environment_in_other_worlds_gives_a_plain_loops_returns():
+    from sigmascope.landscapes import gym_env
+
+    landscape = gym_env.make("Hopper-v5", episode_steps=100)
+    task = landscape.task.task
+    theta = 0.3 * np.random.default_rng(1).standard_normal(landscape.dimension)
+    worlds = [World(), World(mass=1.2), World(friction=0.6), World(gain=0.8), World(delay=1),
+              World(obs_noise=0.05), World(action_noise=0.1), World(push=5.0)]
+    seeds = np.arange(len(worlds)) + 3
+    ours = landscape.task.world_returns(np.repeat(theta[None], len(worlds), 0), worlds, seeds)
+    unpacked = task.policy.unpack(theta[None])
+    for world, seed, our_return in zip(worlds, seeds, ours):
+        env = gymnasium.make("Hopper-v5")
+        edited(env.unwrapped.model, world)
+        observation, _ = env.reset(seed=int(seed))
+        rng, dt = np.random.default_rng((WORLD_STREAM, int(seed))), env.unwrapped.dt
+        pending, pushes, total = [np.zeros(3)] * world.delay, set(push_steps(dt, 100)), 0.0
+        for t in range(100):
+            seen = observation + (world.obs_noise * rng.standard_normal(observation.shape) if world.obs_noise else 0)
+            action = task.actions(task.policy.act(unpacked, seen[None]))[0]
+            action = action + (world.action_noise * rng.standard_normal(3) if world.action_noise else 0.0)
+            pending.append(np.clip(action, -1, 1))
+            env.unwrapped.data.xfrc_applied[1, :3] = 0.0
+            if world.push and t in pushes:
+                angle = rng.uniform(0, 2 * np.pi)
+                force = world.push / dt
+                env.unwrapped.data.xfrc_applied[1, :2] = force * np.cos(angle), force * np.sin(angle)
+            observation, reward, terminated, truncated, _ = env.step(pending.pop(0))
+            total += reward
+            if terminated or truncated:
+                break
+        env.close()
+        assert our_return == pytest.approx(total, rel=1e-6), world
+    assert len(set(np.round(ours, 6))) == len(worlds)
+    # the envs step their own models again afterwards: the nominal returns are the fitness's
+    assert landscape.task.world_returns(theta[None], [World()], seeds[:1])[0] == ours[0]
+    cartpole = gym_env.make("CartPole-v1")
+    assert not hasattr(cartpole.task, "world_returns")  # robustness.dynamics refuses it by name
+    with pytest.raises(landscapes.LandscapeError, match="no MuJoCo environment"):
+        cartpole.task.task.episodes(np.zeros((1, cartpole.dimension)), [0], worlds=[World()])

@@ -176,6 +176,7 @@ class WorldBatch:
         self.delay = ActuationDelay(base_delay + self.delays, count, actions)
         self.rngs = [np.random.default_rng((WORLD_STREAM, int(seed))) for seed in seeds]
         self.control_step = control_step
+        self.steps_taken = 0  # for loops that step the episodes together (gym_env's) and count here
         self.pushed_at = set(push_steps(control_step, steps).tolist()) if self.push.any() else set()
         if len(self.rngs) != count:
             raise ValueError(f"{count} worlds need {count} seeds, got {len(self.rngs)}")
