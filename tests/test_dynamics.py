@@ -14,7 +14,7 @@ from sigmascope import landscapes
 from sigmascope.landscapes.mujoco import Policy, pendulum
 from sigmascope.landscapes.mujoco.batch import ActuationDelay
 from sigmascope.landscapes.mujoco.dynamics import WORLD_STREAM, World, check_factors, push_steps
-from sigmascope.landscapes.mujoco.humanoid import ACTIONS, FRAME_SKIP, OBSERVATIONS, HumanoidTask
+from sigmascope.landscapes.mujoco.humanoid import ACTIONS, OBSERVATIONS, HumanoidTask
 from sigmascope.robustness.dynamics import dynamics_score, dynamics_studies, parse_factors, sweep_values
 
 RIG = pendulum.RigParameters()
@@ -78,25 +78,24 @@ def test_every_factor_on_the_pendulum_gives_the_return_of_a_hand_stepped_loop():
     assert len(set(np.round(ours, 9))) == len(PENDULUM_WORLDS)  # every factor changed the episode
 
 
-def gymnasium_return(theta, seed, world):
-    """Humanoid-v5 as gymnasium runs it, with its model edited by hand and the documented noise,
-    delay and pushes (drawn from the episode's generator) around ``env.step``."""
-    env = gymnasium.make("Humanoid-v5")
+def plain_gymnasium_return(env_id, world, seed, steps, act, bounds=None):
+    """One episode of gymnasium's ``env_id`` with its model edited by hand and the documented
+    noise, delay and pushes (drawn from the episode's generator) around ``env.step``; ``act``
+    maps what the policy sees to the action, clipped to ``bounds`` after the action noise."""
+    env = gymnasium.make(env_id)
     edited(env.unwrapped.model, world)
-    observation, _ = env.reset(seed=seed)
-    rng, unpacked = np.random.default_rng((WORLD_STREAM, seed)), HUMANOID_POLICY.unpack(theta[None])
-    pending, pushes = [np.zeros(ACTIONS)] * world.delay, set(push_steps(0.003 * FRAME_SKIP, 1000))
-    total = 0.0
-    for t in range(1000):
-        seen = observation + (world.obs_noise * rng.standard_normal(OBSERVATIONS) if world.obs_noise else 0.0)
-        action = HUMANOID_POLICY.act(unpacked, seen[None])[0]
-        action = action + (world.action_noise * rng.standard_normal(ACTIONS) if world.action_noise else 0.0)
-        pending.append(action)
-        env.unwrapped.data.xfrc_applied[1, :3] = 0.0
+    observation, _ = env.reset(seed=int(seed))
+    rng, dt, data = np.random.default_rng((WORLD_STREAM, int(seed))), env.unwrapped.dt, env.unwrapped.data
+    pending, pushes, total = [np.zeros(env.action_space.shape)] * world.delay, set(push_steps(dt, steps)), 0.0
+    for t in range(steps):
+        seen = observation + (world.obs_noise * rng.standard_normal(observation.shape) if world.obs_noise else 0.0)
+        action = act(seen)
+        action = action + (world.action_noise * rng.standard_normal(action.shape) if world.action_noise else 0.0)
+        pending.append(action if bounds is None else np.clip(action, *bounds))
+        data.xfrc_applied[1, :3] = 0.0
         if world.push and t in pushes:
-            angle = rng.uniform(0, 2 * np.pi)
-            force = world.push / 0.015  # N, over one env step
-            env.unwrapped.data.xfrc_applied[1, :2] = force * np.cos(angle), force * np.sin(angle)
+            angle, force = rng.uniform(0, 2 * np.pi), world.push / dt  # N, over one env step
+            data.xfrc_applied[1, :2] = force * np.cos(angle), force * np.sin(angle)
         observation, reward, terminated, truncated, _ = env.step(pending.pop(0))
         total += reward
         if terminated or truncated:
@@ -115,7 +114,10 @@ def test_every_factor_on_the_humanoid_gives_gymnasium_humanoid_v5_returns_with_t
     seeds = np.arange(len(HUMANOID_WORLDS)) + 5
     ours = HumanoidTask(HUMANOID_POLICY).episodes(np.repeat(theta[None], len(HUMANOID_WORLDS), 0), seeds,
                                                   worlds=HUMANOID_WORLDS)
-    theirs = [gymnasium_return(theta, int(seed), world) for world, seed in zip(HUMANOID_WORLDS, seeds)]
+    unpacked = HUMANOID_POLICY.unpack(theta[None])
+    theirs = [plain_gymnasium_return("Humanoid-v5", world, seed, 1000,
+                                     lambda seen: HUMANOID_POLICY.act(unpacked, seen[None])[0])
+              for world, seed in zip(HUMANOID_WORLDS, seeds)]
     np.testing.assert_allclose(ours.returns, theirs, rtol=1e-6)
     assert ours.lengths.min() > push_steps(0.015, 1000)[0]  # the pushes happened
     nominal_again = HumanoidTask(HUMANOID_POLICY).episodes(theta[None], seeds[:1]).returns[0]
@@ -263,27 +265,9 @@ def test_a_gymnasium_mujoco_environment_in_other_worlds_gives_a_plain_loops_retu
     ours = landscape.task.world_returns(np.repeat(theta[None], len(worlds), 0), worlds, seeds)
     unpacked = task.policy.unpack(theta[None])
     for world, seed, our_return in zip(worlds, seeds, ours):
-        env = gymnasium.make("Hopper-v5")
-        edited(env.unwrapped.model, world)
-        observation, _ = env.reset(seed=int(seed))
-        rng, dt = np.random.default_rng((WORLD_STREAM, int(seed))), env.unwrapped.dt
-        pending, pushes, total = [np.zeros(3)] * world.delay, set(push_steps(dt, 100)), 0.0
-        for t in range(100):
-            seen = observation + (world.obs_noise * rng.standard_normal(observation.shape) if world.obs_noise else 0)
-            action = task.actions(task.policy.act(unpacked, seen[None]))[0]
-            action = action + (world.action_noise * rng.standard_normal(3) if world.action_noise else 0.0)
-            pending.append(np.clip(action, -1, 1))
-            env.unwrapped.data.xfrc_applied[1, :3] = 0.0
-            if world.push and t in pushes:
-                angle = rng.uniform(0, 2 * np.pi)
-                force = world.push / dt
-                env.unwrapped.data.xfrc_applied[1, :2] = force * np.cos(angle), force * np.sin(angle)
-            observation, reward, terminated, truncated, _ = env.step(pending.pop(0))
-            total += reward
-            if terminated or truncated:
-                break
-        env.close()
-        assert our_return == pytest.approx(total, rel=1e-6), world
+        theirs = plain_gymnasium_return("Hopper-v5", world, seed, 100,
+                                        lambda seen: task.actions(task.policy.act(unpacked, seen[None]))[0], (-1, 1))
+        assert our_return == pytest.approx(theirs, rel=1e-6), world
     assert len(set(np.round(ours, 6))) == len(worlds)
     # the envs step their own models again afterwards: the nominal returns are the fitness's
     assert landscape.task.world_returns(theta[None], [World()], seeds[:1])[0] == ours[0]
