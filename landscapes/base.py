@@ -197,17 +197,22 @@ class Landscape:
         # What made it, made it frozen too: a record of a study of it names the same reference.
         return dataclasses.replace(self.task.frozen(state), reference=self.reference)
 
-    def rollout(self, theta, seed: int = 0) -> dict:
+    def rollout(self, theta, seed: int = 0, world=None) -> dict:
         """One recorded episode of ``theta`` (a MuJoCo task's), for viewers: ``model`` (the
         MjModel, whose geoms draw the bodies), ``body_names`` [B], ``dt`` (s per step),
         ``xpos`` (T, B, 3) in m and ``xquat`` (T, B, 4) as (w, x, y, z), each body's pose after
-        every step (row 0: the start), and ``reward`` (T - 1,) of each step."""
+        every step (row 0: the start), and ``reward`` (T - 1,) of each step. ``world``: the
+        episode in another world (``mujoco.dynamics.World``), for tasks that have one."""
         if not self.replayable:
             raise LandscapeError(f"landscape {self.name!r} has no episodes to replay")
         theta = np.asarray(theta, dtype=float)
         if theta.shape != (self.dimension,):
             raise LandscapeError(f"landscape {self.name!r} replays one parameter vector of {self.dimension} values")
-        return self.task.replay(theta, int(seed))
+        if world is None:
+            return self.task.replay(theta, int(seed))
+        if not hasattr(self.task, "world_returns"):
+            raise LandscapeError(f"landscape {self.name!r} has no world to perturb")
+        return self.task.replay(theta, int(seed), world)
 
     @property
     def has_surrogate(self) -> bool:

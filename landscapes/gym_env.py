@@ -284,11 +284,11 @@ class _Replaying:
         """Return of policy ``thetas[i]`` in ``worlds[i]`` from reset seed ``seeds[i]`` (P,)."""
         return self.task.episodes(thetas, seeds, self._normalization(), worlds=worlds)["returns"]
 
-    def replay(self, theta, seed: int = 0) -> dict:
+    def replay(self, theta, seed: int = 0, world=None) -> dict:
         from sigmascope.landscapes.mujoco import bodies
 
         poses, rewards = self.task.episodes(np.asarray(theta, float)[None], [seed], self._normalization(),
-                                            record=True)["recording"]
+                                            record=True, worlds=None if world is None else [world])["recording"]
         env = self.task.envs[0].unwrapped  # the env that ran it
         xpos, xquat = (np.asarray(frames) for frames in zip(*poses))
         return bodies.rollout(env.model, env.dt, xpos, xquat, rewards)

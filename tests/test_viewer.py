@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from sigmascope import landscapes
+from sigmascope.landscapes.mujoco.dynamics import World
 from sigmascope.optimizers import OpenES, run
 from sigmascope.viewer import landscape_view
 from sigmascope.viewer.server import view_runs
@@ -222,6 +223,16 @@ def test_a_mujoco_run_plays_with_perturbed_copies_beside_it():
         assert np.std(perturbed[1] - perturbed[0]) == pytest.approx(view.sigma.value, rel=0.1)
         assert not np.allclose(view.episodes[1]["xquat"], view.episodes[0]["xquat"])  # perturbed: it swings otherwise
         assert "return so far" in view.readout.content and "perturbed 2" in view.readout.content
+        # the same policy in other worlds: a weaker and a stronger motor beside the nominal one
+        view.differ.value = mujoco_view.WORLD
+        view.factor.value = "gain"  # its default range, 0.5 to 1.5
+        assert (view.low.value, view.high.value) == (0.5, 1.5) and len(view.episodes) == 3
+        weak = task.rollout(record.final_mean, seed=0, world=World(gain=0.5))
+        np.testing.assert_allclose(view.episodes[1]["xquat"], weak["xquat"], atol=1e-12)
+        np.testing.assert_allclose(view.episodes[0]["xquat"], episode["xquat"], atol=1e-12)
+        assert not np.allclose(view.episodes[2]["xquat"], episode["xquat"])
+        assert "gain = 0.5" in view.readout.content and "gain = 1.5" in view.readout.content
+        view.differ.value = mujoco_view.PARAMETERS
         view.copies.value = 0
         assert len(view.episodes) == 1 and "/pendulum-swingup-tanh/copy1" not in nodes
     finally:

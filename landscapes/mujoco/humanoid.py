@@ -334,9 +334,9 @@ class _HumanoidLandscape:
         seed ``seeds[i]`` (which also draws its noise and pushes), under the frozen statistics."""
         return self.task.episodes(thetas, seeds, self._normalization(), worlds=worlds).returns
 
-    def replay(self, theta, seed: int = 0) -> dict:
+    def replay(self, theta, seed: int = 0, world=None) -> dict:
         recording = self.task.episodes(theta[None], np.array([seed], dtype=np.int64), self._normalization(),
-                                       record=True).recording
+                                       record=True, worlds=None if world is None else [world]).recording
         return bodies.rollout(self.task.model, recording["dt"], recording["xpos"], recording["xquat"],
                               recording["reward"])
 

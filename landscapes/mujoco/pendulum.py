@@ -336,8 +336,9 @@ class _SwingUp:
         its noise and pushes drawn from ``seeds[i]``: one batch of episodes (P,)."""
         return -self.task.episodes(thetas, worlds=worlds, world_seeds=seeds)["cost"]
 
-    def replay(self, theta, seed: int = 0) -> dict:
-        trace = self.task.episodes(theta[None], seed=seed, record=True)
+    def replay(self, theta, seed: int = 0, world=None) -> dict:
+        trace = self.task.episodes(theta[None], seed=seed, record=True, worlds=None if world is None else [world],
+                                   world_seeds=[seed])
         poses = self.task.body_poses(np.concatenate([[0.0], trace["angle"][0]]))  # hanging at rest, then each step
         return bodies.rollout(self.task.model, trace["dt"], poses["xpos"], poses["xquat"], trace["reward"][0])
 
