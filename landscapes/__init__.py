@@ -9,12 +9,8 @@ come from a function (``landscapes.from_function``) or by reference (``landscape
 with ``module:attribute``, ``gym:ENV_ID`` or an installed package's entry point).
 """
 
-from sigmascope.landscapes import (
-    least_squares,  # noqa: F401  (registers the Guided-ES demo)
-    massspring,  # noqa: F401  (registers the mass-spring robot)
-    mujoco,  # noqa: F401  (registers the MuJoCo tasks; the engine loads on first use)
-    synthetic,  # noqa: F401  (registers the five Lehman landscapes)
-)
+import importlib
+
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.landscapes.functions import from_function
 from sigmascope.landscapes.registry import (
@@ -27,13 +23,22 @@ from sigmascope.landscapes.registry import (
     register,
     tags,
 )
-from sigmascope.landscapes.synthetic import (
-    donut,
-    fleeting_peaks,
-    gradient_cliff,
-    gradient_gap,
-    narrowing_path,
-)
+
+# Imported on first use (PEP 562), so that listing and describing landscapes needs no JAX:
+# the Lehman formulas, and the modules of the built-in tasks.
+_LAZY = {"donut": "synthetic", "fleeting_peaks": "synthetic", "gradient_cliff": "synthetic",
+         "gradient_gap": "synthetic", "narrowing_path": "synthetic"}
+_SUBMODULES = ("synthetic", "least_squares", "massspring", "mujoco", "gym_env", "jax_control", "classic_control",
+               "catalog", "references", "action_map")
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    if name in _SUBMODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "Landscape",

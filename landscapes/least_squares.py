@@ -27,7 +27,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from sigmascope.landscapes.base import Landscape
-from sigmascope.landscapes.registry import register
 
 ROWS, COLUMNS = 2000, 1000  # m, n
 PROBLEM_SEED = 0
@@ -85,10 +84,3 @@ def make(rows: int = ROWS, columns: int = COLUMNS, seed: int = PROBLEM_SEED,
             "optimum_fitness": -best_loss,
         },
     )
-
-
-register(
-    "least-squares",
-    "Guided-ES demo: least squares, n = 1000, with a biased, noisy surrogate gradient",
-    {"paper:maheswaranathan2019", "synthetic"},
-)(make)

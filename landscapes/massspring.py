@@ -55,7 +55,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from sigmascope.landscapes.base import Landscape, LandscapeError
-from sigmascope.landscapes.registry import register
 
 COLLISIONS = ("naive", "toi")
 GRID_PITCH = 0.05
@@ -376,16 +375,3 @@ def make(collision: str = "naive", robot: Robot | None = None, constants: Consta
             "fitness_unit": "grid units moved right by the head",
         },
     )
-
-
-register(
-    "massspring",
-    "DiffTaichi's mass-spring robot walking right, naive contact (Kurenkov & Maksudov 2021, 3.2); "
-    "surrogate: the naive simulator's gradient",
-    {"jax", "paper:kurenkov2021"},
-)(lambda: make("naive"))
-register(
-    "massspring-toi",
-    "the same robot with the time-of-impact contact fix; surrogate: that simulator's gradient",
-    {"jax", "paper:kurenkov2021"},
-)(lambda: make("toi"))

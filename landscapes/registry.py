@@ -1,7 +1,9 @@
 """A tagged registry of landscapes, found by name (as dm_control's suite finds tasks).
 
-Modules register a *factory* (a zero-argument callable returning a fresh ``Landscape``) so that
-expensive landscapes (MuJoCo models, datasets) cost nothing until they are asked for.
+The built-in landscapes are declared in ``landscapes.catalog`` (their modules are imported
+when one is made); others register a *factory* (a zero-argument callable returning a fresh
+``Landscape``). Either way an expensive landscape (a MuJoCo model, a dataset) costs nothing
+until it is asked for, and listing them imports none.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from collections.abc import Callable
 from sigmascope.files import canonical_json
 from sigmascope.landscapes import references
 from sigmascope.landscapes.base import Landscape, LandscapeError
+from sigmascope.landscapes.catalog import BUILT_IN
 from sigmascope.names import UnknownNameError  # re-exported: landscapes.UnknownNameError
 
 _FACTORIES: dict[str, tuple[Callable[[], Landscape], frozenset[str], str]] = {}
@@ -24,7 +27,7 @@ def register(
     """Decorator: register ``factory`` under ``name`` with ``tags`` and a one-line description."""
 
     def decorator(factory: Callable[[], Landscape]) -> Callable[[], Landscape]:
-        if name in _FACTORIES:
+        if name in _FACTORIES or name in BUILT_IN:
             raise ValueError(f"landscape {name!r} registered twice")
         _FACTORIES[name] = (factory, frozenset(tags), description)
         return factory
@@ -34,7 +37,7 @@ def register(
 
 def names(tag: str | None = None) -> list[str]:
     """Registered landscape names, sorted, optionally only those carrying ``tag``."""
-    return sorted(n for n, (_, tags, _) in _FACTORIES.items() if tag is None or tag in tags)
+    return sorted(n for n in [*BUILT_IN, *_FACTORIES] if tag is None or tag in _entry(n)[1])
 
 
 def describe(name: str) -> str:
@@ -50,7 +53,7 @@ def get(name: str, args: dict | None = None) -> Landscape:
     """A fresh landscape by name, or by reference (``landscapes.references``: ``module:attribute``,
     ``gym:ENV_ID``, an installed package's entry point), made with ``args``; unknown names raise
     ``UnknownNameError`` listing the valid ones."""
-    if name not in _FACTORIES and (":" in name or name in references.entry_point_names()):
+    if name not in _FACTORIES and name not in BUILT_IN and (":" in name or name in references.entry_point_names()):
         return references.resolve(name, args)
     factory, registered_tags, _ = _entry(name)
     if args:
@@ -119,6 +122,10 @@ def _without_tags(config: dict) -> str:
 
 
 def _entry(name: str):
+    """(factory, tags, description) of a built-in or registered landscape."""
+    if name in BUILT_IN:
+        entry = BUILT_IN[name]
+        return entry.make, entry.tags, entry.description
     try:
         return _FACTORIES[name]
     except KeyError:

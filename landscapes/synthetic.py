@@ -26,11 +26,10 @@ from functools import partial
 import jax.numpy as jnp
 
 from sigmascope.landscapes.base import Landscape
-from sigmascope.landscapes.registry import register
+from sigmascope.landscapes.catalog import BUILT_IN
 
 BOX = ((-1.0, 1.2), (-1.0, 1.0))
 START = (-0.9, 0.0)
-TAGS = {"synthetic", "paper:lehman2018"}
 
 RAMP_WIDTH_Y = 0.5  # y-envelope standard deviation
 ROLLOFF_WIDTH = 0.1  # Gaussian fall-off beyond x = 1
@@ -144,15 +143,6 @@ _CONSTANTS = {
     "gradient-cliff": {"cliff_x": CLIFF_X},
 }
 
-_DESCRIPTIONS = {
-    "donut": "Gaussian peak whose neighbourhood, peak included, is a zero-fitness hole",
-    "narrowing-path": "fitness rises to the right along a path that narrows to nothing",
-    "fleeting-peaks": "rising ramp with a row of small local optima; the tallest is last",
-    "gradient-gap": "rising ramp cut by a flat zero-fitness gap with better ground beyond",
-    "gradient-cliff": "rising ramp that drops to zero for good: nothing lies beyond the edge",
-}
-
-
 def _fitness(formula, thetas, key=None):
     del key  # deterministic
     return formula(jnp.asarray(thetas), jnp)
@@ -162,7 +152,8 @@ def _surrogate(formula, theta):
     return formula(theta, jnp)
 
 
-def _make(name: str) -> Landscape:
+def make(name: str) -> Landscape:
+    """The Lehman landscape ``name`` (its description is the catalog's)."""
     formula = FORMULAS[name]
     constants = {
         "ramp_width_y": RAMP_WIDTH_Y,
@@ -171,7 +162,7 @@ def _make(name: str) -> Landscape:
     }
     return Landscape(
         name=name,
-        description=_DESCRIPTIONS[name],
+        description=BUILT_IN[name].description,
         dimension=2,
         start=START,
         box=BOX,
@@ -183,7 +174,3 @@ def _make(name: str) -> Landscape:
         surrogate=partial(_surrogate, formula),
         constants=constants,
     )
-
-
-for _name in FORMULAS:
-    register(_name, _DESCRIPTIONS[_name], TAGS)(partial(_make, _name))

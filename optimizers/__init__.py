@@ -6,19 +6,26 @@
     >>> records = optimizers.run_fused(es, landscapes.get("donut"), 500, seeds=range(10))
 """
 
-from sigmascope.optimizers.asebo import ASEBO
-from sigmascope.optimizers.base import Info, Optimizer, OptimizerError, State
-from sigmascope.optimizers.cma_es import CMAES
-from sigmascope.optimizers.dgs_es import DGSES
-from sigmascope.optimizers.es import OpenES
-from sigmascope.optimizers.finite_diff import FiniteDifference
-from sigmascope.optimizers.fused import run_fused
-from sigmascope.optimizers.ga import GeneticAlgorithm
-from sigmascope.optimizers.guided_es import GuidedES
-from sigmascope.optimizers.loop import run
+import importlib
+
 from sigmascope.optimizers.records import RecordError, RunRecord, find_records
 from sigmascope.optimizers.registry import make, names, resolve
-from sigmascope.optimizers.surrogate_descent import SurrogateDescent
+
+# Imported on first use (PEP 562): the algorithms and runners import JAX, and reading a run
+# record (``sigmascope inspect``) or listing the optimizers needs none of it.
+_LAZY = {
+    "ASEBO": "asebo", "CMAES": "cma_es", "DGSES": "dgs_es", "OpenES": "es", "FiniteDifference": "finite_diff",
+    "GeneticAlgorithm": "ga", "GuidedES": "guided_es", "SurrogateDescent": "surrogate_descent",
+    "Info": "base", "Optimizer": "base", "OptimizerError": "base", "State": "base",
+    "run_fused": "fused", "run": "loop",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ASEBO",

@@ -126,9 +126,6 @@ def active_subspace(gradients, weights, explained_variance):
 @dataclasses.dataclass(frozen=True)
 class ASEBO(Optimizer):
     name: ClassVar[str] = "asebo"
-    description: ClassVar[str] = (
-        "ASEBO (Choromanski et al. 2019): ES sensing an adaptive PCA subspace of past gradients"
-    )
     swept: ClassVar[tuple[str, ...]] = (
         "sigma", "explained_variance", "gradient_decay", "exploration_floor", "learning_rate", "momentum",
     )

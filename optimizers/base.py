@@ -140,6 +140,12 @@ class Optimizer:
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
+        # A built-in optimizer's description lives in the registry's catalog, which the command
+        # line reads without importing JAX; a user's own subclass sets its own.
+        from sigmascope.optimizers.registry import CATALOG
+
+        if "description" not in cls.__dict__ and cls.__dict__.get("name") in CATALOG:
+            cls.description = CATALOG[cls.name][2]
         own = [name for name in cls.swept if name not in UPDATE_RULE_SWEPT]
         if list(cls.Params._fields) != sorted(own):
             raise TypeError(f"{cls.__name__}.Params must have the fields {sorted(own)} in this order")

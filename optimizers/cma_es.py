@@ -58,7 +58,6 @@ class CMAESParams(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class CMAES(Optimizer):
     name: ClassVar[str] = "cma-es"
-    description: ClassVar[str] = "CMA-ES via pycma (Hansen 2016), seeded without numpy's global state"
     swept: ClassVar[tuple[str, ...]] = ("sigma",)
     Params: ClassVar[type] = CMAESParams
     uses_update_rule: ClassVar[bool] = False

@@ -76,9 +76,6 @@ class DGSESParams(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class DGSES(Optimizer):
     name: ClassVar[str] = "dgs-es"
-    description: ClassVar[str] = (
-        "DGS-ES (Zhang et al. 2020): Gauss-Hermite smoothing along orthonormal directions"
-    )
     swept: ClassVar[tuple[str, ...]] = ("radius", "beta", "alpha", "gamma", "learning_rate", "momentum")
     Params: ClassVar[type] = DGSESParams
 

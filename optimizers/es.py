@@ -54,9 +54,6 @@ class OpenESParams(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class OpenES(Optimizer):
     name: ClassVar[str] = "openai-es"
-    description: ClassVar[str] = (
-        "OpenAI-ES (Salimans et al. 2017): fixed-sigma Gaussian, antithetic pairs, shaping"
-    )
     swept: ClassVar[tuple[str, ...]] = ("sigma", "learning_rate", "momentum", "weight_decay")
     Params: ClassVar[type] = OpenESParams
 

@@ -35,9 +35,6 @@ class FiniteDifferenceParams(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class FiniteDifference(Optimizer):
     name: ClassVar[str] = "finite-difference"
-    description: ClassVar[str] = (
-        "finite-difference gradient ascent (Lehman et al. 2018), optional momentum"
-    )
     swept: ClassVar[tuple[str, ...]] = ("epsilon", "learning_rate", "momentum")
     Params: ClassVar[type] = FiniteDifferenceParams
 

@@ -58,9 +58,6 @@ class GeneticAlgorithmParams(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class GeneticAlgorithm(Optimizer):
     name: ClassVar[str] = "ga"
-    description: ClassVar[str] = (
-        "genetic algorithm (Petroski Such et al. 2017): truncation, Gaussian mutation, elitism"
-    )
     swept: ClassVar[tuple[str, ...]] = ("sigma",)
     Params: ClassVar[type] = GeneticAlgorithmParams
     uses_update_rule: ClassVar[bool] = False

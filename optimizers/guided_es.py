@@ -57,9 +57,6 @@ class GuidedESParams(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class GuidedES(Optimizer):
     name: ClassVar[str] = "guided-es"
-    description: ClassVar[str] = (
-        "Guided-ES (Maheswaranathan et al. 2019): ES in a subspace of surrogate gradients"
-    )
     swept: ClassVar[tuple[str, ...]] = ("sigma", "alpha", "beta", "learning_rate", "momentum")
     Params: ClassVar[type] = GuidedESParams
     uses_surrogate: ClassVar[bool] = True

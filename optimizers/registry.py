@@ -1,40 +1,69 @@
-"""Optimizers by name, for the command line and for registry-driven tests."""
+"""Optimizers by name, for the command line and for registry-driven tests.
+
+``CATALOG`` names each built-in optimizer's module, class and one-line description without
+importing it: the algorithms import JAX, and ``sigmascope list`` should not wait for it. A
+class is imported the first time it is resolved, and takes its description from here
+(``Optimizer.__init_subclass__``).
+"""
 
 from __future__ import annotations
 
-from sigmascope.names import UnknownNameError
-from sigmascope.optimizers.asebo import ASEBO
-from sigmascope.optimizers.base import Optimizer
-from sigmascope.optimizers.cma_es import CMAES
-from sigmascope.optimizers.dgs_es import DGSES
-from sigmascope.optimizers.es import OpenES
-from sigmascope.optimizers.finite_diff import FiniteDifference
-from sigmascope.optimizers.ga import GeneticAlgorithm
-from sigmascope.optimizers.guided_es import GuidedES
-from sigmascope.optimizers.surrogate_descent import SurrogateDescent
+import importlib
 
-OPTIMIZERS: dict[str, type[Optimizer]] = {
-    cls.name: cls
-    for cls in (OpenES, FiniteDifference, GuidedES, DGSES, ASEBO, CMAES, GeneticAlgorithm, SurrogateDescent)
+from sigmascope.names import UnknownNameError
+
+# name -> (module under sigmascope.optimizers, class, description)
+CATALOG = {
+    "openai-es": ("es", "OpenES",
+                  "OpenAI-ES (Salimans et al. 2017): fixed-sigma Gaussian, antithetic pairs, shaping"),
+    "finite-difference": ("finite_diff", "FiniteDifference",
+                          "finite-difference gradient ascent (Lehman et al. 2018), optional momentum"),
+    "guided-es": ("guided_es", "GuidedES",
+                  "Guided-ES (Maheswaranathan et al. 2019): ES in a subspace of surrogate gradients"),
+    "dgs-es": ("dgs_es", "DGSES", "DGS-ES (Zhang et al. 2020): Gauss-Hermite smoothing along orthonormal directions"),
+    "asebo": ("asebo", "ASEBO",
+              "ASEBO (Choromanski et al. 2019): ES sensing an adaptive PCA subspace of past gradients"),
+    "cma-es": ("cma_es", "CMAES", "CMA-ES via pycma (Hansen 2016), seeded without numpy's global state"),
+    "ga": ("ga", "GeneticAlgorithm",
+           "genetic algorithm (Petroski Such et al. 2017): truncation, Gaussian mutation, elitism"),
+    "surrogate-descent": ("surrogate_descent", "SurrogateDescent",
+                          "gradient ascent on the surrogate gradient alone (baseline)"),
 }
 
 # Short names people type.
-ALIASES = {"es": OpenES.name, "fd": FiniteDifference.name, "ges": GuidedES.name, "dgs": DGSES.name, "cma": CMAES.name}
+ALIASES = {"es": "openai-es", "fd": "finite-difference", "ges": "guided-es", "dgs": "dgs-es", "cma": "cma-es"}
 
 
 def names() -> list[str]:
-    return sorted(OPTIMIZERS)
+    return sorted(CATALOG)
 
 
-def resolve(name: str) -> type[Optimizer]:
-    """The optimizer class for ``name`` (or an alias); unknown names list the valid ones."""
-    canonical = ALIASES.get(name, name)
-    try:
-        return OPTIMIZERS[canonical]
-    except KeyError:
+def canonical(name: str) -> str:
+    """The registered name of ``name`` (or of an alias); unknown names list the valid ones."""
+    resolved = ALIASES.get(name, name)
+    if resolved not in CATALOG:
         valid = names() + [f"{a} (= {c})" for a, c in sorted(ALIASES.items())]
-        raise UnknownNameError("optimizer", name, valid) from None
+        raise UnknownNameError("optimizer", name, valid)
+    return resolved
 
 
-def make(name: str, **hyperparameters) -> Optimizer:
+def description(name: str) -> str:
+    """The one-line description of an optimizer (or alias), without importing it."""
+    return CATALOG[canonical(name)][2]
+
+
+def resolve(name: str):
+    """The optimizer class for ``name`` (or an alias); unknown names list the valid ones."""
+    module, cls, _ = CATALOG[canonical(name)]
+    return getattr(importlib.import_module(f"sigmascope.optimizers.{module}"), cls)
+
+
+def make(name: str, **hyperparameters):
     return resolve(name)(**hyperparameters)
+
+
+def __getattr__(attribute: str):
+    # OPTIMIZERS, every class by name, as it always was (importing them all: JAX).
+    if attribute == "OPTIMIZERS":
+        return {name: resolve(name) for name in CATALOG}
+    raise AttributeError(f"module {__name__!r} has no attribute {attribute!r}")

@@ -22,7 +22,6 @@ from sigmascope.optimizers.base import Info, Optimizer, State, hyperparameter, w
 @dataclasses.dataclass(frozen=True)
 class SurrogateDescent(Optimizer):
     name: ClassVar[str] = "surrogate-descent"
-    description: ClassVar[str] = "gradient ascent on the surrogate gradient alone (baseline)"
     uses_surrogate: ClassVar[bool] = True
 
     learning_rate: float = hyperparameter(5e-3, "step size of the update rule")

@@ -30,7 +30,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"sigmascope: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with ``only`` (a command's name), the flags of that command alone:
+    the others are listed with their help, and their flags (some built from the optimizers'
+    declarations, which import JAX) are not made."""
     from sigmascope import __version__
 
     parser = _Parser(prog="sigmascope", description="See what evolution strategies really do.")
@@ -38,22 +41,28 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     commands.required = True
     for name, module in COMMANDS.items():
-        module.add_arguments(commands.add_parser(name, help=module.HELP))
+        sub = commands.add_parser(name, help=module.HELP)
+        if only is None or name == only:
+            module.add_arguments(sub)
     return parser
 
 
+def _command_named(argv: list[str]) -> str:
+    """The command an argument list names: its first word that is not a flag (the top level
+    takes no flag with a value), or "" when there is none (``--help``, ``--version``)."""
+    return next((word for word in argv if not word.startswith("-")), "")
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    named = _command_named(argv)
+    args = build_parser(only=named if named in COMMANDS else "").parse_args(argv)
     try:
         from sigmascope.extras import require
 
         for extra in COMMANDS[args.command].extras(args):  # before any work, not after it
             require(extra)
-        import jax
-
-        # Finite differences at epsilon 1e-7 need float64; the 2-D work costs nothing more.
-        jax.config.update("jax_enable_x64", True)
-        _enable_compilation_cache(jax)
+        _configure_jax()
         code = COMMANDS[args.command].run(args)
         sys.stdout.flush()  # a closed pipe shows here, inside the handlers, not at exit
         return code
@@ -78,19 +87,27 @@ def _silence_stdout() -> None:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
-def _enable_compilation_cache(jax) -> None:
-    """Keep compiled programs on disk: compilation dominates 2-D work, and a second run of the
-    same command then skips it. SIGMASCOPE_CACHE_DIR moves the cache; set it empty to disable."""
+def _configure_jax() -> None:
+    """float64 (finite differences at epsilon 1e-7 need it; the 2-D work costs nothing more) and
+    compiled programs kept on disk (compilation dominates 2-D work, and a second run of the same
+    command then skips it), for every command that computes, without importing JAX for those
+    that do not (``list``, ``inspect``, ``--help``): through the environment variables JAX reads
+    when it is imported, or its config when it already is. SIGMASCOPE_CACHE_DIR moves the cache;
+    set it empty to disable it."""
+    settings: dict[str, object] = {"jax_enable_x64": True}
     default = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "sigmascope" / "jax"
     folder = os.environ.get("SIGMASCOPE_CACHE_DIR", str(default))
-    if not folder:
-        return
-    try:
-        Path(folder).mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return  # an unwritable cache only costs time
-    jax.config.update("jax_compilation_cache_dir", folder)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    if folder:
+        try:
+            Path(folder).mkdir(parents=True, exist_ok=True)
+            settings.update(jax_compilation_cache_dir=folder, jax_persistent_cache_min_compile_time_secs=0.1)
+        except OSError:
+            pass  # an unwritable cache only costs time
+    if "jax" in sys.modules:
+        for name, value in settings.items():
+            sys.modules["jax"].config.update(name, value)
+    else:
+        os.environ.update({name.upper(): "1" if value is True else str(value) for name, value in settings.items()})
 
 
 def _exit_code(error: Exception) -> int | None:

@@ -113,3 +113,23 @@ def test_the_layers_import_only_downwards():
                     if parts[0] == "sigmascope" and len(parts) > 1 and parts[1] in forbidden:
                         broken.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {name}")
     assert broken == []
+
+
+def test_the_quick_commands_import_neither_jax_nor_mujoco(tmp_path):
+    """``--help``, ``list`` and ``inspect`` answer from declarations and a record's file: the
+    catalogs of landscapes and optimizers, not their modules (which import JAX and MuJoCo)."""
+    from sigmascope import landscapes
+    from sigmascope.optimizers import OpenES, run
+
+    record = run(OpenES(sigma=0.1, learning_rate=0.01, population_size=4), landscapes.get("donut"), 2, seed=0)
+    path = record.save(tmp_path / "donut")
+    code = ("import contextlib, io, sys\n"
+            "from sigmascope.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            "    try:\n        main(['--help'])\n    except SystemExit:\n        pass\n"
+            f"    codes = [main(['list']), main(['inspect', {str(path)!r}])]\n"
+            "print(codes, sorted(m for m in ('jax', 'mujoco', 'gymnasium', 'scipy') if m in sys.modules))\n"
+            "print('openai-es' in out.getvalue(), 'humanoid-200' in out.getvalue(), 'final mean' in out.getvalue())")
+    result = _python(code, tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split("\n")[:2] == ["[0, 0] []", "True True True"]

@@ -15,8 +15,8 @@ def extras(args) -> list[str]:
 
 
 def run(args) -> int:
-    from sigmascope import landscapes, optimizers
-    from sigmascope.optimizers.registry import ALIASES
+    from sigmascope import landscapes
+    from sigmascope.optimizers import registry
 
     print("landscapes:")
     for name in landscapes.names():
@@ -31,10 +31,10 @@ def run(args) -> int:
             print(f"  {name}")
     print("  and by reference: module:attribute, gym:ENV_ID, jax:ENV_ID (sigmascope run --help)")
     print("optimizers:")
-    aliases = {v: k for k, v in ALIASES.items()}
-    for name in optimizers.names():
+    aliases = {v: k for k, v in registry.ALIASES.items()}
+    for name in registry.names():
         alias = f" (alias {aliases[name]})" if name in aliases else ""
-        print(f"  {name:18s} {optimizers.resolve(name).description}{alias}")
+        print(f"  {name:18s} {registry.description(name)}{alias}")
     from sigmascope.commands.policy_gradient import METHODS
 
     print("policy-gradient baselines (episodic landscapes: jax: and gym: tasks, the humanoid):")
