@@ -292,7 +292,7 @@ def _section_summary(section: Section) -> list[str]:
     if section.baseline != LEHMAN_BASELINE:
         lines.append(f"  scores against baseline {section.baseline!s} (the fitness that counts as no performance).")
     if section.world is not None:
-        lines.extend(world_summary(name, section.world, p_value))
+        lines.extend(world_summary(name, section.world, p_value, LEVEL))
     return lines
 
 

@@ -113,7 +113,7 @@ def sweep_curves(part: WorldPart, labels: Sequence[str], colours: dict[str, str]
     return curves
 
 
-def summary_lines(landscape: str, part: WorldPart, p_value) -> list[str]:
+def summary_lines(landscape: str, part: WorldPart, p_value, level: float) -> list[str]:
     """What the report's summary says of a landscape's world robustness and the correlation."""
     verdict, factors = part.verdict, ", ".join(f"{k} {lo:g}:{hi:g}" for k, (lo, hi) in part.factors.items())
     if verdict["best"] is None:
@@ -123,8 +123,14 @@ def summary_lines(landscape: str, part: WorldPart, p_value) -> list[str]:
                 f"(median dynamics score {verdict['median_score']:.3f})")
         if verdict["tests"]:
             tests = ", ".join(f"{t['other']} p = {p_value(t['p'])}" for t in verdict["tests"])
-            line += (", significantly so" if verdict["significant"] else ", not significantly so") + \
-                f" (Mann-Whitney U: {tests})"
+            count = len(verdict["tests"])
+            if verdict["significant"]:
+                line += ", significantly more than " + (f"each of the {count} other methods" if count > 1 else
+                                                         "the other method")
+            else:
+                line += ", not significantly more than " + (f"all {count} other methods" if count > 1 else
+                                                             "the other method") + f" at p < {level:g}"
+            line += f" (Mann-Whitney U: {tests})"
     correlation = part.correlation
     if correlation["rho"] is None:
         tail = f"; parameter against world robustness: {correlation['notes'][0]}."
