@@ -176,8 +176,8 @@ def score_scatter(name: str, pairs: list[dict], colours: dict[str, str], correla
         interval = correlation["interval"]
         told = f"Spearman rho {correlation['rho']:.2f}" + (
             f" (95 % CI {interval[0]:.2f} to {interval[1]:.2f})" if interval else "") + f", {correlation['n']} runs"
-    return {"data": data, "layout": _layout(f"{name}: robustness to the parameters against robustness to the world; "
-                                            f"{told}", "parameter-robustness score", "dynamics-robustness score")}
+    return {"data": data, "layout": _layout(f"{name}: each run's two robustness scores; {told}",
+                                            "parameter-robustness score", "dynamics-robustness score")}
 
 
 def factor_sweep(name: str, factor: str, curves: list[dict]) -> dict:
