@@ -4,7 +4,9 @@ the same policy, observations and cost) evaluated episode by episode on a rig th
 One evaluation is one real episode: the arm is damped to rest (``Rig.reset``), then the policy
 runs for ``steps`` control steps at ``rate_hz``. Each step it sees the last four (q, q') pairs,
 newest first, where q = phi + 3 pi / 2 is the paper's frame and phi the encoder's angle from
-its zero (hanging), and it outputs a current in (-1, 1) A (tanh-squashed), sent in mA. The cost
+its zero (hanging), less the whole turns the arm rests at when the episode starts (an episode
+that spun it round leaves it hanging some turns away; every episode starts at phi = 0, as the
+MuJoCo task's and the twin's do), and it outputs a current in (-1, 1) A (tanh-squashed), sent in mA. The cost
 is sum over steps of (0.5 J phi'^2 - m g l cos phi)^2 in J^2, from the measured angle and
 velocity, with the rig model's J, m, g and l. Fitness = -cost.
 
@@ -68,12 +70,19 @@ class RigTask:
         unpacked = self.policy.unpack(np.asarray(theta, dtype=float)[None])
         history = np.zeros((1, 2 * pendulum.HISTORY))
         history[:, 0::2] = pendulum.OBSERVED_OFFSET  # hanging at rest
-        scale = 2 * np.pi / self.rig.info.counts_per_rev
+        cpr = self.rig.info.counts_per_rev
+        scale = 2 * np.pi / cpr
+        # The encoder counts turns: after an episode that spun the arm round, it rests hanging
+        # k whole turns from the zero. The policy (and the twin, and MuJoCo) start each episode
+        # at phi = 0, so each episode counts its angle from the whole turn it starts in.
+        origin: list[int] = []
 
         def controller(state):
             if state is not None and state.kind == "STATE":
+                if not origin:
+                    origin.append(round(state["position"] / cpr) * cpr)
                 history[:, 2:] = history[:, :-2].copy()
-                history[0, 0] = state["position"] * scale + pendulum.OBSERVED_OFFSET
+                history[0, 0] = (state["position"] - origin[0]) * scale + pendulum.OBSERVED_OFFSET
                 history[0, 1] = state["velocity"] * scale
             current = float(self.policy.act(unpacked, history)[0, 0])  # A, tanh-squashed
             return 1000.0 * float(np.clip(current, -self.model.current_limit, self.model.current_limit))

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from needed_tools import require
 from record_checks import assert_same_record
@@ -127,3 +128,37 @@ def test_resuming_asks_for_the_same_candidates_and_repairs_the_log(tmp_path):
     assert calls["count"] == 0  # a finished run runs no episode
     with pytest.raises(OptimizerError, match="finished run of another kind"):
         train(toy, es, 5, tmp_path / "cut", seed=4)
+
+
+class _SpunRig:
+    """A rig whose arm rests ``turns`` whole turns (plus a little) from its zero, as it does
+    after an episode that swung it round: each step hands the controller a STATE."""
+
+    class _State(dict):
+        kind = "STATE"
+
+    def __init__(self, turns: int, counts_per_rev: int = 4096):
+        from types import SimpleNamespace
+
+        self.info, self.turns = SimpleNamespace(counts_per_rev=counts_per_rev), turns
+
+    def episode(self, controller, steps, rate_hz):
+        cpr, commands = self.info.counts_per_rev, []
+        for t in range(steps):  # a made-up swing: the policy's commands are what is compared
+            position = self.turns * cpr + int(300 * np.sin(0.2 * t)) + 7
+            commands.append(controller(self._State(position=position, velocity=int(60 * np.cos(0.2 * t)))))
+        return commands
+
+
+def test_each_rig_episode_counts_its_angle_from_the_whole_turn_it_starts_in():
+    """After a spin the arm hangs whole turns from the encoder's zero; the policy was trained
+    (and the twin simulates) from phi = 0, so what it sees, and commands, must not change."""
+    from sigmascope.hardware.rig import RigTask
+    from sigmascope.landscapes.mujoco import Policy, pendulum
+
+    policy = Policy.mlp(2 * pendulum.HISTORY, (16,), 1, squash=True)
+    theta = policy.initial(seed=1) * 3
+    at_zero = RigTask(_SpunRig(0), policy)._episode(theta)
+    for turns in (3, -2):
+        assert RigTask(_SpunRig(turns), policy)._episode(theta) == at_zero
+    assert len(set(at_zero)) > 10  # the commands follow the swing
