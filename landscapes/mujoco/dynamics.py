@@ -182,10 +182,12 @@ class WorldBatch:
             raise ValueError(f"{count} worlds need {count} seeds, got {len(self.rngs)}")
 
     def models(self, model) -> list:
-        """Each episode's model: ``model`` in its world; refuses a factor that changes nothing
-        in ``model`` (``check_factors``)."""
+        """Each episode's model: ``model`` in its world, one copy per distinct world (a sweep's
+        episodes at one value share theirs); refuses a factor that changes nothing in ``model``
+        (``check_factors``)."""
         check_factors(model, changed_factors(self.worlds))
-        return [apply(model, world) for world in self.worlds]
+        copies = {world: apply(model, world) for world in dict.fromkeys(self.worlds)}
+        return [copies[world] for world in self.worlds]
 
     def observe(self, seen: np.ndarray) -> np.ndarray:
         """What the policies see (P, d): ``seen`` with each episode's observation noise."""
