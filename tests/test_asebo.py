@@ -226,11 +226,13 @@ def rosenbrock(x):
     pytest.param(rosenbrock, 0.02, 300, id="rosenbrock", marks=pytest.mark.slow),
 ])
 def test_final_values_match_evosax_asebo(cost, learning_rate, generations):
-    """20 dimensions, 20 candidates, sigma 0.05 per coordinate, Adam, 10 seeds each. evosax's
+    """20 dimensions, 20 candidates, sigma 0.05 per coordinate, Adam, 30 seeds each. evosax's
     fixed subspace of 5 dimensions (a buffer of 6 gradients, 6 warm-up generations) against
     ours chosen by epsilon = 0.995 from 20 gradients after the same 6 warm-up iterations."""
     require_module("evosax", "dev")
-    seeds = list(range(10))
+    # 30 seeds, not 10: with 10 the medians moved by half an IQR between two CPUs (their rounding
+    # differs, and 200 generations amplify it), though the runs were equally good on both.
+    seeds = list(range(30))
     settings = dict(dimension=20, population=20, sigma=0.05, learning_rate=learning_rate, generations=generations,
                     seeds=seeds)
     theirs = evosax_final_costs(cost, subspace_dims=5, **settings)
