@@ -35,6 +35,12 @@ def pytest_sessionfinish(session, exitstatus):
 
 # Finite differences at epsilon 1e-7 need float64, as the CLI enables it.
 jax.config.update("jax_enable_x64", True)
+# The tests in this process use the session's cache too, from the start, as the CLI would: the
+# same program is compiled by many tests (a landscape rebuilt by each test is a new Python
+# function to JAX's in-memory cache, but the same program to the one on disk), and by both
+# workers. (Before, a worker's cache came on with its first in-process `cli.main`.)
+jax.config.update("jax_compilation_cache_dir", SESSION_CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
 
 
 @pytest.fixture(scope="session")

@@ -161,17 +161,6 @@ def test_guided_es_runs_from_the_cli_on_a_synthetic_landscape(tmp_path, capsys):
     assert config["name"] == "guided-es" and config["alpha"] == 0.5 and config["subspace"] == 1
 
 
-def test_reproduce_maheswaranathan2019_writes_records_and_a_picture(tmp_path):
-    out = tmp_path / "ges"
-    code, stdout, err = sigmascope("reproduce", "maheswaranathan2019", "--out", str(out), "--seeds", "0",
-                                   "--iterations", "50")
-    assert code == 0, err
-    assert len(list(out.rglob("*.run.npz"))) == 3
-    assert (out / "fig1-least-squares.png").read_bytes()[:4] == b"\x89PNG"
-    summary = json.loads((out / "summary.json").read_text())
-    assert [row["label"] for row in summary["configurations"]][0] == "Guided-ES"
-
-
 @pytest.mark.parametrize("optimizer", ["ga", "dgs-es", "surrogate-descent", "cma-es"])
 def test_every_new_optimizer_runs_from_the_cli(optimizer, tmp_path):
     assert cli.main(["run", "--landscape", "gradient-gap", "--optimizer", optimizer, "--iterations", "10",
@@ -208,34 +197,6 @@ def test_every_optimizer_runs_on_every_landscape_from_the_cli(tmp_path, capsys):
     capsys.readouterr()
     assert len(landscapes.names("synthetic")) >= 6 and len(optimizers.names()) >= 7
     assert not failures, failures
-
-
-def test_reproduce_kurenkov2021_writes_records_the_curves_and_a_report(tmp_path):
-    out = tmp_path / "k21"
-    code, stdout, err = sigmascope("reproduce", "kurenkov2021", "--out", str(out), "--seeds", "0", "--iterations", "30")
-    assert code == 0, err
-    assert "30 real episodes per run" in stdout
-    assert len(list((out / "pendulum").glob("*.run.npz"))) == 3
-    assert (out / "fig1-pendulum.png").read_bytes()[:4] == b"\x89PNG"
-    assert (out / "report.html").stat().st_size > 100_000
-    summary = json.loads((out / "summary.json").read_text())
-    assert [row["slug"] for row in summary["methods"]] == ["guided-es", "vanilla-es", "cma-es"]
-
-
-def test_reproduce_kurenkov2021_massspring_writes_records_curves_gaits_and_a_report(tmp_path):
-    out = tmp_path / "ms"
-    code, stdout, err = sigmascope("reproduce", "kurenkov2021-massspring", "--out", str(out), "--seeds", "0",
-                                   "--iterations", "60")
-    assert code == 0, err
-    assert "60 simulations per run" in stdout
-    names = sorted(p.name for p in (out / "massspring").glob("*.run.npz"))
-    assert names == ["gd-naive_seed0.run.npz", "gd-toi_seed0.run.npz", "guided-es_seed0.run.npz",
-                     "vanilla-es_seed0.run.npz"]
-    for picture in ("fig2-massspring.png", "massspring-gaits.png"):
-        assert (out / picture).read_bytes()[:4] == b"\x89PNG"
-    assert (out / "report.html").stat().st_size > 100_000
-    summary = json.loads((out / "summary.json").read_text())
-    assert [row["iterations"] for row in summary["methods"]] == [60, 60, 3, 2]  # 1, 1, 20 and 21 per iteration
 
 
 def test_reproduce_lehman2018_humanoid_trains_es_ga_and_trpo_and_compares_their_robustness(tmp_path, monkeypatch):

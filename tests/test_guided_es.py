@@ -115,16 +115,30 @@ def test_least_squares_surrogate_is_biased_noisy_and_has_the_true_part():
 
 
 @pytest.mark.slow
-def test_maheswaranathan2019_ordering_guided_below_es_below_surrogate_descent():
-    """The paper's Figure 1 result with the recipe's settings: 10,000 iterations, one seed."""
-    results = maheswaranathan2019.run_all(seeds=[0])
-    final = {c.slug: maheswaranathan2019.gap(r)[-1] for c, r in results}
+def test_maheswaranathan2019_ordering_guided_below_es_below_surrogate_descent(tmp_path, capsys):
+    """The paper's Figure 1 result with the recipe's settings: 10,000 iterations, one seed, by
+    ``reproduce maheswaranathan2019`` end to end (the suite's one run of the recipe): its
+    records, figure and summary."""
+    import json
+
+    from sigmascope import cli
+    from sigmascope.optimizers import RunRecord
+
+    out = tmp_path / "ges"
+    assert cli.main(["reproduce", "maheswaranathan2019", "--out", str(out), "--seeds", "0"]) == 0
+    capsys.readouterr()
+    assert (out / "fig1-least-squares.png").read_bytes()[:4] == b"\x89PNG"
+    summary = json.loads((out / "summary.json").read_text())
+    assert [row["label"] for row in summary["configurations"]][0] == "Guided-ES"
+    records = {r.run["slug"]: r for r in map(RunRecord.load, sorted(out.rglob("*.run.npz")))}
+    assert sorted(records) == ["guided-es", "surrogate-descent", "vanilla-es"]
+    final = {slug: maheswaranathan2019.gap(r)[-1] for slug, r in records.items()}
     assert final["guided-es"] < final["vanilla-es"] < final["surrogate-descent"]
     # Sizes as the reference notebooks give them: GD on the surrogate plateaus near 0.06,
     # Guided-ES ends near 0.004-0.012.
     assert 0.04 < final["surrogate-descent"] < 0.09
     assert final["guided-es"] < 0.012
-    gd = maheswaranathan2019.gap(next(r for c, r in results if c.slug == "surrogate-descent"))
+    gd = maheswaranathan2019.gap(records["surrogate-descent"])
     assert abs(gd[2000] - gd[-1]) < 0.015  # a plateau, not slow progress
 
 

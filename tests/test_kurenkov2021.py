@@ -27,16 +27,26 @@ def test_learning_curves_count_candidates_and_the_mean_of_every_iteration():
     assert steps.shape == (1, 20) and steps[0, 4] == cost[0] and steps[0, 19] == cost[-1]
 
 
-def test_the_recipe_runs_every_method_within_a_tiny_budget(tmp_path):
-    results = kurenkov2021.run_all(seeds=[0], iterations=30)
-    assert [m.slug for m, _ in results] == ["guided-es", "vanilla-es", "cma-es"]
-    for _method, record in results:
+def test_reproduce_runs_every_method_within_a_tiny_budget_to_records_curves_and_a_report(tmp_path, capsys):
+    """``reproduce kurenkov2021`` end to end (the suite's one run of the recipe): 30 real
+    episodes per run, each method's candidates and means within them, the records, the figure,
+    the summary and the report."""
+    import json
+
+    from sigmascope import cli
+
+    out = tmp_path / "k21"
+    assert cli.main(["reproduce", "kurenkov2021", "--out", str(out), "--seeds", "0", "--iterations", "30"]) == 0
+    assert "30 real episodes per run" in capsys.readouterr().out
+    records = {r.run["slug"]: r for r in map(RunRecord.load, sorted((out / "pendulum").glob("*.run.npz")))}
+    assert sorted(records) == ["cma-es", "guided-es", "vanilla-es"]
+    for record in records.values():
         assert int(record.evaluations[-1]) + record.iterations <= 30  # candidates + means within budget
         assert np.isfinite(record.final_fitness)
-    written = kurenkov2021.write(results, tmp_path)
-    assert len(written["records"]) == 3 and written["pictures"][0].stat().st_size > 0
-    summary = kurenkov2021.summarize(results)
-    assert {row["slug"] for row in summary["methods"]} == {"guided-es", "vanilla-es", "cma-es"}
+    assert (out / "fig1-pendulum.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "report.html").stat().st_size > 100_000
+    summary = json.loads((out / "summary.json").read_text())
+    assert [row["slug"] for row in summary["methods"]] == ["guided-es", "vanilla-es", "cma-es"]
     assert all(row["episodes_to_threshold"] == [30] for row in summary["methods"])  # too small a budget
 
 

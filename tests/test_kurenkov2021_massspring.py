@@ -50,20 +50,35 @@ def test_a_run_that_never_reaches_the_threshold_counts_as_slower_than_any_that_d
     assert recipe._median_or_none([10, 20]) == 15
 
 
-def test_the_recipe_runs_every_method_within_a_tiny_budget(tmp_path, monkeypatch):
+def test_reproduce_runs_every_method_within_a_tiny_budget_to_records_curves_gaits_and_a_report(
+        tmp_path, monkeypatch, capsys):
+    """``reproduce kurenkov2021-massspring`` end to end (the suite's one run of the recipe), two
+    seeds at 60 simulations (gradient descent capped at 30 iterations): each method's
+    simulations within the budget, the records, both figures, the summary and the report."""
+    import json
+
+    from sigmascope import cli
+
     monkeypatch.setattr(recipe, "GD_ITERATIONS", 30)
-    results = recipe.run_all(seeds=[0, 1], iterations=100)
-    assert [m.slug for m, _ in results] == ["gd-naive"] * 2 + ["gd-toi"] * 2 + ["vanilla-es"] * 2 + ["guided-es"] * 2
-    for method, record in results:
+    out = tmp_path / "ms"
+    assert cli.main(["reproduce", "kurenkov2021-massspring", "--out", str(out), "--seeds", "0,1",
+                     "--iterations", "60"]) == 0
+    assert "60 simulations per run" in capsys.readouterr().out
+    saved = sorted((out / "massspring").glob("*.run.npz"))
+    assert [p.name for p in saved] == [f"{slug}_seed{seed}.run.npz" for slug in ("gd-naive", "gd-toi", "guided-es",
+                                                                                 "vanilla-es") for seed in (0, 1)]
+    for record in map(RunRecord.load, saved):
+        method = METHODS[record.run["slug"]]
         assert record.landscape["name"] == method.landscape
-        assert record.iterations * method.simulations_per_iteration <= 100
+        assert record.iterations * method.simulations_per_iteration <= 60
         if method.slug in ("vanilla-es", "guided-es"):
             assert int(record.evaluations[-1]) == 20 * record.iterations  # 2P candidates per iteration
         assert np.isfinite(record.final_fitness)
-    written = recipe.write(results, tmp_path)
-    assert len(written["records"]) == 8 and all(p.stat().st_size > 0 for p in written["pictures"])
-    summary = recipe.summarize(results)
-    assert [row["iterations"] for row in summary["methods"]] == [30, 30, 5, 4]
+    for picture in ("fig2-massspring.png", "massspring-gaits.png"):
+        assert (out / picture).read_bytes()[:4] == b"\x89PNG"
+    assert (out / "report.html").stat().st_size > 100_000
+    summary = json.loads((out / "summary.json").read_text())
+    assert [row["iterations"] for row in summary["methods"]] == [30, 30, 3, 2]  # 1, 1, 20 and 21 per iteration
     assert 0 <= summary["guided_vs_vanilla"]["p_one_sided"] <= 1
 
 
