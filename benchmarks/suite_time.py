@@ -27,6 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 TARGET = 600.0  # s of wall time
 LINE = re.compile(r"^\s*([\d.]+)s (setup|call|teardown)\s+(\S+)")
+RESULT = re.compile(r"\d+ (passed|failed).* in [\d.]+s")  # pytest's last line
 
 
 def run_suite(folder: Path, python: str) -> dict:
@@ -36,7 +37,7 @@ def run_suite(folder: Path, python: str) -> dict:
                             cwd=folder, capture_output=True, text=True, env={**os.environ, "CI": "true"}, check=False)
     wall = time.perf_counter() - began
     durations = [(float(m[1]), m[3]) for m in map(LINE.match, result.stdout.splitlines()) if m]
-    summary = next((line for line in reversed(result.stdout.splitlines()) if " in " in line and "=" in line), "")
+    summary = next((line for line in reversed(result.stdout.splitlines()) if RESULT.search(line)), "")
     return {"wall": wall, "durations": durations, "summary": summary.strip("= "), "code": result.returncode}
 
 

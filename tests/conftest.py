@@ -20,11 +20,15 @@ os.environ["SIGMASCOPE_CACHE_DIR"] = SESSION_CACHE
 # install's runs) run whole on one worker under `--dist loadgroup`; every other test goes to
 # whichever worker is free.
 ONE_WORKER = ("test_ray_backend", "test_report", "test_viewer", "test_core_install", "test_rerun", "test_records")
+# Modules that share a session fixture with one of those run on its worker, so that the fixture
+# is made once: the lehman2018 runs (`lehman_results`) of test_lehman2018 and test_report.
+WITH = {"test_lehman2018": "test_report"}
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
         module = item.module.__name__.rsplit(".", 1)[-1] if item.module is not None else ""
+        module = WITH.get(module, module)
         if module in ONE_WORKER:
             item.add_marker(pytest.mark.xdist_group(module))
 
