@@ -15,10 +15,9 @@ def require(ready: bool, what: str, remedy: str) -> None:
     """Fail in CI when ``what`` is missing; outside CI, skip loudly."""
     if ready:
         return
-    if os.environ.get("CI"):
-        pytest.fail(f"{what} is missing in CI: {remedy} (.ci/run must install it)")
-    else:  # outside CI only
+    if not os.environ.get("CI"):  # outside CI only
         pytest.skip(f"SKIPPED LOUDLY: {what} is missing ({remedy}); in CI this test fails")
+    pytest.fail(f"{what} is missing in CI: {remedy} (.ci/run must install it)")
 
 
 def require_playwright() -> None:

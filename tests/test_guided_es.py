@@ -8,7 +8,7 @@ import scipy.linalg
 
 from sigmascope import landscapes, optimizers
 from sigmascope.landscapes import least_squares
-from sigmascope.optimizers import GuidedES
+from sigmascope.optimizers import GuidedES, RunRecord
 from sigmascope.recipes import maheswaranathan2019
 
 
@@ -122,7 +122,6 @@ def test_maheswaranathan2019_ordering_guided_below_es_below_surrogate_descent(tm
     import json
 
     from sigmascope import cli
-    from sigmascope.optimizers import RunRecord
 
     out = tmp_path / "ges"
     assert cli.main(["reproduce", "maheswaranathan2019", "--out", str(out), "--seeds", "0"]) == 0
