@@ -60,8 +60,9 @@ def expected_fitness_along(record: RunRecord, landscape: Landscape, samples: int
         spread = sigmas
     key = jax.random.key(seed)
     if landscape.pure_jax:
-        values = _sampled_means(landscape.fitness_fn, jnp.asarray(means), jnp.asarray(spread, means.dtype),
-                                key, samples)
+        noise, eval_key = _samples(key, (len(means), samples, landscape.dimension),
+                                   jax.dtypes.canonicalize_dtype(means.dtype).name)
+        values = _sampled_means(landscape.fitness_fn, means, spread.astype(means.dtype), noise, eval_key)
     else:
         noise = np.asarray(jax.random.normal(key, (len(means), samples, landscape.dimension)))
         values = np.asarray(landscape.fitness(means[:, None] + spread[:, None, None] * noise, key)).mean(axis=1)
@@ -69,8 +70,15 @@ def expected_fitness_along(record: RunRecord, landscape: Landscape, samples: int
     return result
 
 
-@functools.partial(jax.jit, static_argnames=("fitness_fn", "samples"))
-def _sampled_means(fitness_fn, means, spread, key, samples):
+@functools.partial(jax.jit, static_argnames=("shape", "dtype"))
+def _samples(key, shape, dtype):
+    """(standard normals of ``shape``, the evaluation key) from ``key``: one program for every
+    landscape, so that theirs hold no random number generator to compile."""
     noise_key, eval_key = jax.random.split(key)
-    noise = jax.random.normal(noise_key, (means.shape[0], samples, means.shape[1]), means.dtype)
+    return jax.random.normal(noise_key, shape, dtype), eval_key
+
+
+@functools.partial(jax.jit, static_argnames=("fitness_fn",))
+def _sampled_means(fitness_fn, means, spread, noise, eval_key):
+    """(P,) mean fitness of the samples ``means[p] + spread[p] * noise[p, s]`` over s."""
     return jnp.mean(fitness_fn(means[:, None] + spread[:, None, None] * noise, eval_key), axis=1)

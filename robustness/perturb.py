@@ -119,7 +119,8 @@ def perturbation_studies(
     repeats = 1 if landscape.deterministic else int(repeats)
     scales = np.stack([_scales(theta, sigma, layers) for theta, sigma in zip(thetas, sigmas)])
     if landscape.pure_jax:
-        values = _evaluate_in_chunks(landscape.fitness_fn, thetas, scales, int(seed), int(perturbations), repeats)
+        values = _evaluate_in_chunks(landscape.fitness_fn, thetas, scales, int(seed), int(perturbations), repeats,
+                                     landscape.deterministic)
     else:  # the landscape's own batched evaluator: every point of one repeat in one call
         noise_key, eval_key = _study_keys(np.uint32(seed))
         noise = np.asarray(_noise(noise_key, int(perturbations), jnp.asarray(thetas[0])))
@@ -179,19 +180,21 @@ def _noise(noise_key, count: int, theta):
     return jax.vmap(lambda k: jax.random.normal(k, theta.shape, theta.dtype))(keys)
 
 
-def _evaluate_in_chunks(fitness_fn, thetas, scales, seed, count, repeats) -> np.ndarray:
+def _evaluate_in_chunks(fitness_fn, thetas, scales, seed, count, repeats, deterministic=False) -> np.ndarray:
     """``_evaluate`` over the thetas in chunks of at most ``CHUNK_ELEMENTS`` parameters in
     flight (a 1000-parameter landscape would otherwise hold gigabytes), every chunk the same
-    size (the last one padded) so that one compiled program serves them all. Keys depend on
-    the perturbation and repeat only, so chunking changes no random draw (a landscape built on
+    size (the last one padded) so that one compiled program serves them all. The draws depend
+    on the perturbation and repeat only, so chunking changes none of them (a landscape built on
     matrix products may still round differently in the last bits at another batch size)."""
+    dtype = jax.dtypes.canonicalize_dtype(thetas.dtype).name
+    noise, keys = _draws(np.uint32(seed), count, repeats, thetas.shape[1], dtype, deterministic)
     size = max(1, CHUNK_ELEMENTS // ((count + 1) * repeats * thetas.shape[1]))
-    if len(thetas) <= size:  # keys are derived inside the compiled call: eager ops cost more than 2-D work
-        return np.asarray(_evaluate(fitness_fn, thetas, scales, np.uint32(seed), count, repeats))
+    if len(thetas) <= size:
+        return np.asarray(_evaluate(fitness_fn, thetas, scales, noise, keys))
     padded = -(-len(thetas) // size) * size
     pad = [(0, padded - len(thetas)), (0, 0)]
     thetas, scales = np.pad(thetas, pad, mode="edge"), np.pad(scales, pad, mode="edge")
-    chunks = [np.asarray(_evaluate(fitness_fn, thetas[i:i + size], scales[i:i + size], np.uint32(seed), count, repeats))
+    chunks = [np.asarray(_evaluate(fitness_fn, thetas[i:i + size], scales[i:i + size], noise, keys))
               for i in range(0, padded, size)]
     return np.concatenate(chunks)[: padded - pad[0][1]]
 
@@ -202,23 +205,38 @@ def _study_keys(seed):
     return keys[0], keys[1]
 
 
-@functools.partial(jax.jit, static_argnames=("fitness_fn", "count", "repeats"))
-def _evaluate(fitness_fn, thetas, scales, seed, count, repeats):
-    """(K, count + 1, repeats) fitness: for each of the K thetas, row 0 is theta itself and
-    row i theta + eps_i; evaluation (i, r) gets its own key, the same for every theta.
-    Compiled once per landscape function, K, count and repeats."""
+@functools.partial(jax.jit, static_argnames=("count", "repeats", "dimension", "dtype", "deterministic"))
+def _draws(seed, count, repeats, dimension, dtype, deterministic):
+    """A study's random draws: (count, n) standard normals, row i the direction of
+    perturbation i, and (count + 1, repeats) keys, key (i, r) for evaluation r of point i (row
+    0 is theta itself). They depend on the seed and the sizes only, so one program serves every
+    landscape of a dimension, and the landscapes' own programs hold no random number generator
+    to compile (threefry is most of a small landscape's compile time). A deterministic
+    landscape ignores its keys, so they are left as zeros: drawing them would cost this
+    program's compilation a second generator."""
     noise_key, eval_key = _study_keys(seed)
-    noise = _noise(noise_key, count, thetas[0])
-    rows = jnp.arange(count + 1)
+    noise = _noise(noise_key, count, jnp.zeros(dimension, dtype))
+    if deterministic:
+        data = jax.random.key_data(eval_key)
+        zeros = jnp.zeros((count + 1, repeats, *data.shape), data.dtype)
+        return noise, jax.random.wrap_key_data(zeros, impl=jax.random.key_impl(eval_key))
+    fold_all = jax.vmap(jax.random.fold_in, in_axes=(None, 0))
+    row_keys = fold_all(eval_key, jnp.arange(count + 1))
+    return noise, jax.vmap(lambda key: fold_all(key, jnp.arange(repeats)))(row_keys)
 
-    def one_point(point, row):
-        row_key = jax.random.fold_in(eval_key, row)
-        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(row_key, jnp.arange(repeats))
-        return jax.vmap(lambda key: fitness_fn(point, key))(keys)
+
+@functools.partial(jax.jit, static_argnames=("fitness_fn",))
+def _evaluate(fitness_fn, thetas, scales, noise, keys):
+    """(K, count + 1, repeats) fitness: for each of the K thetas, row 0 is theta itself and
+    row i theta + scale * noise[i - 1]; evaluation (i, r) takes ``keys[i, r]``, the same for
+    every theta. Compiled once per landscape function and shape."""
+
+    def one_point(point, point_keys):
+        return jax.vmap(lambda key: fitness_fn(point, key))(point_keys)
 
     def one_theta(theta, scale):
         points = jnp.concatenate([theta[None], theta + scale * noise])
-        return jax.vmap(one_point)(points, rows)
+        return jax.vmap(one_point)(points, keys)
 
     return jax.vmap(one_theta)(thetas, scales)
 

@@ -1,3 +1,4 @@
 from sigmascope.cli import main
 
-raise SystemExit(main())
+if __name__ == "__main__":  # not when a spawned process imports the main module (viewer.static)
+    raise SystemExit(main())

@@ -90,17 +90,18 @@ def _silence_stdout() -> None:
 def _configure_jax() -> None:
     """float64 (finite differences at epsilon 1e-7 need it; the 2-D work costs nothing more) and
     compiled programs kept on disk (compilation dominates 2-D work, and a second run of the same
-    command then skips it), for every command that computes, without importing JAX for those
-    that do not (``list``, ``inspect``, ``--help``): through the environment variables JAX reads
-    when it is imported, or its config when it already is. SIGMASCOPE_CACHE_DIR moves the cache;
-    set it empty to disable it."""
+    command then skips it; every program, however quickly it compiles: a report's dozen small
+    ones take 50-80 ms each to compile and a few to load), for every command that computes,
+    without importing JAX for those that do not (``list``, ``inspect``, ``--help``): through the
+    environment variables JAX reads when it is imported, or its config when it already is.
+    SIGMASCOPE_CACHE_DIR moves the cache; set it empty to disable it."""
     settings: dict[str, object] = {"jax_enable_x64": True}
     default = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "sigmascope" / "jax"
     folder = os.environ.get("SIGMASCOPE_CACHE_DIR", str(default))
     if folder:
         try:
             Path(folder).mkdir(parents=True, exist_ok=True)
-            settings.update(jax_compilation_cache_dir=folder, jax_persistent_cache_min_compile_time_secs=0.1)
+            settings.update(jax_compilation_cache_dir=folder, jax_persistent_cache_min_compile_time_secs=0.0)
         except OSError:
             pass  # an unwritable cache only costs time
     if "jax" in sys.modules:

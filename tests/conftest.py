@@ -44,7 +44,7 @@ jax.config.update("jax_enable_x64", True)
 # function to JAX's in-memory cache, but the same program to the one on disk), and by both
 # workers. (Before, a worker's cache came on with its first in-process `cli.main`.)
 jax.config.update("jax_compilation_cache_dir", SESSION_CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 @pytest.fixture(scope="session")

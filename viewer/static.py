@@ -11,24 +11,32 @@
 - ``mass_spring_png``: a mass-spring robot's episode as a strip of instants, one row per
   controller (DiffTaichi's drawing: masses as dots, actuated springs thicker).
 
+Each function takes what it draws from the records and landscapes here, and hands plain arrays to
+a module-level builder of the figure. Inside ``drawing_in_background()`` the builders run in a
+second process (``sigmascope reproduce`` draws its pictures while it scores the runs): the
+function returns at once, and the file is written when the block ends.
+
 Viewers read run records and landscapes only; they never train.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import pickle
+import shutil
+import subprocess
+import sys
+import tempfile
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")  # files only: no display needed, none is opened
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
 
 from sigmascope.arrays import evenly_spaced, strided
-from sigmascope.landscapes.base import Landscape  # noqa: E402
-from sigmascope.optimizers.records import RunRecord  # noqa: E402
+from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers.records import RunRecord
 
 GRID = 400  # heatmap resolution per axis
 # Drawing thousands of points per line costs seconds and shows nothing more at this size.
@@ -39,57 +47,71 @@ def trajectories_png(
     landscape: Landscape, records: Sequence[RunRecord], path: str | Path, title: str | None = None
 ) -> Path:
     xs, ys, fitness = landscape.grid(GRID)
+    by_label: dict[str, list[RunRecord]] = defaultdict(list)
+    for record in records:
+        by_label[record.label].append(record)
+    runs = []  # (label, seeds of the label, bold, (points, 2) path), in drawing order
+    for label, group in by_label.items():
+        first = min(group, key=lambda r: r.seed)
+        for record in sorted(group, key=lambda r: r.seed):
+            runs.append((label, len(group), record is first, strided(record.mean_trajectory, MAX_LINE_POINTS)))
+    return _draw(_trajectories_figure, path, xs, ys, fitness, runs, np.asarray(landscape.start),
+                 title or landscape.name)
+
+
+def _trajectories_figure(xs, ys, fitness, runs, start, title):
+    plt = _pyplot()
     figure, axes = plt.subplots(figsize=(7.5, 6.0), dpi=110)
     image = axes.imshow(
         fitness, origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap="viridis", aspect="auto"
     )
     figure.colorbar(image, ax=axes, label="fitness (maximized)")
-    by_label: dict[str, list[RunRecord]] = defaultdict(list)
-    for record in records:
-        by_label[record.label].append(record)
     colours = plt.get_cmap("tab10")
-    for index, (label, group) in enumerate(by_label.items()):
-        colour = colours(index % 10)
-        for record in sorted(group, key=lambda r: r.seed):
-            path_xy = strided(record.mean_trajectory, MAX_LINE_POINTS)
-            bold = record is min(group, key=lambda r: r.seed)
-            axes.plot(
-                path_xy[:, 0],
-                path_xy[:, 1],
-                color=colour,
-                lw=1.8 if bold else 0.6,
-                alpha=1.0 if bold else 0.35,
-                label=f"{label} ({len(group)} seeds)" if bold else None,
-            )
-            # End points on top of every line: on these landscapes many runs share one axis.
-            axes.plot(*path_xy[-1], "o", color=colour, ms=8 if bold else 4, mec="black", mew=0.8, zorder=5)
-    start = np.asarray(landscape.start)
+    labels = list(dict.fromkeys(label for label, _, _, _ in runs))
+    for label, seeds, bold, path_xy in runs:
+        colour = colours(labels.index(label) % 10)
+        axes.plot(
+            path_xy[:, 0],
+            path_xy[:, 1],
+            color=colour,
+            lw=1.8 if bold else 0.6,
+            alpha=1.0 if bold else 0.35,
+            label=f"{label} ({seeds} seeds)" if bold else None,
+        )
+        # End points on top of every line: on these landscapes many runs share one axis.
+        axes.plot(*path_xy[-1], "o", color=colour, ms=8 if bold else 4, mec="black", mew=0.8, zorder=5)
     axes.plot(*start, "x", color="red", ms=10, mew=2.5, label="start")
     axes.set_xlim(xs[0], xs[-1])
     axes.set_ylim(ys[0], ys[-1])
     axes.set_xlabel("x")
     axes.set_ylabel("y")
-    axes.set_title(title or landscape.name)
+    axes.set_title(title)
     axes.legend(loc="upper left", fontsize=7, framealpha=0.85)
-    return _save(figure, path)
+    return figure
 
 
 def expected_vs_mean_png(
     panels: Sequence[tuple[str, RunRecord]], path: str | Path, title: str | None = None
 ) -> Path:
     """One panel per (title, record): fitness at the mean and expected fitness per iteration."""
+    curves = [(panel_title, record.expected_fitness, record.fitness) for panel_title, record in panels]
+    return _draw(_expected_vs_mean_figure, path, curves, title)
+
+
+def _expected_vs_mean_figure(panels, title):
+    plt = _pyplot()
     figure, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), dpi=110, squeeze=False)
-    for axis, (panel_title, record) in zip(axes[0], panels):
-        iterations = np.arange(record.iterations)
-        axis.plot(iterations, record.expected_fitness, label="expected fitness (population mean)")
-        axis.plot(iterations, record.fitness, label="fitness at the mean")
+    for axis, (panel_title, expected, at_mean) in zip(axes[0], panels):
+        iterations = np.arange(len(at_mean))
+        axis.plot(iterations, expected, label="expected fitness (population mean)")
+        axis.plot(iterations, at_mean, label="fitness at the mean")
         axis.set_title(panel_title, fontsize=9)
         axis.set_xlabel("iteration")
         axis.set_ylabel("fitness")
         axis.legend(fontsize=7)
     if title:
         figure.suptitle(title)
-    return _save(figure, path)
+    return figure
 
 
 def curves_png(
@@ -100,6 +122,11 @@ def curves_png(
     title: str | None = None,
 ) -> Path:
     """One line per (label, values against iteration); one colour per label, first seed bold."""
+    return _draw(_curves_figure, path, curves, ylabel, log, title)
+
+
+def _curves_figure(curves, ylabel, log, title):
+    plt = _pyplot()
     figure, axes = plt.subplots(figsize=(7.5, 4.8), dpi=110)
     colours = plt.get_cmap("tab10")
     labels = list(dict.fromkeys(label for label, _ in curves))
@@ -118,7 +145,7 @@ def curves_png(
     if title:
         axes.set_title(title, fontsize=9)
     axes.legend(fontsize=8)
-    return _save(figure, path)
+    return figure
 
 
 def bands_png(
@@ -136,6 +163,11 @@ def bands_png(
     between the ``band`` quantiles: the interquartile range by default (Kurenkov & Maksudov's
     Figure 1), (0, 1) for minimum to maximum (Zhang et al.'s); and a dashed threshold. ``log``
     and ``log_x`` put the values' and the spending's axis on a log scale."""
+    return _draw(_bands_figure, path, series, xlabel, ylabel, threshold, log, title, log_x, band)
+
+
+def _bands_figure(series, xlabel, ylabel, threshold, log, title, log_x, band):
+    plt = _pyplot()
     figure, axes = plt.subplots(figsize=(7.5, 4.8), dpi=110)
     colours = plt.get_cmap("tab10")
     band_name = {(0.25, 0.75): "IQR", (0.0, 1.0): "min-max"}.get(tuple(band), f"{band[0]:g}-{band[1]:g} quantiles")
@@ -154,13 +186,18 @@ def bands_png(
     if title:
         axes.set_title(title, fontsize=9)
     axes.legend(fontsize=8)
-    return _save(figure, path)
+    return figure
 
 
 def mass_spring_png(rows: Sequence[tuple[str, np.ndarray]], springs: np.ndarray, actuated: np.ndarray,
                     ground: float, path: str | Path, instants: int = 6) -> Path:
     """Per (label, positions (T, M, 2)): the robot at ``instants`` evenly spaced times, later
     instants darker, the head (mass 0) red, on the ground line; one row per controller."""
+    return _draw(_mass_spring_figure, path, rows, springs, actuated, ground, instants)
+
+
+def _mass_spring_figure(rows, springs, actuated, ground, instants):
+    plt = _pyplot()
     figure, axes = plt.subplots(len(rows), 1, figsize=(9, 1.5 * len(rows) + 0.6), dpi=110, squeeze=False,
                                 sharex=True, constrained_layout=True)  # one x scale: distances compare
     for axis, (label, positions) in zip(axes[:, 0], rows):
@@ -179,12 +216,124 @@ def mass_spring_png(rows: Sequence[tuple[str, np.ndarray]], springs: np.ndarray,
         axis.set_title(label, fontsize=8, loc="left")
         axis.tick_params(labelsize=7)
     axes[-1, 0].set_xlabel("x (grid units); instants from light to dark, the head in red", fontsize=8)
-    return _save(figure, path)
+    return figure
 
 
-def _save(figure, path) -> Path:
+# -- drawing, here or in a second process -------------------------------------------------------
+
+
+class PictureError(OSError):
+    """The second process of ``drawing_in_background`` failed to write a picture."""
+
+
+class _Painter:
+    """The second process: ``python -m sigmascope.viewer.static``, which draws each job whose
+    file is named on a line of its standard input until that closes. A job goes by file, not
+    down the pipe, so that handing over a large picture never waits for the drawing of the one
+    before it. Started as a fresh interpreter (not forked: JAX's threads do not survive a fork,
+    and multiprocessing's spawn would re-run a caller's unguarded script)."""
+
+    def __init__(self) -> None:
+        self.folder = Path(tempfile.mkdtemp(prefix="sigmascope-pictures-"))
+        self.errors = open(self.folder / "stderr", "w+b")  # closed in finish
+        self.process = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
+                                        stdout=subprocess.DEVNULL, stderr=self.errors)
+        self.jobs = 0
+
+    def submit(self, build, path: Path, arguments) -> None:
+        job = self.folder / f"{self.jobs}.pickle"
+        job.write_bytes(pickle.dumps((build.__name__, str(path), arguments)))
+        self.process.stdin.write(f"{job}\n".encode())
+        self.process.stdin.flush()
+        self.jobs += 1
+
+    def finish(self, completed: bool) -> None:
+        """Wait for the pictures (or, when the caller failed, stop drawing them); raise
+        ``PictureError`` if one failed."""
+        try:
+            if not completed:
+                self.process.kill()
+            with contextlib.suppress(BrokenPipeError):
+                self.process.stdin.close()
+            code = self.process.wait()
+            self.errors.seek(0)
+            said = self.errors.read().decode(errors="replace").strip().splitlines()
+        finally:
+            self.errors.close()
+            shutil.rmtree(self.folder, ignore_errors=True)
+        if completed and code != 0:
+            raise PictureError(f"drawing the pictures failed: {said[-1] if said else f'exit code {code}'}")
+
+
+_painter: _Painter | None = None  # the second process, inside drawing_in_background()
+
+
+@contextlib.contextmanager
+def drawing_in_background() -> Iterator[None]:
+    """Inside the block, the ``*_png`` functions hand their figure to a second process and
+    return its path at once; the block ends when every file is written (``PictureError`` if one
+    could not be). matplotlib holds the GIL while it draws, so a thread would not overlap
+    drawing with the work that follows; a process does, on a machine with a second core. With
+    one core the functions draw here, as outside the block. The process starts at once, so that
+    its imports overlap whatever comes before the first picture."""
+    global _painter
+    if _painter is not None or _cores() < 2:
+        yield
+        return
+    _painter = _Painter()
+    completed = False
+    try:
+        yield
+        completed = True
+    finally:
+        painter, _painter = _painter, None
+        painter.finish(completed)
+
+
+def _draw(build, path, *arguments) -> Path:
+    """``build(*arguments)``'s figure saved as ``path``: now, or in the second process."""
     path = Path(path)
+    if _painter is None:
+        return _build_and_save(build, path, arguments)
+    _painter.submit(build, path, arguments)
+    return path
+
+
+def _serve() -> None:
+    """The second process's loop (see ``_Painter``)."""
+    _pyplot()
+    for line in sys.stdin:
+        job = Path(line.strip())
+        name, path, arguments = pickle.loads(job.read_bytes())
+        job.unlink()
+        _build_and_save(globals()[name], Path(path), arguments)
+
+
+def _build_and_save(build, path: Path, arguments) -> Path:
+    figure = build(*arguments)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, bbox_inches="tight")
-    plt.close(figure)
+    _pyplot().close(figure)
     return path
+
+
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend (files only: no display is needed or opened),
+    imported where a figure is drawn: a process that hands its drawing to another never pays
+    for the import."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _cores() -> int:
+    """CPU cores this process may run on."""
+    affinity = getattr(os, "sched_getaffinity", None)  # not on macOS
+    return len(affinity(0)) if affinity else os.cpu_count() or 1
+
+
+if __name__ == "__main__":
+    _serve()

@@ -69,18 +69,21 @@ def run(args) -> int:
     out.print(f"[bold]{recipe.TITLE}[/bold]" + (" (--full)" if args.full else ""))
     out.print(f"{len(recipe.configurations(**scale))} configurations x {len(seeds)} seeds, {iterations} "
               f"{declared.budget}")
-    results, written = _run_and_write(recipe, declared, args, seeds, iterations, out, began, scale)
-    if log is not None:
-        names = _write_scalars(log, [record for _, record in results])
-        out.print(f"scalars  {args.log}/  ({len(names)} runs, {log.formats})")
-    summary = args.out / "summary.json"
-    summarized = recipe.summarize(results)
-    write_text(summary, json.dumps(summarized, indent=1))
-    out.print(f"wrote {len(written['records'])} run records under {args.out}/")
-    for picture in written["pictures"]:
-        out.print(f"picture  {picture}")
-    out.print(f"summary  {summary}")
-    _report(recipe, results, written, args.out, out, began, claim_lines(summarized.get("claims", [])))
+    from sigmascope.viewer import static
+
+    with static.drawing_in_background():  # the pictures are drawn while the report's studies run
+        results, written = _run_and_write(recipe, declared, args, seeds, iterations, out, began, scale)
+        if log is not None:
+            names = _write_scalars(log, [record for _, record in results])
+            out.print(f"scalars  {args.log}/  ({len(names)} runs, {log.formats})")
+        summary = args.out / "summary.json"
+        summarized = recipe.summarize(results)
+        write_text(summary, json.dumps(summarized, indent=1))
+        out.print(f"wrote {len(written['records'])} run records under {args.out}/")
+        for picture in written["pictures"]:
+            out.print(f"picture  {picture}")
+        out.print(f"summary  {summary}")
+        _report(recipe, results, written, args.out, out, began, claim_lines(summarized.get("claims", [])))
     out.print(f"done in {time.perf_counter() - began:.1f} s")
     return 0
 

@@ -1,0 +1,51 @@
+"""The PNG pictures (viewer.static), drawn here and in the second process of
+``drawing_in_background``, which ``sigmascope reproduce`` draws its pictures in."""
+
+import numpy as np
+import pytest
+
+from sigmascope import cli
+from sigmascope.viewer import static
+
+pytestmark = pytest.mark.skipif(static._cores() < 2, reason="with one core the pictures are drawn in-process")
+
+
+def curves(seed):
+    rng = np.random.default_rng(seed)
+    return [(label, np.cumsum(rng.normal(size=300))) for label in ("ES", "ES", "FD")]
+
+
+def bands(seed):
+    rng = np.random.default_rng(seed)
+    return [("ES", np.arange(20), rng.normal(size=(5, 20)))]
+
+
+def test_pictures_drawn_in_the_second_process_are_the_bytes_drawn_here(tmp_path):
+    here = [static.curves_png(curves(0), tmp_path / "here-curves.png", ylabel="f", log=False, title="a"),
+            static.bands_png(bands(1), tmp_path / "here-bands.png", xlabel="x", ylabel="y", threshold=0.5)]
+    with static.drawing_in_background():
+        there = [static.curves_png(curves(0), tmp_path / "far" / "curves.png", ylabel="f", log=False, title="a"),
+                 static.bands_png(bands(1), tmp_path / "far" / "bands.png", xlabel="x", ylabel="y", threshold=0.5)]
+        assert static._painter is not None  # the block drew elsewhere, not here
+    for mine, theirs in zip(here, there):
+        assert theirs.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert theirs.read_bytes() == mine.read_bytes()
+    assert static._painter is None
+
+
+def test_a_picture_the_second_process_cannot_write_fails_the_block_with_its_reason(tmp_path):
+    (tmp_path / "a-file").write_text("")
+    with pytest.raises(static.PictureError, match="drawing the pictures failed: .*(NotADirectory|FileExists)"):
+        with static.drawing_in_background():
+            static.curves_png(curves(0), tmp_path / "a-file" / "curves.png", ylabel="f")
+    # an OSError, so the CLI says it in one line and exits with its data-error code
+    assert cli._exit_code(static.PictureError("x")) == cli._exit_code(OSError("x"))
+
+
+def test_when_the_block_fails_its_pictures_are_abandoned_and_the_process_ends(tmp_path):
+    with pytest.raises(RuntimeError, match="the caller's own"):
+        with static.drawing_in_background():
+            painter = static._painter
+            static.curves_png(curves(0), tmp_path / "c.png", ylabel="f")
+            raise RuntimeError("the caller's own error")
+    assert painter.process.poll() is not None and not painter.folder.exists()
