@@ -22,13 +22,19 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
 
 
-def start_jax(x64: bool):
+def start_jax(x64: bool, cache: str | None = None):
     """Import JAX (x64 as asked) with no on-disk cache of compiled programs, so compilation is
-    always part of what is timed."""
+    always part of what is timed; or, given ``cache``, with that folder as the cache, set as the
+    CLI sets its own (every program kept, however quickly it compiled)."""
     import jax
 
     jax.config.update("jax_enable_x64", x64)
-    jax.config.update("jax_enable_compilation_cache", False)
+    if cache:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    else:
+        jax.config.update("jax_enable_compilation_cache", False)
     jax.devices()  # start the CPU backend now, outside the timings
     return jax
 

@@ -74,8 +74,8 @@ TARGETS = {"numpy": 3.0, "evosax": 10.0}  # sigmascope must be at least this man
 # -- the three workers (each runs in its own process) ------------------------------------------
 
 
-def work_sigmascope(seeds, iterations):
-    jax = start_jax(x64=True)  # as the CLI does; the recipe picks float32 for its ES runs
+def work_sigmascope(seeds, iterations, cache=None):
+    jax = start_jax(x64=True, cache=cache)  # as the CLI does; the recipe picks float32 for its ES runs
     from sigmascope.recipes import lehman2018
 
     imported, imports = peak_rss_mib(), time.perf_counter() - STARTED
@@ -120,7 +120,7 @@ def work_sigmascope(seeds, iterations):
     }
 
 
-def work_numpy(seeds, iterations):
+def work_numpy(seeds, iterations, cache=None):  # noqa: ARG001 (nothing compiles)
     import numpy as np
 
     from sigmascope.landscapes import synthetic
@@ -197,8 +197,8 @@ def work_numpy(seeds, iterations):
     }
 
 
-def work_evosax(seeds, iterations):
-    jax = start_jax(x64=False)  # JAX's default: evosax in float32, as its users run it
+def work_evosax(seeds, iterations, cache=None):
+    jax = start_jax(x64=False, cache=cache)  # JAX's default: evosax in float32, as its users run it
     import jax.numpy as jnp
     import optax
     from evosax.algorithms import Open_ES
@@ -286,8 +286,9 @@ def key_of(config) -> str:
 # -- the driver -------------------------------------------------------------------------------
 
 
-def run_worker(part, seeds, iterations):
-    return run_part(__file__, part, "--seeds", str(seeds), "--iterations", str(iterations))
+def run_worker(part, seeds, iterations, caches=None):
+    cache = ["--cache", caches[part]] if caches and part in caches else []
+    return run_part(__file__, part, "--seeds", str(seeds), "--iterations", str(iterations), *cache)
 
 
 def check_agreement(runs):
@@ -341,18 +342,29 @@ def main(argv=None):
     parser.add_argument("--worker", choices=PARTS, help=argparse.SUPPRESS)
     parser.add_argument("--seeds", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--iterations", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--warm-cache", action="store_true",
+                        help="sigmascope and evosax each with a persistent compile cache that one untimed run "
+                             "filled (as the CLI's users get it), instead of none")
+    parser.add_argument("--cache", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
     if args.worker:
-        print(json.dumps(WORKERS[args.worker](list(range(args.seeds)), args.iterations)))
+        print(json.dumps(WORKERS[args.worker](list(range(args.seeds)), args.iterations, args.cache)))
         return
 
     from sigmascope.recipes import lehman2018
 
     seeds, iterations = (3, 300) if args.quick else (len(lehman2018.DEFAULT_SEEDS), lehman2018.ITERATIONS)
     print(f"lehman2018 workload: {len(lehman2018.configurations())} configurations x {seeds} seeds x "
-          f"{iterations} iterations, {args.repeats} repetitions per part, each in a fresh process")
-    runs = take_turns(PARTS, args.repeats, lambda part: run_worker(part, seeds, iterations))
+          f"{iterations} iterations, {args.repeats} repetitions per part, each in a fresh process"
+          + (", sigmascope and evosax with a warm persistent compile cache" if args.warm_cache else ""))
+    with tempfile.TemporaryDirectory() as scratch:
+        caches = None
+        if args.warm_cache:
+            caches = {part: str(Path(scratch) / part) for part in ("sigmascope", "evosax")}
+            for part in caches:  # the untimed run that fills each cache
+                run_worker(part, seeds, iterations, caches)
+        runs = take_turns(PARTS, args.repeats, lambda part: run_worker(part, seeds, iterations, caches))
 
     failures = check_agreement({part: results[0] for part, results in runs.items()})
     print(f"final-mean dtypes: sigmascope {runs['sigmascope'][0]['dtypes']}, numpy float64, "
