@@ -49,3 +49,22 @@ def test_when_the_block_fails_its_pictures_are_abandoned_and_the_process_ends(tm
             static.curves_png(curves(0), tmp_path / "c.png", ylabel="f")
             raise RuntimeError("the caller's own error")
     assert painter.process.poll() is not None and not painter.folder.exists()
+
+
+def test_the_second_process_finds_sigmascope_where_this_one_did_not_in_the_working_folder(tmp_path, monkeypatch):
+    # A folder named sigmascope in the working folder (a checkout's own, say) must not shadow
+    # the installed package in the second process.
+    (tmp_path / "sigmascope").mkdir()
+    (tmp_path / "sigmascope" / "__init__.py").write_text("raise ImportError('the wrong sigmascope')\n")
+    monkeypatch.chdir(tmp_path)
+    with static.drawing_in_background():
+        path = static.curves_png(curves(0), tmp_path / "c.png", ylabel="f")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_second_process_that_died_is_a_picture_error_not_a_broken_pipe(tmp_path):
+    with pytest.raises(static.PictureError, match="drawing the pictures failed"):
+        with static.drawing_in_background():
+            static._painter.process.kill()
+            static._painter.process.wait()
+            static.curves_png(curves(0), tmp_path / "c.png", ylabel="f")

@@ -236,15 +236,20 @@ class _Painter:
     def __init__(self) -> None:
         self.folder = Path(tempfile.mkdtemp(prefix="sigmascope-pictures-"))
         self.errors = open(self.folder / "stderr", "w+b")  # closed in finish
-        self.process = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
+        # -P: the module is found where this process found it, never in the working folder
+        # (a checkout's own sigmascope folder would shadow the installed package there).
+        self.process = subprocess.Popen([sys.executable, "-P", "-m", __name__], stdin=subprocess.PIPE,
                                         stdout=subprocess.DEVNULL, stderr=self.errors)
         self.jobs = 0
 
     def submit(self, build, path: Path, arguments) -> None:
         job = self.folder / f"{self.jobs}.pickle"
         job.write_bytes(pickle.dumps((build.__name__, str(path), arguments)))
-        self.process.stdin.write(f"{job}\n".encode())
-        self.process.stdin.flush()
+        try:
+            self.process.stdin.write(f"{job}\n".encode())
+            self.process.stdin.flush()
+        except BrokenPipeError:  # the process has ended: say why (the CLI takes a BrokenPipeError for its own)
+            raise PictureError(self._failure(self.process.wait())) from None
         self.jobs += 1
 
     def finish(self, completed: bool) -> None:
@@ -256,13 +261,18 @@ class _Painter:
             with contextlib.suppress(BrokenPipeError):
                 self.process.stdin.close()
             code = self.process.wait()
-            self.errors.seek(0)
-            said = self.errors.read().decode(errors="replace").strip().splitlines()
+            failure = self._failure(code) if completed and code != 0 else None
         finally:
             self.errors.close()
             shutil.rmtree(self.folder, ignore_errors=True)
-        if completed and code != 0:
-            raise PictureError(f"drawing the pictures failed: {said[-1] if said else f'exit code {code}'}")
+        if failure:
+            raise PictureError(failure)
+
+    def _failure(self, code: int) -> str:
+        """What the process said last, as the reason it failed."""
+        self.errors.seek(0)
+        said = self.errors.read().decode(errors="replace").strip().splitlines()
+        return f"drawing the pictures failed: {said[-1] if said else f'exit code {code}'}"
 
 
 _painter: _Painter | None = None  # the second process, inside drawing_in_background()
