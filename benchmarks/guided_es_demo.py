@@ -14,9 +14,13 @@ seeds, in float32 (JAX's default, as evosax's users run it):
 What is timed (wall clock, ``time.perf_counter``, compilation included: each timing runs in a
 fresh process with JAX's persistent compilation cache off):
 
-- sigmascope: ``maheswaranathan2019.run_all`` restricted to those two configurations, i.e. one
-  ``run_fused`` call per configuration over every seed, run records built (means kept every
-  100th iteration, as the recipe keeps them).
+- sigmascope: the recipe's own call for those two configurations,
+  ``maheswaranathan2019.run_together``: one ``run_fused`` call over both configurations and
+  every seed (alpha and beta per run), run records built (means kept every 100th iteration, as
+  the recipe keeps them). Each iteration then computes every run's surrogate gradient and
+  evaluates every run's candidates in one matrix product each.
+- sigmascope-apart: one ``run_fused`` call per configuration, as the recipe ran them before;
+  the difference from the above is what running the two together buys.
 - evosax: ``GuidedES(population_size=2, subspace_dims=1, optimizer=optax.sgd(0.2),
   std_schedule=constant(0.1))`` with ``alpha``/``beta`` set in its params, one compiled
   ``jit(vmap over seeds (lax.scan over iterations))`` per configuration. The loop does what
@@ -34,6 +38,13 @@ at the final mean; the target is "equal or better", which the script reads as: s
 median no worse than evosax's by more than the seeds' spread allows (four standard errors of
 a difference of two medians). sigmascope's third method, gradient descent on the surrogate,
 has no evosax counterpart and is not timed; its final gap is printed from the same seeds.
+
+Each iteration reads the 8 MB matrix A three times (the candidates' product, and the
+surrogate's A x and A^T r, each for all runs at once); the script prints what that comes to
+in GB/s over the execution time (the part's time less its compilation), beside what numpy
+reads per second from an array of A's size (which fits in this machine's L3 cache) and
+from one of 256 MB (which does not), as a BLAS dot product of the array with itself.
+Target (issue 25): sigmascope at least 2x evosax.
 """
 
 from __future__ import annotations
@@ -47,12 +58,12 @@ import time
 from harness import CompileClock, peak_rss_mib, run_worker, start_jax, take_turns
 
 STARTED = time.perf_counter()  # in a worker: before any library is imported
-PARTS = ("sigmascope", "evosax")
+PARTS = ("sigmascope", "sigmascope-apart", "evosax")
 ES_SLUGS = ("guided-es", "vanilla-es")
-TARGET = 1.0  # sigmascope's wall time at most evosax's
+TARGET = 2.0  # sigmascope at least this many times faster than evosax
 
 
-def work_sigmascope(seeds, iterations):
+def work_sigmascope(seeds, iterations, together=True):
     jax = start_jax(x64=False)
     from sigmascope import landscapes
     from sigmascope.optimizers import run_fused
@@ -66,13 +77,16 @@ def work_sigmascope(seeds, iterations):
 
     began = time.perf_counter()
     gaps, seconds = {}, {}
-    for slug in ES_SLUGS:
-        started = time.perf_counter()
-        # Exactly the recipe's call for one configuration (run_all does this for each).
-        records = run_fused(configs[slug].optimizer(), problem, iterations, seeds=list(seeds),
-                            dtype="float32", mean_every=recipe.MEAN_EVERY)
-        seconds[slug] = time.perf_counter() - started
-        gaps[slug] = [float(recipe.gap(r)[-1]) for r in records]
+    if together:  # exactly the recipe's call (run_all makes it for these two)
+        for config, record in recipe.run_together([configs[s] for s in ES_SLUGS], problem, seeds, iterations):
+            gaps.setdefault(config.slug, []).append(float(recipe.gap(record)[-1]))
+    else:
+        for slug in ES_SLUGS:
+            started = time.perf_counter()
+            records = run_fused(configs[slug].optimizer(), problem, iterations, seeds=list(seeds),
+                                dtype="float32", mean_every=recipe.MEAN_EVERY)
+            seconds[slug] = time.perf_counter() - started
+            gaps[slug] = [float(recipe.gap(r)[-1]) for r in records]
     ended = time.perf_counter()
     clock.phase = None  # not timed, nor counted as compilation: the baseline, for the f - f* table
     records = run_fused(configs["surrogate-descent"].optimizer(), problem, iterations, seeds=list(seeds),
@@ -159,7 +173,28 @@ def work_evosax(seeds, iterations):
     }
 
 
-WORKERS = {"sigmascope": work_sigmascope, "evosax": work_evosax}
+WORKERS = {"sigmascope": work_sigmascope, "sigmascope-apart": lambda *a: work_sigmascope(*a, together=False),
+           "evosax": work_evosax}
+
+
+def read_rates() -> dict[str, float]:
+    """GB/s that numpy reads from a float32 array of A's size (8 MB) and of 256 MB, as the
+    array's dot product with itself (BLAS: one pass), best of 20 and of 5."""
+    import numpy as np
+
+    rates = {}
+    for label, count, repeats in (("8 MB (A's size)", 2_000_000, 20), ("256 MB", 64_000_000, 5)):
+        values = np.ones(count, np.float32)
+        values @ values
+        best = min(_timed(lambda v=values: v @ v) for _ in range(repeats))
+        rates[label] = values.nbytes / best / 1e9
+    return rates
+
+
+def _timed(function) -> float:
+    began = time.perf_counter()
+    function()
+    return time.perf_counter() - began
 
 
 def compare_gaps(first):
@@ -220,7 +255,8 @@ def main(argv=None):
           + " ".join(f"{slug + ' s':>13s}" for slug in ES_SLUGS))
     for part in PARTS:
         times = [r["seconds"] for r in runs[part]]
-        per = " ".join(f"{med(part, lambda r, s=slug: r['per_config'][s]):13.2f}" for slug in ES_SLUGS)
+        per = " ".join(f"{med(part, lambda r, s=slug: r['per_config'][s]):13.2f}" if runs[part][0]["per_config"]
+                       else f"{'(together)':>13s}" for slug in ES_SLUGS)
         print(f"{part:34s} {statistics.median(times):9.2f} {min(times):7.2f} {max(times):7.2f} "
               f"{med(part, lambda r: r['compile']):10.2f} {per}")
     print(f"\n{'peak RSS, MiB (median)':34s} {'after imports':>14s} {'after the part':>15s}")
@@ -229,16 +265,22 @@ def main(argv=None):
     print("process start, imports and exit (not timed above): "
           + ", ".join(f"{part} {med(part, lambda r: r['startup']):.2f} s" for part in PARTS))
 
+    read_bytes = 3 * 8e6 * iterations  # A (m x n float32) three times an iteration, for all runs
+    print(f"\nA read 3 times an iteration: {read_bytes / 1e9:.0f} GB over the whole part; over its execution time:")
+    for part in PARTS:
+        rate = read_bytes / med(part, lambda r: r["seconds"] - r["compile"]) / 1e9 * (1 if part == "sigmascope" else 2)
+        print(f"  {part:18s} {rate:6.1f} GB/s" + ("" if part == "sigmascope" else "  (its two calls each read A)"))
+    for label, rate in read_rates().items():
+        print(f"  numpy, reading {label}: {rate:.1f} GB/s")
+
     ratio = med("evosax", lambda r: r["seconds"]) / med("sigmascope", lambda r: r["seconds"])
+    apart = med("evosax", lambda r: r["seconds"]) / med("sigmascope-apart", lambda r: r["seconds"])
     warm = (med("evosax", lambda r: r["seconds"] - r["compile"])
             / med("sigmascope", lambda r: r["seconds"] - r["compile"]))
     each = [e["seconds"] / s["seconds"] for e, s in zip(runs["evosax"], runs["sigmascope"])]
     print("\nratio of medians, evosax / sigmascope (how many times faster sigmascope is), compilation included:")
     print(f"  {ratio:.2f}x  (target >= {TARGET:g}x: {'met' if ratio >= TARGET else 'NOT met'})")
-    for slug in ES_SLUGS:
-        one = (med("evosax", lambda r, s=slug: r["per_config"][s])
-               / med("sigmascope", lambda r, s=slug: r["per_config"][s]))
-        print(f"  {slug}: {one:.2f}x")
+    print(f"  one call per method (sigmascope-apart): {apart:.2f}x")
     print(f"  without compilation: {warm:.2f}x")
     print("  per repetition: " + ", ".join(f"{v:.2f}x" for v in each)
           + f"  (min {min(each):.2f}x, max {max(each):.2f}x)")

@@ -49,9 +49,17 @@ def problem(rows: int = ROWS, columns: int = COLUMNS, seed: int = PROBLEM_SEED):
 def make(rows: int = ROWS, columns: int = COLUMNS, seed: int = PROBLEM_SEED,
          noise_scale: float = NOISE_SCALE) -> Landscape:
     a, b, bias, _, best_loss = problem(rows, columns, seed)
+    # A x is computed as x times A^T, kept as its own (n, m) array: each run's x then meets
+    # A^T's rows one after another, which XLA's CPU backend does twice as fast for a few runs'
+    # x at once as the product with A's rows (A^T r is r times A, already the fast way round).
+    transposed = np.ascontiguousarray(a.T)
+
+    def product(thetas, dtype):
+        """A x for each x of ``thetas`` (..., n)."""
+        return jnp.einsum("nm,...n->...m", jnp.asarray(transposed, dtype), thetas)
 
     def loss(thetas, dtype):
-        residual = jnp.einsum("mn,...n->...m", jnp.asarray(a, dtype), thetas) - jnp.asarray(b, dtype)
+        residual = product(thetas, dtype) - jnp.asarray(b, dtype)
         return jnp.sum(residual**2, axis=-1) / (2 * rows)
 
     def fitness(thetas, key=None):
@@ -61,7 +69,7 @@ def make(rows: int = ROWS, columns: int = COLUMNS, seed: int = PROBLEM_SEED,
     def surrogate_gradient(theta, key):
         dtype = theta.dtype
         matrix = jnp.asarray(a, dtype)
-        exact = matrix.T @ (matrix @ theta - jnp.asarray(b, dtype)) / rows
+        exact = (product(theta, dtype) - jnp.asarray(b, dtype)) @ matrix / rows
         noise = jax.random.normal(key, theta.shape, dtype)
         noise = noise / jnp.linalg.norm(noise)
         direction = jnp.asarray(bias, dtype) + noise_scale * noise

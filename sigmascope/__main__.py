@@ -1,4 +1,4 @@
-from sigmascope.cli import main
+from sigmascope.cli import run
 
-if __name__ == "__main__":  # not when a spawned process imports the main module (viewer.static)
-    raise SystemExit(main())
+if __name__ == "__main__":  # not when a spawned process imports the main module
+    raise SystemExit(run())

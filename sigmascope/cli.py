@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import os
 import sys
 from pathlib import Path
@@ -78,6 +79,18 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"sigmascope: error: {error}", file=sys.stderr)
         return code
+
+
+def run(argv: list[str] | None = None) -> int:
+    """The ``sigmascope`` command and ``python -m sigmascope``: ``main``, then the exit code.
+    Before the interpreter's teardown the garbage collector's objects are frozen: its last
+    collections over everything JAX built while a command computed (traced programs and their
+    caches) took 0.6 s of a 6 s ``reproduce`` and free nothing an ending process needs. Objects
+    are still freed by reference counting, atexit handlers run and streams are flushed. Not in
+    ``main``, which tests and notebooks call many times in one process."""
+    code = main(argv)
+    gc.freeze()
+    return code
 
 
 def _silence_stdout() -> None:

@@ -240,3 +240,13 @@ def test_reproduce_names_every_recipe_in_its_help():
                      if n == "reproduce")
     paper = next(a for a in reproduce._actions if a.dest == "paper")
     assert all(name in paper.help for name in recipes.RECIPES), paper.help
+
+
+def test_the_command_freezes_the_collector_before_the_interpreter_tears_down(monkeypatch, capsys):
+    from importlib.metadata import entry_points
+
+    frozen = []
+    monkeypatch.setattr(cli.gc, "freeze", lambda: frozen.append(True))
+    assert cli.run(["list"]) == 0 and frozen == [True]
+    assert "donut" in capsys.readouterr().out
+    assert entry_points(group="console_scripts")["sigmascope"].value == "sigmascope.cli:run"

@@ -10,8 +10,11 @@ noise each step), from x = 0, for 10,000 iterations:
 - gradient descent on the surrogate gradient alone, learning rate 5e-3.
 
 The result is the ordering of loss - loss* (= f* - fitness): Guided-ES below vanilla ES below
-surrogate gradient descent, which plateaus. Runs are float32, three seeds by default; every
-method is one compiled call.
+surrogate gradient descent, which plateaus. Runs are float32, three seeds by default. The two
+ES methods are one compiled call: they are one optimizer with per-run alpha and beta, so every
+iteration evaluates all their runs' candidates, and computes all their surrogate gradients, in
+one matrix product each (A, 8 MB, is read once for all of them, not once per method); gradient
+descent is another call.
 """
 
 from __future__ import annotations
@@ -67,19 +70,38 @@ def work_units(seeds: Sequence[int]) -> int:
 
 def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int = ITERATIONS, progress: Progress | None = None):
     problem = landscapes.get("least-squares")
+    configs = configurations()
     results = []
-    for config in configurations():
+    for group in (configs[:2], configs[2:]):  # the two ES methods together, then gradient descent
         if progress:
-            progress(f"{config.label}: {len(seeds)} runs, one compiled call", 0)
-        # Every 100th mean: 10,000 means of 1000 parameters would make 40 MB records.
-        records = run_fused(
-            config.optimizer(), problem, iterations, seeds=list(seeds), dtype="float32", mean_every=MEAN_EVERY
-        )
-        for record in records:
-            record.run.update({"recipe": NAME, "label": config.label, "slug": config.slug})
-            results.append((config, record))
+            progress(f"{' and '.join(c.label for c in group)}: {len(group) * len(seeds)} runs, one compiled call", 0)
+        results += run_together(group, problem, seeds, iterations)
         if progress:
-            progress("", len(seeds))
+            progress("", len(group) * len(seeds))
+    return results
+
+
+def run_together(configs: Sequence[Configuration], problem, seeds: Sequence[int], iterations: int):
+    """(configuration, record) for every configuration and seed, as one ``run_fused`` call: the
+    configurations' optimizers must be of one kind and differ only in hyperparameters it sweeps
+    per run (alpha and beta for the two ES methods)."""
+    optimizers = [config.optimizer() for config in configs]
+    if len({type(o) for o in optimizers}) != 1:
+        raise ValueError("configurations run together must share one optimizer kind")
+    base = optimizers[0]
+    swept = {name: [getattr(o, name) for o in optimizers for _ in seeds] for name in base.swept
+             if len({getattr(o, name) for o in optimizers}) > 1}
+    fixed = {name: value for name, value in vars(base).items() if name not in swept}
+    if any({k: v for k, v in vars(o).items() if k not in swept} != fixed for o in optimizers):
+        raise ValueError("configurations run together may differ only in swept hyperparameters")
+    # Every 100th mean: 10,000 means of 1000 parameters would make 40 MB records.
+    records = run_fused(base, problem, iterations, seeds=list(seeds) * len(configs), dtype="float32",
+                        mean_every=MEAN_EVERY, **swept)
+    results = []
+    for index, record in enumerate(records):
+        config = configs[index // len(seeds)]
+        record.run.update({"recipe": NAME, "label": config.label, "slug": config.slug})
+        results.append((config, record))
     return results
 
 
