@@ -44,7 +44,8 @@ surrogate's A x and A^T r, each for all runs at once); the script prints what th
 in GB/s over the execution time (the part's time less its compilation), beside what numpy
 reads per second from an array of A's size (which fits in this machine's L3 cache) and
 from one of 256 MB (which does not), as a BLAS dot product of the array with itself.
-Target (issue 25): sigmascope at least 2x evosax.
+It also prints the arithmetic rate (five products of 2 m n flops per run and iteration) beside
+numpy's on a wide matrix product. Target (issue 25): sigmascope at least 2x evosax.
 """
 
 from __future__ import annotations
@@ -191,6 +192,16 @@ def read_rates() -> dict[str, float]:
     return rates
 
 
+def matmul_rate() -> float:
+    """GFLOP/s of numpy's float32 product of A's shape with 512 columns, best of 10: what the
+    machine's BLAS reaches on a product too wide to wait on memory."""
+    import numpy as np
+
+    a, x = np.ones((2000, 1000), np.float32), np.ones((1000, 512), np.float32)
+    a @ x
+    return 2 * 2000 * 1000 * 512 / min(_timed(lambda: a @ x) for _ in range(10)) / 1e9
+
+
 def _timed(function) -> float:
     began = time.perf_counter()
     function()
@@ -272,6 +283,12 @@ def main(argv=None):
         print(f"  {part:18s} {rate:6.1f} GB/s" + ("" if part == "sigmascope" else "  (its two calls each read A)"))
     for label, rate in read_rates().items():
         print(f"  numpy, reading {label}: {rate:.1f} GB/s")
+    # Each run's iteration: A times 3 vectors (mean and 2 candidates), A x and A^T r: 5 of 2 m n.
+    flops = 5 * 2 * 2000 * 1000 * iterations * seeds * len(ES_SLUGS)
+    print("the same parts' arithmetic, 5 products of 2 m n flops per run and iteration:")
+    for part in PARTS:
+        print(f"  {part:18s} {flops / med(part, lambda r: r['seconds'] - r['compile']) / 1e9:6.0f} GFLOP/s")
+    print(f"  numpy's matrix product (2000 x 1000) (1000 x 512), float32: {matmul_rate():.0f} GFLOP/s")
 
     ratio = med("evosax", lambda r: r["seconds"]) / med("sigmascope", lambda r: r["seconds"])
     apart = med("evosax", lambda r: r["seconds"]) / med("sigmascope-apart", lambda r: r["seconds"])

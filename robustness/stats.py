@@ -3,10 +3,12 @@ section 4: ES against GA and TRPO on the humanoid, Mann-Whitney U, p < 0.01).
 
 For two samples a and b (one value per independent run, e.g. each run's robustness score):
 
-- Mann-Whitney U, two-sided (scipy.stats.mannwhitneyu): does one tend to exceed the other?
-  No normality assumed; the test Lehman uses.
-- Welch's t-test (scipy.stats.ttest_ind with equal_var=False): do the means differ? Unequal
-  variances allowed.
+- Mann-Whitney U, two-sided: does one tend to exceed the other? No normality assumed; the test
+  Lehman uses. As scipy.stats.mannwhitneyu computes it by default: the exact null distribution
+  when a side has at most 8 values and no value is tied, else the normal approximation with
+  the tie and continuity corrections.
+- Welch's t-test (as scipy.stats.ttest_ind with equal_var=False): do the means differ? Unequal
+  variances allowed; Welch-Satterthwaite degrees of freedom.
 - Effect sizes: Cliff's delta = P(a > b) - P(a < b) in [-1, 1] (= 2 U_a / (n_a n_b) - 1), and
   Hedges' g (Cohen's d with the small-sample correction 1 - 3 / (4 (n_a + n_b) - 9)).
 - Percentile bootstrap 95 % intervals of the differences of medians and of means (each sample
@@ -14,12 +16,15 @@ For two samples a and b (one value per independent run, e.g. each run's robustne
 
 Tests need at least two values per side; Welch's test also needs some spread. When a number
 cannot be computed it is None and ``notes`` says why.
+
+The two tests are written here on scipy.special's distribution functions rather than called
+from scipy.stats, whose import (0.75 s) was an eighth of ``sigmascope reproduce lehman2018``;
+the tests check them against scipy.stats.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -30,8 +35,6 @@ CONFIDENCE = 0.95
 
 def compare(a: Sequence[float], b: Sequence[float], seed: int = 0, resamples: int = RESAMPLES) -> dict:
     """Tests, effect sizes and bootstrap intervals for a against b (see the module)."""
-    from scipy import stats
-
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         raise ValueError("compare takes finite values only")
@@ -45,17 +48,14 @@ def compare(a: Sequence[float], b: Sequence[float], seed: int = 0, resamples: in
             result[name] = None
         return result
 
-    u = stats.mannwhitneyu(a, b, alternative="two-sided")
-    result["mann_whitney_u"] = float(u.statistic)
-    result["mann_whitney_p"] = float(u.pvalue)
-    result["cliffs_delta"] = 2.0 * float(u.statistic) / (a.size * b.size) - 1.0
+    u, p = mann_whitney(a, b)
+    result["mann_whitney_u"] = u
+    result["mann_whitney_p"] = p
+    result["cliffs_delta"] = 2.0 * u / (a.size * b.size) - 1.0
 
     pooled = math.sqrt(((a.size - 1) * a.var(ddof=1) + (b.size - 1) * b.var(ddof=1)) / (a.size + b.size - 2))
     if a.var(ddof=1) + b.var(ddof=1) > 0:
-        with warnings.catch_warnings():  # nearly equal values: scipy warns, the p-value stands
-            warnings.simplefilter("ignore", RuntimeWarning)
-            welch = stats.ttest_ind(a, b, equal_var=False)
-        result["welch_t"], result["welch_p"] = float(welch.statistic), float(welch.pvalue)
+        result["welch_t"], result["welch_p"] = welch(a, b)
     else:
         result["welch_t"] = result["welch_p"] = None
         result["notes"].append("no spread on either side: no Welch test")
@@ -74,3 +74,50 @@ def compare(a: Sequence[float], b: Sequence[float], seed: int = 0, resamples: in
         result[f"{name}_difference"] = float(statistic(a) - statistic(b))
         result[f"{name}_difference_ci"] = [float(v) for v in np.percentile(differences, tails)]
     return result
+
+
+def mann_whitney(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(U of a, two-sided p) of the Mann-Whitney U test, as scipy.stats.mannwhitneyu's default
+    (method "auto", continuity corrected)."""
+    from scipy import special
+
+    both = np.concatenate([a, b])
+    values, inverse, ties = np.unique(both, return_inverse=True, return_counts=True)
+    average_rank = np.cumsum(ties) - (ties - 1) / 2.0  # ranks from 1; tied values share the mean
+    ranks = average_rank[inverse]
+    n1, n2 = a.size, b.size
+    u1 = float(np.sum(ranks[:n1]) - n1 * (n1 + 1) / 2)
+    u = max(u1, n1 * n2 - u1)  # the larger U: the upper tail, doubled
+    if (n1 <= 8 or n2 <= 8) and np.all(ties == 1):
+        tail = _u_counts(n1, n2)[int(round(u)):].sum() / math.comb(n1 + n2, n1)
+    else:
+        n = n1 + n2
+        spread = math.sqrt(n1 * n2 / 12 * ((n + 1) - float(np.sum(ties**3 - ties)) / (n * (n - 1))))
+        tail = float(special.ndtr(-(u - n1 * n2 / 2 - 0.5) / spread)) if spread > 0 else 1.0
+    return u1, float(min(1.0, 2.0 * tail))
+
+
+def _u_counts(n1: int, n2: int) -> np.ndarray:
+    """How many of the C(n1 + n2, n1) orderings of two untied samples give each U in 0..n1 n2:
+    the coefficients of the Gaussian binomial [n1 + n2 choose n1]_q (floats: they can pass
+    2^63 for large samples, and only their ratio to the total matters)."""
+    small, large = sorted((n1, n2))
+    counts = np.zeros(small * large + 1)
+    counts[0] = 1.0
+    for i in range(1, small + 1):  # times (1 - q^(large + i)), then over (1 - q^i)
+        counts[large + i:] -= counts[: counts.size - large - i].copy()
+        # dividing by (1 - q^i) is a running sum along each residue class modulo i
+        padded = np.zeros(-(-counts.size // i) * i)
+        padded[: counts.size] = counts
+        counts = np.cumsum(padded.reshape(-1, i), axis=0).reshape(-1)[: counts.size]
+    return counts
+
+
+def welch(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(t, two-sided p) of Welch's t-test, as scipy.stats.ttest_ind(equal_var=False)."""
+    from scipy import special
+
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    t = float((a.mean() - b.mean()) / math.sqrt(va + vb))
+    freedom = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    return t, float(2.0 * special.stdtr(freedom, -abs(t)))

@@ -146,6 +146,29 @@ def test_compare_agrees_with_scipy_and_brute_force():
     assert low < result["median_difference"] < high
 
 
+@pytest.mark.parametrize("sizes, tied", [((3, 7), False), ((8, 30), False), ((5, 6), True), ((9, 12), False),
+                                         ((10, 10), True), ((2, 2), False)])
+def test_the_tests_written_on_scipy_special_are_scipy_stats_own(sizes, tied):
+    # Each of scipy's branches: the exact null distribution (a side of at most 8, no ties), the
+    # normal approximation with the tie correction, and with none.
+    from sigmascope.robustness.stats import mann_whitney, welch
+
+    rng = np.random.default_rng(sum(sizes) + tied)
+    for _ in range(20):
+        if tied:
+            a, b = (rng.integers(0, 4, n).astype(float) for n in sizes)
+        else:
+            a, b = rng.normal(0.0, 1.0, sizes[0]), rng.normal(0.7, 2.0, sizes[1])
+        u, p = mann_whitney(a, b)
+        reference = stats.mannwhitneyu(a, b, alternative="two-sided")
+        assert u == reference.statistic and p == pytest.approx(reference.pvalue, rel=1e-12)
+        if a.var() + b.var() > 0:
+            t, p = welch(a, b)
+            reference = stats.ttest_ind(a, b, equal_var=False)
+            assert t == pytest.approx(reference.statistic, rel=1e-12)
+            assert p == pytest.approx(reference.pvalue, rel=1e-12)
+
+
 def test_compare_says_why_when_it_cannot_test():
     assert robustness.compare([1.0], [2.0, 3.0])["mann_whitney_p"] is None
     flat = robustness.compare([1.0, 1.0, 1.0], [1.0, 1.0])
