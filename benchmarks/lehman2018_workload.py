@@ -15,6 +15,10 @@ What is timed (wall clock, ``time.perf_counter``):
   compilation (trace + lowering + XLA compile) and how much is the rest. The ES and FD phases
   are split by ``run_all``'s progress messages. ``lehman2018.write`` (the records on disk and
   the PNG pictures, as the CLI does) is timed separately after it.
+  With ``--warm-cache`` sigmascope and evosax each get a persistent compile cache instead,
+  filled by one untimed run of the same part: what the CLI's users get from their second run
+  on (the CLI keeps a cache by default; evosax's users have one only if they configure JAX for
+  it, so this is the generous comparison for evosax).
 - numpy: the same 180 runs with the recipe's maths (population 100 in antithetic pairs, raw
   fitness, Adam with optax's defaults at the recipe's learning rate; central differences with
   plain or heavy-ball steps), fitness from ``landscapes.synthetic.FORMULAS`` with ``xp=numpy``,
