@@ -104,7 +104,7 @@ def _configure_jax() -> None:
     """float64 (finite differences at epsilon 1e-7 need it; the 2-D work costs nothing more) and
     compiled programs kept on disk (compilation dominates 2-D work, and a second run of the same
     command then skips it; every program, however quickly it compiles: a report's dozen small
-    ones take 50-80 ms each to compile and a few to load), for every command that computes,
+    ones take 30-130 ms each to compile and a few to load), for every command that computes,
     without importing JAX for those that do not (``list``, ``inspect``, ``--help``): through the
     environment variables JAX reads when it is imported, or its config when it already is.
     SIGMASCOPE_CACHE_DIR moves the cache; set it empty to disable it."""
