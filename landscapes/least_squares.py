@@ -50,8 +50,8 @@ def make(rows: int = ROWS, columns: int = COLUMNS, seed: int = PROBLEM_SEED,
          noise_scale: float = NOISE_SCALE) -> Landscape:
     a, b, bias, _, best_loss = problem(rows, columns, seed)
     # A x is computed as x times A^T, kept as its own (n, m) array: each run's x then meets
-    # A^T's rows one after another, which XLA's CPU backend does twice as fast for a few runs'
-    # x at once as the product with A's rows (A^T r is r times A, already the fast way round).
+    # A^T's rows one after another, which XLA's CPU backend did 2.1x as fast for ten x at once
+    # (1.4x for thirty) as the product with A's rows (A^T r is r times A, already that way round).
     transposed = np.ascontiguousarray(a.T)
 
     def product(thetas, dtype):

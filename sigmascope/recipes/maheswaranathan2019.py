@@ -11,10 +11,9 @@ noise each step), from x = 0, for 10,000 iterations:
 
 The result is the ordering of loss - loss* (= f* - fitness): Guided-ES below vanilla ES below
 surrogate gradient descent, which plateaus. Runs are float32, three seeds by default. The two
-ES methods are one compiled call: they are one optimizer with per-run alpha and beta, so every
-iteration evaluates all their runs' candidates, and computes all their surrogate gradients, in
-one matrix product each (A, 8 MB, is read once for all of them, not once per method); gradient
-descent is another call.
+ES methods are one compiled call: they are one optimizer with per-run alpha and beta, so they
+compile once, and every iteration evaluates all their runs' candidates, and computes all their
+surrogate gradients, in one matrix product each; gradient descent is another call.
 """
 
 from __future__ import annotations
