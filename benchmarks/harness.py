@@ -7,6 +7,7 @@ A benchmark script imports this as ``harness`` (Python puts the script's own fol
 
 from __future__ import annotations
 
+import contextlib
 import json
 import resource
 import subprocess
@@ -15,6 +16,18 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+@contextlib.contextmanager
+def worktree(rev: str, folder: Path):
+    """``rev`` checked out at ``folder`` as a detached git worktree, removed again afterwards."""
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(folder), rev], check=True,
+                   capture_output=True)
+    try:
+        yield folder
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(folder)], check=False,
+                       capture_output=True)
 
 
 def peak_rss_mib() -> float:

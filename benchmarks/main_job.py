@@ -21,6 +21,7 @@ script fails. The machine should be quiet: the command uses both cores.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -31,17 +32,15 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from harness import worktree
+
 TARGETS = {"cold": 8.0, "warm": 5.0}  # s of wall time
 STAGE = re.compile(r"^\s*\[\s*([\d.]+) s\] (.+)$")
 DONE = re.compile(r"^done in ([\d.]+) s$")
 
 
-def install(scratch: Path, rev: str) -> Path:
-    """``rev`` in a worktree under ``scratch``, with a core install; its ``sigmascope``."""
-    folder = scratch / rev.replace("/", "-")
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(folder), rev], check=True,
-                   capture_output=True)
+def install(folder: Path) -> Path:
+    """A core install in the checkout ``folder``; its ``sigmascope``."""
     subprocess.run([sys.executable, "-m", "venv", str(folder / ".venv")], check=True)
     subprocess.run([str(folder / ".venv/bin/pip"), "install", "-q", "."], cwd=folder, check=True,
                    capture_output=True)
@@ -92,31 +91,27 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args(argv)
     revs = [args.rev] + ([args.against] if args.against else [])
-    with tempfile.TemporaryDirectory() as scratch_name:
+    with tempfile.TemporaryDirectory() as scratch_name, contextlib.ExitStack() as checkouts:
         scratch = Path(scratch_name)
-        try:
-            commands = {rev: install(scratch, rev) for rev in revs}
-            results = {(rev, kind): [] for rev in revs for kind in TARGETS}
-            warm = {rev: scratch / f"cache-{i}" for i, rev in enumerate(revs)}
-            outs = {}
-            for rev in revs:  # fill each warm cache once
-                outs[rev] = scratch / f"out-{len(outs)}"
-                run_once(commands[rev], warm[rev], outs[rev])
-            for repeat in range(args.repeats):
-                for rev in revs if repeat % 2 == 0 else revs[::-1]:
-                    cold = scratch / f"cold-{rev}-{repeat}"
-                    results[rev, "cold"].append(run_once(commands[rev], cold, scratch / f"o-{repeat}"))
-                    results[rev, "warm"].append(run_once(commands[rev], warm[rev], scratch / f"o-{repeat}"))
-            report(revs, results)
-            if len(revs) == 2:
-                differ = same(*(numbers(outs[rev]) for rev in revs))
-                print(f"\noutputs: {'the same' if not differ else f'{len(differ)} numbers differ, e.g. {differ[:5]}'}")
-                if differ:
-                    return 1
-        finally:
-            for rev in revs:
-                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
-                                str(scratch / rev.replace("/", "-"))], check=False, capture_output=True)
+        commands = {rev: install(checkouts.enter_context(worktree(rev, scratch / rev.replace("/", "-"))))
+                    for rev in revs}
+        results = {(rev, kind): [] for rev in revs for kind in TARGETS}
+        warm = {rev: scratch / f"cache-{i}" for i, rev in enumerate(revs)}
+        outs = {}
+        for rev in revs:  # fill each warm cache once
+            outs[rev] = scratch / f"out-{len(outs)}"
+            run_once(commands[rev], warm[rev], outs[rev])
+        for repeat in range(args.repeats):
+            for rev in revs if repeat % 2 == 0 else revs[::-1]:
+                cold = scratch / f"cold-{rev}-{repeat}"
+                results[rev, "cold"].append(run_once(commands[rev], cold, scratch / f"o-{repeat}"))
+                results[rev, "warm"].append(run_once(commands[rev], warm[rev], scratch / f"o-{repeat}"))
+        report(revs, results)
+        if len(revs) == 2:
+            differ = same(*(numbers(outs[rev]) for rev in revs))
+            print(f"\noutputs: {'the same' if not differ else f'{len(differ)} numbers differ, e.g. {differ[:5]}'}")
+            if differ:
+                return 1
     return 0
 
 

@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from harness import worktree
+
 ROOT = Path(__file__).resolve().parent.parent
 TARGET = 600.0  # s of wall time
 LINE = re.compile(r"^\s*([\d.]+)s (setup|call|teardown)\s+(\S+)")
@@ -73,16 +75,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     timings = {}
     if args.against:
-        with tempfile.TemporaryDirectory() as scratch:
-            worktree = Path(scratch) / "earlier"
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(worktree), args.against],
-                           check=True, capture_output=True)
-            try:
-                (worktree / "node_modules").symlink_to(ROOT / "node_modules")  # the browser tests' playwright-core
-                install(worktree)
-                timings[f"{args.against} (earlier)"] = run_suite(worktree, str(worktree / ".venv" / "bin" / "python"))
-            finally:
-                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(worktree)], check=False)
+        with tempfile.TemporaryDirectory() as scratch, worktree(args.against, Path(scratch) / "earlier") as folder:
+            (folder / "node_modules").symlink_to(ROOT / "node_modules")  # the browser tests' playwright-core
+            install(folder)
+            timings[f"{args.against} (earlier)"] = run_suite(folder, str(folder / ".venv" / "bin" / "python"))
     timings["this checkout"] = run_suite(ROOT, sys.executable)
     for label, timing in timings.items():
         report(label, timing, args.top)

@@ -180,7 +180,7 @@ def _noise(noise_key, count: int, theta):
     return jax.vmap(lambda k: jax.random.normal(k, theta.shape, theta.dtype))(keys)
 
 
-def _evaluate_in_chunks(fitness_fn, thetas, scales, seed, count, repeats, deterministic=False) -> np.ndarray:
+def _evaluate_in_chunks(fitness_fn, thetas, scales, seed, count, repeats, deterministic) -> np.ndarray:
     """``_evaluate`` over the thetas in chunks of at most ``CHUNK_ELEMENTS`` parameters in
     flight (a 1000-parameter landscape would otherwise hold gigabytes), every chunk the same
     size (the last one padded) so that one compiled program serves them all. The draws depend

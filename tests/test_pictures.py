@@ -7,7 +7,11 @@ import pytest
 from sigmascope import cli
 from sigmascope.viewer import static
 
-pytestmark = pytest.mark.skipif(static._cores() < 2, reason="with one core the pictures are drawn in-process")
+
+@pytest.fixture(autouse=True)
+def two_cores(monkeypatch):
+    """The second process, whatever the machine: on one core the block would draw in-process."""
+    monkeypatch.setattr(static, "_cores", lambda: 2)
 
 
 def curves(seed):
@@ -68,3 +72,10 @@ def test_a_second_process_that_died_is_a_picture_error_not_a_broken_pipe(tmp_pat
             static._painter.process.kill()
             static._painter.process.wait()
             static.curves_png(curves(0), tmp_path / "c.png", ylabel="f")
+
+
+def test_with_one_core_the_block_draws_here(tmp_path, monkeypatch):
+    monkeypatch.setattr(static, "_cores", lambda: 1)
+    with static.drawing_in_background():
+        path = static.curves_png(curves(0), tmp_path / "c.png", ylabel="f")
+        assert static._painter is None and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

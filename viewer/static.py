@@ -238,8 +238,8 @@ class _Painter:
         self.errors = open(self.folder / "stderr", "w+b")  # closed in finish
         # -P: the module is found where this process found it, never in the working folder
         # (a checkout's own sigmascope folder would shadow the installed package there).
-        self.process = subprocess.Popen([sys.executable, "-P", "-m", __name__], stdin=subprocess.PIPE,
-                                        stdout=subprocess.DEVNULL, stderr=self.errors)
+        self.process = subprocess.Popen([sys.executable, "-P", "-m", __name__, str(self.folder)],
+                                        stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self.errors)
         self.jobs = 0
 
     def submit(self, build, path: Path, arguments) -> None:
@@ -309,13 +309,19 @@ def _draw(build, path, *arguments) -> Path:
     return path
 
 
-def _serve() -> None:
-    """The second process's loop (see ``_Painter``)."""
+def _serve(folder: Path) -> None:
+    """The second process's loop (see ``_Painter``). It unpickles only files in ``folder``, the
+    private (0700) folder its parent made for it and named on its command line, and calls only
+    this module's figure builders: a job names one, it cannot name any other function."""
     _pyplot()
     for line in sys.stdin:
         job = Path(line.strip())
+        if job.parent != folder:
+            raise ValueError(f"a job outside the painter's folder {folder}: {job}")
         name, path, arguments = pickle.loads(job.read_bytes())
         job.unlink()
+        if not (name.startswith("_") and name.endswith("_figure")):
+            raise ValueError(f"not a figure builder: {name!r}")
         _build_and_save(globals()[name], Path(path), arguments)
 
 
@@ -346,4 +352,4 @@ def _cores() -> int:
 
 
 if __name__ == "__main__":
-    _serve()
+    _serve(Path(sys.argv[1]))
