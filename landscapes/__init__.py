@@ -6,13 +6,16 @@
 
 The registry finds landscapes by name and tag (``landscapes.names("synthetic")``); your own
 come from a function (``landscapes.from_function``) or by reference (``landscapes.get``
-with ``module:attribute``, ``gym:ENV_ID`` or an installed package's entry point).
+with ``module:attribute``, ``gym:ENV_ID`` or an installed package's entry point). Opening a
+record never imports code it names: a record of ``mytask:make`` is studied once you have named
+that spec yourself (``landscapes.get("mytask:make")`` or ``landscapes.trust("mytask:make")``).
 """
 
 import importlib
 
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.landscapes.functions import from_function
+from sigmascope.landscapes.references import trust
 from sigmascope.landscapes.registry import (
     UnknownNameError,
     describe,
@@ -57,4 +60,5 @@ __all__ = [
     "narrowing_path",
     "register",
     "tags",
+    "trust",
 ]

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from sigmascope.landscapes import references
 from sigmascope.landscapes.base import Landscape, LandscapeError
 
 
@@ -55,6 +56,8 @@ def from_function(fn: Callable[[Any], Any], dimension: int, start=None, name: st
                  "box": [list(b) for b in box] if box is not None else None, "maximize": bool(maximize),
                  "description": description}
     where = _importable(fn)
+    if where:  # the user handed us this function: records of it may import it again
+        references.trust(where)
     return Landscape(
         name=name,
         description=description or f"{name}, a user's function ({'maximized' if maximize else 'minimized'})",

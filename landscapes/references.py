@@ -19,6 +19,14 @@ A landscape spec is one of
 What made the landscape is its ``reference`` (the spec, the arguments, and the package and its
 version where there is one), which the run record keeps; ``rebuild`` makes the same landscape in
 a Ray worker. A reference that no longer imports is one clear ``LandscapeError`` naming it.
+
+Opening a record never imports code it names. Records are shared, and a ``module:attribute`` is
+code: a record whose reference said ``os:system`` would run a shell command. So a reference read
+from a file (``from_reference``) is made again only if it is a ``gym:`` or ``jax:`` id of a
+registered environment, an installed package's entry point (code the user installed), or a
+``module:attribute`` the user has named in this process: on the command line (``--landscape
+SPEC``, ``--trust SPEC``), by ``landscapes.get(SPEC)``, ``landscapes.from_function(fn)`` or
+``trust(SPEC)``. Anything else is one ``LandscapeError`` that says how to name it.
 """
 
 from __future__ import annotations
@@ -35,6 +43,33 @@ from sigmascope.landscapes.base import Landscape, LandscapeError
 ENTRY_POINTS = "sigmascope.landscapes"
 GYM, JAX = "gym:", "jax:"
 
+# The module:attribute specs the user has named in this process: the only code a record's
+# reference may bring in (see the module's docstring).
+_NAMED_BY_USER: set[str] = set()
+
+
+def trust(spec: str) -> None:
+    """Let records whose landscape is ``spec`` (``module:attribute``, or ``gym:module:ENV_ID``)
+    import it: the user names the code, a file never does."""
+    if not isinstance(spec, str) or ":" not in spec:
+        raise LandscapeError(f"trust names a module:attribute (or gym:module:ENV_ID) spec, got {spec!r}")
+    _NAMED_BY_USER.add(spec)
+
+
+def trusted(spec: str) -> bool:
+    """Whether a file may make ``spec``: it names no code, or code the user has named."""
+    return not names_code(spec) or spec in _NAMED_BY_USER
+
+
+def names_code(spec: str) -> bool:
+    """Whether making ``spec`` imports a module it names: ``module:attribute``, or a gym id of
+    the form ``module:ENV_ID`` (gymnasium imports the module to register the environment)."""
+    if spec.startswith(JAX):
+        return False
+    if spec.startswith(GYM):
+        return ":" in spec[len(GYM):]
+    return ":" in spec
+
 
 def is_reference(spec: str) -> bool:
     """Whether ``spec`` names something other than a built-in landscape."""
@@ -42,7 +77,15 @@ def is_reference(spec: str) -> bool:
 
 
 def resolve(spec: str, args: dict | None = None) -> Landscape:
-    """The landscape ``spec`` refers to, made with ``args``; its ``reference`` and ``rebuild`` set."""
+    """The landscape ``spec`` refers to, made with ``args``; its ``reference`` and ``rebuild`` set.
+    The caller is the user (a flag, an API call): a ``module:attribute`` spec named here is
+    trusted from then on, for the records made of it."""
+    if isinstance(spec, str) and names_code(spec):
+        _NAMED_BY_USER.add(spec)
+    return _resolved(spec, args)
+
+
+def _resolved(spec: str, args: dict | None) -> Landscape:
     args = dict(args or {})
     _check_json(spec, args)
     if spec.startswith((GYM, JAX)):
@@ -56,18 +99,29 @@ def resolve(spec: str, args: dict | None = None) -> Landscape:
         point = _entry_point(spec)
         reference = {"spec": spec, "args": args, "entry_point": point.value, **_package(point.value)}
         landscape = _call(_loaded(point), spec, [], args)
-    return dataclasses.replace(landscape, reference=reference, rebuild=functools.partial(resolve, spec, args))
+    return dataclasses.replace(landscape, reference=reference, rebuild=functools.partial(_resolved, spec, args))
 
 
 def from_reference(reference: dict) -> Landscape:
-    """A landscape made again from a run record's ``reference``."""
+    """A landscape made again from a run record's ``reference``: a file's word, so code it names
+    is imported only if the user has named the same spec (``trust``)."""
     if not isinstance(reference, dict) or not isinstance(reference.get("spec"), str):
         raise LandscapeError("the record's landscape reference is not one sigmascope wrote")
+    spec, args = reference["spec"], reference.get("args")
+    if args is not None and not isinstance(args, dict):
+        raise LandscapeError(f"the record's landscape reference {spec!r} has arguments that are not an object")
+    if (names_code(spec) or reference.get("function")) and spec not in _NAMED_BY_USER:
+        raise LandscapeError(f"the record's landscape {spec!r} is code to import, and sigmascope imports code only "
+                             f"when you name it: if you trust it, pass --trust {spec} (in Python, "
+                             f"landscapes.trust({spec!r}))")
     if reference.get("function"):
         from sigmascope.landscapes.functions import from_function
 
-        return from_function(_imported(reference["spec"]), **reference.get("args", {}))
-    return resolve(reference["spec"], reference.get("args"))
+        return from_function(_imported(spec), **(args or {}))
+    if not spec.startswith((GYM, JAX)) and ":" not in spec and spec not in entry_point_names():
+        raise LandscapeError(f"the record's landscape {spec!r} is neither built in nor registered by an installed "
+                             "package (install the package that provides it)")
+    return _resolved(spec, args)
 
 
 def entry_point_names() -> list[str]:
@@ -123,9 +177,14 @@ def _call(target, spec: str, positional: list, args: dict) -> Landscape:
                              "names a Landscape or a function that returns one (for a fitness function, use "
                              "landscapes.from_function)") from None
     if not isinstance(made, Landscape):
-        raise LandscapeError(f"{spec!r} returned a {type(made).__name__}, not a Landscape (for a fitness function "
+        raise LandscapeError(f"{spec!r} returned {_a(type(made).__name__)}, not a Landscape (for a fitness function "
                              "use landscapes.from_function)")
     return made
+
+
+def _a(noun: str) -> str:
+    """The noun with its indefinite article: "an int", "a list"."""
+    return ("an " if noun[:1].lower() in "aeiou" else "a ") + noun
 
 
 def _package(spec: str) -> dict[str, Any]:

@@ -94,6 +94,9 @@ def _made_again(config: dict) -> Landscape:
     if str(config.get("constants", {}).get("function", "")).startswith("not importable"):
         raise LandscapeError(f"the record's landscape {config['name']!r} was made from a function that cannot be "
                              "imported (a lambda or a local function): define it at module level to study its runs")
+    if config["name"] not in BUILT_IN and config["name"] not in _FACTORIES:
+        # A name that is not registered is never resolved as a reference: that is code a file names.
+        raise UnknownNameError("landscape", config["name"], names())
     return get(config["name"])
 
 

@@ -113,13 +113,19 @@ def test_the_command_line_runs_studies_and_resumes_a_referenced_landscape(packag
     result = _run(run, package, tmp_path)
     assert result.returncode == 0, result.stderr
     assert json.loads((out / "run.json").read_text())["landscape_args"] == {"dimension": 5}
+    # A record never makes sigmascope import the code it names: the user names it (--trust).
+    refused = _run(["robustness", str(out), "--sigma", "0.05"], package, tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1 and "--trust yourtasks:make" in refused.stderr
     study = _run(["robustness", str(out), "--sigma", "0.05", "--perturbations", "50", "--baseline", "-300",
-                  "--json"], package, tmp_path)
+                  "--json", "--trust", "yourtasks:make"], package, tmp_path)
     assert study.returncode == 0, study.stderr
     assert [row["landscape"] for row in json.loads(study.stdout)["runs"]] == ["rastrigin", "rastrigin"]
-    resumed = _run(["run", "--resume", str(out)], package, tmp_path)
+    refused = _run(["run", "--resume", str(out)], package, tmp_path)
+    assert refused.returncode == 2 and "--trust yourtasks:make" in refused.stderr, refused.stderr
+    resumed = _run(["run", "--resume", str(out), "--trust", "yourtasks:make"], package, tmp_path)
     assert resumed.returncode == 0 and "already finished" in resumed.stdout, resumed.stderr
-    gone = _run(["robustness", str(out), "--sigma", "0.05"], tmp_path / "nothing", tmp_path)  # the package is gone
+    gone = _run(["robustness", str(out), "--sigma", "0.05", "--trust", "yourtasks:make"], tmp_path / "nothing",
+                tmp_path)  # the package is gone
     assert gone.returncode == 2 and gone.stderr.count("\n") == 1
     assert "yourtasks:make" in gone.stderr and "does not import" in gone.stderr
 

@@ -171,8 +171,27 @@ def add_landscape_flags(parser, required: str = "") -> None:
                         help="keyword arguments of a module:attribute or gym: landscape, as a JSON object")
 
 
+def add_trust_flag(parser) -> None:
+    """--trust: the code a file may name (a record never makes sigmascope import code on its own word)."""
+    parser.add_argument("--trust", action="append", default=[], metavar="MODULE:ATTR",
+                        help="import this module:attribute (or gym:module:ENV_ID) landscape when a record or run.json "
+                             "names it; without it, files that name code to import are refused (repeatable)")
+
+
+def trust_named(args) -> None:
+    """The specs the user named on the command line (``--trust``, ``--landscape``) may be imported."""
+    from sigmascope.landscapes import references
+
+    for spec in getattr(args, "trust", None) or []:
+        try:
+            references.trust(spec)
+        except Exception as error:  # a LandscapeError: the flag's value is the user's to fix
+            raise UsageError(f"--trust {spec}: {error}") from None
+
+
 def add_runs_argument(parser, points: bool = False) -> None:
     """The runs a command reads; with ``points``, also solutions found elsewhere (``--theta``)."""
+    add_trust_flag(parser)
     if not points:
         parser.add_argument("runs", nargs="+", type=Path, metavar="RUN_OR_DIR", help="run records or folders of them")
         return
@@ -187,9 +206,12 @@ def add_runs_argument(parser, points: bool = False) -> None:
 # -- files --------------------------------------------------------------------------------------
 
 
-def load_runs(paths: list[Path]):
-    """(path, record) for every record in the files and folders; one clear error otherwise."""
+def load_runs(paths: list[Path], args=None):
+    """(path, record) for every record in the files and folders; one clear error otherwise.
+    ``args``: the command's flags, whose ``--trust`` specs records may then name."""
     from sigmascope.optimizers import RunRecord, find_records
+
+    trust_named(args)
 
     for path in paths:
         if not path.exists():
@@ -210,7 +232,8 @@ def load_runs_and_points(args):
         raise UsageError("--landscape-args go with --landscape")
     if args.landscape is not None and not args.theta:
         raise UsageError("--landscape names the landscape of --theta points; give --theta FILE")
-    runs = [(str(path), record) for path, record in load_runs(args.runs)] if args.runs else []
+    trust_named(args)
+    runs = [(str(path), record) for path, record in load_runs(args.runs, args)] if args.runs else []
     for path in args.theta or []:
         if not path.exists():
             raise UsageError(f"{path} does not exist")

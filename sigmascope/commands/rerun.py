@@ -25,7 +25,7 @@ def extras(args) -> list[str]:
 def run(args) -> int:
     from sigmascope.viewer import rerun_log
 
-    runs = [record for _, record in load_runs(args.runs)]
+    runs = [record for _, record in load_runs(args.runs, args)]
     path = rerun_log.write(runs, args.out, connect=args.connect, episodes=not args.no_episodes)
     print(f"wrote {path} ({len(runs)} runs{', streamed to ' + args.connect if args.connect else ''})")
     return 0

@@ -22,6 +22,7 @@ from sigmascope.commands.common import (
     UsageError,
     add_backend_flags,
     add_landscape_flags,
+    add_trust_flag,
     backend,
     check_writable,
     console,
@@ -31,6 +32,7 @@ from sigmascope.commands.common import (
     positive_int,
     progress_bars,
     serve,
+    trust_named,
     wants_ray,
 )
 from sigmascope.files import write_text
@@ -63,6 +65,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", type=Path, help="folder for the run records (and run.json, checkpoints/)")
     parser.add_argument("--resume", type=Path, metavar="DIR",
                         help="continue the runs of an earlier `run --out DIR` from their checkpoints")
+    add_trust_flag(parser)
     parser.add_argument("--checkpoint-every", type=positive_int, default=20, metavar="N",
                         help="ask/tell runs: a checkpoint every N iterations, and on Ctrl-C (default 20)")
     add_backend_flags(parser)
@@ -113,8 +116,22 @@ def _resumed(args):
     if not isinstance(saved, dict) or not set(saved) <= set(_resumable()) or not ALWAYS_SAVED <= set(saved):
         raise UsageError(f"{args.resume / RUN_FILE} is not a run file of this version of sigmascope")
     saved = {key: saved.get(key) for key in _resumable()}
+    _check_trusted(saved.get("landscape"), args)
     vars(args).update(saved, out=args.resume)
     return args
+
+
+def _check_trusted(spec, args) -> None:
+    """run.json is a file, and a file never names code for us to import: a ``module:attribute``
+    landscape in it is resumed only if the user names it again (``--trust``)."""
+    from sigmascope.landscapes import references
+
+    if not isinstance(spec, str):
+        raise UsageError(f"{args.resume / RUN_FILE} names no landscape")
+    trust_named(args)
+    if not references.trusted(spec):
+        raise UsageError(f"{args.resume / RUN_FILE} names the landscape {spec!r}, code to import; sigmascope imports "
+                         f"code only when you name it: if you trust it, add --trust {spec}")
 
 
 def _plan(args):
