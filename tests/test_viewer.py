@@ -154,6 +154,161 @@ def test_a_websocket_client_receives_the_scene_and_moves_the_slider(viewer):
     np.testing.assert_allclose(moved[0]["position"][:2], record.mean_trajectory[30], atol=1e-6)
 
 
+@pytest.fixture
+def bare_server():
+    """An empty viewer server on 127.0.0.1, any free port."""
+    from sigmascope.viewer.server import start
+
+    server = start("127.0.0.1", 0)
+    yield server
+    server.stop()
+
+
+def _upgrade(uri: str, **options) -> int:
+    """The status a WebSocket upgrade to ``uri`` gets: 101 when it opens, else the refusal's."""
+    import viser
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import InvalidStatus
+
+    async def attempt():
+        try:
+            async with connect(uri, subprotocols=[f"viser-v{viser.__version__}"], proxy=None, open_timeout=10,
+                               **options):
+                return 101
+        except InvalidStatus as refused:
+            return refused.response.status_code
+
+    return asyncio.run(attempt())
+
+
+def _get(port: int, host: str) -> tuple[int, bytes]:
+    """GET / from the server on 127.0.0.1:``port`` with the header ``Host: host``."""
+    import http.client
+
+    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    try:
+        connection.putrequest("GET", "/", skip_host=True)
+        connection.putheader("Host", host)
+        connection.endheaders()
+        response = connection.getresponse()
+        return response.status, response.read(2000)
+    finally:
+        connection.close()
+
+
+def test_a_websocket_from_another_sites_page_is_refused_and_ours_are_accepted(bare_server):
+    """Cross-site WebSocket hijacking: any page the user opens may connect to 127.0.0.1, and
+    the browser sends its Origin; only the viewer's own pages (and programs, which send none)
+    get in."""
+    port = bare_server.get_port()
+    url = f"ws://127.0.0.1:{port}"
+    assert _upgrade(url, origin="http://evil.example") == 403
+    assert _upgrade(url, origin=f"http://evil.example:{port}") == 403
+    assert _upgrade(url, origin="null") == 403  # a sandboxed page or a file
+    assert _upgrade(url, origin=f"http://127.0.0.1:{port}") == 101  # the viewer's own page
+    assert _upgrade(url, origin=f"http://localhost:{port}") == 101
+    assert _upgrade(url) == 101  # no Origin: a program such as this test's client
+
+
+def test_a_request_naming_another_host_is_refused(bare_server):
+    """DNS rebinding: an attacker's name pointed at 127.0.0.1 reaches the port, but the request
+    names the attacker's host, and is refused, HTTP and WebSocket alike."""
+    import socket
+
+    port = bare_server.get_port()
+    status, body = _get(port, f"evil.example:{port}")
+    assert status == 403 and b"not this viewer's address" in body
+    assert _get(port, f"127.0.0.1:{port + 1}")[0] == 403  # another port is another site
+    status, body = _get(port, f"localhost:{port}")
+    assert status == 200 and b"<html" in body.lower()
+    rebound = socket.create_connection(("127.0.0.1", port), timeout=10)
+    assert _upgrade(f"ws://evil.example:{port}", sock=rebound, origin=f"http://evil.example:{port}") == 403
+    rebound = socket.create_connection(("127.0.0.1", port), timeout=10)
+    assert _upgrade(f"ws://evil.example:{port}", sock=rebound) == 403
+
+
+def test_beyond_loopback_the_viewer_warns_and_requires_same_origin(bare_server, monkeypatch, capsys):
+    """Listening on every interface (decided here without binding it): a warning, any Host, but
+    the Origin must be the Host the request came with; on one interface, only its address."""
+    from websockets.datastructures import Headers
+
+    from sigmascope.viewer import server
+
+    def refusal(admission, host, origin=None):
+        headers = Headers(Host=host, Upgrade="websocket")
+        if origin is not None:
+            headers["Origin"] = origin
+        return admission.refusal(headers, 8080)
+
+    everywhere = server.Admission.of("0.0.0.0")
+    assert everywhere.anywhere and not everywhere.loopback
+    assert "visible to your network" in everywhere.warning(8080) and "0.0.0.0:8080" in everywhere.warning(8080)
+    assert refusal(everywhere, "192.168.1.5:8080", "http://192.168.1.5:8080") is None
+    assert refusal(everywhere, "myhost.lan:8080") is None
+    assert refusal(everywhere, "192.168.1.5:8080", "http://evil.example") is not None
+    assert refusal(everywhere, "192.168.1.5:8080", "http://localhost:8080") is not None  # not same-origin
+    assert refusal(everywhere, "192.168.1.5:9090") is not None  # another port
+    interface = server.Admission.of("192.0.2.7")
+    assert "visible to your network" in interface.warning(8080)
+    assert refusal(interface, "192.0.2.7:8080", "http://192.0.2.7:8080") is None
+    assert refusal(interface, "evil.example:8080") is not None and refusal(interface, "localhost:8080") is not None
+    assert server.Admission.of("127.0.0.1").warning(8080) is None
+    assert server.Admission.of("::1").loopback
+    assert refusal(server.Admission.of("::1"), "[::1]:8080", "http://localhost:8080") is None
+    assert capsys.readouterr().err == ""  # the fixture's server, on loopback, said nothing
+    monkeypatch.setattr(server.Admission, "warning", lambda self, port: f"WARNING {self.bind}:{port}")
+    warned = server.start("127.0.0.1", 0)  # start prints what the admission says
+    try:
+        assert capsys.readouterr().err == f"WARNING 127.0.0.1:{warned.get_port()}\n"
+    finally:
+        warned.stop()
+
+
+def test_a_busy_port_is_reported_and_the_next_free_one_used(monkeypatch, capsys):
+    import socket
+
+    from sigmascope.viewer import server
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        started = server.start("127.0.0.1", port)
+        try:
+            used = started.get_port()
+            assert used != port
+            assert f"port {port} on 127.0.0.1 is taken; the viewer uses port {used}" in capsys.readouterr().err
+        finally:
+            started.stop()
+        monkeypatch.setattr(server, "PORTS_TRIED", 1)  # bounded: no next port to try
+        began = time.monotonic()
+        with pytest.raises(server.ViewerError, match=f"port {port} is taken on 127.0.0.1; choose another --port"):
+            server.start("127.0.0.1", port)
+        assert time.monotonic() - began < 5
+
+
+def test_view_on_an_address_it_cannot_bind_fails_at_once(tmp_path):
+    """8.8.8.8 is not this machine's: binding it fails (and sends nothing). viser tried the next
+    port for ever; the command now says so in one line and exits 2."""
+    import socket
+
+    with socket.socket() as probe:
+        try:
+            probe.bind(("8.8.8.8", 0))
+            pytest.skip("this machine can bind 8.8.8.8")
+        except OSError:
+            pass
+    run(OpenES(sigma=0.1, population_size=4), landscapes.get("donut"), 2).save(tmp_path / "run")
+    began = time.monotonic()
+    result = subprocess.run([sys.executable, "-m", "sigmascope", "view", str(tmp_path), "--host", "8.8.8.8"],
+                            capture_output=True, text=True, timeout=90)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sigmascope: error: cannot listen on 8.8.8.8: it is not an address "
+                                                   "of this machine"), result.stderr
+    assert time.monotonic() - began < 60
+
+
 def test_trajectories_hold_kept_means_between_iterations():
     record = run(OpenES(sigma=0.1, population_size=4), landscapes.get("donut"), 10, mean_every=5)
     path = landscape_view.trajectory(record)
