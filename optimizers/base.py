@@ -13,6 +13,10 @@ The base class does what every algorithm needs and writes it once: hyperparamete
 the non-finite-fitness policy, the optax update, evaluation counters and best
 tracking. An algorithm writes only ``_ask`` and ``_ascent_direction``.
 
+An optimizer with termination criteria of its own (CMA-ES: pycma's ``es.stop()``) also says when
+a run is over: ``opt.stopped(state)`` is None to go on, or the criteria that fired. The ask/tell
+driver asks after every tell and ends the run there, with its record (``Optimizer.stopped``).
+
 Non-finite fitness policy (documented in docs/optimizers.md): a NaN or infinite fitness (+inf
 included: it nearly always signals an overflow, not a miracle) is replaced by the worst finite
 fitness of the same population, so it ranks last and pulls nothing towards itself; the count
@@ -191,6 +195,19 @@ class Optimizer:
     def noise_draws(self, state: State):
         """For candidates that are slices of the shared noise table (OpenES): (starts, signs) of
         the last ask's, which a Ray worker turns back into them. None: send the candidates."""
+        return None
+
+    def stopped(self, state: State) -> dict[str, Any] | None:
+        """Whether the algorithm's own termination criteria end the run after the tells ``state``
+        has seen: None to go on, or the criteria that fired, by name, with their thresholds as
+        plain JSON values (CMA-ES: pycma's ``es.stop()``, e.g. ``{"tolfun": 1e-11}``).
+
+        The ask/tell driver (``optimizers.loop.run``) asks after every tell but the last one of
+        the budget. When it is not None the run ends as at its budget: the next step only
+        measures the final mean, the record holds the iterations run (the optimizer section's
+        ``iterations`` stays the budget asked for), and its ``run["stopped"]`` is this dict.
+        The fused driver never asks (it traces a fixed number of iterations), so only an
+        optimizer that is not ``jittable`` may stop this way; the default never stops."""
         return None
 
     def sigma_of(self, state: State):

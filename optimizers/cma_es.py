@@ -13,7 +13,13 @@ Kurenkov & Maksudov (2021) use pycma with population 2P as their CMA-ES baseline
   pycma's ``CMA_cmean``, 1 by default), which Kurenkov & Maksudov pass their run's learning
   rate into and search (log-uniform in [1e-4, 1]);
 - applies sigmascope's non-finite policy (worst finite value of the population) before pycma
-  sees the values, and writes no files (pycma's logging is off).
+  sees the values, and writes no files (pycma's logging is off) nor reads any (its signals file
+  is off);
+- stops where pycma would: ``stopped(state)`` is pycma's ``es.stop()`` (tolfun, tolx,
+  tolstagnation, tolflatfitness, tolconditioncov ...), which the ask/tell driver checks after every
+  tell, so a run that has converged ends with its record rather than going on until sigma
+  underflows and pycma's own assertions fail. The budget is the run's ``iterations``: pycma's
+  ``maxiter`` and ``maxfevals`` are off.
 
 pycma's state is a mutable Python object, so this optimizer is not pure JAX: it runs in the
 ask/tell runner only (not fused, not jitted), and ``ask``/``tell`` advance the pycma object held
@@ -88,6 +94,14 @@ class CMAES(Optimizer):
     def sigma_of(self, state: State):
         return np.asarray(state.memory.strategy.sigma, dtype=float)
 
+    def stopped(self, state: State):
+        """pycma's termination criteria that fired after the last tell (``es.stop()``: criterion
+        -> threshold, e.g. ``{"tolfun": 1e-11}``), or None while it would go on."""
+        strategy = state.memory.strategy
+        if strategy.countiter == 0:
+            return None
+        return {str(name): _plain(value) for name, value in strategy.stop().items()} or None
+
     def init(self, theta0, seed, **overrides) -> State:
         import cma
 
@@ -107,6 +121,9 @@ class CMAES(Optimizer):
             "verbose": -9,
             "verb_log": 0,
             "verb_disp": 0,
+            "signals_filename": "",  # no file: pycma would read options from ./cma_signals.in in stop()
+            "maxiter": math.inf,  # the budget is the run's iterations, not pycma's default
+            "maxfevals": math.inf,
         }
         strategy = cma.CMAEvolutionStrategy(theta, sigma, options)
         return State(
@@ -162,6 +179,18 @@ class CMAES(Optimizer):
             best_fitness=float(ranked[best]) if improved else state.best_fitness,
         )
         return state, info
+
+
+def _plain(value):
+    """A value of pycma's stop dict (a float, an int, a list such as tolxstagnation's, None) as
+    plain JSON, for the run record."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return str(value)
 
 
 @contextlib.contextmanager

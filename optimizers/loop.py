@@ -4,8 +4,10 @@ not, MuJoCo, a robot) and wall time is measured per iteration.
 ``run`` takes the shared step (``optimizers.step``) with jitted ``ask`` and ``tell``; a backend
 (``optimizers.backends``: this process, or Ray actors) evaluates each batch, a checkpoint
 (``optimizers.checkpoint``) makes the run resumable, and ``stop_at``, ``watch`` and
-``progress`` ride along; none of them changes what the record holds. The fused driver
-(``optimizers.fused.run_fused``) takes the same step under ``lax.scan``.
+``progress`` ride along; none of them changes what the record holds. An optimizer whose own
+termination criteria fire (``Optimizer.stopped``: CMA-ES's pycma) ends the run early, as
+``stop_at`` does. The fused driver (``optimizers.fused.run_fused``) takes the same step under
+``lax.scan``.
 
 Both draw the same random numbers for the same seed (``optimizers.run_setup.run_keys``), and
 both take one extra step at t = T that evaluates the final mean and a population around it (for
@@ -89,6 +91,10 @@ def run(
     landscape ``stop_patience`` k > 1 asks for the means of k iterations in a row to reach it,
     so that one lucky episode does not end the run.
 
+    An optimizer that says it has stopped after a tell (``Optimizer.stopped``, e.g. CMA-ES on
+    pycma's ``tolfun``) ends the run the same way: the next iteration only measures the final
+    mean, the record has the iterations run, and ``run["stopped"]`` names the criteria that fired.
+
     ``population_every`` k > 0 keeps the population of iterations 0, k, 2k, ...
     ``progress(done, total)`` is called after each iteration, and ``watch(Iteration)`` with what
     it evaluated (``sigmascope run --view`` streams it to the browser). ``dtype`` (float32 or float64)
@@ -131,7 +137,8 @@ def run(
         final_expected_fitness=final.expected_fitness,
         run={"runner": "ask-tell", "wall_time": "measured per iteration", **versions(),
              "backend": evaluate.describe(), **({"resumed_at": loop.first} if loop.first else {}),
-             **({"stop_at": float(stop_at), "stopped_early": final.t < iterations} if stop_at is not None else {})},
+             **({"stop_at": float(stop_at), "stopped_early": final.reached} if stop_at is not None else {}),
+             **({"stopped": final.stopped} if final.stopped else {})},
         landscape_state=final.landscape_state,
     )
 
@@ -181,6 +188,8 @@ class _Final(NamedTuple):
     fitness: float
     expected_fitness: float
     landscape_state: dict | None  # the stateful landscape's state the final fitness was measured with
+    reached: bool = False  # stop_at's level was reached before the budget
+    stopped: dict | None = None  # the optimizer's own criteria that ended the run before the budget
 
 
 class _AskTellLoop:
@@ -204,9 +213,11 @@ class _AskTellLoop:
         try:
             for t in range(self.first, iterations + 1):
                 landscape_state = self.landscape.state()  # of a stateful landscape, as this evaluation sees it
+                stopped = self.optimizer.stopped(state) if t < iterations else None  # after the last tell
                 proposal = self.step.propose(state, t)
-                if self.stopping.update(t, proposal.fitness_at_mean) or t == iterations:
-                    return self._final(t, proposal, landscape_state)
+                reached = self.stopping.update(t, proposal.fitness_at_mean) and t < iterations
+                if reached or stopped or t == iterations:
+                    return self._final(t, proposal, landscape_state)._replace(reached=reached, stopped=stopped)
                 state = self._record(t, proposal)
                 self.committed = (t + 1, state, self.stopping.reached)
                 if self.saver is not None and self.saver.due(t + 1, iterations):

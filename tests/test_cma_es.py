@@ -1,10 +1,20 @@
-"""CMA-ES through pycma: maximizes, honours our seed, leaves numpy's global generator alone."""
+"""CMA-ES through pycma: maximizes, honours our seed, leaves numpy's global generator alone, and
+stops on pycma's own termination criteria with its record."""
+
+import math
 
 import numpy as np
 import pytest
+from record_checks import assert_same_record
 
-from sigmascope import landscapes, optimizers
+from sigmascope import cli, landscapes, optimizers
 from sigmascope.optimizers import CMAES, OptimizerError
+from sigmascope.optimizers.records import RunRecord
+
+# What pycma's es.stop() may say on a run that has converged (or cannot go on).
+PYCMA_CRITERIA = {"tolfun", "tolfunhist", "tolfunrel", "tolx", "tolxstagnation", "tolstagnation",
+                  "tolflatfitness", "tolconditioncov", "noeffectaxis", "noeffectcoord",
+                  "tolupsigma", "tolfacupx"}
 
 
 def bowl():
@@ -83,3 +93,71 @@ def test_the_mean_learning_rate_moves_the_mean_part_of_the_way():
     with pytest.raises(OptimizerError, match="mean_learning_rate"):
         CMAES(mean_learning_rate=0.0)
     assert CMAES(mean_learning_rate=0.5).config()["mean_learning_rate"] == 0.5
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # pycma's overflow warnings came before its crash
+@pytest.mark.parametrize("landscape", ["donut", "narrowing-path"])
+def test_a_converged_run_stops_on_pycmas_criteria_with_its_record(tmp_path, capsys, landscape):
+    """Issue 34, item 7: 3000 iterations at sigma 0.1 converge in about 150; going on, sigma
+    collapsed until pycma's update overflowed and its assertion failed near iteration 2400 (exit 1,
+    no record). The run now ends where pycma would (``es.stop()``), with its record."""
+    out = tmp_path / "runs"
+    code = cli.main(["run", "--landscape", landscape, "--optimizer", "cma", "--sigma", "0.1",
+                     "--iterations", "3000", "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    [path] = out.glob("*.run.npz")
+    record = RunRecord.load(path)
+    stopped = record.run["stopped"]
+    assert stopped and set(stopped) <= PYCMA_CRITERIA, stopped
+    assert 0 < record.iterations < 3000 and record.optimizer["iterations"] == 3000  # ran, asked for
+    assert record.arrays["evaluations"][-1] == record.iterations * record.optimizer["population_size"]
+    for name in ("fitness", "expected_fitness", "sigma"):
+        assert np.all(np.isfinite(record.arrays[name])), name
+    assert np.isfinite(record.final_fitness) and record.final_fitness > 0.98  # the donut's rim, the path's end
+    assert "stop_at" not in record.run and "stopped_early" not in record.run
+
+
+def test_stopping_on_the_last_iteration_is_the_budget_and_the_same_record():
+    """A run whose budget ends where pycma stops is the stopped run, array for array; it records
+    no ``stopped`` (the budget ended it), and pycma's own budget (maxiter) never ends a run."""
+    donut = landscapes.get("donut")
+    stopped = optimizers.run(CMAES(sigma=0.1), donut, 3000, seed=1)
+    assert set(stopped.run["stopped"]) <= PYCMA_CRITERIA
+    exact = optimizers.run(CMAES(sigma=0.1), donut, stopped.iterations, seed=1)
+    assert "stopped" not in exact.run
+    for name in stopped.arrays:
+        if name != "wall_time":
+            np.testing.assert_array_equal(stopped.arrays[name], exact.arrays[name], err_msg=name)
+    assert stopped.final_fitness == exact.final_fitness
+    assert stopped.final_expected_fitness == exact.final_expected_fitness
+    state = CMAES(sigma=0.1).init(np.zeros(2), 0)
+    assert CMAES(sigma=0.1).stopped(state) is None  # nothing to say before the first tell
+    assert math.isinf(state.memory.strategy.opts["maxiter"])
+
+
+def test_a_stopped_run_interrupted_and_resumed_gives_the_uninterrupted_record(tmp_path):
+    path = landscapes.get("narrowing-path")
+    whole = optimizers.run(CMAES(sigma=0.1), path, 3000, seed=0)
+
+    def interrupt(done, total):
+        if done == whole.iterations - 5:
+            raise KeyboardInterrupt
+
+    checkpoint = tmp_path / "run.ckpt.npz"
+    with pytest.raises(KeyboardInterrupt):
+        optimizers.run(CMAES(sigma=0.1), path, 3000, seed=0, checkpoint=checkpoint, checkpoint_every=10,
+                       progress=interrupt)
+    resumed = optimizers.run(CMAES(sigma=0.1), path, 3000, seed=0, checkpoint=checkpoint)
+    assert resumed.run["resumed_at"] == whole.iterations - 5
+    assert resumed.run["stopped"] == whole.run["stopped"]
+    assert_same_record(whole, resumed)
+
+
+def test_a_target_and_pycmas_criteria_say_which_ended_the_run():
+    """``stopped_early`` stays what it was: the target was reached; pycma's stop is ``stopped``."""
+    donut = landscapes.get("donut")
+    unreachable = optimizers.run(CMAES(sigma=0.1), donut, 3000, seed=0, stop_at=2.0)
+    assert unreachable.run["stopped_early"] is False and unreachable.run["stopped"]
+    reached = optimizers.run(CMAES(sigma=0.1), donut, 3000, seed=0, stop_at=0.5)
+    assert reached.run["stopped_early"] is True and "stopped" not in reached.run
+    assert reached.iterations < unreachable.iterations
