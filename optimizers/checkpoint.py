@@ -28,11 +28,19 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sigmascope.files import canonical_json, is_prng_key, write_atomically
+from sigmascope.files import RefusedFile, canonical_json, is_prng_key, parse_json, read_npz, write_atomically
+from sigmascope.optimizers import record_schema
 from sigmascope.optimizers.base import OptimizerError
 
 FORMAT = "sigmascope-checkpoint"
 VERSION = 1
+
+
+# What the driver reads of a checkpoint's meta, beyond its format and fingerprint.
+_META = record_schema.fields({"next": record_schema.integer(0), "reached": record_schema.integer(0),
+                              "seconds": record_schema.number,
+                              "events": record_schema.list_of(record_schema.fields({})),
+                              "landscape_state": record_schema.optional(record_schema.fields({}))})
 
 
 class CheckpointError(OptimizerError):
@@ -81,24 +89,37 @@ def load(path: Path, fresh_state, expected: dict, history_names, kept_names) -> 
     import jax
     import jax.numpy as jnp
 
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            arrays = {name: data[name] for name in data.files if name != "meta"}
-    except (OSError, ValueError, KeyError, EOFError) as error:
+    try:  # a checkpoint may come with a folder from someone else: bounded as records are
+        arrays = read_npz(path, stored=True, kinds="biufU")
+        meta = parse_json(str(arrays.pop("meta")), what="its meta") if "meta" in arrays else None
+    except RefusedFile as error:
         raise CheckpointError(f"{path} is not a readable checkpoint ({error})") from None
-    if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+    except OSError as error:
+        raise CheckpointError(f"{path} is not a readable checkpoint ({error.strerror or error})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != VERSION:
         raise CheckpointError(f"{path} is not a sigmascope checkpoint of version {VERSION}")
     if canonical_json(meta.get("fingerprint")) != canonical_json(expected):
         raise CheckpointError(f"{path} belongs to another run (other landscape, optimizer, seed, start or budget)")
+    problem = record_schema.check(meta, "checkpoint meta", _META)
+    if problem is not None:
+        raise CheckpointError(f"{path} is not a valid checkpoint: {problem}")
+    iterations = expected.get("iterations")
+    if isinstance(iterations, int) and meta["next"] > iterations:
+        raise CheckpointError(f"{path} is not a valid checkpoint: it is past the run's {iterations} iterations")
+    if any(array.ndim == 0 or len(array) > meta["next"] for name, array in arrays.items()
+           if name.startswith("history.") or name == "told"):
+        raise CheckpointError(f"{path} is not a valid checkpoint: its history is longer than its {meta['next']} "
+                              "iterations")
     history = {name: list(arrays.get(f"history.{name}", [])) for name in history_names}
     kept = {name: list(arrays.get(f"history.{name}", [])) for name in kept_names}
     if "told" in arrays:
         return Resumed(fresh_state, meta, history, kept, list(arrays["told"]))
     leaves, treedef = jax.tree_util.tree_flatten(fresh_state)
-    if len(leaves) != len(meta["key_leaves"]):
+    key_leaves = meta.get("key_leaves")
+    if not isinstance(key_leaves, list) or len(leaves) != len(key_leaves) \
+            or any(f"leaf.{i}" not in arrays for i in range(len(leaves))):
         raise CheckpointError(f"{path} holds a state of another shape")
     restored = [jax.random.wrap_key_data(jnp.asarray(arrays[f"leaf.{i}"])) if is_key
                 else jnp.asarray(arrays[f"leaf.{i}"], dtype=leaf.dtype)
-                for i, (leaf, is_key) in enumerate(zip(leaves, meta["key_leaves"]))]
+                for i, (leaf, is_key) in enumerate(zip(leaves, key_leaves))]
     return Resumed(jax.tree_util.tree_unflatten(treedef, restored), meta, history, kept, [])

@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sigmascope.files import RefusedFile, npy_member, read_npy
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.base import OptimizerError
-from sigmascope.optimizers.records import SUFFIX, RecordError, RunRecord
+from sigmascope.optimizers.records import SUFFIX, RunRecord
 
 
 def point_record(landscape: Landscape, theta, source: str = "a parameter vector", label: str = "point") -> RunRecord:
@@ -42,36 +43,53 @@ def point_record(landscape: Landscape, theta, source: str = "a parameter vector"
                      landscape_state=state)
 
 
-def load_point(path: str | Path) -> tuple[np.ndarray, RunRecord | None]:
+THETA_CAP = 2**28  # bytes of a point whose landscape is not known yet: 32 million float64 parameters
+
+
+def load_point(path: str | Path, dimension: int | None = None) -> tuple[np.ndarray, RunRecord | None]:
     """A parameter vector from a file: a ``.npy`` vector, an ``.npz`` holding one array (or one
-    named ``theta`` or ``final_mean``), or a run record (its final mean, and the record itself)."""
+    named ``theta`` or ``final_mean``), or a run record (its final mean, and the record itself).
+    The file may come from someone else: its array is checked before its data is read, against
+    ``dimension`` (the landscape's, when the caller knows it) or else ``THETA_CAP`` bytes."""
     path = Path(path)
     try:
         if path.name.endswith(SUFFIX):
             record = RunRecord.load(path)
             return np.asarray(record.final_mean, dtype=float), record
+        shape = None if dimension is None else (int(dimension),)
         if path.suffix == ".npz":
-            return _from_npz(path), None
-        return _vector(np.load(path, allow_pickle=False), path), None
-    except (ValueError, OSError, zipfile.BadZipFile, RecordError) as error:
-        if isinstance(error, (FileNotFoundError, RecordError, OptimizerError)):
+            return _from_npz(path, shape), None
+        size = path.stat().st_size
+        with path.open("rb") as handle:
+            return _vector(read_npy(handle, size, what="the .npy", kinds="biuf", cap=THETA_CAP, shape=shape),
+                           path), None
+    except RefusedFile as error:
+        raise OptimizerError(f"--theta {path}: {error}") from None
+    except zipfile.BadZipFile as error:
+        raise OptimizerError(f"--theta {path} is not a readable .npz (corrupt or truncated: {error})") from None
+    except IsADirectoryError:
+        raise OptimizerError(f"--theta {path} is a folder, not a parameter vector") from None
+    except OSError as error:
+        if isinstance(error, FileNotFoundError):
             raise
-        raise OptimizerError(f"cannot read a parameter vector from {path}: {error}") from None
+        raise OptimizerError(f"cannot read a parameter vector from {path}: {error.strerror or error}") from None
 
 
-def _from_npz(path: Path) -> np.ndarray:
-    with np.load(path, allow_pickle=False) as archive:
-        names = list(archive.files)
-        for name in ("theta", "final_mean"):
-            if name in names:
-                return _vector(archive[name], path)
-        if len(names) == 1:
-            return _vector(archive[names[0]], path)
-    raise OptimizerError(f"{path} holds {', '.join(names) or 'nothing'}: name the vector theta (or keep one array)")
+def _from_npz(path: Path, shape) -> np.ndarray:
+    with zipfile.ZipFile(path) as archive:
+        infos = {info.filename.removesuffix(".npy"): info for info in archive.infolist()}
+        chosen = next((infos[name] for name in ("theta", "final_mean") if name in infos), None)
+        if chosen is None and len(infos) == 1:
+            chosen = next(iter(infos.values()))
+        if chosen is None:
+            raise OptimizerError(f"--theta {path} holds {', '.join(sorted(infos)) or 'nothing'}: name the vector "
+                                 "theta (or keep one array)")
+        return _vector(npy_member(archive, chosen, room=path.stat().st_size, cap=THETA_CAP, shape=shape), path)
 
 
 def _vector(values, path: Path) -> np.ndarray:
     values = np.asarray(values)
     if values.ndim != 1 or not np.issubdtype(values.dtype, np.number):
-        raise OptimizerError(f"{path} must hold one vector of numbers, got {values.dtype} of shape {values.shape}")
+        raise OptimizerError(f"--theta {path} must hold one vector of numbers, got {values.dtype} of shape "
+                             f"{values.shape}")
     return values.astype(float)

@@ -45,7 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from sigmascope.files import shared_mode, write_atomically
+from sigmascope.files import ARRAY_CAP, JSON_CAP, RefusedFile, npy_member, parse_json, shared_mode, write_atomically
+from sigmascope.optimizers import record_schema
 
 FORMAT = "sigmascope-run-record"
 VERSION = 1
@@ -67,7 +68,6 @@ ARRAY_DESCRIPTIONS = {
 }
 PER_ITERATION = ("mean", "fitness", "expected_fitness", "sigma", "evaluations", "wall_time", "nonfinite")
 OPTIONAL = ("population", "population_fitness", "population_iterations")
-HEADER_LIMIT = 256 * 2**20  # bytes of record.json: a policy's start point and config, with room
 
 
 class RecordError(ValueError):
@@ -275,17 +275,35 @@ def check_shapes(shapes: dict[str, tuple[int, ...]]) -> None:
 
 
 def _read_header(archive: zipfile.ZipFile, path: Path) -> dict:
-    """record.json, checked to be a record of the version this code reads."""
-    if archive.getinfo("record.json").file_size > HEADER_LIMIT:
-        raise RecordError(f"{path}: record.json is larger than any record's description")
-    header = json.loads(archive.read("record.json"))
+    """record.json, bounded before it is read (stored uncompressed, as records are written, and at
+    most ``JSON_CAP`` bytes; ``files.parse_json``), then checked against the schema
+    (``record_schema``): every field anything reads has its type before anything reads it."""
+    info = archive.getinfo("record.json")
+    if info.compress_type != zipfile.ZIP_STORED or info.compress_size != info.file_size:
+        raise RecordError(f"{path}: record.json is compressed; records store it uncompressed")
+    if info.file_size > min(JSON_CAP, path.stat().st_size):
+        raise RecordError(f"{path}: record.json is larger than any record's description (corrupt or hostile)")
+    try:
+        header = parse_json(archive.read(info), what="record.json")
+    except RefusedFile as error:
+        raise RecordError(f"{path}: {error}") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise RecordError(f"{path} is not a sigmascope run record")
     if header.get("version") != VERSION:
         raise RecordError(
-            f"{path} is a run record of version {header.get('version')!r}; this sigmascope reads version {VERSION}"
+            f"{path} is a run record of version {_shown(header.get('version'))}; this sigmascope reads version "
+            f"{VERSION}"
         )
+    problem = record_schema.validate(header)
+    if problem is not None:
+        raise RecordError(f"{path} is not a valid run record: {problem}")
     return header
+
+
+def _shown(value) -> str:
+    """A value of a file, for a message: short, whatever it is."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _declared_arrays(header: dict, path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
@@ -297,46 +315,33 @@ def _declared_arrays(header: dict, path: Path) -> dict[str, tuple[tuple[int, ...
     declared = {}
     for name, entry in described.items():
         if name not in ARRAY_DESCRIPTIONS:
-            raise RecordError(f"{path}: unknown array {name!r}")
+            raise RecordError(f"{path}: unknown array {_shown(name)}")
         shape = entry.get("shape") if isinstance(entry, dict) else None
-        if not isinstance(shape, list) or not all(isinstance(s, int) and s >= 0 for s in shape):
+        if not isinstance(shape, list) or not all(type(s) is int and 0 <= s < 2**40 for s in shape) \
+                or len(shape) > 3:
             raise RecordError(f"{path}: array {name!r} has no valid shape")
-        if not isinstance(entry.get("dtype"), str):
-            raise RecordError(f"{path}: array {name!r} has no dtype")
-        dtype = np.dtype(entry["dtype"])
-        if dtype.kind not in "biuf":
-            raise RecordError(f"{path}: array {name!r} has dtype {dtype}; records hold numbers only")
-        declared[name] = (tuple(shape), dtype)
+        if not isinstance(entry.get("dtype"), str) or entry["dtype"] not in _DTYPES:
+            raise RecordError(f"{path}: array {name!r} has dtype {_shown(entry.get('dtype'))}; records hold plain "
+                              "numbers only")
+        declared[name] = (tuple(shape), np.dtype(entry["dtype"]))
     return declared
+
+
+# The dtypes a record's arrays may have: numpy's names of the plain numbers (never an object or a
+# structured dtype, and never a string numpy would parse as one).
+_DTYPES = {str(np.dtype(f"{kind}{size}")) for kind, sizes in (("int", (8, 16, 32, 64)), ("uint", (8, 16, 32, 64)),
+                                                            ("float", (16, 32, 64))) for size in sizes} | {"bool"}
 
 
 def _read_member(archive: zipfile.ZipFile, path: Path, name: str, shape, dtype, room: int) -> np.ndarray:
     """One array, read only once its member is known to hold exactly what record.json declares:
     stored uncompressed, no larger than the file can hold, and with a ``.npy`` header of the
-    declared shape and dtype whose data fills the member to its end."""
-    info = archive.getinfo(f"{name}.npy")
-    nbytes = math.prod(shape) * dtype.itemsize
-    if info.compress_type != zipfile.ZIP_STORED or info.compress_size != info.file_size:
-        raise RecordError(f"{path}: array {name!r} is compressed; records store their arrays uncompressed")
-    if info.file_size > room or nbytes > info.file_size:
-        raise RecordError(f"{path}: array {name!r} claims {nbytes} bytes, more than the file holds "
-                          "(corrupt or truncated)")
-    with archive.open(info) as member:
-        version = np.lib.format.read_magic(member)
-        if version == (1, 0):
-            stored_shape, fortran, stored_dtype = np.lib.format.read_array_header_1_0(member)
-        elif version == (2, 0):
-            stored_shape, fortran, stored_dtype = np.lib.format.read_array_header_2_0(member)
-        else:
-            raise RecordError(f"{path}: array {name!r} is in .npy format {version}, which records do not use")
-        if stored_shape != shape or stored_dtype != dtype:
-            raise RecordError(f"{path}: array {name!r} holds {stored_dtype}{list(stored_shape)}, but "
-                              f"record.json declares {dtype}{list(shape)}")
-        if info.file_size - member.tell() != nbytes:
-            raise RecordError(f"{path}: array {name!r} has {info.file_size - member.tell()} bytes of data "
-                              f"for {nbytes} declared (corrupt)")
-        data = member.read(nbytes)
-    return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C").copy()
+    declared shape and dtype whose data fills the member to its end (``files.npy_member``)."""
+    try:
+        return npy_member(archive, archive.getinfo(f"{name}.npy"), room=room, stored=True, shape=shape, dtype=dtype,
+                          cap=min(ARRAY_CAP, room))
+    except RefusedFile as error:
+        raise RecordError(f"{path}: array {name!r}: {error}") from None
 
 
 def find_records(paths) -> list[Path]:

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sigmascope.files import read_npz
+
 # CSV column -> unit (the order of a row).
 COLUMNS: dict[str, str] = {
     "iteration": "t, counted from 0",
@@ -162,10 +164,11 @@ class RunLog:
         the run writes its next one). If they cannot be read, the gap stays and ``complete`` is
         False: whoever holds the finished record then rewrites the files from it."""
         try:
-            with np.load(self.checkpoint, allow_pickle=False) as data:
-                arrays = {name: data[f"history.{name}"] for name in RECORD_ARRAYS.values()}
+            wanted = [f"history.{name}" for name in RECORD_ARRAYS.values()]
+            data = read_npz(self.checkpoint, stored=True, names=wanted)  # bounded: a checkpoint is a file
+            arrays = {name: data[f"history.{name}"] for name in RECORD_ARRAYS.values()}
             self.add_rows(arrays, count)
-        except (OSError, TypeError, KeyError, ValueError, IndexError):
+        except (OSError, TypeError, KeyError, ValueError, IndexError):  # RefusedFile is a ValueError
             self.open()
             self.rows, self.complete = count, False
 

@@ -138,3 +138,93 @@ def test_copy_is_a_valid_record(tmp_path):
     copy = rewritten(FIXTURE, tmp_path / "copy.run.npz")
     assert optimizers.RunRecord.load(copy).final_fitness == optimizers.RunRecord.load(FIXTURE).final_fitness
     shutil.copy(FIXTURE, tmp_path / "plain.run.npz")
+
+
+# -- memory bombs: refused at once, with little memory (item 2) ------------------------------------
+
+
+def peak_of(call) -> int:
+    """The peak of Python's allocations (bytes) while ``call`` runs."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        call()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_a_deflated_record_json_bomb_is_refused_with_little_memory(tmp_path, capsys):
+    """64 MiB of [],[],... deflate to about 70 KB; parsed, they took inspect to 1.7 GB."""
+    bomb = b'{"format": "sigmascope-run-record", "version": 1, "x": [' + b"[]," * (22 * 2**20) + b"[]]}"
+    path = rewritten(FIXTURE, tmp_path / "bomb.run.npz", header_bytes=bomb, compress=zipfile.ZIP_DEFLATED)
+    assert path.stat().st_size < 1_000_000
+    peak = peak_of(lambda: one_line_exit_2(capsys, ["inspect", str(path)]))
+    assert peak < 20 * 2**20
+
+
+def test_a_stored_record_json_of_millions_of_lists_is_refused_before_parsing(tmp_path, capsys):
+    bomb = b'{"format": "sigmascope-run-record", "version": 1, "x": [' + b"[]," * (4 * 2**20) + b"[]]}"
+    path = rewritten(FIXTURE, tmp_path / "lists.run.npz", header_bytes=bomb)
+    peak = peak_of(lambda: one_line_exit_2(capsys, ["inspect", str(path)]))
+    assert peak < 3 * len(bomb)  # the text itself, never the millions of lists it describes
+
+
+def test_a_theta_npz_that_inflates_to_2_gb_is_refused_with_little_memory(tmp_path, capsys):
+    """A 2 MB deflated member whose .npy header claims 2 GB of float64."""
+    import io
+
+    import numpy as np
+
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (2**28,)})
+    path = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
+        with archive.open("theta.npy", "w", force_zip64=True) as member:
+            member.write(header.getvalue())
+            zeros = bytes(2**24)
+            for _ in range(2**31 // len(zeros)):
+                member.write(zeros)
+    assert path.stat().st_size < 4_000_000
+    for landscape in (["--landscape", "donut"], ["--landscape", "gym:CartPole-v1"]):
+        argv = ["robustness", "--theta", str(path), *landscape, "--sigma", "0.05"]
+        peak = peak_of(lambda argv=argv: one_line_exit_2(capsys, argv))
+        assert peak < 20 * 2**20
+    line = one_line_exit_2(capsys, ["robustness", "--theta", str(path), "--landscape", "donut", "--sigma", "0.05"])
+    assert str(path) in line and "declares 2147483776 bytes" in line
+
+
+def test_a_theta_npy_of_another_dimension_is_refused_before_its_data_is_read(tmp_path, capsys):
+    import numpy as np
+
+    np.save(tmp_path / "big.npy", np.zeros(3_000_000))
+    peak = peak_of(lambda: one_line_exit_2(capsys, ["robustness", "--theta", str(tmp_path / "big.npy"),
+                                                    "--landscape", "donut", "--sigma", "0.05"]))
+    assert peak < 5 * 2**20  # 24 MB of data never read
+    np.save(tmp_path / "objects.npy", np.array([object()]), allow_pickle=True)
+    line = one_line_exit_2(capsys, ["robustness", "--theta", str(tmp_path / "objects.npy"), "--landscape", "donut",
+                                    "--sigma", "0.05"])
+    assert "objects.npy" in line and "only plain numbers" in line
+
+
+# -- checkpoints (item 4) --------------------------------------------------------------------------
+
+
+def test_a_truncated_checkpoint_is_one_line_on_resume(tmp_path, capsys):
+    """``truncate -s 1000 OUT/checkpoints/*.ckpt.npz; sigmascope run --resume OUT`` was a BadZipFile traceback."""
+    from sigmascope.commands import run as run_command
+    from sigmascope.orchestration import checkpoint_path
+
+    out = tmp_path / "runs"
+    assert cli.main(["run", "--landscape", "pendulum-swingup", "--optimizer", "es", "--sigma", "0.05",
+                     "--iterations", "4", "--out", str(out)]) == 0
+    capsys.readouterr()
+    for record in out.glob("*.run.npz"):  # as if the run had been killed before its end
+        record.unlink()
+    args = cli.build_parser().parse_args(["run", "--resume", str(out)])
+    checkpoint = checkpoint_path(run_command._plan(run_command._resumed(args)), 0)
+    checkpoint.parent.mkdir(parents=True, exist_ok=True)
+    checkpoint.write_bytes(FIXTURE.read_bytes()[:1000])
+    line = one_line_exit_2(capsys, ["run", "--resume", str(out)])
+    assert str(checkpoint) in line and "not a readable checkpoint" in line

@@ -218,7 +218,7 @@ def test_a_member_claiming_250_million_values_is_refused_before_it_is_read(tmp_p
     claimed = (250_000_000,)
     # The .npy header lies, record.json tells the truth: refused on the header, before the data.
     _rewrite_member(path, "fitness.npy", _npy_header(claimed) + b"\0" * 2_000_000)
-    _refused_without_allocating(path, "fitness.* holds float64\\[250000000\\]")
+    _refused_without_allocating(path, "fitness.* holds float64\\[250000000\\], not the float64 of shape")
     # Both lie, consistently: the member cannot hold what they claim.
     fitness = _npy_header(claimed) + b"\0" * 2_000_000
 
@@ -228,7 +228,7 @@ def test_a_member_claiming_250_million_values_is_refused_before_it_is_read(tmp_p
         header["arrays"]["mean"]["shape"] = [claimed[0], 2]
 
     _rewrite_member(path, "fitness.npy", fitness, claim)
-    _refused_without_allocating(path, r"claims \d{10} bytes, more than the file holds")
+    _refused_without_allocating(path, r"of shape \[250000000\] expected")
 
 
 def test_declared_shapes_that_do_not_fit_together_and_compressed_members_are_refused(tmp_path, record):
@@ -240,11 +240,11 @@ def test_declared_shapes_that_do_not_fit_together_and_compressed_members_are_ref
     with zipfile.ZipFile(path) as archive:
         fitness = archive.read("fitness.npy")
     _rewrite_member(path, "fitness.npy", fitness, compress=zipfile.ZIP_DEFLATED)
-    with pytest.raises(RecordError, match="compressed; records store their arrays uncompressed"):
+    with pytest.raises(RecordError, match="compressed; this kind of file stores its members uncompressed"):
         RunRecord.load(path)
     path = record.save(tmp_path / "run")
     _rewrite_header(path, lambda h: h["arrays"]["sigma"].update(dtype="object"))
-    with pytest.raises(RecordError, match="records hold numbers only"):
+    with pytest.raises(RecordError, match="records hold plain numbers only"):
         RunRecord.load(path)
 
 

@@ -234,12 +234,14 @@ def load_runs_and_points(args):
         raise UsageError("--landscape names the landscape of --theta points; give --theta FILE")
     trust_named(args)
     runs = [(str(path), record) for path, record in load_runs(args.runs, args)] if args.runs else []
-    for path in args.theta or []:
+    named = landscapes.get(args.landscape, args.landscape_args) if args.landscape is not None and args.theta else None
+    for index, path in enumerate(args.theta or []):
         if not path.exists():
             raise UsageError(f"{path} does not exist")
-        theta, record = load_point(path)
-        if args.landscape is not None:
-            landscape = landscapes.get(args.landscape, args.landscape_args)
+        # The landscape first, when it is named: the file's array is then checked against its dimension.
+        theta, record = load_point(path, None if named is None else named.dimension)
+        if named is not None:  # each point on a landscape of its own, as made for it
+            landscape = named if index == 0 else landscapes.get(args.landscape, args.landscape_args)
         elif record is not None:
             landscape = landscapes.for_record(record)
         else:

@@ -1,0 +1,148 @@
+"""The schema of a run record's ``record.json``: every field that sigmascope reads, with its type,
+checked once when a record is loaded, before anything uses it.
+
+A record may come from someone else, so its description is checked as a typed parser would:
+``validate(header)`` returns ``None`` or the first problem, naming the field by its path
+(``optimizer.sigma: expected a number or null, got a string``). Fields the schema does not name
+(an optimizer's own hyperparameters, a runner's notes) may hold any JSON value; their size and
+depth were bounded when the text was parsed (``sigmascope.files.parse_json``). The arrays'
+descriptions are checked against the members by ``records`` itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+Rule = Callable[[Any, str], None]
+
+
+class _Invalid(Exception):
+    """One problem, at one field."""
+
+
+def _kind(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "a boolean"
+    return {int: "an integer", float: "a number", str: "a string", list: "a list", dict: "an object"}.get(
+        type(value), type(value).__name__)
+
+
+def _fail(where: str, expected: str, value: Any) -> None:
+    raise _Invalid(f"{where}: expected {expected}, got {_kind(value)}")
+
+
+def text(limit: int = 1_000) -> Rule:
+    def rule(value, where):
+        if not isinstance(value, str):
+            _fail(where, "a string", value)
+        if len(value) > limit:
+            raise _Invalid(f"{where}: a string of {len(value)} characters, more than {limit}")
+    return rule
+
+
+def integer(low: int | None = None, high: int | None = None) -> Rule:
+    def rule(value, where):
+        if type(value) is not int:
+            _fail(where, "an integer", value)
+        if (low is not None and value < low) or (high is not None and value > high):
+            raise _Invalid(f"{where}: {value} is outside [{low}, {high}]")
+    return rule
+
+
+def number(value, where) -> None:
+    """A JSON number (NaN and infinities are allowed: records write them, and readers take them)."""
+    if type(value) not in (int, float):
+        _fail(where, "a number", value)
+
+
+def boolean(value, where) -> None:
+    if not isinstance(value, bool):
+        _fail(where, "true or false", value)
+
+
+def any_json(value, where) -> None:
+    """Anything ``parse_json`` made (already bounded)."""
+
+
+def optional(rule: Rule) -> Rule:
+    """``rule``, or null."""
+    def checked(value, where):
+        if value is not None:
+            rule(value, where)
+    return checked
+
+
+def list_of(rule: Rule, length: int | None = None) -> Rule:
+    def checked(value, where):
+        if not isinstance(value, list):
+            _fail(where, "a list", value)
+        if length is not None and len(value) != length:
+            raise _Invalid(f"{where}: expected {length} entries, got {len(value)}")
+        for i, item in enumerate(value):
+            rule(item, f"{where}[{i}]")
+    return checked
+
+
+def numbers(value, where) -> None:
+    """A list of numbers, checked without a call per entry (a start point can be long)."""
+    if not isinstance(value, list):
+        _fail(where, "a list of numbers", value)
+    for i, item in enumerate(value):
+        if type(item) not in (int, float):
+            _fail(f"{where}[{i}]", "a number", item)
+
+
+def fields(required: dict[str, Rule], optional_fields: dict[str, Rule] | None = None) -> Rule:
+    """An object with these fields (others may hold any JSON)."""
+    optional_fields = optional_fields or {}
+
+    def checked(value, where):
+        if not isinstance(value, dict):
+            _fail(where, "an object", value)
+        for name, rule in required.items():
+            if name not in value:
+                raise _Invalid(f"{where}.{name}: missing")
+            rule(value[name], f"{where}.{name}")
+        for name, rule in optional_fields.items():
+            if name in value:
+                rule(value[name], f"{where}.{name}")
+    return checked
+
+
+REFERENCE = fields({"spec": text()}, {"args": optional(fields({})), "function": boolean, "entry_point": text(),
+                                      "package": text(), "version": text()})
+LANDSCAPE = fields({"name": text(200)}, {
+    "dimension": integer(1, 2**40), "start": numbers, "box": optional(list_of(list_of(number, 2))),
+    "deterministic": boolean, "tags": list_of(text(200)), "constants": optional(fields({})), "reference": REFERENCE,
+})
+OPTIMIZER = fields({"name": text(200)}, {
+    "sigma": optional(number), "learning_rate": optional(number), "momentum": optional(number),
+    "population_size": optional(integer(0)), "iterations": optional(integer(0)),
+})
+RUN = fields({}, {
+    "runner": text(), "label": text(), "source": text(), "wall_time": any_json,
+    "backend": fields({}, {"events": list_of(fields({"iteration": integer(), "event": text()}))}),
+})
+HEADER = fields(
+    {"format": text(), "version": integer(), "landscape": LANDSCAPE, "optimizer": OPTIMIZER, "seed": integer(0),
+     "final_fitness": optional(number), "final_expected_fitness": optional(number), "arrays": fields({})},
+    {"run": RUN, "landscape_state": optional(fields({}))},
+)
+
+
+def validate(header: Any) -> str | None:
+    """The first problem of ``header`` against the schema (the field's path and what is wrong),
+    or None when it is a record's description."""
+    return check(header, "record.json", HEADER)
+
+
+def check(value: Any, name: str, rule: Rule) -> str | None:
+    """The first problem of ``value`` (called ``name``) against ``rule``, or None."""
+    try:
+        rule(value, name)
+    except _Invalid as problem:
+        return str(problem)
+    return None
