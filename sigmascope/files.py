@@ -135,7 +135,9 @@ def read_npy(handle: BinaryIO, size: int, *, what: str, kinds: str = "biuf", cap
             raise RefusedFile(f"{what} is a .npy of format {version}, which sigmascope does not read")
     except RefusedFile:
         raise
-    except (ValueError, EOFError, SyntaxError, TypeError) as error:  # numpy's words for a damaged header
+    except Exception as error:  # numpy parses the header as a Python literal: anything can go wrong there
+        if isinstance(error, MemoryError):
+            raise
         raise RefusedFile(f"{what} has no readable .npy header ({error})") from None
     if stored_dtype.hasobject or stored_dtype.fields is not None or stored_dtype.kind not in kinds:
         raise RefusedFile(f"{what} holds {stored_dtype}; only plain numbers are read")
