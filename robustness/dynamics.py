@@ -42,6 +42,9 @@ POINTS, EPISODES = 9, 10  # a sweep's values per factor, and episodes per value 
 CHUNK_EPISODES = 1024  # episodes evaluated in one call of the task (memory: one MjData each)
 
 
+MAX_DELAY = 1_000  # control steps: the longest delay a sweep may ask for (each step of it is a buffered action)
+
+
 def parse_factors(text: str) -> dict[str, tuple[float, float]]:
     """``"mass=0.7:1.3,friction,push=0:50"`` -> ``{"mass": (0.7, 1.3), "friction": (0.5, 1.5),
     "push": (0.0, 50.0)}``: a bare name takes its default range. ``ValueError`` saying what is
@@ -63,6 +66,12 @@ def parse_factors(text: str) -> dict[str, tuple[float, float]]:
             raise ValueError(f"{part!r}: expected {name}=LOW:HIGH, two numbers") from None
         if not all(math.isfinite(v) and v >= 0 for v in pair) or pair[0] > pair[1]:
             raise ValueError(f"{part!r}: LOW:HIGH must be finite, >= 0 and LOW <= HIGH")
+        if FACTORS[name].unit == "scale" and pair[0] <= 0:
+            # A body without mass, or a world without gravity's sign, is not a perturbation of this
+            # one: MuJoCo goes unstable and every return is NaN.
+            raise ValueError(f"{part!r}: {name} is a scale of the nominal world, so LOW must be > 0")
+        if FACTORS[name].integer and pair[1] > MAX_DELAY:
+            raise ValueError(f"{part!r}: at most {MAX_DELAY} {FACTORS[name].unit}")
         factors[name] = pair
     return factors
 

@@ -145,7 +145,9 @@ def test_factor_specs_parse_with_default_ranges_and_refuse_nonsense():
     assert parse_factors("mass=0.7:1.3,friction,push=0:50") == {
         "mass": (0.7, 1.3), "friction": (0.5, 1.5), "push": (0.0, 50.0)}
     for bad, message in [("mass=1.3:0.7", "LOW <= HIGH"), ("weight=1:2", "unknown dynamics factor"),
-                         ("mass=a:b", "two numbers"), ("mass,mass", "given twice"), ("gain=-1:1", ">= 0")]:
+                         ("mass=a:b", "two numbers"), ("mass,mass", "given twice"), ("gain=-1:1", ">= 0"),
+                         ("mass=0:1", "LOW must be > 0"), ("gravity=0", "LOW must be > 0"),
+                         ("delay=0:100000", "at most 1000")]:
         with pytest.raises(ValueError, match=message):
             parse_factors(bad)
     assert sweep_values("delay", 0, 3, 9).tolist() == [0, 1, 2, 3]
