@@ -90,7 +90,9 @@ def fitness_curves(group: Group, labels: Sequence[str], colours: dict[str, str],
                 index = evenly_spaced(record.iterations, POINTS // 2)
                 traces.append({"iterations": index.tolist(), "fitness_at_mean": record.fitness[index].tolist(),
                                "expected_fitness": record.expected_fitness[index].tolist()})
-        grid = np.asarray(traces[0]["iterations"], dtype=float)  # runs of one method share their iterations
+        # The longest run's iterations: runs of one method share them unless some stopped early
+        # (CMA-ES on pycma's criteria), which np.interp then holds at their last value.
+        grid = np.asarray(max(traces, key=lambda t: t["iterations"][-1])["iterations"], dtype=float)
         curves.append({"label": label, "colour": colours[label], "iterations": grid.tolist(),
                        "fitness_at_mean": _median_on(grid, traces, "fitness_at_mean"),
                        "expected_fitness": _median_on(grid, traces, "expected_fitness"),
@@ -110,7 +112,8 @@ def learning_curves(group: Group, labels: Sequence[str], colours: dict[str, str]
     curves = []
     for label in labels:
         records = [r for _, r in group if r.label == label]
-        grid = decimate(np.asarray(records[0].evaluations, dtype=float), POINTS)
+        longest = max(records, key=lambda r: r.evaluations[-1] if r.iterations else 0)  # as fitness_curves
+        grid = decimate(np.asarray(longest.evaluations, dtype=float), POINTS)
         values = np.array([np.interp(grid, r.evaluations, r.fitness) for r in records])
         q25, median, q75 = np.quantile(values, [0.25, 0.5, 0.75], axis=0)
         curves.append({"label": label, "colour": colours[label], "evaluations": grid, "median": median,

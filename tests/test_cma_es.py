@@ -161,3 +161,21 @@ def test_a_target_and_pycmas_criteria_say_which_ended_the_run():
     reached = optimizers.run(CMAES(sigma=0.1), donut, 3000, seed=0, stop_at=0.5)
     assert reached.run["stopped_early"] is True and "stopped" not in reached.run
     assert reached.iterations < unreachable.iterations
+
+
+def test_the_reports_curves_span_the_longest_of_runs_that_stopped_at_different_iterations():
+    """Seeds stop where pycma's criteria fire, at different iterations: a method's median curves
+    run to its longest run's end, not to the first run's."""
+    from sigmascope.robustness import report_series
+
+    donut = landscapes.get("donut")
+    records = [optimizers.run(CMAES(sigma=0.1), donut, 3000, seed=seed) for seed in (0, 1, 2)]
+    lengths = [r.iterations for r in records]
+    assert len(set(lengths)) > 1 and max(lengths) < 3000, lengths
+    records.sort(key=lambda r: r.iterations)  # the shortest first: the one the curves used to follow
+    group = [(str(r.seed), r) for r in records]
+    label = records[0].label
+    [curve] = report_series.fitness_curves(group, [label], {label: "#000"}, donut, seed=0)
+    assert curve["iterations"][-1] == max(lengths)  # the final mean, after the last iteration
+    [learning] = report_series.learning_curves(group, [label], {label: "#000"})
+    assert max(learning["evaluations"]) == max(r.evaluations[-1] for r in records)
