@@ -89,6 +89,7 @@ def _resolved(spec: str, args: dict | None) -> Landscape:
     args = dict(args or {})
     _check_json(spec, args)
     if spec.startswith((GYM, JAX)):
+        _check_environment_arguments(spec, args)
         from sigmascope.landscapes import gym_env, jax_control
 
         make = gym_env.make if spec.startswith(GYM) else jax_control.make
@@ -193,6 +194,47 @@ def _package(spec: str) -> dict[str, Any]:
     for name in metadata.packages_distributions().get(top, []):
         return {"package": name, "version": metadata.version(name)}
     return {}
+
+
+def _count(low: int, high: int, optional: bool = False):
+    def check(value) -> bool:
+        return (optional and value is None) or (type(value) is int and low <= value <= high)
+    check.expected = f"an integer in [{low}, {high}]" + (" or null" if optional else "")
+    return check
+
+
+def _flag(value) -> bool:
+    return isinstance(value, bool)
+
+
+def _widths(value) -> bool:
+    return isinstance(value, (list, tuple)) and len(value) <= 8 and all(_count(1, 4096)(w) for w in value)
+
+
+def _label(value) -> bool:
+    return value is None or (isinstance(value, str) and len(value) <= 200)
+
+
+_flag.expected, _widths.expected, _label.expected = "true or false", "a list of at most 8 widths in [1, 4096]", \
+    "a name (a string) or null"
+# The arguments of gym: and jax: landscapes and what each may be. Checked before the landscape is
+# made, for a flag's arguments and for a record's alike: a record from someone else must not make
+# a billion-parameter policy or a billion episodes, and a typo gets the list, not a TypeError.
+ENVIRONMENT_ARGUMENTS = {
+    "hidden": _widths, "episode_steps": _count(1, 1_000_000, optional=True), "episodes": _count(1, 10_000),
+    "squash": _flag, "name": _label,
+}
+GYM_ONLY = {"normalize_observations": _flag, "threads": _count(1, 256, optional=True)}
+JAX_ONLY = {"scale_observations": _flag}
+
+
+def _check_environment_arguments(spec: str, args: dict) -> None:
+    accepted = {**ENVIRONMENT_ARGUMENTS, **(GYM_ONLY if spec.startswith(GYM) else JAX_ONLY)}
+    for name, value in args.items():
+        if name not in accepted:
+            raise LandscapeError(f"{spec!r} takes no argument {name!r}; it takes {', '.join(sorted(accepted))}")
+        if not accepted[name](value):
+            raise LandscapeError(f"{spec!r}: {name} must be {accepted[name].expected}, got {value!r:.80}")
 
 
 def _check_json(spec: str, args: dict) -> None:

@@ -228,3 +228,26 @@ def test_a_truncated_checkpoint_is_one_line_on_resume(tmp_path, capsys):
     checkpoint.write_bytes(FIXTURE.read_bytes()[:1000])
     line = one_line_exit_2(capsys, ["run", "--resume", str(out)])
     assert str(checkpoint) in line and "not a readable checkpoint" in line
+
+
+# -- a record's environment arguments are bounded too -----------------------------------------------
+
+
+@pytest.mark.parametrize("args, message", [
+    ({"hidden": [10**9]}, "hidden must be a list of at most 8 widths"),
+    ({"episodes": 10**9}, "episodes must be an integer in \\[1, 10000\\]"),
+    ({"hidden": 16}, "hidden must be a list"),
+    ({"bogus": 1}, "takes no argument 'bogus'; it takes episode_steps, episodes, hidden"),
+])
+def test_a_records_environment_arguments_cannot_ask_for_a_giant_policy(tmp_path, capsys, args, message):
+    def edit(header):
+        header["landscape"]["reference"] = {"spec": "jax:CartPole-v1", "args": args}
+
+    path = rewritten(FIXTURE, tmp_path / "crafted.run.npz", edit)
+    line = one_line_exit_2(capsys, ["robustness", str(path), "--sigma", "0.05"])
+    assert "jax:CartPole-v1" in line
+    import re
+
+    assert re.search(message, line), line
+    with pytest.raises(landscapes.LandscapeError, match=message):
+        landscapes.get("gym:CartPole-v1", args)
