@@ -55,6 +55,14 @@ class Device:
     def _nack(self, message: p.Message, reason: str, now_us: int) -> bytes:
         return self._frame("NACK", now_us, rejected_seq=message.seq, reason=NACK[reason])
 
+    def refuse(self, error: p.ProtocolError, now_us: int) -> bytes | None:
+        """The reply to a frame the receiver rejected: NACK "bad length" when its CRC holds and
+        only its fields' length is wrong (the host sent it so, and its seq is trustworthy);
+        None, no reply, to any other (it may be noise), as the firmware's rig_device_handle."""
+        if error.reason != "length" or error.seq is None:
+            return None
+        return self._frame("NACK", now_us, rejected_seq=error.seq, reason=NACK["length"])
+
     def handle(self, message: p.Message, now_us: int, sensors: Sensors) -> bytes:
         """The reply frame (delimiter included) to one host message."""
         kind = message.kind

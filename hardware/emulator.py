@@ -262,6 +262,10 @@ class Emulator:
         except OSError:
             pass
 
+    def _unplug_due(self) -> bool:
+        at = self.options.unplug_at
+        return at is not None and not self.unplugged and self.now_us >= at * 1e6
+
     def _unplug(self) -> None:
         self.unplugged = True
         self.events.append(("unplugged", self.now_us))
@@ -284,10 +288,12 @@ class Emulator:
     def _run(self) -> None:
         o = self.options
         period = 1.0 / o.tick_rate_hz
+        inbox = bytearray()  # read from the line and not yet taken by the firmware
         while not self._stop.is_set():
             self._catch_up()
-            if o.unplug_at is not None and not self.unplugged and self.now_us >= o.unplug_at * 1e6:
+            if self._unplug_due():
                 self._unplug()
+                inbox.clear()  # what the line had not delivered is lost with it
             if self.unplugged:  # the line is dead; the firmware goes on (its watchdog too)
                 time.sleep(period)
                 continue
@@ -296,19 +302,36 @@ class Emulator:
             if self._stalled():
                 time.sleep(wait)
                 continue
-            ready, _, _ = select.select([self._master], [], [], wait)
-            if not ready:
-                continue
-            try:
-                data = os.read(self._master, 4096)
-            except OSError:  # nobody has the port open: nothing to read
-                time.sleep(period)
-                continue
-            for message in self.receiver.feed(data):
+            if not inbox:
+                ready, _, _ = select.select([self._master], [], [], wait)
+                if not ready:
+                    continue
+                try:
+                    inbox += os.read(self._master, 4096)
+                except OSError:  # nobody has the port open: nothing to read
+                    time.sleep(period)
+                    continue
+            self._take(inbox)
+            self.device.rejected = self.receiver.rejected_total
+
+    def _take(self, inbox: bytearray) -> None:
+        """The firmware takes what the line brought, a frame (up to its delimiter) at a time, and
+        answers each; it stops taking once it stalls or the line is unplugged (which, on the
+        virtual clock, the control period after a CMD can bring about), as the firmware's main
+        loop stops reading its UART."""
+        while inbox and not self._stalled() and not self._unplug_due():
+            end = inbox.find(0)
+            frame = bytes(inbox[:end + 1] if end >= 0 else inbox)
+            del inbox[:len(frame)]
+            for message in self.receiver.frames(frame):
                 self.last_received_us = self.now_us
+                if isinstance(message, p.ProtocolError):  # a bad length is refused; noise is dropped
+                    reply = self.device.refuse(message, self.now_us)
+                    if reply is not None:
+                        self._send(reply)
+                    continue
                 self._send(self.device.handle(message, self.now_us, self.sensors()))
                 if self.virtual and message.kind == "CMD":  # lock-step: one control period passes
                     with self._moved:
-                        self._target += o.lockstep_ticks
-                    self._catch_up()  # before the next message is read
-            self.device.rejected = self.receiver.rejected_total
+                        self._target += self.options.lockstep_ticks
+                    self._catch_up()  # before the next frame is taken

@@ -11,6 +11,12 @@ board's own code too. The rules are the Python emulator's (``emulator.damaged``,
 - ``unplug_at``: the host's side of the line goes dead (the relay closes its pseudo-terminal);
   the device goes on, its watchdog too.
 
+When the device's side goes dead (the firmware emulator unplugs its own line, in its own time),
+the relay closes the host's side too, so the host sees the unplug through it.
+
+The firmware emulator has the firmware's port do the stall and the unplug, on the device's own
+clock; the relay does only the frames' corruption and loss for it.
+
 Times are seconds since ``epoch`` (a ``time.monotonic()`` value: the device's start), which is
 the device's clock to within the few milliseconds its process took to start. ``events`` lists
 what the relay did, with those times in microseconds, as the Python emulator's ``events`` do.
@@ -90,9 +96,15 @@ class FaultRelay:
             ready, _, _ = select.select(watched, [], [], 0.001)
             if self._device in ready:
                 try:
-                    from_device += os.read(self._device, 4096)
+                    data = os.read(self._device, 4096)
+                except BlockingIOError:
+                    data = None
                 except OSError:
-                    pass
+                    data = b""
+                if data == b"":  # readable with nothing to read: the device's side was closed
+                    self._close_host()
+                    return
+                from_device += data or b""
                 while b"\x00" in from_device:  # whole frames, each lost, damaged or passed on
                     end = from_device.index(b"\x00") + 1
                     frame, from_device = bytes(from_device[:end]), from_device[end:]

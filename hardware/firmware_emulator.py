@@ -12,14 +12,18 @@ tree never does. The folder is ``$SIGMASCOPE_CACHE_DIR/firmware`` when that vari
 ``FirmwareEmulator(options)`` runs it: the same physics and sensors as the Python emulator
 (``hardware.emulator``: RK4 at 1 kHz, 14-bit encoder, current noise, actuation delay, the
 rig model's parameters) and the same firmware rules, which are now the firmware's own. The
-faults: ``reboot_at`` (a signal makes the board reset: new boot id, disarmed, zero lost); the
-line faults (corrupt, drop, stall, unplug) by a relay in front of the firmware's port
-(``fault_relay``), whose pseudo-terminal is then the one the host opens.
+faults: ``stall_at``, ``stall_for`` and ``unplug_at`` by the program's port of the UART, in the
+device's own time, on either clock (``firmware/host_hal.c``), as the Python emulator times
+them; ``reboot_at`` (a signal makes the board reset: new boot id, disarmed, zero lost; on the
+wall clock only); the corruption and loss of the frames the device sends (``corrupt_rate``,
+``drop_rate``) by a relay in front of the firmware's port (``fault_relay``), whose
+pseudo-terminal is then the one the host opens.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import os
@@ -101,18 +105,20 @@ def _arguments(options: EmulatorOptions) -> list[str]:
         if getattr(options, name) != value:
             raise RigError(f"the firmware emulator runs the board's {name} = {value} (main_example.c); "
                            f"{name} = {getattr(options, name)} needs the Python emulator")
-    timed = [name for name in ("stall_at", "unplug_at", "reboot_at") if getattr(options, name) is not None]
-    if options.lockstep_ticks is not None and timed:
-        raise RigError(f"{', '.join(timed)}: the firmware emulator times these on the wall clock; on the virtual "
-                       "clock (lock-step) use the Python emulator for them")
+    if options.lockstep_ticks is not None and options.reboot_at is not None:
+        raise RigError("reboot_at: the firmware emulator times a reboot on the wall clock; on the virtual clock "
+                       "(lock-step) use the Python emulator for it")
     rig = options.rig
     clock = [] if options.lockstep_ticks is None else ["--lockstep-ticks", str(int(options.lockstep_ticks))]
+    line = {"--stall-at": options.stall_at, "--stall-for": options.stall_for if options.stall_at is not None else None,
+            "--unplug-at": options.unplug_at}  # seconds of device time, as the Python emulator's
+    faults = [item for flag, value in line.items() if value is not None for item in (flag, repr(float(value)))]
     values = {"--seed": options.seed, "--noise-ma": options.current_noise_ma, "--delay-ticks": options.delay_ticks,
               "--velocity-window": options.velocity_window, "--mass": rig.mass, "--length": rig.length,
               "--inertia": rig.inertia, "--gravity": rig.gravity, "--torque-constant": rig.torque_constant,
               "--viscous-friction": rig.viscous_friction, "--coulomb-friction": rig.coulomb_friction,
               "--coulomb-smoothing": options.coulomb_smoothing}
-    return clock + [str(item) for flag, value in values.items() for item in (flag, repr(float(value)))]
+    return clock + faults + [str(item) for flag, value in values.items() for item in (flag, repr(float(value)))]
 
 
 class FirmwareEmulator:
@@ -120,7 +126,8 @@ class FirmwareEmulator:
     the pseudo-terminal's path (also ``path``); ``stop()`` ends it and returns its closing
     report (also ``report``): ``device_time_us``, ``watchdog_us`` (the device times at which the
     watchdog tripped), ``last_received_us``, ``zero_current_us``, ``rejected_frames``,
-    ``reboots``. With line faults, ``path`` is the relay's port and ``events`` what it did."""
+    ``reboots``, ``unplugged_us`` (None: never). With corrupt or lost frames, ``path`` is the
+    relay's port. ``events`` is what happened, as the Python emulator's."""
 
     def __init__(self, options: EmulatorOptions = EmulatorOptions(), program: Path | None = None):
         self.options, self.arguments = options, _arguments(options)
@@ -133,8 +140,15 @@ class FirmwareEmulator:
 
     @property
     def events(self) -> list[tuple[str, int]]:
-        """What the fault relay did to the line (device times in us); none without line faults."""
-        return self.relay.events if self.relay is not None else []
+        """What happened, with device times in us, as the Python emulator's ``events``: what the
+        fault relay did to the frames (as it happens), and once stopped, from the firmware's
+        report, the unplug and the watchdog's trips; in time order."""
+        events = list(self.relay.events) if self.relay is not None else []
+        report = self.report or {}
+        if report.get("unplugged_us") is not None:
+            events.append(("unplugged", report["unplugged_us"]))
+        events += [("watchdog", at) for at in report.get("watchdog_us", [])]
+        return sorted(events, key=lambda event: event[1])
 
     def start(self) -> str:
         self.program = self.program or build()
@@ -153,8 +167,8 @@ class FirmwareEmulator:
             raise RigError(f"the firmware emulator did not start: {(error or line).strip()[:500]}")
         self.path = line
         o = self.options
-        if o.corrupt_rate or o.drop_rate or o.stall_at is not None or o.unplug_at is not None:
-            self.relay = FaultRelay(line, o, epoch)
+        if o.corrupt_rate or o.drop_rate:  # (the stall and the unplug are the firmware's port's, in device time)
+            self.relay = FaultRelay(line, dataclasses.replace(o, stall_at=None, unplug_at=None), epoch)
             self.path = self.relay.start()
         if self.options.reboot_at is not None:  # the board's reset, as the Python emulator's reboot_at
             self._reboot = threading.Timer(self.options.reboot_at, self._send, (signal.SIGUSR1,))

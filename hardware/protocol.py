@@ -29,10 +29,12 @@ MAX_PAYLOAD = 64  # bytes; the longest message (INFO) is 25
 
 
 class ProtocolError(ValueError):
-    """A frame that cannot be decoded; ``reason`` is one of REASONS (what decoders count)."""
+    """A frame that cannot be decoded; ``reason`` is one of REASONS (what decoders count).
+    ``seq`` is the frame's seq when its CRC holds (an unknown type, a wrong length): the sender
+    sent it so, and a device can refuse it by that seq; None when the frame may be noise."""
 
-    def __init__(self, reason: str, detail: str = ""):
-        self.reason = reason
+    def __init__(self, reason: str, detail: str = "", seq: int | None = None):
+        self.reason, self.seq = reason, seq
         super().__init__(f"{reason}: {detail}" if detail else reason)
 
 
@@ -102,7 +104,12 @@ def cobs_decode(data: bytes) -> bytes:
 # Status bits of STATE.
 ARMED, WATCHDOG, ESTOP, FAULT, LIMITED, ZEROED = 1, 2, 4, 8, 16, 32
 
-# NACK reasons (FAULT codes: docs/hardware-protocol.md).
+# NACK reasons (FAULT codes: docs/hardware-protocol.md). A device refuses a frame whose CRC
+# holds but whose fields' length is not its type's with "bad length" (2): a corrupted frame
+# fails its CRC (the CRC is checked before the length), so such a frame is the host's own, and
+# its seq can be trusted. Frames that may be noise (broken COBS, short, a wrong CRC, overlong)
+# get no reply, and neither does a type no message has ("unknown type", 1, is a device-to-host
+# type sent to the device).
 NACK_REASONS = {1: "unknown type", 2: "bad length", 3: "not armed", 4: "estop latched", 5: "bad value",
                 6: "watchdog latched"}
 
@@ -181,10 +188,10 @@ def decode(frame: bytes) -> Message:
     type_id, seq, timestamp = HEADER.unpack(payload[:HEADER.size])
     spec = BY_ID.get(type_id)
     if spec is None:
-        raise ProtocolError("unknown-type", f"0x{type_id:02x}")
+        raise ProtocolError("unknown-type", f"0x{type_id:02x}", seq=seq)
     body = payload[HEADER.size:]
     if len(body) != spec.size:
-        raise ProtocolError("length", f"{spec.name} has {spec.size} bytes of fields, got {len(body)}")
+        raise ProtocolError("length", f"{spec.name} has {spec.size} bytes of fields, got {len(body)}", seq=seq)
     values = struct.unpack("<" + spec.layout, body)
     return Message(spec.name, seq, timestamp, dict(zip(spec.fields, values)))
 
@@ -196,6 +203,8 @@ class Decoder:
     ``feed(data)`` yields each message as soon as its delimiter arrives; a bad frame is counted
     in ``rejected`` (by ``ProtocolError.reason``) and skipped, and decoding resumes at the next delimiter. A frame
     longer than any valid one is dropped without waiting for its end to be buffered forever.
+    ``frames(data)`` is the same, yielding each bad frame's ``ProtocolError`` too, in its place
+    in the stream (a device answers some of them: ``device.Device.refuse``).
     """
 
     rejected: dict[str, int] = field(default_factory=dict)
@@ -204,6 +213,11 @@ class Decoder:
     _overflowed: bool = False
 
     def feed(self, data: bytes) -> Iterator[Message]:
+        for item in self.frames(data):
+            if isinstance(item, Message):
+                yield item
+
+    def frames(self, data: bytes) -> Iterator[Message | ProtocolError]:
         for byte in data:
             if byte != 0:
                 if len(self._buffer) < 2 * MAX_PAYLOAD:
@@ -218,11 +232,13 @@ class Decoder:
                 continue  # an idle delimiter
             if overflowed:
                 self._reject("overlong")
+                yield ProtocolError("overlong", f"more than {2 * MAX_PAYLOAD} bytes")
                 continue
             try:
                 message = decode(frame)
             except ProtocolError as error:
                 self._reject(error.reason)
+                yield error
                 continue
             self.accepted += 1
             yield message

@@ -5,18 +5,28 @@ test is bounded: the emulator stops with the test, and episodes are a few second
 No test asserts on the wall clock (how long a step took, how many answers came in time): on a
 loaded machine those move, and benchmarks/rig_500hz.py --timings measures them instead. What
 the tests check holds however slow the machine is: every step is accounted for, losses are
-counted and make the episode invalid, the device does what it was told. Times the tests do
-check are the device's own (its clock is the number of ticks it ran), and a test that waits for
+counted and make the episode invalid, the device does what it was told. A test that waits for
 the device polls for what it waits for, with a generous bound.
+
+Bounds on device time are checked on the virtual clock only (``lockstep_ticks``), where the
+device's time moves only when the test or a CMD moves it, so they are exact on both emulators
+however loaded the machine. On the wall clock the device's time is the machine's, and a loaded
+machine runs the emulated device's ticks late (a rig's own board would not be): there the tests
+check only what load cannot change (that the watchdog tripped, what happened before what), and
+those whose subject is not the watchdog configure one no host stall trips.
 """
 
+import contextlib
 import json
 import math
+import os
 import re
+import select
 import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -26,6 +36,11 @@ from needed_tools import require
 from sigmascope.hardware import protocol as p
 from sigmascope.hardware.driver import Journal, LinkLost, Refused, Rig, RigError, RigRebooted
 from sigmascope.hardware.emulator import Emulator, EmulatorOptions
+
+# The device's watchdog for the tests on the wall clock whose subject it is not: no stall of a
+# loaded host trips it, so what they check does not depend on how loaded the machine is (with
+# the default 50 ms, a host delayed by 50 ms would see its commands refused, latched).
+PATIENT_WATCHDOG_MS = 30_000
 
 
 @pytest.fixture
@@ -64,21 +79,28 @@ def _need_a_compiler():
             "apt-get install gcc libc6-dev")
 
 
-def _device_after_the_watchdog(either) -> dict:
-    """What the device did, once its watchdog has tripped: ``events`` (the line's faults and the
-    watchdog, with device times in us), ``last_received_us``, ``zero_current_us``. The Python
-    emulator is polled; the firmware's process reports when it stops (after a tick, so a trip
-    that is due has happened by then)."""
+def _device_after_the_watchdog(either, watchdog_ms: int = 50) -> dict:
+    """What the device did, once its watchdog (of ``watchdog_ms``) has tripped: ``events`` (the
+    line's faults and the watchdog, with device times in us), ``last_received_us``,
+    ``zero_current_us``. The Python emulator is polled; the firmware's process reports when it
+    stops (after a tick, so a trip that is due has happened by then)."""
     if isinstance(either, Emulator):
         assert _eventually(lambda: any(event == "watchdog" for event, _ in either.events))
         assert either.device.applied_ma == 0 and not either.device.status & p.ARMED
-        return {"events": either.events, "last_received_us": either.last_received_us,
+        return {"events": list(either.events), "last_received_us": either.last_received_us,
                 "zero_current_us": either.zero_current_us}
-    time.sleep(0.1)  # not a bound: the device's clock is its own; the report comes at the next tick
+    if either.options.lockstep_ticks is None:
+        # Not a bound: on the wall clock at least this much of the device's time passes before it
+        # reports, however loaded the machine (on the virtual clock the test moved it).
+        time.sleep((watchdog_ms + 50) / 1000)
     report = either.stop()
-    events = either.events + [("watchdog", at) for at in report["watchdog_us"]]
-    return {"events": events, "last_received_us": report["last_received_us"],
+    return {"events": either.events, "last_received_us": report["last_received_us"],
             "zero_current_us": report["zero_current_us"]}
+
+
+def _device_time_us(either) -> int:
+    """The device's time now, on the virtual clock (the firmware's answer to moving it by 0)."""
+    return either.now_us if isinstance(either, Emulator) else either.advance(0.0)
 
 
 def _rig(emulator, tmp_path, **options) -> Rig:
@@ -130,7 +152,7 @@ def emulator_process():
 
 
 def test_an_episode_at_100_hz_acknowledges_every_command(either, tmp_path):
-    with _rig(either, tmp_path).session() as rig:
+    with _rig(either, tmp_path, watchdog_ms=PATIENT_WATCHDOG_MS).session() as rig:
         info = rig.info
         assert (info.counts_per_rev, info.current_limit_ma, info.watchdog_ms) == (16384, 1000, 50)
         rig.zero()
@@ -164,7 +186,7 @@ def test_an_episode_at_500_hz_against_the_emulator_process(emulator_process, tmp
     if firmware:
         _need_a_compiler()
     port, report = emulator_process(*firmware)
-    with Rig(port, tmp_path / "journal").session() as rig:
+    with Rig(port, tmp_path / "journal", watchdog_ms=PATIENT_WATCHDOG_MS).session() as rig:
         rig.zero()
         episode = rig.episode(lambda state: 200.0, steps=500, rate_hz=500)
     closing = report()
@@ -179,7 +201,7 @@ def test_an_episode_at_500_hz_against_the_emulator_process(emulator_process, tmp
 
 @on_both(EmulatorOptions(corrupt_rate=0.01, seed=3))
 def test_with_one_percent_of_bytes_corrupted_every_bad_frame_is_rejected_and_counted(either, tmp_path):
-    with _rig(either, tmp_path).session() as rig:
+    with _rig(either, tmp_path, watchdog_ms=PATIENT_WATCHDOG_MS).session() as rig:
         rig.zero()
         episode = rig.episode(lambda state: 100.0, steps=200, rate_hz=100)
         rejected = rig.decoder.rejected_total
@@ -195,25 +217,15 @@ def test_with_one_percent_of_bytes_corrupted_every_bad_frame_is_rejected_and_cou
 
 @on_both(EmulatorOptions(drop_rate=0.02, seed=1))
 def test_a_lost_frame_makes_a_missing_sample_and_an_invalid_episode(either, tmp_path):
-    with _rig(either, tmp_path).session() as rig:
+    with _rig(either, tmp_path, watchdog_ms=PATIENT_WATCHDOG_MS).session() as rig:
         episode = rig.episode(lambda state: 0.0, steps=150, rate_hz=100)
     dropped = sum(1 for event, _ in either.events if event == "dropped frame")
     assert dropped >= 1 and episode.missing >= 1 and not episode.valid
     assert episode.sequence_gaps >= 1  # the device's sequence numbers show the loss
 
 
-@on_both(EmulatorOptions(unplug_at=1.0))
-def test_an_unplug_stops_the_motor_within_the_watchdog_and_the_journal_survives(either, tmp_path):
-    rig = _rig(either, tmp_path)
-    with pytest.raises(LinkLost, match="journal is in"):
-        with rig.session():
-            rig.episode(lambda state: 400.0, steps=300, rate_hz=100)
-    # Device time goes on after the unplug, until the watchdog trips.
-    device = _device_after_the_watchdog(either)
-    watchdog = [at for event, at in device["events"] if event == "watchdog"]
-    assert watchdog and device["last_received_us"] is not None
-    assert 0 < watchdog[0] - device["last_received_us"] <= 51_000  # 50 ms of device time, one tick's rounding
-    assert device["zero_current_us"] is not None and device["zero_current_us"] <= watchdog[0] + 1000  # stopped
+def _assert_the_journal_is_whole(tmp_path) -> None:
+    """The journal decodes whole, up to the last byte received."""
     records = Journal.read_bytes(tmp_path / "journal" / "bytes.log")
     received = b"".join(data for direction, _, data in records if direction == Journal.RECEIVED)
     decoder = p.Decoder()
@@ -222,9 +234,49 @@ def test_an_unplug_stops_the_motor_within_the_watchdog_and_the_journal_survives(
     assert received.endswith(b"\x00")
 
 
+@on_both(EmulatorOptions(unplug_at=1.0, lockstep_ticks=10))
+def test_an_unplug_stops_the_motor_within_the_watchdog_and_the_journal_survives(either, tmp_path):
+    """On the virtual clock, in lock-step at 100 Hz (each CMD moves the device time 10 ms): the line
+    goes dead at 1 s of device time, mid-episode, and the driver raises LinkLost. The device's
+    time then passes only as the test moves it, so what the device reports is exact however
+    loaded the machine: its watchdog stopped the motor at the first tick past 50 ms after the
+    last CMD it received, on both emulators, and the current has been zero since."""
+    rig = _rig(either, tmp_path, speed=math.inf)
+    with pytest.raises(LinkLost, match="journal is in"):
+        with rig.session():
+            rig.episode(lambda state: 400.0, steps=300, rate_hz=100)
+    either.advance(0.1)  # the device goes on after the unplug, its watchdog too
+    device = _device_after_the_watchdog(either)
+    last = device["last_received_us"]
+    assert [at for event, at in device["events"] if event == "unplugged"] == [1_000_000]
+    assert last == 990_000  # the 100th CMD, the last before the line went dead
+    assert [at for event, at in device["events"] if event == "watchdog"] == [last + 51_000]  # 50 ms, then a tick
+    assert device["zero_current_us"] == last + 51_000  # driven until the watchdog stopped it
+    _assert_the_journal_is_whole(tmp_path)
+
+
+@on_both(EmulatorOptions(unplug_at=1.0))
+def test_an_unplug_in_real_time_is_stopped_by_the_watchdog(either, tmp_path):
+    """The same unplug on the wall clock, where a loaded machine runs the device's ticks late (a
+    rig's board would not be), so no bound on when is checked, only what no load can change:
+    the watchdog stopped the motor (the device's own report), once, no sooner than its timeout
+    after the last CMD received, and the current has been zero since; the journal is whole. (A
+    watchdog of 300 ms: a host delayed by less cannot trip it before the unplug.)"""
+    rig = _rig(either, tmp_path, watchdog_ms=300)
+    with pytest.raises(LinkLost, match="journal is in"):
+        with rig.session():
+            rig.episode(lambda state: 400.0, steps=300, rate_hz=100)
+    device = _device_after_the_watchdog(either, watchdog_ms=300)
+    (unplugged,) = [at for event, at in device["events"] if event == "unplugged"]
+    (watchdog,) = [at for event, at in device["events"] if event == "watchdog"]
+    assert device["last_received_us"] < unplugged and watchdog - device["last_received_us"] > 300_000
+    assert device["zero_current_us"] == watchdog  # the watchdog's tick zeroed the current
+    _assert_the_journal_is_whole(tmp_path)
+
+
 @on_both(EmulatorOptions(reboot_at=0.6))
 def test_a_reboot_is_detected_by_its_boot_id(either, tmp_path):
-    rig = _rig(either, tmp_path)
+    rig = _rig(either, tmp_path, watchdog_ms=PATIENT_WATCHDOG_MS)
     rig.connect()
     first = rig.info.boot_id
     rig.zero()
@@ -246,7 +298,7 @@ def test_a_reboot_is_detected_by_its_boot_id(either, tmp_path):
 
 
 def test_the_host_clamps_to_the_smaller_limit_and_refuses_non_finite_commands(emulated, tmp_path):
-    with _rig(emulated, tmp_path, current_limit_ma=600).session() as rig:
+    with _rig(emulated, tmp_path, current_limit_ma=600, watchdog_ms=PATIENT_WATCHDOG_MS).session() as rig:
         assert rig.limit_ma == 600 and emulated.device.limit_ma == 600
         assert rig.command(5000.0) == (600, None) and rig.command(-5000.0) == (-600, None)
         clamped = rig.episode(lambda state: 5000.0, steps=20, rate_hz=100)
@@ -261,7 +313,7 @@ def test_the_host_clamps_to_the_smaller_limit_and_refuses_non_finite_commands(em
 def test_leaving_a_session_by_an_exception_disarms_the_rig(either, tmp_path):
     # A watchdog far longer than any stall of a loaded machine: only the host's disarm can stop
     # the motor here, so the test sees that it did (with 50 ms the watchdog could do it instead).
-    rig = _rig(either, tmp_path, watchdog_ms=30_000)
+    rig = _rig(either, tmp_path, watchdog_ms=PATIENT_WATCHDOG_MS)
     driven = []
     with pytest.raises(ZeroDivisionError):
         with rig.session():
@@ -283,7 +335,7 @@ def test_leaving_a_session_by_an_exception_disarms_the_rig(either, tmp_path):
 
 
 def test_reset_damps_a_swing_to_rest(emulated, tmp_path):
-    with _rig(emulated, tmp_path).session() as rig:
+    with _rig(emulated, tmp_path, watchdog_ms=PATIENT_WATCHDOG_MS).session() as rig:
         pump = rig.episode(lambda state: 900.0 if (state is None or state["velocity"] >= 0) else -900.0,
                            steps=150, rate_hz=100)
         assert np.max(np.abs(pump.angles(16384))) > 0.3  # it swings
@@ -314,6 +366,135 @@ def test_hardware_check_from_the_command_line(emulator_process, firmware):
                              capture_output=True, text=True, timeout=60)
     assert missing.returncode == 2 and "cannot open /dev/no-rig-here" in missing.stderr
     assert "Traceback" not in missing.stderr
+
+
+def _raw_exchange(path: str, data: bytes, until: str) -> list[p.Message]:
+    """Write ``data`` to the rig on ``path`` as it is, and the messages it answers with, up to
+    the first of kind ``until`` (polled, with a generous bound)."""
+    import serial
+
+    decoder, got = p.Decoder(), []
+    with serial.Serial(path, 1_000_000, timeout=0.05) as line:
+        line.write(data)
+        deadline = time.monotonic() + 10
+        while not any(m.kind == until for m in got) and time.monotonic() < deadline:
+            got += decoder.feed(line.read(64))
+    return got
+
+
+@on_both(EmulatorOptions())
+def test_a_frame_whose_length_is_wrong_is_refused_with_nack_bad_length(either):
+    """A CMD with three bytes of fields under a good CRC is no corruption (corruption fails the
+    CRC, which is checked first): the host sent it so. Both emulators refuse it by its seq with
+    NACK 2, bad length; the same frame corrupted gets no answer (the next one, a PING, is
+    answered first); both are counted as rejected."""
+    payload = p.HEADER.pack(p.BY_NAME["CMD"].type_id, 0x1234, 0) + b"\x10\x00\x00"
+    wrong_length = p.cobs_encode(payload + p.CRC.pack(p.crc16(payload))) + b"\x00"
+    corrupted = p.cobs_encode(payload + p.CRC.pack(p.crc16(payload) ^ 0x0101)) + b"\x00"  # bits flipped
+    with pytest.raises(p.ProtocolError, match="crc"):
+        p.decode(corrupted[:-1])
+    replies = _raw_exchange(either.path, corrupted + wrong_length + p.encode("PING", 0x1235, 0, token=7), until="PONG")
+    assert [(m.kind, m.fields) for m in replies] == [
+        ("NACK", {"rejected_seq": 0x1234, "reason": 2}), ("PONG", {"token": 7})]
+    assert p.NACK_REASONS[2] == "bad length"
+    if isinstance(either, Emulator):
+        assert either.receiver.rejected == {"crc": 1, "length": 1}
+    else:
+        assert either.stop()["rejected_frames"] == 2
+
+
+@pytest.fixture
+def temp_dir(tmp_path, monkeypatch):
+    """A temporary directory of the test's own, as tempfile's and a subprocess's."""
+    folder = tmp_path / "tmp"
+    folder.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(folder))
+    monkeypatch.setenv("TMPDIR", str(folder))
+    return folder
+
+
+def test_a_check_that_passes_leaves_nothing_in_the_temporary_directory(emulated, temp_dir, capsys):
+    from sigmascope import cli
+
+    assert cli.main(["hardware", "check", "--port", emulated.path, "--pings", "5"]) == 0
+    assert "journal" not in capsys.readouterr().out
+    assert cli.main(["hardware", "check", "--port", emulated.path, "--pings", "5", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["journal"] is None
+    assert cli.main(["hardware", "check", "--port", str(temp_dir / "no-rig-here")]) == 2  # nothing heard: nothing kept
+    assert list(temp_dir.iterdir()) == []
+
+
+@pytest.mark.parametrize("emulated", [EmulatorOptions(current_noise_ma=1e5)], indirect=True)
+def test_a_check_that_fails_keeps_its_journal_and_says_where(emulated, temp_dir, capsys):
+    """Sensors that are not sane (a current sensor of 100 A of noise): exit 1, and the journal
+    of the check is kept, its folder named; the same with --json."""
+    from sigmascope import cli
+
+    assert cli.main(["hardware", "check", "--port", emulated.path, "--pings", "5"]) == 1
+    out = capsys.readouterr().out
+    assert "NOT SANE" in out
+    (kept,) = temp_dir.iterdir()
+    assert f"the check's journal is in {kept}" in out and (kept / "bytes.log").stat().st_size > 0
+    assert cli.main(["hardware", "check", "--port", emulated.path, "--pings", "5", "--json"]) == 1
+    journal = json.loads(capsys.readouterr().out)["journal"]
+    assert journal is not None and sorted(map(str, temp_dir.iterdir())) == sorted([str(kept), journal])
+
+
+def test_a_check_of_a_line_that_answers_garbage_keeps_its_journal_and_says_where(temp_dir):
+    """A port whose other end answers every frame with bytes that are not a frame (a wrong baud
+    rate looks so): the check fails with one line that names its journal, which holds them."""
+    import threading
+
+    from sigmascope.hardware.check import check
+    from sigmascope.hardware.emulator import close, raw_pty
+
+    master, slave, path = raw_pty()
+    stop = threading.Event()
+
+    def garbage():
+        while not stop.is_set():
+            if select.select([master], [], [], 0.01)[0]:
+                with contextlib.suppress(OSError):
+                    os.read(master, 4096)
+                    os.write(master, b"\x55\xaa\x55\x00")
+
+    answering = threading.Thread(target=garbage, daemon=True)
+    answering.start()
+    try:
+        with pytest.raises(RigError, match="no answer to HELLO") as raised:
+            check(path, pings=5)
+    finally:
+        stop.set()
+        answering.join()
+        close(master, slave)
+    (kept,) = temp_dir.iterdir()
+    assert str(raised.value).endswith(f"the check's journal is in {kept}")
+    assert b"\x55\xaa" in b"".join(data for direction, _, data in Journal.read_bytes(kept / "bytes.log")
+                                   if direction == Journal.RECEIVED)
+
+
+@pytest.mark.parametrize(("arguments", "expected"), [
+    (["emulate", "--stall-for", "-1"], "argument --stall-for: expected a finite number of seconds >= 0, got '-1'"),
+    (["emulate", "--stall-at", "-0.5"], "argument --stall-at: expected a finite number of seconds >= 0"),
+    (["emulate", "--unplug-at", "nan"], "argument --unplug-at: expected a finite number of seconds >= 0"),
+    (["emulate", "--reboot-at", "inf"], "argument --reboot-at: expected a finite number of seconds >= 0"),
+    (["emulate", "--seed", "-1"], "argument --seed: expected an integer seed in 0..4294967295"),
+    (["emulate", "--seed", str(2**32)], "argument --seed: expected an integer seed in 0..4294967295"),
+    (["emulate", "--lockstep", "-100"], "argument --lockstep: expected a finite rate in Hz > 0"),
+    (["train", "--emulate", "--out", "x", "--rate", "0"], "argument --rate: expected a finite rate in Hz > 0"),
+    (["train", "--emulate", "--out", "x", "--rate", "-100"], "argument --rate: expected a finite rate in Hz > 0"),
+    (["train", "--emulate", "--out", "x", "--rate", "inf"], "argument --rate: expected a finite rate in Hz > 0"),
+    (["train", "--emulate", "--out", "x", "--seed", "-3"], "argument --seed: expected an integer seed"),
+])
+def test_a_negative_or_non_finite_value_of_a_hardware_flag_is_refused_in_one_line(arguments, expected, capsys):
+    from sigmascope import cli
+
+    with pytest.raises(SystemExit) as raised:
+        cli.build_parser(only="hardware").parse_args(["hardware", *arguments])
+    assert raised.value.code == 2
+    error = capsys.readouterr().err
+    assert expected in error and "Traceback" not in error
+    assert error.strip().splitlines()[-1].startswith("sigmascope: error: argument --")
 
 
 @pytest.mark.parametrize("emulated", [EmulatorOptions(lockstep_ticks=10)], indirect=True)
@@ -387,18 +568,46 @@ def test_in_lock_step_every_command_is_answered_in_order_ten_ticks_apart(tmp_pat
     assert rests[0] == rests[1]  # the same device seconds to rest
 
 
-@on_both(EmulatorOptions(stall_at=0.5, stall_for=0.2))
+@on_both(EmulatorOptions(stall_at=0.5, stall_for=0.2, lockstep_ticks=10))
 def test_a_stalled_firmware_trips_its_watchdog_and_the_episode_says_so(either, tmp_path):
-    """The firmware stops reading for 200 ms mid-episode: no CMD reaches it, so its watchdog
-    stops the motor after 50 ms; the host counts the unanswered steps as missing, and once the
-    firmware reads again its refusals (latched) end the episode, invalid."""
-    with _rig(either, tmp_path).session() as rig:
-        episode = rig.episode(lambda state: 200.0, steps=150, rate_hz=100)
+    """On the virtual clock, in lock-step at 100 Hz: the firmware stops reading for 200 ms of
+    device time from 0.5 s, after the 50th CMD. The 51st goes unanswered, and is counted missing;
+    then, while the host goes on, the test moves the device's time through the stall: the
+    watchdog stops the motor at the first tick past 50 ms after the last CMD read, exactly, on
+    both emulators, and once the firmware reads again its refusals (latched) end the episode,
+    invalid, at the step that was sent then."""
+    def controller(state):
+        steps.append(state)
+        if len(steps) == 52:  # step 51: step 50's CMD waits in the stalled line
+            assert _eventually(lambda: _device_time_us(either) >= 500_000)  # the device is in the stall
+            either.advance(0.2)
+        return 200.0
+
+    steps = []
+    with _rig(either, tmp_path, speed=math.inf).session() as rig:
+        episode = rig.episode(controller, steps=150, rate_hz=100)
     watchdog = [at for event, at in _device_after_the_watchdog(either)["events"] if event == "watchdog"]
-    assert watchdog and 0.5e6 < watchdog[0] <= 0.5e6 + 61_000  # 50 ms after the last CMD before the stall
+    assert watchdog == [490_000 + 51_000]  # the 50th CMD's time, 50 ms, and a tick
     assert episode.aborted == "the rig refused CMD: watchdog latched" and not episode.valid
-    # The CMDs of the stall went unanswered (how many the host sent in 200 ms is its speed), and
-    # every step up to the refusal is accounted for.
+    (refused,) = _journal(tmp_path, "refused")
+    assert refused["step"] == 51 and episode.missing >= 1 and len(episode.position) + episode.missing == 51
+    assert len(_journal(tmp_path, "missing sample")) == episode.missing
+
+
+@on_both(EmulatorOptions(stall_at=0.5, stall_for=0.5))
+def test_a_stall_in_real_time_trips_the_watchdog_and_the_episode_says_so(either, tmp_path):
+    """The same on the wall clock, where no bound on when is checked (a loaded machine runs the
+    device's ticks late): the firmware stops reading for 500 ms; its watchdog (300 ms: a host
+    delayed by less cannot trip it before the stall) stops the motor, once; the unanswered steps
+    are missing, and the refusals that come once the firmware reads again end the episode."""
+    with _rig(either, tmp_path, watchdog_ms=300, link_timeout=10.0).session() as rig:  # silent for the stall
+        episode = rig.episode(lambda state: 200.0, steps=200, rate_hz=100)
+    watchdog = [at for event, at in _device_after_the_watchdog(either, watchdog_ms=300)["events"]
+                if event == "watchdog"]
+    assert len(watchdog) == 1 and watchdog[0] > 0.5e6  # (no CMD came through since the stall began)
+    assert episode.aborted == "the rig refused CMD: watchdog latched" and not episode.valid
+    # How many CMDs the host sent during the stall is its speed; every step up to the refusal
+    # is accounted for.
     (refused,) = _journal(tmp_path, "refused")
     assert episode.missing >= 1 and len(episode.position) + episode.missing == refused["step"]
     assert len(_journal(tmp_path, "missing sample")) == episode.missing
@@ -423,7 +632,7 @@ def test_realtime_runs_the_reader_and_the_steps_under_sched_fifo_and_gives_the_p
         seen.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
         return 100.0
 
-    with _rig(emulated, tmp_path, realtime=True).session() as rig:
+    with _rig(emulated, tmp_path, realtime=True, watchdog_ms=PATIENT_WATCHDOG_MS).session() as rig:
         reader = next(t for t in threading.enumerate() if t.name == "rig-reader")
         assert os.sched_getscheduler(reader.native_id) == os.SCHED_FIFO
         assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's own thread only during episodes

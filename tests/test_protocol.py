@@ -103,3 +103,25 @@ def test_an_endless_frame_is_dropped_not_buffered():
     assert list(decoder.feed(b"\x01" * 10_000 + b"\x00" + p.encode("PONG", 1, 1, token=5))) == [
         p.Message("PONG", 1, 1, {"token": 5})]
     assert decoder.rejected == {"overlong": 1}
+
+
+def test_a_frame_of_the_wrong_length_under_a_good_crc_carries_its_seq_and_noise_does_not():
+    """A wrong length is found after the CRC holds, so the frame is its sender's and its seq can be
+    trusted (a device refuses it by that seq: NACK 2); a frame that fails its CRC may be noise and
+    has none. ``Decoder.frames`` gives each rejection in its place in the stream."""
+    payload = p.HEADER.pack(p.BY_NAME["PING"].type_id, 0xBEEF, 0) + b"\x01\x02"  # PING has 4 bytes of fields
+    wrong_length = p.cobs_encode(payload + struct.pack("<H", p.crc16(payload)))
+    with pytest.raises(p.ProtocolError) as raised:
+        p.decode(wrong_length)
+    assert (raised.value.reason, raised.value.seq) == ("length", 0xBEEF)
+    corrupted = bytearray(wrong_length)
+    corrupted[3] ^= 0x01
+    with pytest.raises(p.ProtocolError) as raised:
+        p.decode(bytes(corrupted))
+    assert (raised.value.reason, raised.value.seq) == ("crc", None)
+    decoder = p.Decoder()
+    stream = bytes(corrupted) + b"\x00" + wrong_length + b"\x00" + p.encode("PONG", 1, 1, token=5)
+    items = list(decoder.frames(stream))
+    assert [(type(item).__name__, getattr(item, "reason", None), getattr(item, "seq", None)) for item in items] == [
+        ("ProtocolError", "crc", None), ("ProtocolError", "length", 0xBEEF), ("Message", None, 1)]
+    assert decoder.rejected == {"crc": 1, "length": 1} and decoder.accepted == 1

@@ -71,6 +71,9 @@ size_t rig_device_handle(rig_device *device, const uint8_t *wire, size_t length,
     int size = rig_frame_decode(wire, length, payload);
     if (size < 0) {
         ++device->rejected;
+        /* A wrong length under a good CRC is the host's own frame: refused by its seq. Anything
+         * else may be noise: dropped without a reply. */
+        if (size == RIG_ERR_LENGTH) return nack(device, rig_get16(payload + 1), RIG_NACK_LENGTH, now_us, reply);
         return 0;
     }
     uint8_t type = payload[0];

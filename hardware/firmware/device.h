@@ -46,7 +46,7 @@ typedef struct {
     uint32_t last_cmd_us; /* when the last accepted CMD (or ARM) arrived */
     uint32_t last_tick_us;
     int32_t zero_offset;  /* raw position at the last ZERO */
-    uint32_t rejected;    /* corrupt frames dropped */
+    uint32_t rejected;    /* frames rejected: corrupt ones dropped, bad lengths refused */
 } rig_device;
 
 void rig_device_init(rig_device *device, uint32_t boot_id, uint32_t counts_per_rev, uint16_t board_limit_ma,
@@ -55,7 +55,8 @@ void rig_device_init(rig_device *device, uint32_t boot_id, uint32_t counts_per_r
 /* Handle one received frame (without its delimiter) at time now_us; writes the reply frame
  * (INFO, STATE, PONG or NACK, delimiter included) into reply and returns its length, or 0 when
  * the frame was corrupt (corrupt frames are dropped without reply; the host counts them as
- * missing acknowledgements). */
+ * missing acknowledgements). A frame whose CRC holds but whose fields' length is not its type's
+ * is the host's own: it is counted as rejected too, and refused with NACK RIG_NACK_LENGTH. */
 size_t rig_device_handle(rig_device *device, const uint8_t *wire, size_t length, uint32_t now_us,
                          const rig_sensors *sensors, uint8_t *reply);
 

@@ -12,16 +12,22 @@
  *   moves only when it is moved: by N ticks after each CMD the firmware receives (the host's
  *   control period: lock-step), and by the line "advance US" on stdin (US microseconds), which
  *   the program answers on stdout with "at US" (the device time) once the ticks up to then ran.
+ *   The ticks up to the time it is moved to each run at their own time;
+ * - the line's faults in device time: --stall-at S --stall-for D (seconds; the firmware reads
+ *   nothing from S to S + D, and what the host sends meanwhile waits in the pseudo-terminal) and
+ *   --unplug-at S (the pseudo-terminal is closed: the host's side of the line goes dead, and the
+ *   firmware runs on, its watchdog too).
  *
  * These are the Python emulator's rules (hardware/emulator.py), so the driver's tests can run
  * against either. Options (all optional): --seed N, --noise-ma X, --delay-ticks N,
- * --velocity-window N, --boot-id N, --mass, --length, --inertia, --gravity, --torque-constant,
- * --viscous-friction, --coulomb-friction, --coulomb-smoothing (SI units).
+ * --velocity-window N, --boot-id N, --lockstep-ticks N, --stall-at S, --stall-for D,
+ * --unplug-at S, --mass, --length, --inertia, --gravity, --torque-constant, --viscous-friction,
+ * --coulomb-friction, --coulomb-smoothing (SI units).
  *
  * The process ends on SIGTERM or SIGINT (and on Linux when its parent dies), at the next control tick,
  * printing one JSON line on stderr of what happened: device time, the watchdog trips, the last frame received, when the
- * driven current last became zero, the corrupt frames dropped. SIGUSR1 reboots the firmware (a new
- * boot id, disarmed, the zero lost; the pseudo-terminal stays): rig_main is left by a longjmp and
+ * driven current last became zero, the frames rejected, the reboots and when the line was unplugged. SIGUSR1 reboots
+ * the firmware (a new boot id, disarmed, the zero lost; the pseudo-terminal stays): rig_main is left by a longjmp and
  * entered again, as a board's reset would. */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -55,14 +61,15 @@ void host_rig_device_init(rig_device *device, uint32_t boot_id, uint32_t counts_
 
 static struct {
     double mass, length, inertia, gravity, torque_constant, viscous, coulomb, smoothing, noise_ma;
+    double stall_at, stall_for, unplug_at; /* seconds of device time; negative: never */
     int delay_ticks, velocity_window;
     uint64_t seed;
     uint32_t boot_id;
-} opt = {0.125, 0.155, 0.00475, 9.8, 0.06499, 0.00109, 0.001, 1e-2, 5.0, 1, 10, 0, 0};
+} opt = {0.125, 0.155, 0.00475, 9.8, 0.06499, 0.00109, 0.001, 1e-2, 5.0, -1.0, 0.0, -1.0, 1, 10, 0, 0};
 
 static int master = -1, slave = -1;
 static int virtual_clock = 0, lockstep_ticks = 0, cmd_received = 0, answer_advance = 0;
-static uint32_t virtual_us = 0, ticks_run = 0;
+static uint64_t virtual_us = 0, ticks_run = 0; /* 64 bits: the device time never wraps (hal_micros does) */
 static rig_receiver seen; /* the HAL's own view of the frames, to see CMDs in lock-step */
 static struct timespec epoch;
 static volatile sig_atomic_t stopping = 0, rebooting = 0;
@@ -75,9 +82,9 @@ static int32_t counts_history[MAX_WINDOW + 1];
 static uint64_t rng_state;
 
 /* What happened, for the closing report. */
-static uint32_t watchdog_at[MAX_EVENTS];
+static uint64_t watchdog_at[MAX_EVENTS];
 static int watchdogs = 0, reboots = 0;
-static long long last_received_us = -1, zero_current_us = -1;
+static long long last_received_us = -1, zero_current_us = -1, unplugged_us = -1;
 static uint16_t last_status = 0;
 static rig_device *running = NULL; /* the device rig_main runs, seen through hal_drive_current */
 static uint32_t rejected_before_reboot = 0;
@@ -118,12 +125,20 @@ static long long floor_div(long long a, long long b) { return a / b - ((a % b !=
 
 /* -- the board's functions ------------------------------------------------------------------ */
 
-uint32_t hal_micros(void) {
-    if (virtual_clock) return virtual_us;
+/* The device time in microseconds since the start. On the virtual clock, while the ticks up to
+ * the time it was moved to are run, the time of the tick being run (each tick at its own time,
+ * as the Python emulator runs them), and then that time. */
+static uint64_t device_us(void) {
+    if (virtual_clock) {
+        uint64_t tick = ticks_run * TICK_US;
+        return tick < virtual_us ? tick : virtual_us;
+    }
     struct timespec now;
     clock_gettime(CLOCK_MONOTONIC, &now);
-    return (uint32_t)((now.tv_sec - epoch.tv_sec) * 1000000ll + (now.tv_nsec - epoch.tv_nsec) / 1000);
+    return (uint64_t)((now.tv_sec - epoch.tv_sec) * 1000000ll + (now.tv_nsec - epoch.tv_nsec) / 1000);
 }
+
+uint32_t hal_micros(void) { return (uint32_t)device_us(); } /* the board's free-running clock wraps */
 
 static void report_and_exit(void);
 
@@ -134,12 +149,12 @@ static void report_and_exit(void);
 static int virtual_step(void) {
     if (cmd_received) {
         cmd_received = 0;
-        virtual_us += (uint32_t)lockstep_ticks * TICK_US;
+        virtual_us += (uint64_t)lockstep_ticks * TICK_US;
     }
     if (ticks_run < virtual_us / TICK_US + 1) return 0;
     if (answer_advance) {
         answer_advance = 0;
-        printf("at %u\n", virtual_us);
+        printf("at %llu\n", (unsigned long long)virtual_us);
         fflush(stdout);
     }
     return 1;
@@ -156,9 +171,10 @@ static int seen_byte(uint8_t byte) {
     return 1;
 }
 
-/* Nothing to read and no tick due: wait for bytes or a line on stdin ("advance US"). */
-static void virtual_wait(void) {
-    struct pollfd ready[2] = {{master, POLLIN, 0}, {STDIN_FILENO, POLLIN, 0}};
+/* Nothing to read and no tick due: wait for bytes (when the firmware reads the line) or a line on
+ * stdin ("advance US"). */
+static void virtual_wait(int reading) {
+    struct pollfd ready[2] = {{reading ? master : -1, POLLIN, 0}, {STDIN_FILENO, POLLIN, 0}}; /* -1: not polled */
     struct timespec timeout = {0, 5000000}; /* a signal is noticed within 5 ms */
     if (ppoll(ready, 2, &timeout, NULL) <= 0) return;
     if (ready[0].revents & (POLLHUP | POLLERR)) nanosleep(&timeout, NULL);
@@ -176,7 +192,7 @@ static void virtual_wait(void) {
         while ((end = strchr(line, '\n')) != NULL) {
             unsigned long us;
             if (sscanf(line, "advance %lu", &us) == 1) {
-                virtual_us += (uint32_t)us;
+                virtual_us += (uint64_t)us;
                 answer_advance = 1;
             }
             used -= (size_t)(end + 1 - line);
@@ -184,6 +200,28 @@ static void virtual_wait(void) {
         }
         if (used == sizeof line - 1) used = 0; /* an overlong line is dropped */
     }
+}
+
+/* The line's faults at device time now (the Python emulator's emulator.stalled and unplug_at). */
+static int stalled(uint64_t now) {
+    return opt.stall_at >= 0 && opt.stall_at * 1e6 <= (double)now && (double)now < (opt.stall_at + opt.stall_for) * 1e6;
+}
+
+static int unplug_due(uint64_t now) { return master >= 0 && opt.unplug_at >= 0 && (double)now >= opt.unplug_at * 1e6; }
+
+/* Nothing to read: wait for a byte (when the firmware reads the line) or the next tick, on the
+ * virtual clock for a line on stdin, so that the main loop does not spin a core (a board's loop
+ * would; a host shares its cores). */
+static void idle(int reading) {
+    if (virtual_clock) {
+        virtual_wait(reading);
+        return;
+    }
+    uint32_t wait_us = TICK_US - hal_micros() % TICK_US;
+    struct timespec timeout = {0, (long)wait_us * 1000};
+    struct pollfd ready = {reading ? master : -1, POLLIN, 0};
+    if (!reading || (ppoll(&ready, 1, &timeout, NULL) > 0 && (ready.revents & (POLLHUP | POLLERR))))
+        nanosleep(&timeout, NULL); /* not reading, or nobody has the port open: wait out the tick */
 }
 
 int hal_uart_read(uint8_t *byte) {
@@ -196,6 +234,18 @@ int hal_uart_read(uint8_t *byte) {
     }
     if (virtual_clock && stopping) report_and_exit(); /* no time passes on its own: no tick to wait for */
     if (virtual_clock && !virtual_step()) return 0;    /* ticks are due: the main loop runs them first */
+    uint64_t now = device_us();
+    if (unplug_due(now)) { /* the line goes dead, and what it had not delivered with it */
+        close(master);
+        close(slave);
+        master = slave = -1;
+        have = at = 0;
+        unplugged_us = (long long)now;
+    }
+    if (master < 0 || stalled(now)) {
+        idle(0);
+        return 0;
+    }
     if (at < have) {
         *byte = buffer[at++];
         return seen_byte(*byte);
@@ -204,26 +254,16 @@ int hal_uart_read(uint8_t *byte) {
     if (n > 0) {
         have = n;
         at = 0;
-        last_received_us = hal_micros();
+        last_received_us = (long long)now;
         *byte = buffer[at++];
         return seen_byte(*byte);
     }
-    if (virtual_clock) {
-        virtual_wait();
-        return 0;
-    }
-    /* Nothing waiting: sleep until a byte comes or the next tick is due, so that the main loop
-     * does not spin a core (a board's loop would; a host shares its cores). */
-    uint32_t wait_us = TICK_US - hal_micros() % TICK_US;
-    struct timespec timeout = {0, (long)wait_us * 1000};
-    struct pollfd ready = {master, POLLIN, 0};
-    if (ppoll(&ready, 1, &timeout, NULL) > 0 && (ready.revents & (POLLHUP | POLLERR)))
-        nanosleep(&timeout, NULL); /* nobody has the port open: wait out the tick */
+    idle(1);
     return 0;
 }
 
 void hal_uart_write(const uint8_t *data, size_t length) {
-    while (length) { /* a full buffer (the host is not reading) loses the rest, as a UART would */
+    while (length && master >= 0) { /* unplugged: nothing goes out */ /* a full buffer (the host is not reading) loses the rest, as a UART would */
         ssize_t n = write(master, data, length);
         if (n <= 0) return;
         data += n;
@@ -242,13 +282,14 @@ void hal_read_sensors(rig_sensors *sensors) {
 
 void hal_drive_current(int16_t milliamps) {
     /* One control tick has passed: the physics advances by one tick under the current that acts now. */
+    uint64_t now = device_us(); /* one reading: the watchdog's trip and the current it zeroes are at the same time */
     if (running && (running->status & RIG_STATUS_WATCHDOG) && !(last_status & RIG_STATUS_WATCHDOG) &&
         watchdogs < MAX_EVENTS)
-        watchdog_at[watchdogs++] = hal_micros();
+        watchdog_at[watchdogs++] = now;
     if (running) last_status = running->status;
     memmove(delay_line, delay_line + 1, sizeof delay_line[0] * (size_t)opt.delay_ticks);
     delay_line[opt.delay_ticks] = milliamps;
-    if (milliamps == 0 && zero_current_us < 0) zero_current_us = hal_micros();
+    if (milliamps == 0 && zero_current_us < 0) zero_current_us = (long long)now;
     if (milliamps != 0) zero_current_us = -1;
     physics_step(delay_line[0] / 1000.0, TICK_US / 1e6);
     memmove(counts_history, counts_history + 1, sizeof counts_history[0] * (size_t)opt.velocity_window);
@@ -266,16 +307,18 @@ uint32_t hal_boot_id(void) {
 
 static void report_and_exit(void) {
     char line[4096];
-    int n = snprintf(line, sizeof line, "{\"device_time_us\": %u, \"watchdog_us\": [", hal_micros());
+    int n = snprintf(line, sizeof line, "{\"device_time_us\": %llu, \"watchdog_us\": [",
+                     (unsigned long long)device_us());
     for (int i = 0; i < watchdogs && n < (int)sizeof line - 64; ++i)
-        n += snprintf(line + n, sizeof line - (size_t)n, "%s%u", i ? ", " : "", watchdog_at[i]);
-    char received[32] = "null", zero[32] = "null"; /* null: never, as the Python emulator's None */
+        n += snprintf(line + n, sizeof line - (size_t)n, "%s%llu", i ? ", " : "", (unsigned long long)watchdog_at[i]);
+    char received[32] = "null", zero[32] = "null", unplugged[32] = "null"; /* null: never, the Python emulator's None */
     if (last_received_us >= 0) snprintf(received, sizeof received, "%lld", last_received_us);
     if (zero_current_us >= 0) snprintf(zero, sizeof zero, "%lld", zero_current_us);
+    if (unplugged_us >= 0) snprintf(unplugged, sizeof unplugged, "%lld", unplugged_us);
     n += snprintf(line + n, sizeof line - (size_t)n,
                   "], \"last_received_us\": %s, \"zero_current_us\": %s, \"rejected_frames\": %u, "
-                  "\"reboots\": %d}\n",
-                  received, zero, rejected_before_reboot + (running ? running->rejected : 0), reboots);
+                  "\"reboots\": %d, \"unplugged_us\": %s}\n",
+                  received, zero, rejected_before_reboot + (running ? running->rejected : 0), reboots, unplugged);
     fputs(line, stderr);
     fflush(stderr);
     exit(0);
@@ -312,7 +355,9 @@ int main(int argc, char **argv) {
     for (int i = 1; i < argc; ++i) {
         if (!(option(argc, argv, &i, "--seed", &seed) || option(argc, argv, &i, "--noise-ma", &opt.noise_ma) ||
               option(argc, argv, &i, "--delay-ticks", &delay) || option(argc, argv, &i, "--velocity-window", &window) ||
-              option(argc, argv, &i, "--boot-id", &boot) || option(argc, argv, &i, "--lockstep-ticks", &lockstep) || option(argc, argv, &i, "--mass", &opt.mass) ||
+              option(argc, argv, &i, "--boot-id", &boot) || option(argc, argv, &i, "--lockstep-ticks", &lockstep) ||
+              option(argc, argv, &i, "--stall-at", &opt.stall_at) || option(argc, argv, &i, "--stall-for", &opt.stall_for) ||
+              option(argc, argv, &i, "--unplug-at", &opt.unplug_at) || option(argc, argv, &i, "--mass", &opt.mass) ||
               option(argc, argv, &i, "--length", &opt.length) || option(argc, argv, &i, "--inertia", &opt.inertia) ||
               option(argc, argv, &i, "--gravity", &opt.gravity) ||
               option(argc, argv, &i, "--torque-constant", &opt.torque_constant) ||
@@ -323,9 +368,10 @@ int main(int argc, char **argv) {
             return 2;
         }
     }
-    if (delay < 0 || delay > MAX_DELAY || window < 1 || window > MAX_WINDOW || opt.smoothing <= 0) {
-        fprintf(stderr, "--delay-ticks must be 0..%d, --velocity-window 1..%d, --coulomb-smoothing > 0\n", MAX_DELAY,
-                MAX_WINDOW);
+    if (delay < 0 || delay > MAX_DELAY || window < 1 || window > MAX_WINDOW || opt.smoothing <= 0 ||
+        !(opt.stall_for >= 0)) {
+        fprintf(stderr, "--delay-ticks must be 0..%d, --velocity-window 1..%d, --coulomb-smoothing > 0, --stall-for >= 0\n",
+                MAX_DELAY, MAX_WINDOW);
         return 2;
     }
     if (lockstep >= 0) {

@@ -102,7 +102,10 @@ int rig_frame_decode(const uint8_t *wire, size_t length, uint8_t *payload) {
     if (rig_crc16(raw, (size_t)size) != rig_get16(raw + size)) return RIG_ERR_CRC;
     int fields = rig_fields_size(raw[0]);
     if (fields < 0) return RIG_ERR_UNKNOWN_TYPE;
-    if (size != RIG_HEADER_SIZE + fields) return RIG_ERR_LENGTH;
+    if (size != RIG_HEADER_SIZE + fields) { /* the CRC holds: the sender's frame, so its header is given back */
+        memcpy(payload, raw, RIG_HEADER_SIZE);
+        return RIG_ERR_LENGTH;
+    }
     memcpy(payload, raw, (size_t)size);
     return size;
 }

@@ -47,7 +47,9 @@ int rig_cobs_decode(const uint8_t *data, size_t length, uint8_t *out, size_t cap
 /* payload (header + fields) -> COBS(payload + CRC LE) + 0x00 in out; returns its length. */
 size_t rig_frame_encode(const uint8_t *payload, size_t length, uint8_t *out);
 /* A frame without its delimiter -> payload (header + fields, CRC checked and removed); returns
- * the payload's length or a negative rig_error. The type and the fields' length are checked. */
+ * the payload's length or a negative rig_error. The type and the fields' length are checked.
+ * On RIG_ERR_LENGTH the CRC held, so the frame is its sender's (noise fails the CRC first): its
+ * header is in payload, for the device to refuse its seq (NACK RIG_NACK_LENGTH). */
 int rig_frame_decode(const uint8_t *wire, size_t length, uint8_t *payload);
 
 /* The fields' size of a message type, or -1 for an unknown type. */

@@ -168,6 +168,18 @@ static void test_device(void) {
     CHECK(rig_device_handle(&device, wire, n - 1, 74000, &sensors, reply) == 0 && device.rejected == before + 1,
           "a corrupt frame is dropped and counted");
 
+    /* A CMD with three bytes of fields under a good CRC: not noise (noise fails the CRC), the
+     * host's own frame, so it is refused by its seq, counted, and not acknowledged. */
+    uint8_t bad_length[RIG_MAX_PAYLOAD] = {RIG_CMD, 0x34, 0x12, 0, 0, 0, 0, 0x10, 0, 0};
+    n = rig_frame_encode(bad_length, RIG_HEADER_SIZE + 3, wire);
+    before = device.rejected;
+    uint16_t acked = device.ack_seq;
+    size_t got = rig_device_handle(&device, wire, n - 1, 74500, &sensors, reply);
+    CHECK(got > 0 && rig_frame_decode(reply, got - 1, payload) == RIG_HEADER_SIZE + 3 && payload[0] == RIG_NACK &&
+              rig_get16(payload + RIG_HEADER_SIZE) == 0x1234 && payload[RIG_HEADER_SIZE + 2] == RIG_NACK_LENGTH,
+          "a bad length under a good CRC is refused with NACK %d by its seq", RIG_NACK_LENGTH);
+    CHECK(device.rejected == before + 1 && device.ack_seq == acked, "a refused length is counted, not acknowledged");
+
     rig_receiver receiver;
     rig_receiver_init(&receiver);
     const uint8_t *frame = NULL;

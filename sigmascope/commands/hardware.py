@@ -9,7 +9,15 @@ import json
 import math
 from pathlib import Path
 
-from sigmascope.commands.common import UsageError, check_writable, fraction, number, positive_int, until_interrupted
+from sigmascope.commands.common import (
+    UsageError,
+    check_writable,
+    fraction,
+    integer_in,
+    number,
+    positive_int,
+    until_interrupted,
+)
 
 NAME = "hardware"
 HELP = "the physical pendulum: emulate a rig, check one, train on one"
@@ -20,14 +28,15 @@ def add_arguments(parser) -> None:
     emulate = actions.add_parser("emulate", help="an emulated rig on a pseudo-terminal, until Ctrl-C")
     emulate.add_argument("--corrupt-rate", type=fraction, default=0.0, help="probability a sent byte is altered")
     emulate.add_argument("--drop-rate", type=fraction, default=0.0, help="probability a sent frame is lost")
-    emulate.add_argument("--stall-at", type=number, help="the firmware stops reading at this time (s)")
-    emulate.add_argument("--stall-for", type=number, default=0.2, help="for this long (s, default 0.2)")
-    emulate.add_argument("--unplug-at", type=number, help="the line goes dead at this time (s)")
-    emulate.add_argument("--reboot-at", type=number, help="the firmware reboots at this time (s)")
-    emulate.add_argument("--seed", type=int, default=0, help="seed of the faults and the sensor noise")
+    emulate.add_argument("--stall-at", type=seconds, help="the firmware stops reading at this time (s)")
+    emulate.add_argument("--stall-for", type=seconds, default=0.2, help="for this long (s, default 0.2)")
+    emulate.add_argument("--unplug-at", type=seconds, help="the line goes dead at this time (s)")
+    emulate.add_argument("--reboot-at", type=seconds, help="the firmware reboots at this time (s)")
+    emulate.add_argument("--seed", type=seed, default=0, help="seed of the faults and the sensor noise")
     emulate.add_argument("--firmware", action="store_true",
                          help="run the reference C firmware (built with the system's C compiler, cached) instead of "
-                              "the Python emulator, the line faults by a relay in front of it")
+                              "the Python emulator (a stall and an unplug in its own time, damaged and lost frames "
+                              "by a relay in front of it)")
     emulate.add_argument("--lockstep", type=rate_hz, metavar="HZ",
                          help="a virtual clock in lock-step with a host controlling at HZ: each CMD moves the device "
                               "time by one control period (the host may then run faster than real time)")
@@ -56,7 +65,7 @@ def _add_train_arguments(train) -> None:
     train.add_argument("--iterations", type=positive_int, default=50, help="iterations (default 50)")
     train.add_argument("--episode-steps", type=positive_int, default=500,
                        help="control steps per episode (default 500)")
-    train.add_argument("--rate", type=number, default=100.0, help="control rate, Hz (default 100)")
+    train.add_argument("--rate", type=positive_rate, default=100.0, help="control rate, Hz (default 100)")
     train.add_argument("--current-limit", type=positive_int, default=1000, help="host's current limit, mA")
     train.add_argument("--firmware", action="store_true", help="with --emulate: the reference C firmware emulated")
     train.add_argument("--speed", type=speed, default=1.0,
@@ -67,14 +76,38 @@ def _add_train_arguments(train) -> None:
                        help="the driver's reader thread and control loop under the SCHED_FIFO real-time policy "
                             "(and with --emulate the emulator above them), so that other work cannot delay a step "
                             "(Linux; needs root, CAP_SYS_NICE or an rtprio limit)")
-    train.add_argument("--seed", type=int, default=0, help="seed of the start policy and the optimizer")
+    train.add_argument("--seed", type=seed, default=0, help="seed of the start policy and the optimizer")
     train.add_argument("--out", required=True, type=Path, help="folder for the checkpoint, the log and the journal")
+
+
+# -- values of the flags (argparse's one-line usage error, exit 2, on a bad one) -----------------
+
+SEED_MAX = 2**32 - 1  # the firmware emulator's seed is a C integer: one range for both emulators
+
+
+def seconds(text: str) -> float:
+    """A time or a duration of device time: finite and not negative."""
+    value = number(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds >= 0, got {text!r}")
+    return value
+
+
+def positive_rate(text: str) -> float:
+    value = number(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite rate in Hz > 0, got {text!r}")
+    return value
+
+
+def seed(text: str) -> int:
+    return integer_in(text, 0, SEED_MAX, f"an integer seed in 0..{SEED_MAX}")
 
 
 def rate_hz(text: str) -> float:
     from sigmascope.hardware.emulator import lockstep_ticks
 
-    value = number(text)
+    value = positive_rate(text)
     try:
         lockstep_ticks(value)
     except ValueError as error:
@@ -195,8 +228,7 @@ def _emulate_firmware(options) -> int:
         return 0
     finally:
         report = emulator.stop() or {}
-        events = sorted([list(event) for event in emulator.events] +
-                        [["watchdog", at] for at in report.get("watchdog_us", [])], key=lambda event: event[1])
+        events = [list(event) for event in emulator.events]  # the relay's, the unplug and the watchdog, in order
         print(json.dumps({"events": events, "event_count": len(events), **report}), flush=True)
 
 
@@ -206,7 +238,7 @@ def _check(args) -> int:
     result = check(args.port, pings=args.pings)
     if args.json:
         print(json.dumps(result, indent=1))
-        return 0
+        return 0 if result["sensors"]["sane"] else 1
     info, sensors, latency = result["info"], result["sensors"], result["round_trip_ms"]
     firmware = f"{info['firmware'] >> 8}.{info['firmware'] & 0xFF}"
     print(f"rig on {args.port}: protocol {info['protocol']}, firmware {firmware}, boot id {info['boot_id']:08x}")
@@ -216,4 +248,6 @@ def _check(args) -> int:
           f"current {sensors['measured_ma']} mA: {'ok' if sensors['sane'] else 'NOT SANE: ' + sensors['why']}")
     print(f"  round trip over {args.pings} pings: median {latency['median']:.2f} ms, p99 {latency['p99']:.2f} ms, "
           f"max {latency['max']:.2f} ms; {result['rejected_frames']} corrupt frames")
+    if result["journal"] is not None:  # kept only when the check fails
+        print(f"  the check's journal is in {result['journal']}")
     return 0 if sensors["sane"] else 1
