@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sigmascope.files import write_text
+from sigmascope.files import JSON_CAP, RefusedFile, parse_json, write_text
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.backends import Backend, Evaluator
 
@@ -153,20 +153,31 @@ def _digest(batch) -> str:
 
 
 def _read_json(path: Path) -> dict:
+    """The episodes already run, per iteration: ``{"t": {"batch_sha256": str, "done": [cost...]}}``.
+    Anything else (not ours, damaged, too large) is ignored: the episodes are run again rather
+    than guessed."""
     if not path.exists():
         return {}
     try:
-        return json.loads(path.read_text())
-    except ValueError:  # not ours, or damaged: the episodes will be run again rather than guessed
+        value = parse_json(path.read_bytes(), what=str(path)) if path.stat().st_size <= JSON_CAP else None
+    except RefusedFile:
         return {}
+    if not isinstance(value, dict):
+        return {}
+    return {t: entry for t, entry in value.items()
+            if isinstance(entry, dict) and isinstance(entry.get("batch_sha256"), str)
+            and isinstance(entry.get("done"), list) and all(type(c) in (int, float) for c in entry["done"])}
 
 
 def _rows(path: Path) -> list[dict]:
+    """The log's rows (objects); a line cut by a crash, or anything not a row, is skipped."""
     rows = []
     if path.exists():
         for line in path.read_text().splitlines():
             try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:  # a line cut by a crash
+                row = parse_json(line, what="a log line")
+            except RefusedFile:
                 continue
+            if isinstance(row, dict):
+                rows.append(row)
     return rows

@@ -162,3 +162,19 @@ def test_each_rig_episode_counts_its_angle_from_the_whole_turn_it_starts_in():
     for turns in (3, -2):
         assert RigTask(_SpunRig(turns), policy)._episode(theta) == at_zero
     assert len(set(at_zero)) > 10  # the commands follow the swing
+
+
+def test_a_damaged_or_foreign_episode_file_is_ignored_not_trusted(tmp_path):
+    """The rig folder's in-progress file may be damaged or from someone else: anything that is
+    not a map of iterations to their batch digest and costs is ignored (the episodes run again)."""
+    from sigmascope.hardware.train import _read_json, _rows
+
+    path = tmp_path / "evaluated.json"
+    path.write_text(json.dumps({"0": [1, 2], "1": {"batch_sha256": "ab", "done": ["x"]},
+                                "2": {"batch_sha256": "cd", "done": [1.5, 2]}}))
+    assert _read_json(path) == {"2": {"batch_sha256": "cd", "done": [1.5, 2]}}
+    path.write_text("[" * 100_000)
+    assert _read_json(path) == {}
+    log = tmp_path / "log.jsonl"
+    log.write_text('{"iteration": 0}\n[1]\n{"iteration": 1, "cost"')
+    assert _rows(log) == [{"iteration": 0}]
