@@ -124,20 +124,24 @@ def _configure_jax() -> None:
         os.environ.update({name.upper(): "1" if value is True else str(value) for name, value in settings.items()})
 
 
-def _exit_code(error: Exception) -> int | None:
-    from sigmascope.extras import MissingExtraError
-    from sigmascope.hardware.driver import RigError
-    from sigmascope.landscapes import LandscapeError
-    from sigmascope.names import UnknownNameError
-    from sigmascope.optimizers import OptimizerError, RecordError
-    from sigmascope.robustness import RobustnessError
-    from sigmascope.robustness.report import ReportError
-    from sigmascope.viewer.rerun_log import RerunError
-    from sigmascope.viewer.server import ViewerError
+# The errors a user causes (exit 2), by the module that defines each. Only modules already
+# imported are looked at: an error of a class whose module was never imported cannot have been
+# raised, and importing them to find out took 1.7 s (JAX) on the way to printing one line.
+USER_ERRORS = {
+    "sigmascope.commands.common": "UsageError", "sigmascope.extras": "MissingExtraError",
+    "sigmascope.names": "UnknownNameError", "sigmascope.optimizers.base": "OptimizerError",
+    "sigmascope.optimizers.records": "RecordError", "sigmascope.landscapes.base": "LandscapeError",
+    "sigmascope.robustness.perturb": "RobustnessError", "sigmascope.robustness.report": "ReportError",
+    "sigmascope.viewer.rerun_log": "RerunError", "sigmascope.viewer.server": "ViewerError",
+    "sigmascope.hardware.errors": "RigError",
+}
 
-    if isinstance(error, (UsageError, MissingExtraError, UnknownNameError, OptimizerError, LandscapeError, RecordError,
-                          RobustnessError, ReportError, ViewerError, RerunError, RigError)):
-        return EXIT_USAGE
+
+def _exit_code(error: Exception) -> int | None:
+    for module_name, class_name in USER_ERRORS.items():
+        module = sys.modules.get(module_name)
+        if module is not None and isinstance(error, getattr(module, class_name)):
+            return EXIT_USAGE
     if isinstance(error, OSError):
         return EXIT_DATA
     return None

@@ -250,3 +250,18 @@ def test_the_command_freezes_the_collector_before_the_interpreter_tears_down(mon
     assert cli.run(["list"]) == 0 and frozen == [True]
     assert "donut" in capsys.readouterr().out
     assert entry_points(group="console_scripts")["sigmascope"].value == "sigmascope.cli:run"
+
+
+def test_every_user_error_class_is_where_the_exit_codes_look_for_it():
+    """cli.USER_ERRORS names each class by its module (no import to classify an error)."""
+    import importlib
+
+    for module, name in cli.USER_ERRORS.items():
+        assert issubclass(getattr(importlib.import_module(module), name), Exception), (module, name)
+    from sigmascope.landscapes import LandscapeError
+    from sigmascope.optimizers import RecordError
+    from sigmascope.optimizers.checkpoint import CheckpointError
+
+    for error in (LandscapeError("x"), RecordError("x"), CheckpointError("x")):
+        assert cli._exit_code(error) == 2
+    assert cli._exit_code(PermissionError("x")) == 1 and cli._exit_code(KeyError("x")) is None

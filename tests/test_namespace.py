@@ -123,13 +123,15 @@ def test_the_quick_commands_import_neither_jax_nor_mujoco(tmp_path):
 
     record = run(OpenES(sigma=0.1, learning_rate=0.01, population_size=4), landscapes.get("donut"), 2, seed=0)
     path = record.save(tmp_path / "donut")
+    bad = tmp_path / "bad.run.npz"  # a refused record: its one line, too, comes without JAX
+    bad.write_bytes(b"not a record")
     code = ("import contextlib, io, sys\n"
             "from sigmascope.cli import main\n"
             "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
             "    try:\n        main(['--help'])\n    except SystemExit:\n        pass\n"
-            f"    codes = [main(['list']), main(['inspect', {str(path)!r}])]\n"
+            f"    codes = [main(['list']), main(['inspect', {str(path)!r}]), main(['inspect', {str(bad)!r}])]\n"
             "print(codes, sorted(m for m in ('jax', 'mujoco', 'gymnasium', 'scipy') if m in sys.modules))\n"
             "print('openai-es' in out.getvalue(), 'humanoid-200' in out.getvalue(), 'final mean' in out.getvalue())")
     result = _python(code, tmp_path)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.split("\n")[:2] == ["[0, 0] []", "True True True"]
+    assert result.stdout.split("\n")[:2] == ["[0, 0, 2] []", "True True True"]
