@@ -3,9 +3,11 @@ canonical JSON form, and telling a JAX PRNG key from an array (checkpoints store
 their key data): what every layer shares.
 
 ``write_atomically`` serves run records, checkpoints, the command line's ``run.json`` and
-``summary.json``, the rig's training checkpoint and the HTML report: a temporary file in the
-same folder, written, fsynced and renamed over the target, then the folder fsynced, so a crash
-leaves the old file or the new one, never half of one. Like ``extras``, this module imports
+``summary.json``, the rig's training checkpoint, the HTML report, ``robustness --out``'s JSON
+and the static PNG figures: a temporary file in the same folder, written, fsynced and renamed
+over the target, then the folder fsynced, so a crash or a Ctrl-C leaves the old file or the new
+one, never half of one. ``write_atomically_by_name`` does the same for a writer that needs a file
+name (rerun recordings). Like ``extras``, this module imports
 nothing of sigmascope's, so any layer may use it.
 
 Records, checkpoints and ``--theta`` files may come from someone else, so ``read_npz``,
@@ -18,6 +20,7 @@ refused with a ``RefusedFile`` before any of it is held in memory.
 
 from __future__ import annotations
 
+import glob
 import json
 import math
 import os
@@ -59,6 +62,40 @@ def write_atomically(path: Path, fill: Callable[[BinaryIO], Any], mode: int | No
         raise
     _fsync_directory(path.parent)
     return path
+
+
+def write_atomically_by_name(path: Path, fill: Callable[[Path], Any], mode: int | None = None) -> Path:
+    """``write_atomically`` for writers that take a file name, not a handle (rerun's
+    ``FileSink``): ``fill(temporary path)`` writes the temporary file in ``path``'s folder, which
+    is then fsynced and renamed over ``path``; if ``fill`` fails (or Ctrl-C stops it) the
+    temporary file is removed, so nothing half-written ever has ``path``'s name."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(descriptor)
+    try:
+        if mode is not None:
+            os.chmod(temporary, mode)
+        fill(Path(temporary))
+        descriptor = os.open(temporary, os.O_RDONLY)
+        try:
+            os.fsync(descriptor)
+        finally:
+            os.close(descriptor)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    _fsync_directory(path.parent)
+    return path
+
+
+def discard_temporaries(path: Path) -> None:
+    """Remove what an atomic write of ``path`` that was killed (SIGKILL: no ``except`` ran) left
+    in its folder: the temporary files, never ``path`` itself."""
+    path = Path(path)
+    for leftover in path.parent.glob(f".{glob.escape(path.name)}.????????"):  # mkstemp's 8 characters
+        leftover.unlink(missing_ok=True)
 
 
 def write_text(path: Path, text: str) -> Path:

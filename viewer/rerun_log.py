@@ -12,9 +12,11 @@ What a recording holds, per run ``runs/<name>`` (``run_name``: the record's labe
 Each 2-D landscape's fitness is ``landscapes/<name>/fitness``: an image (viridis; row 0 the
 box's top), logged once, static.
 
-The file is written with no viewer and no server. ``connect`` also streams to a rerun viewer
-already listening there (``rerun+http://127.0.0.1:9876/proxy``); the viewer is never started
-for you, and rerun's web server (which listens on every interface) never is.
+The file is written with no viewer and no server, whole or not at all: every run's landscape is
+made first, and the recording is renamed to its name only when it is complete. ``connect`` also
+streams to a rerun viewer already listening there (``rerun+http://127.0.0.1:9876/proxy``); the
+viewer is never started for you, and rerun's web server (which listens on every interface)
+never is.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from sigmascope.extras import require
+from sigmascope.files import shared_mode, write_atomically_by_name
 from sigmascope.landscapes.registry import for_record
 from sigmascope.optimizers.records import RunRecord
 
@@ -54,30 +57,43 @@ def _viewer_listening(url: str) -> bool:
         return False
 
 
-def write(runs: Sequence[RunRecord], path: str | Path, connect: str | None = None, episodes: bool = True) -> Path:
+def write(runs: Sequence[RunRecord], path: str | Path, connect: str | None = None, episodes: bool = True,
+          landscapes: Sequence | None = None) -> Path:
     """Record ``runs`` into the file ``path`` (and the viewer at ``connect``); returns the path.
-    ``episodes``: replay each MuJoCo run's final mean (one episode each)."""
+    ``episodes``: replay each MuJoCo run's final mean (one episode each). ``landscapes``: each
+    run's landscape, when the caller has made them (``for_record``), else made here.
+
+    Every run's landscape is made before anything is written, so a record that cannot be
+    recorded fails the call with no file; the recording goes to a temporary file in ``path``'s
+    folder that is renamed to ``path`` only when it is whole (``files.write_atomically_by_name``):
+    a failure or a Ctrl-C midway leaves no partial ``.rrd``."""
     require("rerun")
+    path = Path(path)
+    if connect and not _viewer_listening(connect):
+        raise RerunError(f"no rerun viewer listens at {connect} (start one with `rerun`, or leave out the option)")
+    landscapes = [for_record(record) for record in runs] if landscapes is None else list(landscapes)
+    write_atomically_by_name(path, lambda temporary: _record(runs, landscapes, temporary, connect, episodes),
+                             mode=shared_mode())
+    return path
+
+
+def _record(runs, landscapes, file: Path, connect: str | None, episodes: bool) -> None:
+    """The recording into ``file`` (and the viewer at ``connect``)."""
     import rerun as rr
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     stream = rr.RecordingStream(APPLICATION)
-    sinks = [rr.FileSink(str(path))]
+    sinks = [rr.FileSink(str(file))]
     if connect:
-        if not _viewer_listening(connect):
-            raise RerunError(f"no rerun viewer listens at {connect} (start one with `rerun`, or leave out the option)")
         sinks.append(rr.GrpcSink(connect))
     stream.set_sinks(*sinks)
     try:
         drawn: set[str] = set()
         names: dict[str, int] = {}
-        for record in runs:
+        for record, landscape in zip(runs, landscapes, strict=True):
             name = run_name(record)
             names[name] = names.get(name, 0) + 1
             if names[name] > 1:
                 name = f"{name} ({names[name]})"
-            landscape = for_record(record)
             if landscape.dimension == 2 and landscape.box is not None and landscape.name not in drawn:
                 _log_landscape(stream, landscape)
                 drawn.add(landscape.name)
@@ -86,8 +102,7 @@ def write(runs: Sequence[RunRecord], path: str | Path, connect: str | None = Non
                 _log_episode(stream, f"runs/{name}/episode", landscape.rollout(record.final_mean, seed=record.seed))
     finally:
         stream.flush()
-        stream.disconnect()
-    return path
+        stream.disconnect()  # the file is complete and closed before it is renamed
 
 
 def _log_landscape(stream, landscape) -> None:

@@ -14,7 +14,8 @@
 Each function takes what it draws from the records and landscapes here, and hands plain arrays to
 a module-level builder of the figure. Inside ``drawing_in_background()`` the builders run in a
 second process (``sigmascope reproduce`` draws its pictures while it scores the runs): the
-function returns at once, and the file is written when the block ends.
+function returns at once, and the file is written when the block ends. Either way a picture is
+written whole or not at all (``files.write_atomically``): a Ctrl-C never leaves an empty PNG.
 
 Viewers read run records and landscapes only; they never train.
 """
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from sigmascope.arrays import evenly_spaced, strided
+from sigmascope.files import discard_temporaries, shared_mode, write_atomically
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.records import RunRecord
 
@@ -241,8 +243,10 @@ class _Painter:
         self.process = subprocess.Popen([sys.executable, "-P", "-m", __name__, str(self.folder)],
                                         stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self.errors)
         self.jobs = 0
+        self.paths: list[Path] = []  # the pictures asked for, whose temporary files finish may remove
 
     def submit(self, build, path: Path, arguments) -> None:
+        self.paths.append(path)
         job = self.folder / f"{self.jobs}.pickle"
         job.write_bytes(pickle.dumps((build.__name__, str(path), arguments)))
         try:
@@ -262,6 +266,10 @@ class _Painter:
                 self.process.stdin.close()
             code = self.process.wait()
             failure = self._failure(code) if completed and code != 0 else None
+            if code != 0:  # killed (or failed) mid-write, it may have left temporary files: removed here
+                with contextlib.suppress(OSError):
+                    for path in self.paths:
+                        discard_temporaries(path)
         finally:
             self.errors.close()
             shutil.rmtree(self.folder, ignore_errors=True)
@@ -326,10 +334,16 @@ def _serve(folder: Path) -> None:
 
 
 def _build_and_save(build, path: Path, arguments) -> Path:
+    """The figure written whole or not at all (``files.write_atomically``): a Ctrl-C or a failure
+    while matplotlib writes leaves no empty or half-written PNG under ``path``'s name. The bytes
+    are those ``savefig(path)`` writes (the format is the name's, as savefig would infer it)."""
     figure = build(*arguments)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, bbox_inches="tight")
-    _pyplot().close(figure)
+    try:
+        form = path.suffix[1:].lower() or "png"
+        write_atomically(path, lambda handle: figure.savefig(handle, format=form, bbox_inches="tight"),
+                         mode=shared_mode())
+    finally:
+        _pyplot().close(figure)
     return path
 
 

@@ -1,10 +1,13 @@
 """What several commands share: the usage error, value parsers for flags, the backend and study
-flags, loading runs, checking an output folder, serving a viewer, and printing for people."""
+flags, loading runs, checking output folders and files before the work (and removing a folder a
+refused command made), serving a viewer, and printing for people."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -263,6 +266,74 @@ def check_writable(folder: Path) -> None:
         probe.unlink()
     except OSError as error:
         raise UsageError(f"cannot write to --out {folder}: {error.strerror or error}") from None
+
+
+def check_output_file(path: Path, suffixes: tuple[str, ...] = (), flag: str = "--out",
+                      example: str = "results.json") -> None:
+    """Fail before the work, not after it: ``path`` must name a file that can be written whole
+    (``files.write_atomically`` renames a temporary file over it): not a folder or a device, in a
+    folder that exists or can be made, and writable. Nothing is created here. ``suffixes``: the
+    endings the file must have (the first is named in the error); ``example``: a file name to
+    suggest when ``path`` is a folder."""
+    import os
+
+    if path.is_dir():
+        raise UsageError(f"{flag} {path} is a folder; give a file name such as {path / example}")
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise UsageError(f"{flag} must name an {suffixes[0]} file, got {path}")
+    if path.exists() and not path.is_file():
+        raise UsageError(f"{flag} {path} is not a regular file; give the name of a file to write")
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:  # the nearest folder that is there
+        folder = folder.parent
+    if not folder.is_dir():
+        raise UsageError(f"{flag} {path} cannot be written: {folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"cannot write to {flag} {path}: {folder} is not writable")
+
+
+@contextlib.contextmanager
+def removed_if_refused(folder: Path | None, own: tuple[str, ...] = ()) -> Iterator[None]:
+    """A folder the block makes (``check_writable``, a log's), with any of its parents it makes,
+    is removed again when the block is refused (any error but Ctrl-C) while it holds nothing but
+    the files named in ``own`` (the command's own, such as run.json) and empty folders: a refused
+    command leaves no empty --out behind. A folder that was there before is never touched, nor
+    one with anything else in it; after Ctrl-C everything stays (``run --resume`` reads run.json)."""
+    top = None  # the outermost folder that is not there yet
+    if folder is not None:
+        for candidate in (folder, *folder.parents):
+            if candidate.exists() or candidate.is_symlink():
+                break
+            top = candidate
+    try:
+        yield
+    except Exception:
+        if top is not None:
+            _remove_unused(top, {folder / name for name in own})
+        raise
+
+
+def _remove_unused(top: Path, own: set[Path]) -> None:
+    def unused(entry: Path) -> bool:
+        if entry.is_symlink():
+            return False
+        if entry.is_dir():
+            return all(unused(inner) for inner in entry.iterdir())
+        return entry in own and entry.is_file()
+
+    def remove(entry: Path) -> None:
+        if entry.is_dir():
+            for inner in entry.iterdir():
+                remove(inner)
+            entry.rmdir()
+        else:
+            entry.unlink()
+
+    try:
+        if top.is_dir() and unused(top):
+            remove(top)
+    except OSError:
+        pass  # what cannot be removed stays; the refusal is what the user needs to read
 
 
 # -- servers ------------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from sigmascope.commands.common import (
     add_dynamics_flags,
     add_runs_argument,
     add_study_flags,
+    check_output_file,
     load_runs_and_points,
 )
 
@@ -38,10 +39,14 @@ def run(args) -> int:
     sigma = 0.05 if args.sigma is None else args.sigma
     if not sigma > 0:
         raise UsageError(f"--sigma must be > 0, got {sigma:g}")
-    if args.out.suffix.lower() not in (".html", ".htm"):
-        raise UsageError(f"--out must name an .html file, got {args.out}")
-    if args.out.is_dir():
-        raise UsageError(f"--out {args.out} is a folder; give a file name such as {args.out / 'report.html'}")
+    # Every file the report writes, checked before its studies run.
+    check_output_file(args.out, suffixes=(".html", ".htm"), example="report.html")
+    sidecar = args.out.with_suffix(".json")
+    if sidecar.exists() and not sidecar.is_file():
+        raise UsageError(f"{sidecar}, where the report's numbers go beside --out {args.out}, is not a file; "
+                         "give --out another name")
+    if args.png is not None and args.png.exists() and not args.png.is_dir():
+        raise UsageError(f"--png {args.png} exists and is not a folder")
     began = time.perf_counter()
     loaded = load_runs_and_points(args)
     built = report.build(loaded, sigma=sigma, perturbations=args.perturbations, repeats=args.repeats,

@@ -17,6 +17,7 @@ from sigmascope.commands.common import (
     console,
     parse_seeds,
     positive_int,
+    removed_if_refused,
     wants_ray,
 )
 from sigmascope.commands.run import open_log
@@ -56,9 +57,15 @@ def run(args) -> int:
     if args.full and not declared.full:
         with_full = ", ".join(r.name for r in recipes.RECIPES.values() if r.full)
         raise UsageError(f"{args.paper} has no --full variant (recipes with one: {with_full})")
-    check_writable(args.out)
-    log = open_log(args.log)
-    recipe = declared.load()
+    # A reproduction refused once --out is made (a bad --log) leaves no empty folder behind.
+    with removed_if_refused(args.out), removed_if_refused(args.log):
+        check_writable(args.out)
+        log = open_log(args.log)
+        return _reproduce(args, declared, declared.load(), log)
+
+
+def _reproduce(args, declared, recipe, log) -> int:
+    """The recipe's runs, pictures, summary and report into the checked --out."""
     scale = {"full": True} if args.full else {}  # only recipes that declare a full variant take it
     out = console()
     began = time.perf_counter()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sigmascope.commands.common import add_runs_argument, load_runs
+from sigmascope.commands.common import UsageError, add_runs_argument, check_output_file, load_runs
 
 NAME = "rerun"
 HELP = "write runs as a rerun recording (.rrd), no viewer needed"
@@ -25,7 +25,22 @@ def extras(args) -> list[str]:
 def run(args) -> int:
     from sigmascope.viewer import rerun_log
 
-    runs = [record for _, record in load_runs(args.runs, args)]
-    path = rerun_log.write(runs, args.out, connect=args.connect, episodes=not args.no_episodes)
+    check_output_file(args.out, example="runs.rrd")
+    loaded = load_runs(args.runs, args)
+    runs = [record for _, record in loaded]
+    landscapes = [_landscape(path, record) for path, record in loaded]  # every one before anything is written
+    path = rerun_log.write(runs, args.out, connect=args.connect, episodes=not args.no_episodes, landscapes=landscapes)
     print(f"wrote {path} ({len(runs)} runs{', streamed to ' + args.connect if args.connect else ''})")
     return 0
+
+
+def _landscape(path: Path, record):
+    """The landscape ``record`` ran on; a record whose landscape cannot be made is refused by
+    its file's name (of many records, the user must know which one to leave out)."""
+    from sigmascope.landscapes import LandscapeError, for_record
+    from sigmascope.names import UnknownNameError
+
+    try:
+        return for_record(record)
+    except (LandscapeError, UnknownNameError) as error:
+        raise UsageError(f"{path}: {error}") from None

@@ -13,6 +13,7 @@ from sigmascope.commands.common import (
     add_dynamics_flags,
     add_runs_argument,
     add_study_flags,
+    check_output_file,
     load_runs_and_points,
     share,
 )
@@ -44,6 +45,8 @@ def run(args) -> int:
         raise UsageError(f"--sigma must be > 0, got {args.sigma:g}")
     if args.dynamics is not None and args.per_layer:
         raise UsageError("--per-layer scales parameter perturbations; it does not apply to --dynamics")
+    if args.out is not None:  # before the studies, not after them
+        check_output_file(args.out, example="robustness.json")
     loaded = load_runs_and_points(args)
     if args.dynamics is not None:
         entries = robust.study_runs_dynamics(loaded, args.dynamics, args.points, args.episodes, args.seed,

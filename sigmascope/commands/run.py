@@ -3,7 +3,9 @@
 The hyperparameter flags come from the optimizers' declarations (``commands.hyperparameters``);
 the runs themselves are ``sigmascope.orchestration``'s. ``--out DIR`` gets ``run.json``, the
 run's own arguments, so that ``run --resume DIR`` runs the same runs again: finished seeds are
-skipped, interrupted ones continue from their checkpoints.
+skipped, interrupted ones continue from their checkpoints. There is one run.json per folder, so a
+run of other arguments into a folder whose run is unfinished is refused (``_check_shared_out``);
+a run refused after its folder was made leaves no empty folder (``removed_if_refused``).
 
 ``--log DIR`` writes each run's per-iteration scalars as CSV (and TensorBoard event files with the
 tensorboard extra; ``sigmascope.scalar_log``), streamed while an ask/tell run goes. On a terminal,
@@ -24,6 +26,7 @@ from sigmascope.commands.common import (
     add_landscape_flags,
     add_trust_flag,
     backend,
+    check_output_file,
     check_writable,
     console,
     parse_seeds,
@@ -31,6 +34,7 @@ from sigmascope.commands.common import (
     port,
     positive_int,
     progress_bars,
+    removed_if_refused,
     serve,
     trust_named,
     wants_ray,
@@ -137,7 +141,7 @@ def _check_trusted(spec, args) -> None:
 def _plan(args):
     """The run plan the (resumed) arguments describe, checked before any work."""
     from sigmascope import optimizers
-    from sigmascope.orchestration import RunPlan, run_id
+    from sigmascope.orchestration import RunPlan
 
     optimizer_class = optimizers.resolve(args.optimizer)
     optimizer = optimizer_class(**hyperparameters.chosen(args, optimizer_class, hyperparameters.flags()))
@@ -148,25 +152,73 @@ def _plan(args):
         raise UsageError("--population-every must be >= 0")
     if args.view and args.resume:
         raise UsageError("--view streams fresh runs; resume without it, then `sigmascope view` the records")
-    # Checkpoints are named by the run's arguments (not its seeds). Arguments that 0.2.0 did not
-    # have count only when given, so that runs begun by 0.2.0 still find their checkpoints.
-    arguments = {k: v for k, v in _run_arguments(args).items()
-                 if k not in ("seed", "seeds") and (k in RUN_FILE_0_2 or v is not None)}
     return RunPlan(landscape=args.landscape, landscape_args=args.landscape_args, optimizer=optimizer,
                    seeds=tuple(seeds), iterations=args.iterations,
-                   out=args.out, run_id=run_id(arguments), population_every=args.population_every,
+                   out=args.out, run_id=_run_id(_run_arguments(args)), population_every=args.population_every,
                    mean_every=args.mean_every, checkpoint_every=args.checkpoint_every)
 
 
+def _run_id(arguments: dict) -> str:
+    """The id that names a run's checkpoints, from its run.json arguments: not its seeds, and
+    arguments that 0.2.0 did not have count only when given, so that runs begun by 0.2.0 still
+    find their checkpoints."""
+    from sigmascope.orchestration import run_id
+
+    return run_id({k: v for k, v in arguments.items()
+                   if k not in ("seed", "seeds") and (k in RUN_FILE_0_2 or v is not None)})
+
+
+def _check_shared_out(args) -> None:
+    """One run.json per --out, so that ``--resume`` knows which runs to continue: a run into a
+    folder whose run.json names another run that is not finished (its checkpoints are there) is
+    refused, instead of taking its place and orphaning its checkpoints. Runs of other arguments
+    into a folder whose runs are finished (records for a report, side by side) stay allowed, and
+    so does running the same runs again."""
+    saved_file = args.out / RUN_FILE
+    if not saved_file.is_file() or not any((args.out / "checkpoints").glob("*.ckpt.npz")):
+        return
+    try:
+        saved = json.loads(saved_file.read_text())
+    except (OSError, ValueError):
+        return  # not a run file this version reads: no run of ours to continue
+    if not isinstance(saved, dict):
+        return
+    saved = {key: saved.get(key) for key in _resumable()}
+    if saved == json.loads(json.dumps(_run_arguments(args))):  # as JSON: tuples are lists there
+        return
+    unfinished = sorted((args.out / "checkpoints").glob(f"{_run_id(saved)}-seed*.ckpt.npz"))
+    if unfinished:
+        raise UsageError(f"--out {args.out} holds an unfinished run of other arguments ({saved_file}, "
+                         f"{len(unfinished)} checkpoint(s)); use another --out, or continue that one with "
+                         f"`sigmascope run --resume {args.out}`")
+
+
 def run(args) -> int:
-    from sigmascope import landscapes, orchestration
     from sigmascope.commands import policy_gradient
 
     args = _resumed(args)
-    if args.optimizer in policy_gradient.METHODS:  # trpo, ppo: not ask/tell, a trainer of their own
-        return policy_gradient.run(args)
+    if args.resume is None:
+        _check_shared_out(args)
+    if args.rerun is not None:
+        check_output_file(args.rerun, flag="--rerun", example="runs.rrd")
+    # A run refused once its folders are made (an optimizer that refuses the landscape midway)
+    # leaves none of them behind, unless it wrote something to keep.
+    with removed_if_refused(args.out, (RUN_FILE,)), removed_if_refused(args.log):
+        if args.optimizer in policy_gradient.METHODS:  # trpo, ppo: not ask/tell, a trainer of their own
+            return policy_gradient.run(args)
+        return _runs(args)
+
+
+def _runs(args) -> int:
+    """The ask/tell and fused runs of ``run``: everything is checked before --out is made."""
+    from sigmascope import landscapes, orchestration
+    from sigmascope.optimizers.run_setup import check_surrogates
+
     landscape = landscapes.get(args.landscape, args.landscape_args)
     plan = _plan(args)
+    check_surrogates(plan.optimizer, [landscape])
+    if args.view:
+        _check_viewable(landscape)
     check_writable(args.out)
     log = open_log(args.log)
     write_text(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
@@ -180,6 +232,9 @@ def run(args) -> int:
         records.append(record)
         print(f"{path}  final fitness {record.final_fitness:.6g}  expected {record.final_expected_fitness:.6g}"
               f"  at {point(record.final_mean)}")
+        stopped = record.run.get("stopped")
+        if stopped:  # the optimizer's own criteria (CMA-ES's pycma) ended it before its budget
+            print(f"  stopped at iteration {record.iterations} of {plan.iterations}: {_criteria(stopped)}")
         for event in record.run.get("backend", {}).get("events", []):
             print(f"  iteration {event['iteration']}: {event['event']}")
 
@@ -203,6 +258,20 @@ def run(args) -> int:
         # On the live view's port, so that the open page reconnects to it.
         return serve(view_runs([(str(r.seed), r) for r in records], host=args.view_host, port=live_port))
     return 0
+
+
+def _criteria(stopped: dict) -> str:
+    """pycma's criteria that fired, for people: "tolfun 1e-11", "tolstagnation 141"."""
+    def shown(value) -> str:
+        return f"{value:g}" if isinstance(value, (int, float)) and not isinstance(value, bool) else str(value)
+
+    return ", ".join(f"{name} {shown(value)}" for name, value in stopped.items())
+
+
+def _check_viewable(landscape) -> None:
+    if landscape.dimension != 2 or landscape.box is None:
+        raise UsageError(f"--view streams runs on 2-D landscapes; {landscape.name} is not one "
+                         "(run without it; `sigmascope view` replays the records of MuJoCo tasks)")
 
 
 def open_log(folder: Path | None):
@@ -316,9 +385,7 @@ def _run_live(args, plan, landscape, seeds, chosen, finished, log=None) -> int:
     from sigmascope.viewer.live_view import LiveView
     from sigmascope.viewer.server import start
 
-    if landscape.dimension != 2 or landscape.box is None:
-        raise UsageError(f"--view streams runs on 2-D landscapes; {landscape.name} is not one "
-                         "(run without it; `sigmascope view` replays the records of MuJoCo tasks)")
+    _check_viewable(landscape)
     server = start(args.view_host, args.view_port)
     port = server.get_port()
     try:
