@@ -19,7 +19,7 @@ from sigmascope import cli
 from sigmascope.commands import common
 
 FIXTURE = Path(__file__).parent / "data" / "records-v1" / "donut-openai-es-seed3.run.npz"
-TRIED: Counter = Counter()  # examples per reader and outcome, for the summary test at the end
+TRIED: Counter = Counter()  # examples per reader and outcome
 SHOWN: list | None = None  # set to [] to collect the refusals (while writing the schema)
 
 
@@ -155,39 +155,64 @@ FAST = settings(max_examples=1000, deadline=None, derandomize=True, database=Non
 SLOW = settings(FAST, max_examples=100)
 
 
-@FAST
-@given(mutated_records())
-def test_inspect_reads_or_refuses_every_mutated_record(folder, capsys, mutated):
-    what, data = mutated.what, mutated
+def _write(folder: Path, mutated: Mutated) -> Path:
     path = folder / "mutated.run.npz"
-    path.write_bytes(data)
-    _check(capsys, "inspect", ["inspect", str(path)], what)
-    _check(capsys, "inspect --json", ["inspect", "--json", str(path)], what)
+    path.write_bytes(mutated)
+    return path
 
 
 @FAST
-@given(mutated_records())
-def test_robustness_reads_or_refuses_every_mutated_record(folder, capsys, mutated):
-    what, data = mutated.what, mutated
-    path = folder / "mutated.run.npz"
-    path.write_bytes(data)
-    _check(capsys, "robustness", ["robustness", str(path), "--sigma", "0.05", "--perturbations", "3"], what)
+@given(mutated=mutated_records())
+def _inspect_each(folder, capsys, mutated):
+    path = _write(folder, mutated)
+    _check(capsys, "inspect", ["inspect", str(path)], mutated.what)
+    _check(capsys, "inspect --json", ["inspect", "--json", str(path)], mutated.what)
+
+
+@FAST
+@given(mutated=mutated_records())
+def _robustness_each(folder, capsys, mutated):
+    _check(capsys, "robustness", ["robustness", str(_write(folder, mutated)), "--sigma", "0.05",
+                                  "--perturbations", "3"], mutated.what)
 
 
 @SLOW
-@given(mutated_records())
-def test_report_rerun_and_view_read_or_refuse_every_mutated_record(folder, capsys, monkeypatch, mutated):
+@given(mutated=mutated_records())
+def _report_rerun_and_view_each(folder, capsys, mutated):
+    path = _write(folder, mutated)
+    _check(capsys, "report", ["report", str(path), "--out", str(folder / "report.html"), "--perturbations", "3"],
+           mutated.what)
+    _check(capsys, "rerun", ["rerun", str(path), "--out", str(folder / "x.rrd")], mutated.what)
+    _check(capsys, "view", ["view", str(path), "--port", "0"], mutated.what)
+
+
+def _tallied(readers, run) -> None:
+    """Run the property ``run`` and check its tally: every example was tried by each reader, and
+    both outcomes occurred (a mutation that no reader refuses, or that every reader refuses,
+    would test little). pytest -s prints the counts."""
+    before = Counter(TRIED)
+    run()
+    tried = TRIED - before
+    print("mutated records:", {f"{reader}: {outcome}": n for (reader, outcome), n in sorted(tried.items())})
+    for reader in readers:
+        refused, read = tried[reader, "refused in one line"], tried[reader, "read"]
+        assert refused > 0 and read > 0 and refused + read >= 100, (reader, refused, read)
+
+
+def test_inspect_reads_or_refuses_every_mutated_record(folder, capsys):
+    _tallied(["inspect", "inspect --json"], lambda: _inspect_each(folder, capsys))
+
+
+def test_robustness_reads_or_refuses_every_mutated_record(folder, capsys):
+    _tallied(["robustness"], lambda: _robustness_each(folder, capsys))
+
+
+def test_report_rerun_and_view_read_or_refuse_every_mutated_record(folder, capsys, monkeypatch):
     def stop_at_once():
         raise KeyboardInterrupt  # how a server is stopped: the viewer serves nothing and closes
 
     monkeypatch.setattr(common, "until_interrupted", stop_at_once)
-    what, data = mutated.what, mutated
-    path = folder / "mutated.run.npz"
-    path.write_bytes(data)
-    _check(capsys, "report", ["report", str(path), "--out", str(folder / "report.html"), "--perturbations", "3"],
-           what)
-    _check(capsys, "rerun", ["rerun", str(path), "--out", str(folder / "x.rrd")], what)
-    _check(capsys, "view", ["view", str(path), "--port", "0"], what)
+    _tallied(["report", "rerun", "view"], lambda: _report_rerun_and_view_each(folder, capsys))
 
 
 ISSUE_CASES = {  # the ones issue 34 found, each once for sure
@@ -218,12 +243,3 @@ def test_the_malformed_records_issue_34_found_are_refused_in_one_line(folder, ca
         code = cli.main(argv)
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and len(err) == 1 and str(path) in err[0], (case, argv[0], err)
-
-
-def test_the_mutations_were_tried_and_every_one_was_read_or_refused_in_one_line():
-    """The tally (pytest -s prints it): each reader met its examples, and some were refused."""
-    if not TRIED:
-        pytest.skip("run with the property tests above (this one only tallies them)")
-    print("mutated records per reader:", dict(TRIED))
-    for reader in ("inspect", "robustness"):
-        assert TRIED[reader, "refused in one line"] > 50

@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from sigmascope import cli, orchestration, recipes, scalar_log
-from sigmascope.commands import reproduce
-from sigmascope.commands import run as run_command
+from sigmascope.commands import reproduce, run_progress
 from sigmascope.optimizers import RunRecord, find_records
 from sigmascope.optimizers.loop import Iteration
 from sigmascope.scalar_log import COLUMNS, RECORD_ARRAYS, TAGS
@@ -108,7 +107,7 @@ def test_an_ask_tell_run_streams_its_rows_as_it_goes(tmp_path, monkeypatch, caps
             seen.append((done, path.name, len(path.read_text().splitlines()) - 1))
         return progress
 
-    monkeypatch.setattr(run_command._Reporter, "seed", seed)
+    monkeypatch.setattr(run_progress.Reporter, "seed", seed)
     streamed_only(monkeypatch)
     assert cli.main(["run", "--landscape", "donut", "--optimizer", "cma", "--iterations", "6",
                      "--out", str(out), "--log", str(log)]) == 0
@@ -127,7 +126,7 @@ class Killed(BaseException):
 @pytest.mark.parametrize("stop", [KeyboardInterrupt, Killed])
 def test_a_resumed_ask_tell_run_logs_each_iteration_once(tmp_path, monkeypatch, stop):
     out, log = tmp_path / "out", tmp_path / "log"
-    original = run_command._Reporter.seed
+    original = run_progress.Reporter.seed
 
     def stopping(self, seed):
         def progress(done, total):
@@ -135,7 +134,7 @@ def test_a_resumed_ask_tell_run_logs_each_iteration_once(tmp_path, monkeypatch, 
                 raise stop
         return progress
 
-    monkeypatch.setattr(run_command._Reporter, "seed", stopping)
+    monkeypatch.setattr(run_progress.Reporter, "seed", stopping)
     streamed_only(monkeypatch)
     arguments = ["run", "--landscape", "donut", "--optimizer", "cma", "--iterations", "9", "--checkpoint-every", "2",
                  "--out", str(out)]
@@ -146,7 +145,7 @@ def test_a_resumed_ask_tell_run_logs_each_iteration_once(tmp_path, monkeypatch, 
             cli.main([*arguments, "--log", str(log)])
     (partial,) = log.glob("*.csv")
     assert len(read_csv(partial)["iteration"]) == 5  # iterations 0 .. 4, ahead of a kill's checkpoint
-    monkeypatch.setattr(run_command._Reporter, "seed", original)
+    monkeypatch.setattr(run_progress.Reporter, "seed", original)
     assert cli.main(["run", "--resume", str(out), "--log", str(log)]) == 0
     (record,) = records(out)
     assert record.run["resumed_at"] == (5 if stop is KeyboardInterrupt else 4)
@@ -213,7 +212,7 @@ def test_reproduce_logs_each_recipe_run_from_its_record(tmp_path, monkeypatch, c
 def test_the_live_table_shows_each_seeds_latest_iteration():
     from rich.console import Console
 
-    table = run_command._LiveTable()
+    table = run_progress.LiveTable()
     watch = table.watch(3)
     for t, (at_mean, population) in enumerate([(0.5, [0.1, 0.9]), (0.25, [np.nan, 0.2])]):
         watch(Iteration(t, np.zeros(2), 0.125, np.zeros((2, 2)), np.array(population), at_mean, 0.4,
