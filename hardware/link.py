@@ -22,10 +22,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from sigmascope.extras import require
 from sigmascope.hardware import protocol as p
 from sigmascope.hardware.errors import LinkLost, Refused, RigError
 from sigmascope.hardware.journal import Journal
+from sigmascope.util.extras import require
 
 SWITCH_INTERVAL = 2e-4  # s
 # s for a frame to leave: a frame takes well under 1 ms on the line, so this only catches a stuck

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sigmascope.files import JSON_CAP, RefusedFile, parse_json, write_text
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.backends import Backend, Evaluator
+from sigmascope.util.files import JSON_CAP, RefusedFile, parse_json, write_text
 
 CHECKPOINT = "checkpoint.npz"
 EVALUATED = "evaluated.json"

@@ -37,11 +37,11 @@ from importlib import metadata
 
 import numpy as np
 
-from sigmascope.extras import require
 from sigmascope.landscapes.action_map import ActionMap
 from sigmascope.landscapes.base import Landscape, LandscapeError, Parts
 from sigmascope.landscapes.mujoco.dynamics import WorldBatch
 from sigmascope.landscapes.mujoco.policy import NormalizedObservations
+from sigmascope.util.extras import require
 
 NORMALIZE_FRACTION = 0.1  # of a fitness call's episodes (at least one) feed the observation statistics
 
@@ -53,7 +53,7 @@ def episode_seeds(key, count: int) -> np.ndarray:
     so that nearby keys (``key(1)``, ``key(2)``) give far apart seeds; None gives 0 .. count - 1."""
     import jax
 
-    from sigmascope.files import is_prng_key
+    from sigmascope.util.keys import is_prng_key
 
     if key is None:
         return np.arange(count, dtype=np.int64)

@@ -74,7 +74,7 @@ class ActionMap:
 
 
 def _typed(key):
-    from sigmascope.files import is_prng_key
+    from sigmascope.util.keys import is_prng_key
 
     return key if is_prng_key(key) else jax.random.wrap_key_data(jnp.asarray(key, jnp.uint32))
 

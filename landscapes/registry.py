@@ -12,11 +12,11 @@ import dataclasses
 import functools
 from collections.abc import Callable
 
-from sigmascope.files import canonical_json
 from sigmascope.landscapes import references
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.landscapes.catalog import BUILT_IN
-from sigmascope.names import UnknownNameError  # re-exported: landscapes.UnknownNameError
+from sigmascope.util.files import canonical_json
+from sigmascope.util.names import UnknownNameError  # re-exported: landscapes.UnknownNameError
 
 _FACTORIES: dict[str, tuple[Callable[[], Landscape], frozenset[str], str]] = {}
 

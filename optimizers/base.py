@@ -37,9 +37,9 @@ from typing import Any, ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sigmascope.files import is_prng_key
 from sigmascope.optimizers import updates
 from sigmascope.optimizers.shaping import tree_sum
+from sigmascope.util.keys import is_prng_key
 
 UPDATE_RULE_SWEPT = ("learning_rate", "momentum")  # swept values that live in the optax state
 

@@ -28,9 +28,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sigmascope.files import RefusedFile, canonical_json, is_prng_key, parse_json, read_npz, write_atomically
 from sigmascope.optimizers import record_schema
 from sigmascope.optimizers.base import OptimizerError
+from sigmascope.util.files import RefusedFile, canonical_json, parse_json, read_npz, write_atomically
+from sigmascope.util.keys import is_prng_key
 
 FORMAT = "sigmascope-checkpoint"
 VERSION = 1

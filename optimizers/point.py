@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sigmascope.files import RefusedFile, npy_member, read_npy
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.base import OptimizerError
 from sigmascope.optimizers.records import SUFFIX, RunRecord
+from sigmascope.util.files import RefusedFile, npy_member, read_npy
 
 
 def point_record(landscape: Landscape, theta, source: str = "a parameter vector", label: str = "point") -> RunRecord:

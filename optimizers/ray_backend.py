@@ -33,7 +33,6 @@ from typing import Any
 
 import numpy as np
 
-from sigmascope.extras import require
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.optimizers.backends import (
     Backend,
@@ -43,6 +42,7 @@ from sigmascope.optimizers.backends import (
     evaluate_part,
     member,
 )
+from sigmascope.util.extras import require
 
 PARTS_PER_WORKER = 2  # parts per actor and generation: balances unequal episodes, costs a task each
 ACTOR_START_TIMEOUT = 120.0  # s for the actors to start (a landscape's model loaded, JAX imported)

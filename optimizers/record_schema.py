@@ -5,7 +5,7 @@ A record may come from someone else, so its description is checked as a typed pa
 ``validate(header)`` returns ``None`` or the first problem, naming the field by its path
 (``optimizer.sigma: expected a number or null, got a string``). Fields the schema does not name
 (an optimizer's own hyperparameters, a runner's notes) may hold any JSON value; their size and
-depth were bounded when the text was parsed (``sigmascope.files.parse_json``). The arrays'
+depth were bounded when the text was parsed (``sigmascope.util.files.parse_json``). The arrays'
 descriptions are checked against the members by ``records`` itself.
 """
 

@@ -45,8 +45,16 @@ from typing import Any
 
 import numpy as np
 
-from sigmascope.files import ARRAY_CAP, JSON_CAP, RefusedFile, npy_member, parse_json, shared_mode, write_atomically
 from sigmascope.optimizers import record_schema
+from sigmascope.util.files import (
+    ARRAY_CAP,
+    JSON_CAP,
+    RefusedFile,
+    npy_member,
+    parse_json,
+    shared_mode,
+    write_atomically,
+)
 
 FORMAT = "sigmascope-run-record"
 VERSION = 1

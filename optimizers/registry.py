@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import importlib
 
-from sigmascope.names import UnknownNameError
+from sigmascope.util.names import UnknownNameError
 
 # name -> (module under sigmascope.optimizers, class, description)
 CATALOG = {

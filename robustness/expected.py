@@ -22,9 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from sigmascope import optimizers
-from sigmascope.arrays import evenly_spaced
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.records import RunRecord
+from sigmascope.util.arrays import evenly_spaced
 
 SAMPLES = 100
 POINTS = 200  # iterations at which to estimate, at most (a screen shows no more)

@@ -51,8 +51,6 @@ from pathlib import Path
 import numpy as np
 
 from sigmascope import landscapes
-from sigmascope.extras import require
-from sigmascope.files import shared_mode, write_text
 from sigmascope.optimizers.records import RunRecord
 from sigmascope.robustness import figures
 from sigmascope.robustness import report_model as model
@@ -71,6 +69,8 @@ from sigmascope.robustness.report_model import (
     Report,
     Section,
 )
+from sigmascope.util.extras import require
+from sigmascope.util.files import shared_mode, write_text
 
 # The report's constants stay importable from here, as they always were.
 __all__ = ["FRAMES", "GRID", "LEVEL", "POINTS", "POPULATION_POINTS", "SWEEP", "VIOLIN_POINTS", "Report", "ReportError",

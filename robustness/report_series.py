@@ -15,7 +15,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sigmascope.arrays import decimate, evenly_spaced
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.records import RunRecord
 from sigmascope.robustness.expected import expected_fitness_along
@@ -27,6 +26,7 @@ from sigmascope.robustness.report_model import (
     Settings,
     Studies,
 )
+from sigmascope.util.arrays import decimate, evenly_spaced
 
 Group = Sequence[tuple[str, RunRecord]]  # one landscape's (source, record) pairs
 # Which stream of the study's seed each kind of draw takes (SeedSequence spawn keys).

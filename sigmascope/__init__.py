@@ -7,7 +7,8 @@ One package, in layers that import one way (``docs/design.md``):
 - ``sigmascope.robustness``: perturbation studies, robustness scores, statistics, reports;
 - ``sigmascope.viewer``: the browser viewer and rerun recordings (extras ``viewer``, ``rerun``);
 - ``sigmascope.hardware``: the physical pendulum, its emulator and driver (extra ``hardware``);
-- ``sigmascope.cli`` and ``sigmascope.recipes``: the command line and the papers' recipes.
+- ``sigmascope.cli`` and ``sigmascope.recipes``: the command line and the papers' recipes;
+- ``sigmascope.util``: the ground floor every layer may use (names, extras, files, arrays, keys).
 
 ``import sigmascope`` is cheap: a subpackage is imported the first time it is used
 (``sigmascope.landscapes.get("donut")``), so JAX starts only when something needs it.
@@ -23,7 +24,7 @@ try:
 except PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
 
-SUBPACKAGES = ("landscapes", "optimizers", "robustness", "viewer", "hardware", "recipes")
+SUBPACKAGES = ("landscapes", "optimizers", "robustness", "viewer", "hardware", "recipes", "util")
 __all__ = ["__version__", *SUBPACKAGES]
 
 

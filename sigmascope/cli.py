@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     named = _command_named(argv)
     args = build_parser(only=named if named in COMMANDS else "").parse_args(argv)
     try:
-        from sigmascope.extras import require
+        from sigmascope.util.extras import require
 
         for extra in COMMANDS[args.command].extras(args):  # before any work, not after it
             require(extra)
@@ -128,8 +128,8 @@ def _configure_jax() -> None:
 # imported are looked at: an error of a class whose module was never imported cannot have been
 # raised, and importing them to find out took 1.7 s (JAX) on the way to printing one line.
 USER_ERRORS = {
-    "sigmascope.commands.common": "UsageError", "sigmascope.extras": "MissingExtraError",
-    "sigmascope.names": "UnknownNameError", "sigmascope.optimizers.base": "OptimizerError",
+    "sigmascope.commands.common": "UsageError", "sigmascope.util.extras": "MissingExtraError",
+    "sigmascope.util.names": "UnknownNameError", "sigmascope.optimizers.base": "OptimizerError",
     "sigmascope.optimizers.records": "RecordError", "sigmascope.landscapes.base": "LandscapeError",
     "sigmascope.robustness.perturb": "RobustnessError", "sigmascope.robustness.report": "ReportError",
     "sigmascope.viewer.rerun_log": "RerunError", "sigmascope.viewer.server": "ViewerError",

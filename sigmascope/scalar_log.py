@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sigmascope.files import read_npz
+from sigmascope.util.files import read_npz
 
 # CSV column -> unit (the order of a row).
 COLUMNS: dict[str, str] = {

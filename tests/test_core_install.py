@@ -129,7 +129,7 @@ def test_the_command_itself_exits_2_with_the_one_line(core, tmp_path):
 
 def test_the_api_raises_an_import_error_that_names_the_extra(core, tmp_path):
     code = ("from sigmascope import landscapes\n"
-            "from sigmascope.extras import MissingExtraError\n"
+            "from sigmascope.util.extras import MissingExtraError\n"
             "try:\n    landscapes.get('humanoid')\n"
             "except MissingExtraError as error:\n    print(isinstance(error, ImportError), error.extra, error)\n")
     result = _run(core, ["-c", code], tmp_path, python=True)

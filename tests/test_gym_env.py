@@ -140,8 +140,8 @@ def test_observation_normalization_is_state_frozen_and_split_in_parts():
 
 
 def test_a_run_record_holds_what_rebuilds_the_landscape(tmp_path):
-    from sigmascope.files import canonical_json
     from sigmascope.optimizers import OpenES, RunRecord, run
+    from sigmascope.util.files import canonical_json
 
     landscape = make("CartPole-v1", normalize_observations=True)
     record = run(OpenES(sigma=0.1, population_size=4), landscape, 2, seed=0)

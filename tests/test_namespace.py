@@ -11,7 +11,7 @@ from pathlib import Path
 import sigmascope
 
 ROOT = Path(__file__).resolve().parent.parent
-LAYERS = ("landscapes", "optimizers", "robustness", "viewer", "hardware")
+LAYERS = ("landscapes", "optimizers", "robustness", "viewer", "hardware", "util")
 BARE_IMPORT = re.compile(rf'^\s*"?\s*(?:>>> )?(?:from|import)\s+({"|".join(LAYERS)})\b', re.M)
 
 
@@ -96,6 +96,9 @@ FORBIDDEN = {  # layer: the layers it must never import (docs/design.md, "Layers
     "robustness": {"viewer", "hardware", "recipes", "commands"},
     "viewer": {"hardware", "recipes", "commands"},
     "hardware": {"robustness", "viewer", "commands"},
+    # The ground floor imports nothing of sigmascope's but itself.
+    "util": {"landscapes", "optimizers", "robustness", "viewer", "hardware", "recipes", "commands", "cli",
+             "orchestration", "scalar_log"},
 }
 
 

@@ -36,7 +36,7 @@ def test_license_and_python_are_stated():
     assert project["requires-python"] == ">=3.11" and "Python 3.11 or newer" in (ROOT / "README.md").read_text()
 
 
-PACKAGE = ("sigmascope", "landscapes", "optimizers", "robustness", "viewer", "hardware")
+PACKAGE = ("sigmascope", "landscapes", "optimizers", "robustness", "viewer", "hardware", "util")
 MODULE_LINES, FUNCTION_LINES = 400, 60  # docs/design.md: small modules, functions that fit a screen
 
 

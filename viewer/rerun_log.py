@@ -29,10 +29,10 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from sigmascope.extras import require
-from sigmascope.files import shared_mode, write_atomically_by_name
 from sigmascope.landscapes.registry import for_record
 from sigmascope.optimizers.records import RunRecord
+from sigmascope.util.extras import require
+from sigmascope.util.files import shared_mode, write_atomically_by_name
 
 APPLICATION = "sigmascope"
 

@@ -40,9 +40,9 @@ from dataclasses import dataclass, field
 from http import HTTPStatus
 from urllib.parse import urlsplit
 
-from sigmascope.extras import require
 from sigmascope.landscapes.registry import for_record
 from sigmascope.optimizers.records import RunRecord
+from sigmascope.util.extras import require
 from sigmascope.viewer.landscape_view import LandscapeView
 from sigmascope.viewer.mujoco_view import MujocoView
 

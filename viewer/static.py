@@ -35,10 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sigmascope.arrays import evenly_spaced, strided
-from sigmascope.files import discard_temporaries, shared_mode, write_atomically
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.records import RunRecord
+from sigmascope.util.arrays import evenly_spaced, strided
+from sigmascope.util.files import discard_temporaries, shared_mode, write_atomically
 
 GRID = 400  # heatmap resolution per axis
 # Drawing thousands of points per line costs seconds and shows nothing more at this size.

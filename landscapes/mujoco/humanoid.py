@@ -36,7 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sigmascope.extras import require
 from sigmascope.landscapes.base import Landscape, Parts
 from sigmascope.landscapes.mujoco import bodies
 from sigmascope.landscapes.mujoco.dynamics import World, WorldBatch
@@ -47,6 +46,7 @@ from sigmascope.landscapes.mujoco.policy import (
     PolicyError,
     normalize,
 )
+from sigmascope.util.extras import require
 
 FRAME_SKIP = 5
 EPISODE_STEPS = 1000

@@ -57,12 +57,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sigmascope.extras import require
 from sigmascope.landscapes.base import Landscape
 from sigmascope.landscapes.mujoco import bodies
 from sigmascope.landscapes.mujoco.batch import BatchedPhysics
 from sigmascope.landscapes.mujoco.dynamics import World, WorldBatch
 from sigmascope.landscapes.mujoco.policy import Policy, PolicyError
+from sigmascope.util.extras import require
 
 HISTORY = 4  # (q, q') pairs the policy sees
 OBSERVED_OFFSET = 1.5 * np.pi  # q = phi + 3 pi / 2: the paper's frame, hanging at 1.5 pi

@@ -25,7 +25,7 @@ from sigmascope.commands.common import (
     progress_bars,
     wants_ray,
 )
-from sigmascope.files import write_text
+from sigmascope.util.files import write_text
 
 METHODS = {"trpo": "TRPO (Schulman et al. 2015) as OpenAI baselines' trpo_mpi runs it on MuJoCo",
            "ppo": "PPO (Schulman et al. 2017), clipped objective, as OpenAI baselines' ppo2"}

@@ -21,7 +21,7 @@ from sigmascope.commands.common import (
     wants_ray,
 )
 from sigmascope.commands.run import open_log
-from sigmascope.files import write_text
+from sigmascope.util.files import write_text
 
 NAME = "reproduce"
 HELP = "reproduce a paper's figures"

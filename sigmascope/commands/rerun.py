@@ -38,7 +38,7 @@ def _landscape(path: Path, record):
     """The landscape ``record`` ran on; a record whose landscape cannot be made is refused by
     its file's name (of many records, the user must know which one to leave out)."""
     from sigmascope.landscapes import LandscapeError, for_record
-    from sigmascope.names import UnknownNameError
+    from sigmascope.util.names import UnknownNameError
 
     try:
         return for_record(record)

@@ -17,7 +17,7 @@ from sigmascope.commands.common import (
     load_runs_and_points,
     share,
 )
-from sigmascope.files import write_text
+from sigmascope.util.files import write_text
 
 NAME = "robustness"
 HELP = "perturb each run's final mean (Lehman's robustness score) or its world (--dynamics)"

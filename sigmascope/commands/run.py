@@ -36,7 +36,7 @@ from sigmascope.commands.common import (
     trust_named,
     wants_ray,
 )
-from sigmascope.files import write_text
+from sigmascope.util.files import write_text
 
 NAME = "run"
 HELP = "run one optimizer on one landscape, one record per seed"

@@ -18,7 +18,7 @@ import dataclasses
 import importlib
 from types import ModuleType
 
-from sigmascope.names import UnknownNameError
+from sigmascope.util.names import UnknownNameError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,7 +27,7 @@ class Recipe:
     module: str  # the module under sigmascope.recipes
     budget: str = "iterations"  # what --iterations counts
     takes_backend: bool = False  # ask/tell runs a backend (Ray) can spread; the others are compiled calls
-    extras: tuple[str, ...] = ()  # optional parts it needs (sigmascope.extras), checked before any work
+    extras: tuple[str, ...] = ()  # optional parts it needs (sigmascope.util.extras), checked before any work
     # What --full runs instead of the default, scaled-down experiment ("": the recipe has no such
     # variant). A recipe that has one takes ``full`` in configurations, work_units and run_all.
     full: str = ""
