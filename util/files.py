@@ -1,6 +1,5 @@
-"""Writing files whole or not at all, reading files from someone else within bounds, the one
-canonical JSON form, and telling a JAX PRNG key from an array (checkpoints store key leaves as
-their key data): what every layer shares.
+"""Writing files whole or not at all, reading files from someone else within bounds, and the
+one canonical JSON form: what every layer shares.
 
 ``write_atomically`` serves run records, checkpoints, the command line's ``run.json`` and
 ``summary.json``, the rig's training checkpoint, the HTML report, ``robustness --out``'s JSON
@@ -224,15 +223,6 @@ def parse_json(text: bytes | str, *, what: str, cap: int = JSON_CAP) -> Any:
 def canonical_json(value: Any) -> str:
     """One JSON text per value (keys sorted, anything unknown as its str): for comparing configs."""
     return json.dumps(value, sort_keys=True, default=str)
-
-
-def is_prng_key(value: Any) -> bool:
-    """Whether ``value`` is a typed JAX PRNG key (JAX is imported only for a value that has a dtype)."""
-    if not hasattr(value, "dtype"):
-        return False
-    import jax
-
-    return jax.dtypes.issubdtype(value.dtype, jax.dtypes.prng_key)
 
 
 def _fsync_directory(folder: Path) -> None:
