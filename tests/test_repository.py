@@ -60,3 +60,114 @@ def test_modules_and_functions_stay_small():
                     if node.end_lineno - begins + 1 > FUNCTION_LINES:
                         long_functions.append(f"{name}:{node.lineno} {node.name}: {node.end_lineno - begins + 1} lines")
     assert long_modules == [] and long_functions == []
+
+
+def _modules() -> dict[str, Path]:
+    """Every module of the package by its dotted name, as pyproject.toml's ``package-dir`` maps
+    the folders (``landscapes/registry.py`` is ``sigmascope.landscapes.registry``); a package is
+    its ``__init__.py``."""
+    folders = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+    modules = {}
+    for dotted, folder in folders.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = path.relative_to(ROOT / folder).with_suffix("").parts
+            parts = parts[:-1] if parts[-1] == "__init__" else parts
+            modules.setdefault(".".join((dotted, *parts)), path)  # sigmascope/ does not hold landscapes/
+    return modules
+
+
+def _imported(tree, module: str, is_package: bool, modules) -> set[str]:
+    """The package's modules that ``module`` imports anywhere (a lazy import inside a function
+    is a dependency all the same), each named as specifically as the import allows: ``from
+    sigmascope.landscapes import references`` is the submodule, not the package that holds it, so
+    that a package importing its children and a child importing a sibling by the package's name
+    is not taken for a circle."""
+    import ast
+
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # relative: from the package this module is in (or is)
+                package = module.split(".")[: len(module.split(".")) - node.level + is_package]
+                base = ".".join(package + ([base] if base else []))
+            for alias in node.names:
+                found.add(f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base)
+    # `import sigmascope.a.b` of something not a module of ours (an attribute, another project): its
+    # longest prefix that is one of ours, if any.
+    resolved = set()
+    for name in found:
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        if name and name != module:
+            resolved.add(name)
+    return resolved
+
+
+def _import_graph() -> dict[str, set[str]]:
+    import ast
+
+    modules = _modules()
+    return {module: _imported(ast.parse(path.read_text()), module, path.name == "__init__.py", modules)
+            for module, path in modules.items()}
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, without
+    recursion: the graph has a few hundred modules), each sorted, in sorted order."""
+    index, low, on_stack, stack, components = {}, {}, set(), [], []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is None:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[node])
+                if low[node] == index[node]:
+                    component = []
+                    while True:
+                        member = stack.pop()
+                        on_stack.discard(member)
+                        component.append(member)
+                        if member == node:
+                            break
+                    if len(component) > 1:
+                        components.append(sorted(component))
+            elif child not in index:
+                index[child] = low[child] = len(index)
+                stack.append(child)
+                on_stack.add(child)
+                work.append((child, iter(sorted(graph[child]))))
+            elif child in on_stack:
+                low[node] = min(low[node], index[child])
+    return sorted(components)
+
+
+# The circles known today, each waiting for its own change; the test expects exactly these, so that
+# no new one appears and a circle undone leaves this list too.
+KNOWN_CYCLES = [
+    # control.py's loops annotate their argument as driver.Rig (an import under TYPE_CHECKING only,
+    # so none at run time), and the driver's Rig runs them: a Protocol of what the loops use would end it.
+    ["sigmascope.hardware.control", "sigmascope.hardware.driver"],
+    # functions.from_function trusts the function a user hands it (references.trust), and references
+    # rebuilds a record's module:function landscape with functions.from_function (lazily). landscapes/
+    # is another change's now.
+    ["sigmascope.landscapes.functions", "sigmascope.landscapes.references"],
+]
+
+
+def test_no_module_imports_itself_in_a_circle():
+    """No import circle among the package's modules: a circle works only in the order its
+    modules happen to be imported in, and it makes two modules one that neither says it is."""
+    cycles = _cycles(_import_graph())
+    shown = "\n".join(" <-> ".join(cycle) for cycle in cycles)
+    assert cycles == KNOWN_CYCLES, f"import circles (KNOWN_CYCLES lists the known ones):\n{shown}"

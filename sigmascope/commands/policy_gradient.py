@@ -12,20 +12,11 @@ seed (``optimizers.policy_gradient.on_ray``), to the records a local run writes.
 
 from __future__ import annotations
 
-import json
 import time
 
 from sigmascope.commands import hyperparameters
-from sigmascope.commands.common import (
-    UsageError,
-    backend,
-    check_writable,
-    console,
-    point,
-    progress_bars,
-    wants_ray,
-)
-from sigmascope.util.files import write_text
+from sigmascope.commands.common import UsageError, backend, console, point, progress_bars, wants_ray
+from sigmascope.commands.run_common import chosen_seeds, open_outputs, report_written
 
 METHODS = {"trpo": "TRPO (Schulman et al. 2015) as OpenAI baselines' trpo_mpi runs it on MuJoCo",
            "ppo": "PPO (Schulman et al. 2017), clipped objective, as OpenAI baselines' ppo2"}
@@ -44,7 +35,6 @@ def _refuse_what_does_not_apply(args) -> None:
 def run(args) -> int:
     """Every seed of ``args.optimizer`` on ``args.landscape``; records under ``args.out``."""
     from sigmascope import landscapes, scalar_log
-    from sigmascope.commands.run import RUN_FILE, _run_arguments, open_log
     from sigmascope.optimizers.policy_gradient.train import ENVIRONMENTS, rollouts_for, train
     from sigmascope.orchestration import record_name
 
@@ -55,10 +45,8 @@ def run(args) -> int:
     _refuse_what_does_not_apply(args)
     landscape = landscapes.get(args.landscape, args.landscape_args)
     rollouts_for(landscape, ENVIRONMENTS)  # not episodic: one line, before any work
-    seeds = args.seeds if args.seeds is not None else [args.seed if args.seed is not None else 0]
-    check_writable(args.out)
-    log = open_log(args.log)
-    write_text(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
+    seeds = chosen_seeds(args)
+    log = open_outputs(args)
     out, records, began = console(), [], time.perf_counter()
 
     def keep(record) -> None:
@@ -82,9 +70,5 @@ def run(args) -> int:
                 task = bars.add_task(f"{args.optimizer} seed {seed}", total=args.iterations)
                 keep(train(args.optimizer, landscapes.get(args.landscape, args.landscape_args), args.iterations,
                            seed=seed, progress=lambda done, total, task=task: bars.update(task, completed=done)))
-    print(f"wrote {len(records)} run record(s) to {args.out} in {time.perf_counter() - began:.1f} s")
-    if args.rerun:
-        from sigmascope.viewer import rerun_log
-
-        print(f"rerun recording {rerun_log.write(records, args.rerun)}")
+    report_written(args, records, began)  # no "scalars of N run(s)" line: ES runs print it, these never have
     return 0

@@ -20,7 +20,7 @@ from sigmascope.commands.common import (
     removed_if_refused,
     wants_ray,
 )
-from sigmascope.commands.run import open_log
+from sigmascope.commands.run_common import open_log
 from sigmascope.util.files import write_text
 
 NAME = "reproduce"

@@ -2,10 +2,11 @@
 
 The hyperparameter flags come from the optimizers' declarations (``commands.hyperparameters``);
 the runs themselves are ``sigmascope.orchestration``'s. ``--out DIR`` gets ``run.json``, the
-run's own arguments, so that ``run --resume DIR`` runs the same runs again: finished seeds are
-skipped, interrupted ones continue from their checkpoints. There is one run.json per folder, so a
-run of other arguments into a folder whose run is unfinished is refused (``_check_shared_out``);
-a run refused after its folder was made leaves no empty folder (``removed_if_refused``).
+run's own arguments (``commands.run_common``, which the trpo and ppo runs share), so that
+``run --resume DIR`` runs the same runs again: finished seeds are skipped, interrupted ones
+continue from their checkpoints. There is one run.json per folder, so a run of other arguments
+into a folder whose run is unfinished is refused (``_check_shared_out``); a run refused after
+its folder was made leaves no empty folder (``removed_if_refused``).
 
 ``--log DIR`` writes each run's per-iteration scalars as CSV (and TensorBoard event files with the
 tensorboard extra; ``sigmascope.scalar_log``), streamed while an ask/tell run goes. On a terminal,
@@ -26,7 +27,6 @@ from sigmascope.commands.common import (
     add_trust_flag,
     backend,
     check_output_file,
-    check_writable,
     parse_seeds,
     point,
     port,
@@ -36,11 +36,17 @@ from sigmascope.commands.common import (
     trust_named,
     wants_ray,
 )
-from sigmascope.util.files import write_text
+from sigmascope.commands.run_common import (
+    RUN_FILE,
+    chosen_seeds,
+    open_outputs,
+    report_written,
+    resumable,
+    run_arguments,
+)
 
 NAME = "run"
 HELP = "run one optimizer on one landscape, one record per seed"
-RUN_FILE = "run.json"  # in --out: what `run --resume` needs to run the same runs again
 # The run file of 0.2.0 (what its run ids were computed from).
 RUN_FILE_0_2 = {"landscape", "optimizer", "sigma", "learning_rate", "momentum", "population", "update", "shaping",
                 "weight_decay", "epsilon", "scheme", "alpha", "beta", "subspace", "radius", "order", "gamma",
@@ -84,17 +90,6 @@ def extras(args) -> list[str]:
     return ["viewer"] * bool(args.view) + ["rerun"] * bool(args.rerun) + ["ray"] * wants_ray(args)
 
 
-def _resumable() -> list[str]:
-    """The arguments run.json keeps: what the runs are, not how they are run."""
-    declared = [flag.dest for flag in hyperparameters.flags().values()]
-    return ["landscape", "landscape_args", "optimizer", *declared, "iterations", "population_every", "mean_every",
-            "seed", "seeds"]
-
-
-def _run_arguments(args) -> dict:
-    return {key: getattr(args, key) for key in _resumable()}
-
-
 def _resumed(args):
     """``args`` with the runs' own arguments read from --resume DIR's run.json; the backend and
     the checkpoint interval may change (the records do not depend on them)."""
@@ -114,9 +109,9 @@ def _resumed(args):
         raise UsageError(f"cannot read {args.resume / RUN_FILE}: {error}") from None
     # A flag added since the run file was written (an algorithm's new hyperparameter, landscape
     # arguments) was not given then: None. A key this version does not know is another program's.
-    if not isinstance(saved, dict) or not set(saved) <= set(_resumable()) or not ALWAYS_SAVED <= set(saved):
+    if not isinstance(saved, dict) or not set(saved) <= set(resumable()) or not ALWAYS_SAVED <= set(saved):
         raise UsageError(f"{args.resume / RUN_FILE} is not a run file of this version of sigmascope")
-    saved = {key: saved.get(key) for key in _resumable()}
+    saved = {key: saved.get(key) for key in resumable()}
     _check_trusted(saved.get("landscape"), args)
     vars(args).update(saved, out=args.resume)
     return args
@@ -142,7 +137,7 @@ def _plan(args):
 
     optimizer_class = optimizers.resolve(args.optimizer)
     optimizer = optimizer_class(**hyperparameters.chosen(args, optimizer_class, hyperparameters.flags()))
-    seeds = args.seeds if args.seeds is not None else [args.seed if args.seed is not None else 0]
+    seeds = chosen_seeds(args)
     if any(not 0 <= s < 2**32 for s in seeds):
         raise UsageError("seeds must be integers in [0, 2^32)")
     if args.population_every < 0:
@@ -151,7 +146,7 @@ def _plan(args):
         raise UsageError("--view streams fresh runs; resume without it, then `sigmascope view` the records")
     return RunPlan(landscape=args.landscape, landscape_args=args.landscape_args, optimizer=optimizer,
                    seeds=tuple(seeds), iterations=args.iterations,
-                   out=args.out, run_id=_run_id(_run_arguments(args)), population_every=args.population_every,
+                   out=args.out, run_id=_run_id(run_arguments(args)), population_every=args.population_every,
                    mean_every=args.mean_every, checkpoint_every=args.checkpoint_every)
 
 
@@ -180,8 +175,8 @@ def _check_shared_out(args) -> None:
         return  # not a run file this version reads: no run of ours to continue
     if not isinstance(saved, dict):
         return
-    saved = {key: saved.get(key) for key in _resumable()}
-    if saved == json.loads(json.dumps(_run_arguments(args))):  # as JSON: tuples are lists there
+    saved = {key: saved.get(key) for key in resumable()}
+    if saved == json.loads(json.dumps(run_arguments(args))):  # as JSON: tuples are lists there
         return
     unfinished = sorted((args.out / "checkpoints").glob(f"{_run_id(saved)}-seed*.ckpt.npz"))
     if unfinished:
@@ -216,9 +211,7 @@ def _runs(args) -> int:
     check_surrogates(plan.optimizer, [landscape])
     if args.view:
         _check_viewable(landscape)
-    check_writable(args.out)
-    log = open_log(args.log)
-    write_text(args.out / RUN_FILE, json.dumps(_run_arguments(args), indent=1))
+    log = open_outputs(args)
     done = orchestration.finished_seeds(plan, landscape) if args.resume else set()
     todo = [seed for seed in plan.seeds if seed not in done]
     if done:
@@ -242,13 +235,7 @@ def _runs(args) -> int:
             live_port = _run_live(args, plan, landscape, todo, chosen, finished, log)
         else:
             run_progress.execute(plan, todo, chosen, finished, landscape, log)
-    print(f"wrote {len(records)} run record(s) to {args.out} in {time.perf_counter() - began:.1f} s")
-    if log is not None:
-        print(f"scalars of {len(records)} run(s) in {args.log} ({log.formats})")
-    if args.rerun:
-        from sigmascope.viewer import rerun_log
-
-        print(f"rerun recording {rerun_log.write(records, args.rerun)}")
+    report_written(args, records, began, log)
     if args.view:  # the runs are over: their whole timelines, until Ctrl-C
         from sigmascope.viewer.server import view_runs
 
@@ -269,19 +256,6 @@ def _check_viewable(landscape) -> None:
     if landscape.dimension != 2 or landscape.box is None:
         raise UsageError(f"--view streams runs on 2-D landscapes; {landscape.name} is not one "
                          "(run without it; `sigmascope view` replays the records of MuJoCo tasks)")
-
-
-def open_log(folder: Path | None):
-    """The ``--log`` folder's writer (``sigmascope.scalar_log.ScalarLog``), or None without the
-    flag; an unwritable folder is a usage error before any work."""
-    if folder is None:
-        return None
-    from sigmascope.scalar_log import ScalarLog
-
-    try:
-        return ScalarLog(folder)
-    except OSError as error:
-        raise UsageError(f"cannot write to --log {folder}: {error.strerror or error}") from None
 
 
 def _run_live(args, plan, landscape, seeds, chosen, finished, log=None) -> int:
