@@ -15,7 +15,6 @@ import importlib
 
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.landscapes.functions import from_function
-from sigmascope.landscapes.references import trust
 from sigmascope.landscapes.registry import (
     UnknownNameError,
     describe,
@@ -26,13 +25,14 @@ from sigmascope.landscapes.registry import (
     register,
     tags,
 )
+from sigmascope.landscapes.trusted import trust
 
 # Imported on first use (PEP 562), so that listing and describing landscapes needs no JAX:
 # the Lehman formulas, and the modules of the built-in tasks.
 _LAZY = {"donut": "synthetic", "fleeting_peaks": "synthetic", "gradient_cliff": "synthetic",
          "gradient_gap": "synthetic", "narrowing_path": "synthetic"}
 _SUBMODULES = ("synthetic", "least_squares", "massspring", "mujoco", "gym_env", "jax_control", "classic_control",
-               "catalog", "references", "action_map")
+               "catalog", "references", "trusted", "action_map")
 
 
 def __getattr__(name: str):

@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from sigmascope.landscapes import references
 from sigmascope.landscapes.base import Landscape, LandscapeError
+from sigmascope.landscapes.trusted import trust
 
 
 def from_function(fn: Callable[[Any], Any], dimension: int, start=None, name: str | None = None, box=None,
@@ -57,7 +57,7 @@ def from_function(fn: Callable[[Any], Any], dimension: int, start=None, name: st
                  "description": description}
     where = _importable(fn)
     if where:  # the user handed us this function: records of it may import it again
-        references.trust(where)
+        trust(where)
     return Landscape(
         name=name,
         description=description or f"{name}, a user's function ({'maximized' if maximize else 'minimized'})",

@@ -39,37 +39,9 @@ from importlib import metadata
 from typing import Any
 
 from sigmascope.landscapes.base import Landscape, LandscapeError
+from sigmascope.landscapes.trusted import GYM, JAX, names_code, trust, trusted
 
 ENTRY_POINTS = "sigmascope.landscapes"
-GYM, JAX = "gym:", "jax:"
-
-# The module:attribute specs the user has named in this process: the only code a record's
-# reference may bring in (see the module's docstring).
-_NAMED_BY_USER: set[str] = set()
-
-
-def trust(spec: str) -> None:
-    """Let records whose landscape is ``spec`` (``module:attribute``, or ``gym:module:ENV_ID``)
-    import it: the user names the code, a file never does."""
-    if not isinstance(spec, str) or ":" not in spec:
-        raise LandscapeError(f"trust names a module:attribute (or gym:module:ENV_ID) spec, got {spec!r}")
-    _NAMED_BY_USER.add(spec)
-
-
-def trusted(spec: str) -> bool:
-    """Whether a file may make ``spec``: it names no code, or code the user has named."""
-    return not names_code(spec) or spec in _NAMED_BY_USER
-
-
-def names_code(spec: str) -> bool:
-    """Whether making ``spec`` imports a module it names: ``module:attribute``, or a gym id of
-    the form ``module:ENV_ID`` (gymnasium imports the module to register the environment)."""
-    if spec.startswith(JAX):
-        return False
-    if spec.startswith(GYM):
-        return ":" in spec[len(GYM):]
-    return ":" in spec
-
 
 def is_reference(spec: str) -> bool:
     """Whether ``spec`` names something other than a built-in landscape."""
@@ -81,7 +53,7 @@ def resolve(spec: str, args: dict | None = None) -> Landscape:
     The caller is the user (a flag, an API call): a ``module:attribute`` spec named here is
     trusted from then on, for the records made of it."""
     if isinstance(spec, str) and names_code(spec):
-        _NAMED_BY_USER.add(spec)
+        trust(spec)
     return _resolved(spec, args)
 
 
@@ -111,7 +83,7 @@ def from_reference(reference: dict) -> Landscape:
     spec, args = reference["spec"], reference.get("args")
     if args is not None and not isinstance(args, dict):
         raise LandscapeError(f"the record's landscape reference {spec!r} has arguments that are not an object")
-    if (names_code(spec) or reference.get("function")) and spec not in _NAMED_BY_USER:
+    if (names_code(spec) or reference.get("function")) and not trusted(spec):
         raise LandscapeError(f"the record's landscape {spec!r} is code to import, and sigmascope imports code only "
                              f"when you name it: if you trust it, pass --trust {spec} (in Python, "
                              f"landscapes.trust({spec!r}))")

@@ -11,6 +11,7 @@ import pytest
 
 from sigmascope import cli, landscapes, optimizers
 from sigmascope.landscapes import references
+from sigmascope.landscapes import trusted as trust_module
 
 FIXTURE = Path(__file__).parent / "data" / "records-v1" / "donut-openai-es-seed3.run.npz"
 
@@ -54,7 +55,7 @@ def evil_module(tmp_path, monkeypatch):
         f"import pathlib\npathlib.Path({str(marker)!r}).write_text('imported')\n"
         f"def make(**kwargs):\n    pathlib.Path({str(marker)!r}).write_text('called')\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setattr(references, "_NAMED_BY_USER", set())
+    monkeypatch.setattr(trust_module, "_NAMED_BY_USER", set())
     yield marker
     sys.modules.pop("evilmod", None)
 

@@ -158,10 +158,6 @@ KNOWN_CYCLES = [
     # control.py's loops annotate their argument as driver.Rig (an import under TYPE_CHECKING only,
     # so none at run time), and the driver's Rig runs them: a Protocol of what the loops use would end it.
     ["sigmascope.hardware.control", "sigmascope.hardware.driver"],
-    # functions.from_function trusts the function a user hands it (references.trust), and references
-    # rebuilds a record's module:function landscape with functions.from_function (lazily). landscapes/
-    # is another change's now.
-    ["sigmascope.landscapes.functions", "sigmascope.landscapes.references"],
 ]
 
 
