@@ -39,7 +39,7 @@ from importlib import metadata
 from typing import Any
 
 from sigmascope.landscapes.base import Landscape, LandscapeError
-from sigmascope.landscapes.trusted import GYM, JAX, names_code, trust, trusted
+from sigmascope.landscapes.trusted import GYM, JAX, named, names_code, trust, trusted
 
 ENTRY_POINTS = "sigmascope.landscapes"
 
@@ -83,18 +83,38 @@ def from_reference(reference: dict) -> Landscape:
     spec, args = reference["spec"], reference.get("args")
     if args is not None and not isinstance(args, dict):
         raise LandscapeError(f"the record's landscape reference {spec!r} has arguments that are not an object")
-    if (names_code(spec) or reference.get("function")) and not trusted(spec):
+    function = reference.get("function")
+    if function is not None and (function is not True or spec.startswith((GYM, JAX)) or ":" not in spec):
+        raise LandscapeError(f"the record's landscape reference {spec!r} is not one sigmascope wrote (a function "
+                             "reference names module:function)")
+    if not (named(spec) if function else trusted(spec)):
         raise LandscapeError(f"the record's landscape {spec!r} is code to import, and sigmascope imports code only "
                              f"when you name it: if you trust it, pass --trust {spec} (in Python, "
                              f"landscapes.trust({spec!r}))")
-    if reference.get("function"):
+    if function:
         from sigmascope.landscapes.functions import from_function
 
-        return from_function(_imported(spec), **(args or {}))
+        unknown = set(args or {}) - FUNCTION_ARGUMENTS
+        if unknown:
+            raise LandscapeError(f"the record's function landscape {spec!r} has arguments from_function does not "
+                                 f"take: {', '.join(sorted(map(str, unknown)))}")
+        dimension = (args or {}).get("dimension")
+        if type(dimension) is not int or not 1 <= dimension <= MAX_FUNCTION_DIMENSION:
+            raise LandscapeError(f"the record's function landscape {spec!r}: dimension must be an integer in "
+                                 f"[1, {MAX_FUNCTION_DIMENSION}], got {dimension!r:.40}")
+        try:
+            return from_function(_imported(spec), **(args or {}))
+        except (TypeError, ValueError) as error:  # the record's arguments do not fit from_function
+            raise LandscapeError(f"the record's function landscape {spec!r} cannot be made again: {error}") from None
     if not spec.startswith((GYM, JAX)) and ":" not in spec and spec not in entry_point_names():
-        raise LandscapeError(f"the record's landscape {spec!r} is neither built in nor registered by an installed "
-                             "package (install the package that provides it)")
+        raise LandscapeError(f"the record's landscape reference {spec!r} is not an installed package's landscape "
+                             "(install the package that provides it; a built-in landscape needs no reference)")
     return _resolved(spec, args)
+
+
+# What a record of a from_function landscape keeps as its arguments.
+FUNCTION_ARGUMENTS = {"dimension", "start", "name", "box", "maximize", "description"}
+MAX_FUNCTION_DIMENSION = 2**24  # parameters: 128 MB of float64 start point, far beyond any record of ours
 
 
 def entry_point_names() -> list[str]:

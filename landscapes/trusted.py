@@ -29,7 +29,13 @@ def trust(spec: str) -> None:
 
 def trusted(spec: str) -> bool:
     """Whether a file may make ``spec``: it names no code, or code the user has named."""
-    return not names_code(spec) or spec in _NAMED_BY_USER
+    return not names_code(spec) or named(spec)
+
+
+def named(spec: str) -> bool:
+    """Whether the user has named ``spec`` in this process (for a function reference, which is
+    code whatever its spec looks like)."""
+    return spec in _NAMED_BY_USER
 
 
 def names_code(spec: str) -> bool:

@@ -252,3 +252,30 @@ def test_a_records_environment_arguments_cannot_ask_for_a_giant_policy(tmp_path,
     assert re.search(message, line), line
     with pytest.raises(landscapes.LandscapeError, match=message):
         landscapes.get("gym:CartPole-v1", args)
+
+
+@pytest.mark.parametrize("spec", ["jax:_src.config.sys.exit", "jax:_src.config.os.system", "gym:os:system",
+                                  "jax:numpy.sum"])
+def test_a_function_reference_must_name_a_module_function_the_user_named(tmp_path, capsys, spec):
+    """A jax:/gym: spec names no code to the trust rule, so a function reference under one would
+    have walked jax's attributes to sys.exit or os.system: refused before anything is looked up."""
+    def edit(header):
+        header["landscape"]["reference"] = {"spec": spec, "function": True, "args": {"dimension": 2}}
+
+    path = rewritten(FIXTURE, tmp_path / "crafted.run.npz", edit)
+    line = one_line_exit_2(capsys, ["robustness", str(path), "--sigma", "0.05"])
+    assert str(path) in line and spec in line
+
+
+def test_a_trusted_function_references_arguments_are_checked(tmp_path, capsys, evil_module):
+    (tmp_path / "fnmod.py").write_text("import jax.numpy as jnp\ndef f(x):\n    return jnp.sum(x ** 2, axis=-1)\n")
+    for args, message in [({"dimension": 2, "bogus": 1}, "does not take: bogus"),
+                          ({"dimension": 10**9}, "dimension must be an integer in"),
+                          ({"dimension": 2, "box": [[0.0]]}, "cannot be made again")]:
+        def edit(header, args=args):
+            header["landscape"]["reference"] = {"spec": "fnmod:f", "function": True, "args": args}
+
+        path = rewritten(FIXTURE, tmp_path / "crafted.run.npz", edit)
+        line = one_line_exit_2(capsys, ["robustness", str(path), "--sigma", "0.05", "--trust", "fnmod:f"])
+        assert message in line, line
+    sys.modules.pop("fnmod", None)
