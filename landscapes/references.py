@@ -220,6 +220,10 @@ GYM_ONLY = {"normalize_observations": _flag, "threads": _count(1, 256, optional=
 JAX_ONLY = {"scale_observations": _flag}
 
 
+HIDDEN_WEIGHTS = 2**22  # between hidden layers: 4 million weights (32 MB), ten times Salimans' 256-256 humanoid
+EPISODE_STEPS = 10**6  # environment steps of one evaluation (episodes x steps), a thousand humanoid episodes
+
+
 def _check_environment_arguments(spec: str, args: dict) -> None:
     accepted = {**ENVIRONMENT_ARGUMENTS, **(GYM_ONLY if spec.startswith(GYM) else JAX_ONLY)}
     for name, value in args.items():
@@ -227,6 +231,16 @@ def _check_environment_arguments(spec: str, args: dict) -> None:
             raise LandscapeError(f"{spec!r} takes no argument {name!r}; it takes {', '.join(sorted(accepted))}")
         if not accepted[name](value):
             raise LandscapeError(f"{spec!r}: {name} must be {accepted[name].expected}, got {value!r:.80}")
+    # Each value within bounds is not enough: the policy and the evaluation must be too.
+    widths = list(args.get("hidden") or [])
+    weights = sum(a * b for a, b in zip(widths, widths[1:]))
+    if weights > HIDDEN_WEIGHTS:
+        raise LandscapeError(f"{spec!r}: hidden layers {widths} hold {weights} weights between them, more than "
+                             f"{HIDDEN_WEIGHTS}")
+    steps = args.get("episodes", 1) * (args.get("episode_steps") or 1000)
+    if steps > EPISODE_STEPS:
+        raise LandscapeError(f"{spec!r}: episodes x episode_steps is {steps} environment steps per evaluation, more "
+                             f"than {EPISODE_STEPS} (episode_steps counts as 1000 when not given)")
 
 
 def _check_json(spec: str, args: dict) -> None:

@@ -50,6 +50,7 @@ from sigmascope.util.files import (
     ARRAY_CAP,
     JSON_CAP,
     RefusedFile,
+    check_json_size,
     npy_member,
     parse_json,
     shared_mode,
@@ -201,9 +202,12 @@ class RunRecord:
                 for k, v in self.arrays.items()
             },
         }
+        text = json.dumps(header, indent=1, allow_nan=True)
+        _check_readable(text, path)
+
         def fill(handle) -> None:
             with zipfile.ZipFile(handle, "w", zipfile.ZIP_STORED) as archive:
-                archive.writestr("record.json", json.dumps(header, indent=1, allow_nan=True))
+                archive.writestr("record.json", text)
                 for name, array in self.arrays.items():
                     buffer = io.BytesIO()
                     np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
@@ -306,6 +310,18 @@ def _read_header(archive: zipfile.ZipFile, path: Path) -> dict:
     if problem is not None:
         raise RecordError(f"{path} is not a valid run record: {problem}")
     return header
+
+
+def _check_readable(text: str, path: Path) -> None:
+    """Refuse to write a record that ``load`` would refuse: the same bounds and the same schema."""
+    try:
+        check_json_size(text.encode("utf-8"), what="its record.json")
+    except RefusedFile as error:
+        raise RecordError(f"{path} would not load again, so it is not written: {error} (a start point of millions "
+                          "of parameters: keep it in the arrays, not in the landscape's config)") from None
+    problem = record_schema.validate(json.loads(text))
+    if problem is not None:
+        raise RecordError(f"{path} would not load again, so it is not written: {problem}")
 
 
 def _shown(value) -> str:

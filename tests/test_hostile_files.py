@@ -239,6 +239,8 @@ def test_a_truncated_checkpoint_is_one_line_on_resume(tmp_path, capsys):
     ({"episodes": 10**9}, "episodes must be an integer in \\[1, 10000\\]"),
     ({"hidden": 16}, "hidden must be a list"),
     ({"bogus": 1}, "takes no argument 'bogus'; it takes episode_steps, episodes, hidden"),
+    ({"hidden": [2048] * 8}, "hold 29360128 weights between them"),
+    ({"episodes": 10_000, "episode_steps": 1_000_000}, "episodes x episode_steps is 10000000000"),
 ])
 def test_a_records_environment_arguments_cannot_ask_for_a_giant_policy(tmp_path, capsys, args, message):
     def edit(header):
@@ -279,3 +281,36 @@ def test_a_trusted_function_references_arguments_are_checked(tmp_path, capsys, e
         line = one_line_exit_2(capsys, ["robustness", str(path), "--sigma", "0.05", "--trust", "fnmod:f"])
         assert message in line, line
     sys.modules.pop("fnmod", None)
+
+
+def test_millions_of_numbers_in_record_json_are_refused_before_parsing(tmp_path, capsys):
+    """Numbers cost 32 bytes each parsed, for 2 bytes of text: counted, as lists are."""
+    bomb = b'{"format": "sigmascope-run-record", "version": 1, "x": [' + b"1," * 9_000_000 + b"1]}"
+    path = rewritten(FIXTURE, tmp_path / "numbers.run.npz", header_bytes=bomb)
+    peak = peak_of(lambda: one_line_exit_2(capsys, ["inspect", str(path)]))
+    assert peak < 3 * len(bomb)
+
+
+def test_a_record_that_would_not_load_again_is_not_written(tmp_path):
+    record = optimizers.RunRecord.load(FIXTURE)
+    record.landscape = {**record.landscape, "name": "x" * 240}
+    with pytest.raises(optimizers.RecordError, match="would not load again.*landscape.name"):
+        record.save(tmp_path / "long")
+    assert not list(tmp_path.iterdir())
+
+
+def test_negative_extents_and_a_theta_without_its_landscape_are_refused_before_reading(tmp_path, capsys):
+    import io
+
+    import numpy as np
+
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (-2, -1)})
+    (tmp_path / "negative.npy").write_bytes(header.getvalue() + bytes(16))
+    line = one_line_exit_2(capsys, ["robustness", "--theta", str(tmp_path / "negative.npy"), "--landscape", "donut",
+                                    "--sigma", "0.05"])
+    assert "negative extent" in line
+    np.save(tmp_path / "big.npy", np.zeros(3_000_000))
+    peak = peak_of(lambda: one_line_exit_2(capsys, ["robustness", "--theta", str(tmp_path / "big.npy"),
+                                                    "--sigma", "0.05"]))
+    assert peak < 5 * 2**20

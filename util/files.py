@@ -30,9 +30,13 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 ARRAY_CAP = 4 * 2**30  # bytes of one array member, whatever the file says: no run of ours comes near it
-JSON_CAP = 64 * 2**20  # bytes of one JSON member (a record's description: its config and start point)
+JSON_CAP = 256 * 2**20  # bytes of one JSON member (a record's description: its config and start point)
 JSON_DEPTH = 64  # nesting of objects and lists; a record's deepest is under 10
 JSON_CONTAINERS = 100_000  # objects, lists and strings together; a start point is one list of numbers
+# Values (numbers and the rest, counted by their commas): 32 bytes of memory each, as Python
+# floats in a list, for 2-4 bytes of text. A record keeps its start point (n numbers, twice for
+# a from_function landscape), so this is what bounds n: 4 million parameters.
+JSON_VALUES = 8_000_000
 MEMBERS_CAP = 1_000  # members of one .npz: a record has at most 13, a checkpoint a few dozen
 
 
@@ -175,6 +179,8 @@ def read_npy(handle: BinaryIO, size: int, *, what: str, kinds: str = "biuf", cap
         if isinstance(error, MemoryError):
             raise
         raise RefusedFile(f"{what} has no readable .npy header ({error})") from None
+    if any(extent < 0 for extent in stored_shape):  # (-2, -1) holds 2 values by math.prod
+        raise RefusedFile(f"{what} declares a negative extent, {list(stored_shape)}")
     if stored_dtype.hasobject or stored_dtype.fields is not None or stored_dtype.kind not in kinds:
         raise RefusedFile(f"{what} holds {stored_dtype}; only plain numbers are read")
     if (shape is not None and tuple(stored_shape) != tuple(shape)) or (dtype is not None and stored_dtype != dtype):
@@ -191,17 +197,26 @@ def read_npy(handle: BinaryIO, size: int, *, what: str, kinds: str = "biuf", cap
     return np.frombuffer(data, dtype=stored_dtype).reshape(stored_shape, order="F" if fortran else "C").copy()
 
 
-def parse_json(text: bytes | str, *, what: str, cap: int = JSON_CAP) -> Any:
-    """The JSON value of ``text``, refused (``RefusedFile``) before parsing when it is larger than
-    ``cap`` bytes or would make more than ``JSON_CONTAINERS`` objects, lists and strings (a few
-    bytes of text each, tens of bytes of memory), and after parsing when it nests deeper than
-    ``JSON_DEPTH`` (whatever reads it next may recurse)."""
-    data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
+def check_json_size(data: bytes, *, what: str, cap: int = JSON_CAP) -> None:
+    """``RefusedFile`` unless ``parse_json`` would parse ``data`` (a writer checks what it writes
+    with it, so that it never writes a file its reader refuses)."""
     if len(data) > cap:
         raise RefusedFile(f"{what} is {len(data)} bytes, more than the {cap} any of ours needs")
     containers = data.count(b"[") + data.count(b"{") + data.count(b'"') // 2
     if containers > JSON_CONTAINERS:
         raise RefusedFile(f"{what} holds over {JSON_CONTAINERS} objects, lists and strings: not one of ours")
+    if data.count(b",") >= JSON_VALUES:
+        raise RefusedFile(f"{what} holds over {JSON_VALUES} values: not one of ours")
+
+
+def parse_json(text: bytes | str, *, what: str, cap: int = JSON_CAP) -> Any:
+    """The JSON value of ``text``, refused (``RefusedFile``) before parsing when it is larger than
+    ``cap`` bytes, would make more than ``JSON_CONTAINERS`` objects, lists and strings (a few
+    bytes of text each, tens of bytes of memory) or more than ``JSON_VALUES`` values, and after
+    parsing when it nests deeper than ``JSON_DEPTH`` (whatever reads it next may recurse). The
+    memory it takes is then at most a few hundred MB, whatever the text."""
+    data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
+    check_json_size(data, what=what, cap=cap)
     try:
         value = json.loads(data)
     except RecursionError:

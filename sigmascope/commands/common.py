@@ -235,12 +235,14 @@ def load_runs_and_points(args):
         raise UsageError("--landscape-args go with --landscape")
     if args.landscape is not None and not args.theta:
         raise UsageError("--landscape names the landscape of --theta points; give --theta FILE")
-    trust_named(args)
-    runs = [(str(path), record) for path, record in load_runs(args.runs, args)] if args.runs else []
+    trust_named(args)  # before any file is read: the runs', and a --theta record's own landscape
+    runs = [(str(path), record) for path, record in load_runs(args.runs)] if args.runs else []
     named = landscapes.get(args.landscape, args.landscape_args) if args.landscape is not None and args.theta else None
     for index, path in enumerate(args.theta or []):
         if not path.exists():
             raise UsageError(f"{path} does not exist")
+        if named is None and not path.name.endswith(".run.npz"):  # refused before the file is read
+            raise UsageError(f"--theta {path}: give --landscape SPEC, the landscape to evaluate it on")
         # The landscape first, when it is named: the file's array is then checked against its dimension.
         theta, record = load_point(path, None if named is None else named.dimension)
         if named is not None:  # each point on a landscape of its own, as made for it
