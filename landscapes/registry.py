@@ -105,6 +105,10 @@ def for_record(record) -> Landscape:
     landscape config, frozen at its ``landscape_state`` (observation statistics) if it has one.
     This is what every study, report and viewer of a record's solutions evaluates with."""
     landscape = from_config(record.landscape)
+    final_mean = getattr(record, "arrays", {}).get("final_mean")
+    if final_mean is not None and final_mean.shape != (landscape.dimension,):
+        raise LandscapeError(f"the record's means have {final_mean.shape[-1] if final_mean.ndim else 0} parameters; "
+                             f"its landscape {landscape.name!r} takes {landscape.dimension}")
     state = getattr(record, "landscape_state", None)
     if state is None:
         return landscape

@@ -11,6 +11,7 @@ descriptions are checked against the members by ``records`` itself.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -136,7 +137,33 @@ HEADER = fields(
 def validate(header: Any) -> str | None:
     """The first problem of ``header`` against the schema (the field's path and what is wrong),
     or None when it is a record's description."""
-    return check(header, "record.json", HEADER)
+    return check(header, "record.json", HEADER) or unprintable(header, "record.json")
+
+
+# Control characters (C0, DEL, C1) and lone surrogates: a terminal takes the first as commands
+# (an ANSI or OSC escape in a label would rewrite what the user sees) and no output stream can
+# encode the second. No record of ours holds either.
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\ud800-\udfff]")
+
+
+def unprintable(value: Any, name: str) -> str | None:
+    """The first string (key or value) of ``value`` that holds a control character or a lone
+    surrogate, or None. Iterative: ``value`` is bounded in depth, but need not be shallow."""
+    stack = [(value, name)]
+    while stack:
+        item, where = stack.pop()
+        if isinstance(item, str):
+            if _UNPRINTABLE.search(item):
+                return f"{where}: a string with a control character or an unpaired surrogate, {shown(item)}"
+        elif isinstance(item, dict):
+            for key, entry in item.items():
+                if _UNPRINTABLE.search(key):
+                    return f"{where}: a key with a control character or an unpaired surrogate, {shown(key)}"
+                stack.append((entry, f"{where}.{key}"))
+        elif isinstance(item, list):
+            stack.extend((entry, f"{where}[{i}]") for i, entry in enumerate(item)
+                         if isinstance(entry, (str, list, dict)))
+    return None
 
 
 def check(value: Any, name: str, rule: Rule) -> str | None:
@@ -146,3 +173,30 @@ def check(value: Any, name: str, rule: Rule) -> str | None:
     except _Invalid as problem:
         return str(problem)
     return None
+
+
+# The dtypes a record's arrays may have: numpy's names of the plain numbers (never an object or a
+# structured dtype, and never a string numpy would parse as one).
+DTYPES = {f"{kind}{size}" for kind, sizes in (("int", (8, 16, 32, 64)), ("uint", (8, 16, 32, 64)),
+                                             ("float", (16, 32, 64))) for size in sizes} | {"bool"}
+
+
+def array_problem(declared: dict) -> str | None:
+    """What a loaded record must hold beyond arrays of shapes that fit together, because every
+    reader relies on it: at least one iteration and one parameter, kept populations of at least
+    one candidate, and iteration indices that are integers. ``declared``: name -> (shape, dtype)."""
+    steps, dimension = declared["fitness"][0][0], declared["final_mean"][0][0]
+    if steps < 1 or dimension < 1:
+        return f"a record holds at least one iteration of at least one parameter, not {steps} of {dimension}"
+    if "population" in declared and 0 in declared["population"][0][:2]:
+        return f"kept populations must hold candidates, not {list(declared['population'][0])}"
+    for name in ("mean_iterations", "population_iterations"):
+        if name in declared and declared[name][1].kind not in "iu":
+            return f"{name} are iteration numbers, not {declared[name][1]}"
+    return None
+
+
+def shown(value) -> str:
+    """A value of a file, for a message: short, whatever it is."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

@@ -225,6 +225,9 @@ class RunRecord:
                 declared = _declared_arrays(header, path)
                 try:
                     check_shapes({name: shape for name, (shape, _) in declared.items()})
+                    problem = record_schema.array_problem(declared)
+                    if problem is not None:
+                        raise RecordError(problem)
                 except RecordError as error:
                     raise RecordError(f"{path} declares arrays that do not fit together: {error}") from None
                 room = path.stat().st_size  # what the members can hold at most, all together
@@ -303,8 +306,8 @@ def _read_header(archive: zipfile.ZipFile, path: Path) -> dict:
         raise RecordError(f"{path} is not a sigmascope run record")
     if header.get("version") != VERSION:
         raise RecordError(
-            f"{path} is a run record of version {_shown(header.get('version'))}; this sigmascope reads version "
-            f"{VERSION}"
+            f"{path} is a run record of version {record_schema.shown(header.get('version'))}; this sigmascope "
+            f"reads version {VERSION}"
         )
     problem = record_schema.validate(header)
     if problem is not None:
@@ -324,12 +327,6 @@ def _check_readable(text: str, path: Path) -> None:
         raise RecordError(f"{path} would not load again, so it is not written: {problem}")
 
 
-def _shown(value) -> str:
-    """A value of a file, for a message: short, whatever it is."""
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
-
-
 def _declared_arrays(header: dict, path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
     """The arrays record.json describes: name -> (shape, dtype), each of a known name, with
     non-negative integer extents and a plain numeric dtype (never an object one)."""
@@ -339,22 +336,16 @@ def _declared_arrays(header: dict, path: Path) -> dict[str, tuple[tuple[int, ...
     declared = {}
     for name, entry in described.items():
         if name not in ARRAY_DESCRIPTIONS:
-            raise RecordError(f"{path}: unknown array {_shown(name)}")
+            raise RecordError(f"{path}: unknown array {record_schema.shown(name)}")
         shape = entry.get("shape") if isinstance(entry, dict) else None
         if not isinstance(shape, list) or not all(type(s) is int and 0 <= s < 2**40 for s in shape) \
                 or len(shape) > 3:
             raise RecordError(f"{path}: array {name!r} has no valid shape")
-        if not isinstance(entry.get("dtype"), str) or entry["dtype"] not in _DTYPES:
-            raise RecordError(f"{path}: array {name!r} has dtype {_shown(entry.get('dtype'))}; records hold plain "
-                              "numbers only")
+        if not isinstance(entry.get("dtype"), str) or entry["dtype"] not in record_schema.DTYPES:
+            raise RecordError(f"{path}: array {name!r} has dtype {record_schema.shown(entry.get('dtype'))}; "
+                              "records hold plain numbers only")
         declared[name] = (tuple(shape), np.dtype(entry["dtype"]))
     return declared
-
-
-# The dtypes a record's arrays may have: numpy's names of the plain numbers (never an object or a
-# structured dtype, and never a string numpy would parse as one).
-_DTYPES = {str(np.dtype(f"{kind}{size}")) for kind, sizes in (("int", (8, 16, 32, 64)), ("uint", (8, 16, 32, 64)),
-                                                            ("float", (16, 32, 64))) for size in sizes} | {"bool"}
 
 
 def _read_member(archive: zipfile.ZipFile, path: Path, name: str, shape, dtype, room: int) -> np.ndarray:

@@ -314,3 +314,79 @@ def test_negative_extents_and_a_theta_without_its_landscape_are_refused_before_r
     peak = peak_of(lambda: one_line_exit_2(capsys, ["robustness", "--theta", str(tmp_path / "big.npy"),
                                                     "--sigma", "0.05"]))
     assert peak < 5 * 2**20
+
+
+# -- what passes the shapes but breaks a reader ------------------------------------------------------
+
+
+@pytest.mark.parametrize("field, value", [("label", "\x1b[31mred\x1b[0m"), ("runner", "\x1b]0;title\x07"),
+                                          ("label", "\ud800")])
+def test_control_characters_and_lone_surrogates_are_refused(tmp_path, capsys, field, value):
+    def edit(header):
+        header["run"][field] = value
+
+    path = tmp_path / "strings.run.npz"
+    with zipfile.ZipFile(FIXTURE) as archive:
+        members = {info.filename: archive.read(info) for info in archive.infolist()}
+    header = json.loads(members["record.json"])
+    edit(header)
+    members["record.json"] = json.dumps(header).encode()  # ensure_ascii: the escapes survive as \\u escapes
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    for command in (["inspect", str(path)], ["robustness", str(path), "--sigma", "0.05"]):
+        line = one_line_exit_2(capsys, command)
+        assert f"record.json.run.{field}: a string with a control character" in line and "\x1b" not in line
+
+
+def _with_arrays(**changes):
+    import numpy as np
+
+    record = optimizers.RunRecord.load(FIXTURE)
+    arrays = {**record.arrays, **{k: np.asarray(v) for k, v in changes.items()}}
+    return optimizers.RunRecord(record.landscape, record.optimizer, record.seed, arrays, record.final_fitness,
+                                record.final_expected_fitness, record.run)
+
+
+def test_records_a_reader_cannot_use_are_refused_at_load(tmp_path, capsys):
+    import numpy as np
+
+    empty = {k: np.zeros((0,) + v.shape[1:], v.dtype) for k, v in optimizers.RunRecord.load(FIXTURE).arrays.items()
+             if k not in ("final_mean", "population", "population_fitness", "population_iterations")}
+    record = optimizers.RunRecord.load(FIXTURE)
+    cases = {
+        "no iterations": optimizers.RunRecord(record.landscape, record.optimizer, 3,
+                                              {**empty, "final_mean": record.final_mean}, 0.0, 0.0),
+        "float population iterations": _with_arrays(population_iterations=[0.0, 5.0, 10.0, 15.0, 20.0]),
+        "empty populations": _with_arrays(population=np.zeros((5, 0, 2)), population_fitness=np.zeros((5, 0))),
+    }
+    messages = {"no iterations": "at least one iteration", "float population iterations": "iteration numbers",
+                "empty populations": "must hold candidates"}
+    for name, bad in cases.items():
+        path = bad.save(tmp_path / name.replace(" ", "-"))
+        line = one_line_exit_2(capsys, ["robustness", str(path), "--sigma", "0.05"])
+        assert messages[name] in line, (name, line)
+
+
+def test_means_of_another_dimension_than_the_landscapes_are_refused(tmp_path, capsys):
+    import numpy as np
+
+    record = optimizers.RunRecord.load(FIXTURE)
+    arrays = {**record.arrays, "mean": np.zeros((25, 3)), "final_mean": np.zeros(3),
+              "population": np.zeros((5, 8, 3))}
+    path = optimizers.RunRecord(record.landscape, record.optimizer, 3, arrays, 0.0, 0.0).save(tmp_path / "dim3")
+    rerun = ["rerun", str(path), "--out", str(tmp_path / "x.rrd")]
+    for command in (["robustness", str(path), "--sigma", "0.05"], rerun):
+        line = one_line_exit_2(capsys, command)
+        assert "have 3 parameters; its landscape 'donut' takes 2" in line
+
+
+def test_observation_statistics_of_mismatched_shapes_are_refused():
+    from sigmascope.landscapes.mujoco.policy import ObservationNormalizer
+
+    good = {"count": 4.0, "total": [1.0, 2.0], "total_squares": [1.0, 4.0]}
+    assert ObservationNormalizer.from_state(good).size == 2
+    for bad in ({**good, "total_squares": [1.0]}, {**good, "total": [[1.0, 2.0]], "total_squares": [[1.0, 4.0]]},
+                {**good, "count": float("nan")}, {**good, "count": -1.0}):
+        with pytest.raises(ValueError, match="observation statistics"):
+            ObservationNormalizer.from_state(bad)

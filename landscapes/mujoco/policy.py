@@ -210,8 +210,16 @@ class ObservationNormalizer:
 
     @classmethod
     def from_state(cls, state: dict) -> ObservationNormalizer:
+        """The statistics ``state()`` wrote, checked: a record's or a checkpoint's may come from
+        someone else (``ValueError`` for sums that are not two vectors of one size, or a count
+        that is not a finite number >= 0)."""
         total = np.asarray(state["total"], dtype=float)
-        return cls(total.size, float(state["count"]), total, np.asarray(state["total_squares"], dtype=float))
+        squares = np.asarray(state["total_squares"], dtype=float)
+        count = float(state["count"])
+        if total.ndim != 1 or squares.shape != total.shape or not np.isfinite(count) or count < 0:
+            raise ValueError(f"observation statistics must be two vectors of one size and a count >= 0, got "
+                             f"shapes {total.shape} and {squares.shape} and count {count}")
+        return cls(total.size, count, total, squares)
 
 
 def normalize(observations: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
