@@ -170,7 +170,10 @@ def export_pngs(report: Report, folder: Path) -> list[Path]:
 def _section(report: Report, name: str, group: list[tuple[str, RunRecord]]) -> Section:
     """One landscape's studies, statistics and figures (added to ``report.figures``)."""
     settings = report.settings
-    landscape = landscapes.for_record(group[0][1])  # the 2-D map and expected curves; studies restore each run's own
+    try:  # the 2-D map and expected curves; studies restore each run's own
+        landscape = landscapes.for_record(group[0][1])
+    except (landscapes.LandscapeError, landscapes.UnknownNameError) as error:  # of many records: which one
+        raise landscapes.LandscapeError(f"{group[0][0]}: {error}") from None
     labels = list(dict.fromkeys(record.label for _, record in group))
     colours = {label: figures.colour(i) for i, label in enumerate(labels)}
     baseline = model.choose_baseline(settings.baseline, [record for _, record in group])

@@ -96,7 +96,7 @@ def _by_landscape(loaded: Sequence[tuple[str, RunRecord]]):
     for members in groups.values():
         try:
             landscape = landscapes.for_record(loaded[members[0]][1])
-        except landscapes.LandscapeError as error:
+        except (landscapes.LandscapeError, landscapes.UnknownNameError) as error:
             raise landscapes.LandscapeError(f"{loaded[members[0]][0] or 'run'}: {error}") from None
         yield landscape, members
 

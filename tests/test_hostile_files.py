@@ -390,3 +390,13 @@ def test_observation_statistics_of_mismatched_shapes_are_refused():
                 {**good, "count": float("nan")}, {**good, "count": -1.0}):
         with pytest.raises(ValueError, match="observation statistics"):
             ObservationNormalizer.from_state(bad)
+
+
+@pytest.mark.parametrize("command", READERS, ids=[argv[0] for argv in READERS])
+def test_every_reader_names_the_record_whose_landscape_it_cannot_make(tmp_path, capsys, command):
+    def edit(header):
+        header["landscape"]["name"] = "no-such-landscape"
+
+    path = rewritten(FIXTURE, tmp_path / "unknown.run.npz", edit)
+    line = one_line_exit_2(capsys, [word.format(path=path, out=tmp_path / "out") for word in command])
+    assert line.startswith(f"sigmascope: error: {path}: unknown landscape 'no-such-landscape'"), line

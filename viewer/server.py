@@ -40,9 +40,11 @@ from dataclasses import dataclass, field
 from http import HTTPStatus
 from urllib.parse import urlsplit
 
+from sigmascope.landscapes.base import LandscapeError
 from sigmascope.landscapes.registry import for_record
 from sigmascope.optimizers.records import RunRecord
 from sigmascope.util.extras import require
+from sigmascope.util.names import UnknownNameError
 from sigmascope.viewer.landscape_view import LandscapeView
 from sigmascope.viewer.mujoco_view import MujocoView
 
@@ -303,7 +305,10 @@ def view_runs(runs: Sequence[tuple[str, RunRecord]], host: str = DEFAULT_HOST, p
     landscapes = {}
     skipped = set()
     for source, record in runs:
-        landscape = for_record(record)
+        try:
+            landscape = for_record(record)
+        except (LandscapeError, UnknownNameError) as error:  # of many records: say which one
+            raise ViewerError(f"{source}: {error}") from None
         drawable = (landscape.dimension == 2 and landscape.box is not None) or landscape.replayable
         if not drawable:
             skipped.add(landscape.name)
