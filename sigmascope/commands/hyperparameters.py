@@ -2,15 +2,39 @@
 declarations (``optimizers.base.hyperparameter``): one flag per constructor argument any
 registered optimizer exposes, its type from the field's, its help naming which optimizers take
 it, what it means to each, and their defaults. A flag given to an optimizer that does not take
-it is a usage error naming the flags that optimizer does take."""
+it is a usage error naming the flags that optimizer does take.
+
+``--population`` is at most ``POPULATION_CAP`` candidates (``population``), and so is the batch
+any optimizer asks for per iteration (``check_batch``: a GA's re-evaluations, DGS-ES's order
+times the dimension): a run of 10^12 candidates is a typo or a crafted run.json, and JAX would
+try to allocate it. The optimizers' own validation does not bound it (the Python API is theirs)."""
 
 from __future__ import annotations
 
 import dataclasses
 
-from sigmascope.commands.common import UsageError, number, positive_int
+from sigmascope.commands.common import UsageError, integer_in, number, positive_int
 
 UPDATE_RULE_FIELDS = ("learning_rate", "momentum", "update")  # meaningless where uses_update_rule is False
+POPULATION_CAP = 10**6  # candidates per iteration; the largest ES runs published use tens of thousands
+
+
+def population(text: str) -> int:
+    """--population: an integer in [1, POPULATION_CAP]."""
+    return integer_in(text, 1, POPULATION_CAP, f"a population of 1 to {POPULATION_CAP:,} candidates "
+                                              "(no ES run needs more)")
+
+
+def check_batch(optimizer, dimension: int, where: str = "") -> None:
+    """The candidates ``optimizer`` evaluates per iteration on ``dimension`` parameters are at
+    most ``POPULATION_CAP``; else a usage error (``where``: the run's source, for the message)."""
+    size = optimizer.population_size_for(dimension)
+    if size > POPULATION_CAP:
+        raise UsageError(f"{optimizer.name} would evaluate {size:,} candidates per iteration on {dimension} "
+                         f"parameters{where}; sigmascope runs at most {POPULATION_CAP:,}, more than any ES run needs")
+
+
+INT_TYPES = {"population_size": population}  # int hyperparameters with a type of their own
 
 
 @dataclasses.dataclass
@@ -91,7 +115,8 @@ def add_flags(parser, declared: dict[str, Flag]) -> None:
         elif flag.kind == "choice":
             parser.add_argument(flag.flag, choices=flag.choices, help=flag.help())
         else:
-            parser.add_argument(flag.flag, type=number if flag.kind == "float" else positive_int, help=flag.help())
+            kind = number if flag.kind == "float" else INT_TYPES.get(flag.argument, positive_int)
+            parser.add_argument(flag.flag, type=kind, help=flag.help())
 
 
 def chosen(args, optimizer_class, declared: dict[str, Flag]) -> dict:

@@ -6,7 +6,9 @@ run's own arguments (``commands.run_common``, which the trpo and ppo runs share)
 ``run --resume DIR`` runs the same runs again: finished seeds are skipped, interrupted ones
 continue from their checkpoints. There is one run.json per folder, so a run of other arguments
 into a folder whose run is unfinished is refused (``_check_shared_out``); a run refused after
-its folder was made leaves no empty folder (``removed_if_refused``).
+its folder was made leaves no empty folder (``removed_if_refused``). run.json may be someone
+else's (a shared folder): it is read within bounds and each value checked as its flag would be
+(``run_common.read_run_file``, with this parser's actions, ``_flags``).
 
 ``--log DIR`` writes each run's per-iteration scalars as CSV (and TensorBoard event files with the
 tensorboard extra; ``sigmascope.scalar_log``), streamed while an ask/tell run goes. On a terminal,
@@ -15,6 +17,7 @@ ask/tell runs also show a table of their latest iteration under the progress bar
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
 from pathlib import Path
@@ -40,8 +43,8 @@ from sigmascope.commands.run_common import (
     RUN_FILE,
     chosen_seeds,
     open_outputs,
+    read_run_file,
     report_written,
-    resumable,
     run_arguments,
 )
 
@@ -52,7 +55,6 @@ RUN_FILE_0_2 = {"landscape", "optimizer", "sigma", "learning_rate", "momentum", 
                 "weight_decay", "epsilon", "scheme", "alpha", "beta", "subspace", "radius", "order", "gamma",
                 "truncation", "diagonal", "mean_learning_rate", "elite_candidates", "elite_episodes", "iterations",
                 "population_every", "mean_every", "seed", "seeds"}
-ALWAYS_SAVED = {"landscape", "optimizer", "iterations", "population_every", "mean_every", "seed", "seeds"}
 LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
 
 
@@ -102,19 +104,19 @@ def _resumed(args):
     if given:
         raise UsageError(f"--resume takes the runs from {args.resume / RUN_FILE}; drop {', '.join(given)}")
     try:
-        saved = json.loads((args.resume / RUN_FILE).read_text())
+        saved = read_run_file(args.resume, _flags())
     except FileNotFoundError:
         raise UsageError(f"{args.resume} holds no {RUN_FILE}: not the --out of a `sigmascope run`") from None
-    except (OSError, ValueError) as error:
-        raise UsageError(f"cannot read {args.resume / RUN_FILE}: {error}") from None
-    # A flag added since the run file was written (an algorithm's new hyperparameter, landscape
-    # arguments) was not given then: None. A key this version does not know is another program's.
-    if not isinstance(saved, dict) or not set(saved) <= set(resumable()) or not ALWAYS_SAVED <= set(saved):
-        raise UsageError(f"{args.resume / RUN_FILE} is not a run file of this version of sigmascope")
-    saved = {key: saved.get(key) for key in resumable()}
-    _check_trusted(saved.get("landscape"), args)
+    _check_trusted(saved["landscape"], args)
     vars(args).update(saved, out=args.resume)
     return args
+
+
+def _flags() -> dict[str, argparse.Action]:
+    """The ``run`` parser's actions by dest: how each value of a run.json is checked."""
+    parser = argparse.ArgumentParser(add_help=False)
+    add_arguments(parser)
+    return {action.dest: action for action in parser._actions}
 
 
 def _check_trusted(spec, args) -> None:
@@ -170,12 +172,9 @@ def _check_shared_out(args) -> None:
     if not saved_file.is_file() or not any((args.out / "checkpoints").glob("*.ckpt.npz")):
         return
     try:
-        saved = json.loads(saved_file.read_text())
-    except (OSError, ValueError):
+        saved = read_run_file(args.out, _flags())
+    except (OSError, UsageError):
         return  # not a run file this version reads: no run of ours to continue
-    if not isinstance(saved, dict):
-        return
-    saved = {key: saved.get(key) for key in resumable()}
     if saved == json.loads(json.dumps(run_arguments(args))):  # as JSON: tuples are lists there
         return
     unfinished = sorted((args.out / "checkpoints").glob(f"{_run_id(saved)}-seed*.ckpt.npz"))
@@ -209,6 +208,8 @@ def _runs(args) -> int:
     landscape = landscapes.get(args.landscape, args.landscape_args)
     plan = _plan(args)
     check_surrogates(plan.optimizer, [landscape])
+    hyperparameters.check_batch(plan.optimizer, landscape.dimension,
+                                f" (from {args.resume / RUN_FILE})" if args.resume else "")
     if args.view:
         _check_viewable(landscape)
     log = open_outputs(args)

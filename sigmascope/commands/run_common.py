@@ -4,19 +4,30 @@ file in ``--out``, take the same seeds, open ``--log`` the same way and end the 
 "wrote N run record(s)" line, ``--rerun``'s recording). It lives in a module of its own so that
 ``run``, which hands trpo and ppo to ``policy_gradient``, is not imported back by it; ``reproduce``
 opens its ``--log`` here too.
+
+run.json may be someone else's (a shared folder), so ``read_run_file`` reads it as the command
+line reads its flags: within bounds (``util.files.parse_json``), and each value checked by its
+flag's own type and choices (``saved_value``), so that a crafted file is one line and exit 2,
+never a traceback or a run of absurd size.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
 from pathlib import Path
 
 from sigmascope.commands import hyperparameters
 from sigmascope.commands.common import UsageError, check_writable
-from sigmascope.util.files import write_text
+from sigmascope.util.files import RefusedFile, parse_json, write_text
 
 RUN_FILE = "run.json"  # in --out: what `run --resume` needs to run the same runs again
+RUN_FILE_CAP = 32 * 2**20  # bytes: a run.json of ours is a few kB (a million seeds, 7 MB)
+ALWAYS_SAVED = {"landscape", "optimizer", "iterations", "population_every", "mean_every", "seed", "seeds"}
+NEVER_NULL = {"landscape", "optimizer", "iterations", "population_every", "mean_every"}  # they have defaults
+SEED_LIMIT = 2**32
+LONGEST_VALUE = 1000  # characters of one value's text: a name, a spec or a number is far shorter
 
 
 def resumable() -> list[str]:
@@ -29,6 +40,99 @@ def resumable() -> list[str]:
 def run_arguments(args) -> dict:
     """The values of ``resumable()`` in ``args``: run.json's content, and what a run's id is made of."""
     return {key: getattr(args, key) for key in resumable()}
+
+
+def read_run_file(folder: Path, flags: dict[str, argparse.Action]) -> dict:
+    """The run arguments of ``folder``'s run.json (every key of ``resumable()``), read within
+    bounds and each value checked as its flag checks it (``flags``: the ``run`` parser's actions
+    by dest). FileNotFoundError when there is none; any other fault is one ``UsageError`` naming
+    the file (and the key)."""
+    path = folder / RUN_FILE
+    try:
+        with path.open("rb") as handle:
+            saved = parse_json(handle.read(RUN_FILE_CAP + 1), what=str(path), cap=RUN_FILE_CAP)
+    except FileNotFoundError:
+        raise
+    except RefusedFile as error:
+        raise UsageError(str(error)) from None
+    except OSError as error:
+        raise UsageError(f"cannot read {path}: {error.strerror or error}") from None
+    # A flag added since the run file was written (an algorithm's new hyperparameter, landscape
+    # arguments) was not given then: None. A key this version does not know is another program's.
+    if not isinstance(saved, dict) or not set(saved) <= set(resumable()) or not ALWAYS_SAVED <= set(saved):
+        raise UsageError(f"{path} is not a run file of this version of sigmascope")
+    checked = {}
+    for key in resumable():
+        try:
+            checked[key] = saved_value(key, saved.get(key), flags[key])
+        except ValueError as error:
+            raise UsageError(f"{path}: {key}: {error}") from None
+    if checked["seed"] is not None and checked["seeds"] is not None:
+        raise UsageError(f"{path}: seed and seeds: one or the other, as --seed and --seeds")
+    return checked
+
+
+def saved_value(key: str, value, action: argparse.Action):
+    """run.json's ``value`` for ``key``, checked as its flag (``action``) checks the text it is
+    given: its ``type`` applied to the value's text, its ``choices``; a switch is true or false,
+    ``seeds`` a list of distinct integers in [0, 2^32), ``landscape_args`` an object. None (not
+    given) where the flag has no default. ValueError saying what is wrong, in one line."""
+    flag = action.option_strings[0] if action.option_strings else key
+    if value is None:
+        if key in NEVER_NULL:
+            raise ValueError(f"is null; {flag} always has a value")
+        return None
+    if key == "seeds":
+        return _seeds(value)
+    if key == "landscape_args":
+        if not isinstance(value, dict):
+            raise ValueError(f"must be a JSON object (of keyword arguments) or null, got {_shown(value)}")
+        return value
+    if action.nargs == 0:  # a switch (store_true): true when it was given
+        if not isinstance(value, bool):
+            raise ValueError(f"must be true or false, as the switch {flag}, got {_shown(value)}")
+        return value
+    if action.type is None and not isinstance(value, str):
+        raise ValueError(f"must be a string, as {flag} takes, got {_shown(value)}")
+    text = value if isinstance(value, str) else json.dumps(value)
+    if len(text) > LONGEST_VALUE or not text.isprintable():
+        raise ValueError(f"is not a value of {flag}: {_shown(value)}")
+    value = _typed(action, text) if action.type is not None else text
+    if action.choices is not None and value not in action.choices:
+        raise ValueError(f"must be one of {', '.join(map(str, action.choices))}, as {flag} takes, got {value!r}")
+    if key == "seed" and not 0 <= value < SEED_LIMIT:  # what _plan checks of --seed
+        raise ValueError(f"must be an integer in [0, 2^32), got {value}")
+    if key == "population_every" and value < 0:
+        raise ValueError(f"must be >= 0, got {value}")
+    return value
+
+
+def _typed(action: argparse.Action, text: str):
+    """``text`` through the flag's type, whose refusal is argparse's message (``--sigma big``)."""
+    try:
+        return action.type(text)
+    except argparse.ArgumentTypeError as error:
+        raise ValueError(str(error)) from None
+    except (TypeError, ValueError):
+        expected = "an integer" if action.type is int else f"a {getattr(action.type, '__name__', 'value')}"
+        raise ValueError(f"expected {expected}, got {text!r}") from None
+
+
+def _seeds(value) -> list[int]:
+    if not isinstance(value, list) or not value:
+        raise ValueError(f"must be a list of seeds, as --seeds gives, got {_shown(value)}")
+    wrong = next((s for s in value if type(s) is not int or not 0 <= s < SEED_LIMIT), None)
+    if wrong is not None:
+        raise ValueError(f"must be integers in [0, 2^32), got {_shown(wrong)}")
+    if len(set(value)) != len(value):
+        raise ValueError("must be distinct, as --seeds gives them")
+    return value
+
+
+def _shown(value) -> str:
+    """A value of run.json as JSON, cut short: an error message is one line."""
+    text = json.dumps(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def chosen_seeds(args) -> list[int]:
