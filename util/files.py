@@ -49,22 +49,11 @@ def write_atomically(path: Path, fill: Callable[[BinaryIO], Any], mode: int | No
     """Write ``path`` whole or not at all: ``fill(binary file)`` writes a temporary file in the
     same folder, which is fsynced and renamed over ``path``. ``mode``: the file's permissions
     (None keeps mkstemp's private 0600, for checkpoints; ``shared_mode()`` for what others read)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        if mode is not None:
-            os.chmod(temporary, mode)
-        with os.fdopen(descriptor, "wb") as handle:
+    def by_name(temporary: Path) -> None:
+        with open(temporary, "wb") as handle:
             fill(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-    _fsync_directory(path.parent)
-    return path
+
+    return write_atomically_by_name(path, by_name, mode)
 
 
 def write_atomically_by_name(path: Path, fill: Callable[[Path], Any], mode: int | None = None) -> Path:

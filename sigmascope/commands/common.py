@@ -183,12 +183,12 @@ def add_trust_flag(parser) -> None:
 
 def trust_named(args) -> None:
     """The specs the user named on the command line (``--trust``, ``--landscape``) may be imported."""
-    from sigmascope.landscapes import references
+    from sigmascope.landscapes import LandscapeError, trust
 
     for spec in getattr(args, "trust", None) or []:
         try:
-            references.trust(spec)
-        except Exception as error:  # a LandscapeError: the flag's value is the user's to fix
+            trust(spec)
+        except LandscapeError as error:  # the flag's value is the user's to fix
             raise UsageError(f"--trust {spec}: {error}") from None
 
 
@@ -241,16 +241,14 @@ def load_runs_and_points(args):
     for index, path in enumerate(args.theta or []):
         if not path.exists():
             raise UsageError(f"{path} does not exist")
-        if named is None and not path.name.endswith(".run.npz"):  # refused before the file is read
+        # Refused before the file is read, or read against the named landscape's dimension.
+        if named is None and not path.name.endswith(".run.npz"):
             raise UsageError(f"--theta {path}: give --landscape SPEC, the landscape to evaluate it on")
-        # The landscape first, when it is named: the file's array is then checked against its dimension.
         theta, record = load_point(path, None if named is None else named.dimension)
         if named is not None:  # each point on a landscape of its own, as made for it
             landscape = named if index == 0 else landscapes.get(args.landscape, args.landscape_args)
-        elif record is not None:
+        else:  # a run record's final mean, on its own landscape
             landscape = landscapes.for_record(record)
-        else:
-            raise UsageError(f"--theta {path}: give --landscape SPEC, the landscape to evaluate it on")
         runs.append((str(path), point_record(landscape, theta, source=str(path), label=path.stem)))
     if not runs:
         raise UsageError("give run records or folders of them, or --theta FILE with --landscape SPEC")
