@@ -11,8 +11,9 @@ action is Gaussian noise N(0, 1) clipped to +-0.4, as at the start of a TRPO run
 falls within a few dozen steps: many resets). Observations are normalized with the landscape's
 starting statistics. Parts, each in a fresh process, ``--repeats`` times in rotated order:
 
-- ``sigmascope``: ``SteppedRollouts.for_humanoid`` (``optimizers.policy_gradient``): the 8 slots
-  of ``HumanoidSteps``, one MjData each, stepped by the task's 2 threads;
+- ``sigmascope``: ``SteppedRollouts`` (``optimizers.policy_gradient``) of the humanoid task: the
+  8 slots of its ``episode_slots`` (``HumanoidSlots``), one MjData each, stepped by the task's 2
+  threads;
 - ``sigmascope-1``: the same with one thread (``SIGMASCOPE_THREADS=1``);
 - ``loop``: written here: 8 ``gymnasium.make("Humanoid-v5", max_episode_steps=200)`` envs
   stepped one after another in a Python loop, the same numpy policy, noise, clip, normalization
@@ -62,7 +63,7 @@ def work_sigmascope(collections):
     jax, np, landscape, key, theta = _setup()
     from sigmascope.optimizers.policy_gradient.stepped_rollouts import SteppedRollouts
 
-    rollouts = SteppedRollouts.for_humanoid(landscape.task, ENVIRONMENTS)
+    rollouts = SteppedRollouts(landscape.task, ENVIRONMENTS)
     params = {"theta": theta, "log_std": np.zeros(rollouts.action_size)}
     environments = rollouts.start(key)
     returns, seconds = [], 0.0

@@ -13,8 +13,10 @@ gradient is correlated with the true fitness gradient (possibly biased). Guided-
 
 The contract comes in parts: the core above, and capabilities a landscape's ``task`` object may
 implement, each a small protocol: ``Stateful`` (it learns while evaluated, and says what as
-JSON), ``Replayable`` (it records episodes for viewers) and ``EvaluatedInParts`` (a batch can
-be split over workers). A plain function is a landscape with none of them.
+JSON), ``Replayable`` (it records episodes for viewers), ``EvaluatedInParts`` (a batch can
+be split over workers) and ``Episodic`` (its episodes can be stepped from outside, by the
+policy-gradient baselines; ``SteppedInJax``: as traceable functions). A plain function is a
+landscape with none of them.
 """
 
 from __future__ import annotations
@@ -88,6 +90,70 @@ class EvaluatedInParts(Protocol):
     def parts(self) -> Parts: ...
 
 
+@runtime_checkable
+class EpisodeSlots(Protocol):
+    """``count`` episodes of an ``Episodic`` task, stepped together one environment step per
+    call, each slot begun again when the caller says its episode ended:
+
+    - ``observations()`` (count, d): what every slot shows now, raw (before any normalization);
+    - ``restart(i, seed)``: slot i begins its next episode from reset seed ``seed`` (an int);
+      returns that episode's first observation (d,);
+    - ``step(actions)``: every slot takes one env step with its row of ``actions`` (the env's,
+      from ``Episodic.env_actions``); returns the rewards (count,), in the task's units, which
+      slots reached a terminal state (count,) and which the env truncated on its own (count,).
+      A slot whose physics turns unstable (non-finite, or MuJoCo's bad-acceleration warning)
+      terminates, with the task's worst fitness as the step's reward: the landscape's score of
+      an unstable episode, which a policy gradient then learns to avoid."""
+
+    def observations(self) -> np.ndarray: ...
+
+    def restart(self, i: int, seed: int) -> np.ndarray: ...
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
+class Episodic(Protocol):
+    """A task whose episodes a learner outside it can step, one environment step at a time: the
+    policy-gradient baselines (TRPO, PPO) collect their batches so, on the same episodes (physics,
+    observations, rewards, action map) the fitness scores.
+
+    - ``policy``: the network whose flat parameters are the landscape's points
+      (``mujoco.policy.Policy``): its outputs are a Gaussian's mean, or a category's logits;
+    - ``episode_steps``: the step limit (env steps), at which the caller truncates an episode;
+    - ``discrete``: whether an action is a category rather than a vector;
+    - ``normalizer``: the running observation statistics the policy's inputs are normalized with
+      (``mujoco.policy.ObservationNormalizer``), None when the policy sees them as they are;
+    - ``env_actions(actions)``: the env's actions for a batch of the policy's ((N, a) vectors, or
+      (N,) categories): the landscape's action map, clipped to the env's bounds;
+    - ``episode_slots(count, seed)``: ``count`` ``EpisodeSlots``; ``seed`` (an int) draws what
+      the slots draw of their own (a rig's sensor noise), reset seeds aside."""
+
+    policy: Any
+    episode_steps: int
+    discrete: bool
+    normalizer: Any
+
+    def env_actions(self, actions) -> Any: ...
+
+    def episode_slots(self, count: int, seed: int) -> EpisodeSlots: ...
+
+
+@runtime_checkable
+class SteppedInJax(Episodic, Protocol):
+    """An ``Episodic`` task of a pure-JAX landscape, whose steps are also traceable functions of
+    one episode's state, for a compiled collector to vmap and scan: ``reset(key)`` the state an
+    episode begins in, from a JAX key; ``observe(state)`` what the policy sees of it;
+    ``step(state, action, first) -> (state, reward, terminated)`` with the env's action (from
+    ``env_actions``, which is traceable too), where ``first`` says the state is reset's."""
+
+    def reset(self, key) -> Any: ...
+
+    def observe(self, state) -> Any: ...
+
+    def step(self, state, action, first) -> tuple[Any, Any, Any]: ...
+
+
 @dataclass(frozen=True, eq=False)
 class Landscape:
     """A fitness landscape over parameters theta of dimension ``dimension``.
@@ -109,7 +175,7 @@ class Landscape:
             with fresh noise each call); by default ``jax.grad(surrogate)``.
         constants: the formula's constants, recorded in run records and shown in docs.
         task: the object behind the landscape, offering any of the capabilities ``Stateful``,
-            ``Replayable`` and ``EvaluatedInParts`` (None: a plain function has none).
+            ``Replayable``, ``EvaluatedInParts`` and ``Episodic`` (None: a plain function has none).
         rebuild: a picklable ``() -> Landscape`` that makes this landscape afresh in another
             process (the registry sets it); workers of the Ray backend build theirs with it.
         reference: how a landscape that is not a built-in one is made again

@@ -39,6 +39,7 @@ import numpy as np
 
 from sigmascope.landscapes.action_map import ActionMap
 from sigmascope.landscapes.base import Landscape, LandscapeError, Parts
+from sigmascope.landscapes.gym_episodes import EpisodicGym, make_env
 from sigmascope.landscapes.mujoco.dynamics import WorldBatch
 from sigmascope.landscapes.mujoco.policy import NormalizedObservations
 from sigmascope.util.extras import require
@@ -60,15 +61,6 @@ def episode_seeds(key, count: int) -> np.ndarray:
     words = np.asarray(jax.random.key_data(key) if is_prng_key(key) else key, dtype=np.uint32).ravel()
     base = int(np.random.SeedSequence(words.tolist()).generate_state(1, np.uint64)[0]) % 2**62
     return (base + np.arange(count, dtype=np.int64)) % 2**62
-
-
-def make_env(env_id: str):
-    """One instance of ``env_id`` without gymnasium's TimeLimit, order enforcing and checker
-    (the episodes count their own steps), any other wrapper of its spec kept."""
-    import gymnasium
-
-    env = gymnasium.make(env_id, max_episode_steps=-1, disable_env_checker=True)
-    return env.env if isinstance(env, gymnasium.wrappers.OrderEnforcing) else env
 
 
 class GymEpisodes:
@@ -206,7 +198,7 @@ class _Lockstep:
             self.sums[2][rows] += 1
 
 
-class _GymLandscape:
+class _GymLandscape(EpisodicGym):
     """The landscape's functions over one ``GymEpisodes`` and one observation normalizer (None
     without normalization), which is its state; ``learning``: each fitness call updates the
     normalizer afterwards (a landscape frozen at a record's state does not)."""

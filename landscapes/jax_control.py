@@ -97,6 +97,29 @@ class ObservationScaling:
                 "half_width": self.half_width.tolist()}
 
 
+class _JaxSlots:
+    """``count`` episodes of a ``ControlEpisodes`` stepped from numpy (``base.EpisodeSlots``):
+    slot i's episode from ``jax.random.key(seed)``; the env does not truncate."""
+
+    def __init__(self, task: ControlEpisodes, count: int):
+        self.states, self.first = [None] * count, np.ones(count, bool)
+        self.reset, self.observe_one = jax.jit(task.reset), jax.jit(task.observe)
+        self.observe = jax.jit(jax.vmap(task.observe))
+        self.advance = jax.jit(jax.vmap(task.step))
+
+    def observations(self) -> np.ndarray:
+        return np.asarray(self.observe(jnp.stack(self.states)))
+
+    def restart(self, i: int, seed: int) -> np.ndarray:
+        self.states[i], self.first[i] = self.reset(jax.random.key(seed)), True
+        return np.asarray(self.observe_one(self.states[i]))
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        states, rewards, terminated = self.advance(jnp.stack(self.states), jnp.asarray(actions), self.first)
+        self.states, self.first[:] = list(states), False
+        return np.asarray(rewards), np.asarray(terminated), np.zeros(len(self.first), bool)
+
+
 class ControlEpisodes:
     """The task behind a ``jax:`` landscape: the environment, policy, action map, step limit,
     episodes per evaluation and observation scaling (None: none); its functions are traceable
@@ -112,6 +135,33 @@ class ControlEpisodes:
         """What the policy sees of ``state``: the observation, scaled when asked."""
         observation = self.env.observe(state)
         return observation if self.scaling is None else self.scaling(observation)
+
+    # SteppedInJax (base.py), for the policy-gradient baselines: the episodes the fitness scores,
+    # one step at a time; the policy sees what ``observe`` gives (no running normalizer).
+    normalizer = None
+
+    @property
+    def discrete(self) -> bool:
+        return self.actions.discrete
+
+    def env_actions(self, actions):
+        """The env's action for a policy action (a category, or u; traceable): the action map, clipped."""
+        space = self.actions.space
+        if self.discrete:
+            return actions + space.start
+        return jnp.clip(self.actions(actions), np.asarray(space.low, float), np.asarray(space.high, float))
+
+    def reset(self, key):
+        return self.env.reset(key, jnp.result_type(float))
+
+    def observe(self, state):
+        return self.policy_input(state)
+
+    def step(self, state, action, first):
+        return self.env.step(state, action, first)
+
+    def episode_slots(self, count: int, seed: int) -> _JaxSlots:
+        return _JaxSlots(self, count)
 
     def run(self, theta, state, record: bool = False) -> dict:
         """One episode of policy ``theta`` (n,) from ``state`` (as gymnasium's ``env.unwrapped.state``):

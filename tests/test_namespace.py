@@ -118,6 +118,49 @@ def test_the_layers_import_only_downwards():
     assert broken == []
 
 
+
+def _private_imports(source: str, layer: str) -> list[tuple[int, str]]:
+    """(line, what) of each import in ``source`` (a module of ``layer``) of a private name, or
+    from a private module, of another layer: a leading underscore that is not a dunder."""
+    import ast
+
+    def private(name):
+        return name.startswith("_") and not name.startswith("__")
+
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and node.level == 0:
+            modules, names = [node.module or ""], [alias.name for alias in node.names]
+        elif isinstance(node, ast.Import):
+            modules, names = [alias.name for alias in node.names], []
+        else:
+            continue
+        for module in modules:
+            parts = module.split(".")
+            if parts[0] != "sigmascope" or parts[1:2] == [layer]:
+                continue
+            found += [(node.lineno, f"{module}.{name}") for name in names if private(name)]
+            found += [(node.lineno, module)] if any(private(part) for part in parts[1:]) else []
+    return found
+
+
+def test_the_optimizers_import_no_private_name_of_another_layer():
+    """What a landscape keeps private (a leading underscore) stays its own: the optimizers ask a
+    task through the protocols of ``landscapes/base.py`` (``Episodic``), not its internals."""
+    broken = [f"{path.relative_to(ROOT)}:{line} imports {name}"
+              for path in sorted((ROOT / "optimizers").rglob("*.py"))
+              for line, name in _private_imports(path.read_text(), "optimizers")]
+    assert broken == []
+
+
+def test_the_private_import_check_catches_what_it_must():
+    source = ("from sigmascope.landscapes.mujoco.humanoid import WORST_FITNESS, _EpisodeBatch\n"
+              "def f():\n    from sigmascope.landscapes._hidden import x\n"
+              "from sigmascope.optimizers.base import _own\nfrom __future__ import annotations\n"
+              "from sigmascope.landscapes.base import __doc__\n")
+    assert _private_imports(source, "optimizers") == [
+        (1, "sigmascope.landscapes.mujoco.humanoid._EpisodeBatch"), (3, "sigmascope.landscapes._hidden")]
+
 def test_the_quick_commands_import_neither_jax_nor_mujoco(tmp_path):
     """``--help``, ``list`` and ``inspect`` answer from declarations and a record's file: the
     catalogs of landscapes and optimizers, not their modules (which import JAX and MuJoCo)."""

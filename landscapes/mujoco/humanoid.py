@@ -39,6 +39,7 @@ import numpy as np
 from sigmascope.landscapes.base import Landscape, Parts
 from sigmascope.landscapes.mujoco import bodies
 from sigmascope.landscapes.mujoco.dynamics import World, WorldBatch
+from sigmascope.landscapes.mujoco.humanoid_episodes import EpisodicHumanoid
 from sigmascope.landscapes.mujoco.policy import (
     NormalizedObservations,
     ObservationNormalizer,
@@ -280,10 +281,12 @@ def _episode_seeds(key, count: int) -> np.ndarray:
     return (base + np.arange(count, dtype=np.int64)) % 2**62
 
 
-class _HumanoidLandscape:
+class _HumanoidLandscape(EpisodicHumanoid):
     """The humanoid landscape's functions over one task and one observation normalizer (None
     without normalization), which is the landscape's state. ``learning``: each fitness call
     updates the normalizer afterwards (a landscape frozen at a record's state does not)."""
+
+    episode_batch, worst_fitness = _EpisodeBatch, WORST_FITNESS  # what its Episodic slots step
 
     def __init__(self, task: HumanoidTask, normalizer: ObservationNormalizer | None, learning: bool, name: str,
                  hidden: tuple[int, ...], normalize_observations: bool):
@@ -359,15 +362,9 @@ class _HumanoidLandscape:
 
     def landscape(self) -> Landscape:
         return Landscape(
-            name=self.name,
-            description=self.description(),
-            dimension=self.policy.size,
-            start=tuple(np.zeros(self.policy.size)),
-            fitness_fn=self.fitness,
-            deterministic=False,
-            pure_jax=False,
-            constants=self.constants(),
-            task=self,
+            name=self.name, description=self.description(), dimension=self.policy.size,
+            start=tuple(np.zeros(self.policy.size)), fitness_fn=self.fitness, deterministic=False, pure_jax=False,
+            constants=self.constants(), task=self,
         )
 
 

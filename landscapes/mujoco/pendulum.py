@@ -61,6 +61,7 @@ from sigmascope.landscapes.base import Landscape
 from sigmascope.landscapes.mujoco import bodies
 from sigmascope.landscapes.mujoco.batch import BatchedPhysics
 from sigmascope.landscapes.mujoco.dynamics import World, WorldBatch
+from sigmascope.landscapes.mujoco.pendulum_episodes import EpisodicSwingUp
 from sigmascope.landscapes.mujoco.policy import Policy, PolicyError
 from sigmascope.util.extras import require
 
@@ -315,8 +316,10 @@ def _surrogate_gradient(surrogate: str, policy: Policy, simulator: RigParameters
     return guide
 
 
-class _SwingUp:
+class _SwingUp(EpisodicSwingUp):
     """Fitness (-cost, J^2) and recorded episodes of the swing-up on one MuJoCo rig."""
+
+    observed_history, worst_fitness = _ObservedHistory, WORST_FITNESS  # what its Episodic slots step
 
     def __init__(self, task: PendulumRig):
         self.task = task

@@ -1,6 +1,6 @@
 """Rollouts of a stochastic policy for the policy-gradient baselines, on the same episodes the
 evolution strategies score: a ``jax:`` landscape's environment, policy network, action map and
-step limit (``landscapes.jax_control.ControlEpisodes``), N environments stepped together in one
+step limit (its task, a ``landscapes.base.SteppedInJax``), N environments stepped together in one
 compiled ``lax.scan``.
 
 The stochastic policy is the landscape's deterministic one with noise on its outputs y (the
@@ -25,7 +25,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from sigmascope.optimizers.policy_gradient.distributions import policy_distribution
 
@@ -63,15 +62,13 @@ class Trajectory(NamedTuple):
 
 
 class JaxRollouts:
-    """Collects ``Trajectory`` batches of a ``jax:`` landscape's task (``landscape.task``)."""
+    """Collects ``Trajectory`` batches of a ``jax:`` landscape's task (``landscape.task``, a
+    ``SteppedInJax``: its ``reset``, ``observe``, ``step`` and ``env_actions`` are traced)."""
 
     def __init__(self, task, environments: int):
         self.task, self.count = task, int(environments)
-        self.policy, self.action_size, self.normalizer = task.policy, task.actions.outputs, None
-        self.discrete = task.actions.discrete
-        space = task.actions.space
-        if not self.discrete:
-            self.low, self.high = np.asarray(space.low, float), np.asarray(space.high, float)
+        self.policy, self.action_size, self.normalizer = task.policy, task.policy.sizes[-1], task.normalizer
+        self.discrete = task.discrete
 
     @property
     def outputs(self):
@@ -83,17 +80,10 @@ class JaxRollouts:
         return jax.jit(self.collect, static_argnums=3)
 
     def start(self, key) -> Environments:
-        dtype = jnp.result_type(float)
         keys = jax.random.split(key, self.count)
-        states = jax.vmap(lambda k: self.task.env.reset(k, dtype))(keys)
-        zeros = jnp.zeros(self.count, dtype)
+        states = jax.vmap(self.task.reset)(keys)
+        zeros = jnp.zeros(self.count, jnp.result_type(float))
         return Environments(states, jnp.zeros(self.count, jnp.int32), zeros)
-
-    def env_action(self, action):
-        """What the environment gets for one policy action (a category, or u)."""
-        if self.discrete:
-            return action + self.task.actions.space.start
-        return jnp.clip(self.task.actions(action), self.low, self.high)
 
     def collect(self, params, environments: Environments, key, steps: int) -> tuple[Environments, Trajectory]:
         """``steps`` steps of every environment under the stochastic policy of ``params``
@@ -103,7 +93,7 @@ class JaxRollouts:
         def step(carry, key):
             states, elapsed, returns = carry
             action_key, reset_key = jax.random.split(key)
-            observations = jax.vmap(task.policy_input)(states)
+            observations = jax.vmap(task.observe)(states)
             distribution = policy_distribution(params, self.outputs, observations, self.discrete)
             if self.discrete:
                 actions = jax.random.categorical(action_key, distribution.logits)
@@ -111,13 +101,13 @@ class JaxRollouts:
                 noise = jax.random.normal(action_key, distribution.mean.shape, dtype)
                 actions = distribution.mean + jnp.exp(params["log_std"]) * noise
             first = elapsed == 0
-            moved, rewards, terminated = jax.vmap(lambda s, a, f: task.env.step(s, self.env_action(a), f))(
+            moved, rewards, terminated = jax.vmap(lambda s, a, f: task.step(s, task.env_actions(a), f))(
                 states, actions, first)
             elapsed, returns = elapsed + 1, returns + rewards
             ended = terminated | (elapsed >= task.episode_steps)
-            fresh = jax.vmap(lambda k: task.env.reset(k, dtype))(jax.random.split(reset_key, self.count))
+            fresh = jax.vmap(task.reset)(jax.random.split(reset_key, self.count))
             out = Trajectory(observations, actions, distribution.log_prob(actions), rewards, terminated, ended,
-                             jax.vmap(task.policy_input)(moved), jnp.where(ended, returns, jnp.nan))
+                             jax.vmap(task.observe)(moved), jnp.where(ended, returns, jnp.nan))
             carry = (jnp.where(ended[:, None], fresh, moved), jnp.where(ended, 0, elapsed),
                      jnp.where(ended, 0.0, returns))
             return carry, out

@@ -46,24 +46,17 @@ ENVIRONMENTS = 8  # parallel environments of a batch (baselines runs one per MPI
 
 
 def rollouts_for(landscape: Landscape, environments: int):
-    """The rollout collector of ``landscape`` (a ``jax:`` or ``gym:`` task, the humanoid, the
-    MuJoCo pendulum), or an error naming what is episodic."""
-    from sigmascope.landscapes.gym_env import GymEpisodes
-    from sigmascope.landscapes.jax_control import ControlEpisodes
-    from sigmascope.landscapes.mujoco.humanoid import HumanoidTask
-    from sigmascope.landscapes.mujoco.pendulum import PendulumRig
+    """The rollout collector of ``landscape``: compiled for a ``SteppedInJax`` task (``jax:``),
+    stepped from numpy for any other ``Episodic`` one (``gym:``, the humanoid, the MuJoCo
+    pendulum; ``landscapes.base``), or an error naming what is episodic."""
+    from sigmascope.landscapes.base import Episodic, SteppedInJax
     from sigmascope.optimizers.policy_gradient.stepped_rollouts import SteppedRollouts
 
     task = landscape.task
-    if isinstance(task, ControlEpisodes):
+    if isinstance(task, SteppedInJax):
         return JaxRollouts(task, environments)
-    episodes = getattr(task, "task", None)  # the episode runner behind a landscape's fitness
-    if isinstance(episodes, GymEpisodes):
-        return SteppedRollouts.for_gym(task, environments)
-    if isinstance(episodes, HumanoidTask):
-        return SteppedRollouts.for_humanoid(task, environments)
-    if isinstance(episodes, PendulumRig):
-        return SteppedRollouts.for_pendulum(task, environments)
+    if isinstance(task, Episodic):
+        return SteppedRollouts(task, environments)
     raise OptimizerError(f"trpo and ppo train policies on episodic landscapes (jax: and gym: tasks, the humanoid, "
                          f"the MuJoCo pendulum); {landscape.name!r} is not one")
 

@@ -1,0 +1,72 @@
+"""``Episodic`` for the MuJoCo pendulum swing-up (``base.Episodic``): the policy-gradient
+baselines step the rig's batched physics (all slots in one MuJoCo ``rollout`` call per control
+step), its observed history, sensor noise and actuation delay. A step's reward is its share of
+the swing-up cost, -(E_t - E_target)^2 in J^2, so an episode's return is the landscape's
+fitness. ``pendulum``'s landscape class mixes it in."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class PendulumSlots:
+    """``count`` slots of the MuJoCo pendulum rig (``PendulumRig``, ``EpisodeSlots``), each
+    episode from hanging at rest; ``seed`` draws the sensor noise, if the rig has any."""
+
+    def __init__(self, task, count: int, seed: int, observed_history, worst_fitness: float):
+        from sigmascope.landscapes.mujoco.batch import ActuationDelay, BatchedPhysics
+
+        self.rig = task.rig
+        self.physics = BatchedPhysics(task.model, count)
+        self.resting_state = self.physics.state[0].copy()
+        self.history = observed_history(count, 0.0, seed)  # noise-free history; the noise is drawn per reading here
+        self.resting_pairs = self.history.pairs[0].copy()
+        self.delay = ActuationDelay(self.rig.delay, count)
+        self.rng, self.worst = np.random.default_rng(seed), worst_fitness
+
+    def _read(self, pairs: np.ndarray) -> np.ndarray:
+        noise = self.rig.sensor_noise
+        return pairs + noise * self.rng.standard_normal(pairs.shape) if noise else pairs.copy()
+
+    def observations(self) -> np.ndarray:
+        return self._read(self.history.pairs)
+
+    def restart(self, i: int, seed: int) -> np.ndarray:
+        self.physics.state[i], self.history.pairs[i] = self.resting_state, self.resting_pairs
+        self.delay.pending[:, i] = 0.0
+        return self._read(self.history.pairs[i])
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        rig, physics = self.rig, self.physics
+        command = self.delay.apply(np.asarray(actions, float)[:, 0])
+        state = physics.step(command[:, None])
+        angle, velocity = state[:, physics.qpos_column].copy(), state[:, physics.qvel_column].copy()
+        self.history.push(angle, velocity)
+        with np.errstate(invalid="ignore", over="ignore"):
+            rewards = -(0.5 * rig.inertia * velocity ** 2 - rig.mgl * np.cos(angle)) ** 2  # J^2: the cost's step
+        unstable = ~np.isfinite(rewards)
+        return np.where(unstable, self.worst, rewards), unstable, np.zeros(len(unstable), bool)
+
+
+class EpisodicSwingUp:
+    """``Episodic`` of the swing-up landscape's functions (``pendulum``), whose ``task`` is the
+    ``PendulumRig`` and ``observed_history`` and ``worst_fitness`` the observation history class
+    of its episodes and an unstable step's reward: the policy outputs a current (A), clipped to
+    the limit, for ``rig.steps`` steps; no observation normalization."""
+
+    discrete, normalizer = False, None
+
+    @property
+    def policy(self):
+        return self.task.policy
+
+    @property
+    def episode_steps(self) -> int:
+        return self.task.rig.steps
+
+    def env_actions(self, actions) -> np.ndarray:
+        limit = self.task.rig.current_limit
+        return np.clip(actions, -limit, limit)
+
+    def episode_slots(self, count: int, seed: int) -> PendulumSlots:
+        return PendulumSlots(self.task, count, seed, self.observed_history, self.worst_fitness)
