@@ -203,6 +203,7 @@ def test_a_theta_npy_of_another_dimension_is_refused_before_its_data_is_read(tmp
     peak = peak_of(lambda: one_line_exit_2(capsys, ["robustness", "--theta", str(tmp_path / "big.npy"),
                                                     "--landscape", "donut", "--sigma", "0.05"]))
     assert peak < 5 * 2**20  # 24 MB of data never read
+    # A pickled object array, written here only to check that it is refused unread (never unpickled).
     np.save(tmp_path / "objects.npy", np.array([object()]), allow_pickle=True)
     line = one_line_exit_2(capsys, ["robustness", "--theta", str(tmp_path / "objects.npy"), "--landscape", "donut",
                                     "--sigma", "0.05"])

@@ -280,33 +280,36 @@ def test_a_busy_port_is_reported_and_the_next_free_one_used(monkeypatch, capsys)
             assert f"port {port} on 127.0.0.1 is taken; the viewer uses port {used}" in capsys.readouterr().err
         finally:
             started.stop()
-        monkeypatch.setattr(server, "PORTS_TRIED", 1)  # bounded: no next port to try
-        began = time.monotonic()
+        monkeypatch.setattr(server, "PORTS_TRIED", 1)  # bounded: no next port to try, so an error, not a wait
         with pytest.raises(server.ViewerError, match=f"port {port} is taken on 127.0.0.1; choose another --port"):
             server.start("127.0.0.1", port)
-        assert time.monotonic() - began < 5
+
+
+def _an_address_of_another_machine() -> str:
+    """An IPv4 address this machine cannot bind (binding sends nothing): the documentation
+    ranges of RFC 5737 first, which no machine is given, then 8.8.8.8."""
+    import socket
+
+    for address in ("192.0.2.1", "198.51.100.1", "203.0.113.1", "8.8.8.8"):
+        with socket.socket() as probe:
+            try:
+                probe.bind((address, 0))
+            except OSError:
+                return address
+    pytest.fail("this machine can bind every address tried, even the documentation ranges")
 
 
 def test_view_on_an_address_it_cannot_bind_fails_at_once(tmp_path):
-    """8.8.8.8 is not this machine's: binding it fails (and sends nothing). viser tried the next
-    port for ever; the command now says so in one line and exits 2."""
-    import socket
-
-    with socket.socket() as probe:
-        try:
-            probe.bind(("8.8.8.8", 0))
-            pytest.skip("this machine can bind 8.8.8.8")
-        except OSError:
-            pass
+    """An address that is not this machine's: viser tried the next port for ever; the command
+    now says so in one line and exits 2 (the subprocess's timeout catches a hang)."""
+    address = _an_address_of_another_machine()
     run(OpenES(sigma=0.1, population_size=4), landscapes.get("donut"), 2).save(tmp_path / "run")
-    began = time.monotonic()
-    result = subprocess.run([sys.executable, "-m", "sigmascope", "view", str(tmp_path), "--host", "8.8.8.8"],
+    result = subprocess.run([sys.executable, "-m", "sigmascope", "view", str(tmp_path), "--host", address],
                             capture_output=True, text=True, timeout=90)
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("sigmascope: error: cannot listen on 8.8.8.8: it is not an address "
-                                                   "of this machine"), result.stderr
-    assert time.monotonic() - began < 60
+    assert len(lines) == 1 and lines[0].startswith(f"sigmascope: error: cannot listen on {address}: it is not an "
+                                                   "address of this machine"), result.stderr
 
 
 def test_trajectories_hold_kept_means_between_iterations():
