@@ -61,21 +61,14 @@ exploration_floor in (0, 1/2].
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar, NamedTuple
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from sigmascope.optimizers import updates
-from sigmascope.optimizers.base import (
-    Optimizer,
-    OptimizerError,
-    State,
-    check_positive,
-    hyperparameter,
-    is_traced,
-    where_tree,
-)
+from sigmascope.optimizers.base import Optimizer, State, check_positive, hyperparameter, where_tree, within
+from sigmascope.optimizers.declarations import integer, population
 from sigmascope.optimizers.shaping import SHAPINGS
 
 
@@ -90,15 +83,6 @@ class ASEBOPending(NamedTuple):
     scales: jnp.ndarray  # (N,) c_i, the S^{-1} factor of each pair
     complement: jnp.ndarray  # (N,) whether pair i was drawn from the complement of U
     rank: jnp.ndarray  # k of the subspace sampled (0: isotropic)
-
-
-class ASEBOParams(NamedTuple):
-    """ASEBO's swept hyperparameters as its state holds them (one per run in a fused call)."""
-
-    explained_variance: Any
-    exploration_floor: Any
-    gradient_decay: Any
-    sigma: Any
 
 
 def active_subspace(gradients, weights, explained_variance):
@@ -126,61 +110,28 @@ def active_subspace(gradients, weights, explained_variance):
 @dataclasses.dataclass(frozen=True)
 class ASEBO(Optimizer):
     name: ClassVar[str] = "asebo"
-    swept: ClassVar[tuple[str, ...]] = (
-        "sigma", "explained_variance", "gradient_decay", "exploration_floor", "learning_rate", "momentum",
-    )
-    Params: ClassVar[type] = ASEBOParams
 
-    sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)")
-    population_size: int = hyperparameter(100, "2 N candidates: N antithetic pairs", flag="--population")
+    sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)", swept=True,
+                                  check=check_positive)
+    population_size: int = population(100, "2 N candidates: N antithetic pairs", even=True)
     shaping: str = hyperparameter("z_score", "fitness shaping", choices=tuple(SHAPINGS))
     explained_variance: float = hyperparameter(
-        0.995, "epsilon, the share of the gradient buffer's variance the active subspace explains, in (0, 1]")
-    gradient_decay: float = hyperparameter(0.99, "lambda, the PCA weight of a gradient per iteration of age, in (0, 1]")
-    history: int = hyperparameter(20, "m, the last gradient estimates kept for the PCA")
-    warmup: int = hyperparameter(20, "l, the first iterations that sense isotropically (OpenAI-ES)")
+        0.995, "epsilon, the share of the gradient buffer's variance the active subspace explains, in (0, 1]",
+        swept=True, check=within(0.0, 1.0, low_open=True))
+    gradient_decay: float = hyperparameter(0.99, "lambda, the PCA weight of a gradient per iteration of age, in (0, 1]",
+                                           swept=True, check=within(0.0, 1.0, low_open=True))
+    history: int = hyperparameter(20, "m, the last gradient estimates kept for the PCA", check=integer(1, label="m"))
+    warmup: int = hyperparameter(20, "l, the first iterations that sense isotropically (OpenAI-ES)",
+                                 check=integer(0, label="l"))
     exploration_floor: float = hyperparameter(
-        0.05, "least probability of a pair from the subspace's complement (and from the subspace), in (0, 0.5]")
+        0.05, "least probability of a pair from the subspace's complement (and from the subspace), in (0, 0.5]",
+        swept=True, check=within(0.0, 0.5, low_open=True))
     normalize: bool = hyperparameter(
         False, "rescale the estimate to length n before the update rule, as the authors' code and evosax do")
     learning_rate: float = hyperparameter(0.02, "step size of the update rule")
     update: str = hyperparameter("adam", "update rule", choices=updates.UPDATE_RULES)
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.shaping not in SHAPINGS:
-            raise OptimizerError(f"unknown shaping {self.shaping!r}; valid: {', '.join(SHAPINGS)}")
-        if not isinstance(self.population_size, int) or self.population_size < 2 or self.population_size % 2:
-            raise OptimizerError(
-                f"population_size must be an even integer >= 2 (antithetic pairs), got {self.population_size!r}"
-            )
-        if not isinstance(self.history, int) or self.history < 1:
-            raise OptimizerError(f"history (m) must be an integer >= 1, got {self.history!r}")
-        if not isinstance(self.warmup, int) or self.warmup < 0:
-            raise OptimizerError(f"warmup (l) must be an integer >= 0, got {self.warmup!r}")
-
-    def check_hyperparameters(self, values):
-        super().check_hyperparameters(values)
-        if "sigma" in values:
-            check_positive("sigma", values["sigma"])
-        bounds = {"explained_variance": (0.0, 1.0), "gradient_decay": (0.0, 1.0), "exploration_floor": (0.0, 0.5)}
-        for name, (low, high) in bounds.items():
-            value = values.get(name)
-            if value is not None and not is_traced(value) and not low < float(value) <= high:
-                raise OptimizerError(f"{name} must lie in ({low:g}, {high:g}], got {value!r}")
-
-    def population_size_for(self, dimension: int) -> int:
-        return self.population_size
-
-    def sigma_of(self, state: State):
-        return state.params.sigma
-
-    def _initial_pending(self, theta, dimension):
-        pairs = self.population_size // 2
-        return ASEBOPending(jnp.zeros((pairs, dimension), theta.dtype), jnp.ones((pairs,), theta.dtype),
-                            jnp.zeros((pairs,), bool), jnp.zeros((), jnp.int32))
-
-    def _initial_memory(self, theta, values):
+    def start(self, theta, values):
         return ASEBOMemory(jnp.zeros((self.history, theta.shape[0]), theta.dtype), jnp.zeros((), jnp.int32),
                            jnp.asarray(-1.0, theta.dtype))
 
@@ -203,7 +154,8 @@ class ASEBO(Optimizer):
         p = jnp.clip(jnp.where(stored < 0, isotropic, stored), floor, 1.0 - floor)
         return jnp.where(rank < dimension, p, 0.0).astype(state.mean.dtype)  # no complement: none from it
 
-    def _ask(self, state, key, surrogate_grad):
+    def sample(self, state, key, guide):
+        """Steps 1 and 2: N antithetic pairs theta +- sigma d_i; pending: the d_i and their c_i."""
         dimension, dtype = state.mean.shape[0], state.mean.dtype
         pairs = self.population_size // 2
         basis, rank = self.subspace(state)
@@ -233,20 +185,11 @@ class ASEBO(Optimizer):
         shaped = SHAPINGS[self.shaping](fitness)
         return (shaped[:pairs] - shaped[pairs:]) * state.pending.scales / (2 * pairs * state.params.sigma)
 
-    def _ascent_direction(self, state, candidates, fitness, finite):
-        gradient = self._coefficients(state, fitness) @ state.pending.directions
-        if not self.normalize:
-            return gradient
-        return gradient * (state.mean.shape[0] / (jnp.linalg.norm(gradient) + 1e-8))
-
-    def tell(self, state, candidates, fitness):
-        """The base's tell, then the buffer and p from the same cleaned fitness (under jit XLA
-        shares the work). The buffer keeps the estimate before ``normalize``, as the authors' code."""
-        new, info = super().tell(state, candidates, fitness)
-        _, fitness = self._validated(state, candidates, fitness)
-        finite = jnp.isfinite(fitness)
-        clean = jnp.where(finite, fitness, jnp.min(jnp.where(finite, fitness, jnp.inf)))
-        coefficients = self._coefficients(state, clean)
+    def direction(self, state, candidates, fitness, finite):
+        """Step 3's estimate (rescaled if ``normalize``), and the memory of steps 1 and 4: the
+        estimate before ``normalize`` joins the buffer, as in the authors' code, and p adapts to
+        its split; a population with no finite fitness leaves both as they were."""
+        coefficients = self._coefficients(state, fitness)
         gradient = coefficients @ state.pending.directions
         outside = jnp.where(state.pending.complement, coefficients, 0.0) @ state.pending.directions
         memory = ASEBOMemory(
@@ -254,7 +197,10 @@ class ASEBO(Optimizer):
             count=jnp.minimum(state.memory.count + 1, self.history),
             probability=self._adapted_probability(state, gradient - outside, outside),
         )
-        return new._replace(memory=where_tree(info.skipped, state.memory, memory)), info
+        memory = where_tree(jnp.any(finite), memory, state.memory)
+        if not self.normalize:
+            return gradient, memory
+        return gradient * (state.mean.shape[0] / (jnp.linalg.norm(gradient) + 1e-8)), memory
 
     def _adapted_probability(self, state, inside, outside):
         """Step 4: the p that minimises the variance of the estimate, from its split."""

@@ -1,4 +1,4 @@
-"""The optimizer contract, and the work every algorithm shares.
+"""The optimizer contract, and the template every algorithm fills in.
 
 An optimizer is a frozen description (its hyperparameters) plus an explicit ``State``:
 
@@ -9,9 +9,25 @@ An optimizer is a frozen description (its hyperparameters) plus an explicit ``St
 All three are pure JAX functions of their arguments, so the same code runs one evaluation at
 a time (a robot, a notebook) or fused under ``jax.jit`` + ``lax.scan`` + ``vmap``.
 
-The base class does what every algorithm needs and writes it once: hyperparameter checks,
-the non-finite-fitness policy, the optax update, evaluation counters and best
-tracking. An algorithm writes only ``_ask`` and ``_ascent_direction``.
+The template, in the spirit of evosax's ``_init``/``_ask``/``_tell``: an algorithm declares its
+hyperparameters (``hyperparameter(default, help, swept=..., check=...)``: declarations.py) and
+writes at most four methods, each a pure function of the state's pieces:
+
+- ``population_size_for(dimension)``: candidates per ask; by default its ``population_size``;
+- ``start(theta, values)``: its initial memory, what it keeps across iterations (default none);
+- ``sample(state, key, guide)``: ``(candidates, pending)``, pending being what tell needs of
+  this ask, and the new memory as a third element where asking changes it (Guided-ES's buffer);
+- ``direction(state, candidates, fitness, finite)``: the ascent direction the base's update rule
+  follows, and the new memory as a second element where telling changes it; or, for an
+  algorithm that follows no gradient (``uses_update_rule = False``: the GA),
+  ``evolve(state, candidates, fitness, finite)``: ``(mean, memory)``.
+
+The base does the rest once: ``init`` (the state; its pending is zeros of the shapes ``sample``
+returns, so a fused run's state has one structure from the first iteration), ``ask`` (the
+guide's checks, counter-based keys), ``tell`` (validation, the non-finite policy below, the
+optax update, counters, best tracking and ``Info``: ``tallied``), the declared checks, and
+``sigma_of`` (a swept ``sigma``, else 0). ``fitness`` reaches ``direction`` and ``evolve``
+cleaned; ``finite`` says which values were finite.
 
 An optimizer with termination criteria of its own (CMA-ES: pycma's ``es.stop()``) also says when
 a run is over: ``opt.stopped(state)`` is None to go on, or the criteria that fired. The ask/tell
@@ -22,99 +38,31 @@ included: it nearly always signals an overflow, not a miracle) is replaced by th
 fitness of the same population, so it ranks last and pulls nothing towards itself; the count
 is reported in ``Info.nonfinite``. When no fitness in a population is finite the mean, the
 update rule's state and the best are left unchanged and ``Info.skipped`` is true. NaN never
-reaches the mean.
+reaches the mean. The memory an algorithm returns is kept as it returns it: with ``finite`` all
+false it says what such a population means for it (ASEBO keeps its buffer; DGS-ES, whose points
+would be asked again, redraws its directions as for any stalled gradient). An algorithm that
+asks for no candidates (a step on the guide alone) moves when its direction is usable: finite
+and not zero.
 
-Hyperparameters named in ``swept`` live in the state, not in the description, so a fused run
-can vmap over them: ``opt.init(theta0, seed, sigma=s)`` overrides the description's value.
+Hyperparameters declared ``swept=True`` live in the state, not in the description, so a fused
+run can vmap over them: ``opt.init(theta0, seed, sigma=s)`` overrides the description's value.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
 
-from sigmascope.optimizers import updates
-from sigmascope.optimizers.shaping import tree_sum
+from sigmascope.optimizers import declarations, updates
+from sigmascope.optimizers.declarations import OptimizerError, check_positive, hyperparameter, is_traced, within
+from sigmascope.optimizers.state import Info, NoParams, State, cleaned, tallied, usable, where_tree
 from sigmascope.util.keys import is_prng_key
 
 UPDATE_RULE_SWEPT = ("learning_rate", "momentum")  # swept values that live in the optax state
-
-
-class OptimizerError(ValueError):
-    """A hyperparameter or call that cannot work; the message says what would."""
-
-
-class NoParams(NamedTuple):
-    """An algorithm without swept hyperparameters beyond the update rule's."""
-
-
-class State(NamedTuple):
-    """One state type for every algorithm; what differs is typed by the algorithm that owns it:
-    ``params`` is an instance of its ``Params`` (a NamedTuple), ``pending`` and ``memory`` of
-    the types its ``_ask`` and ``_initial_memory`` return (e.g. ``ga.Parents``,
-    ``dgs_es.DirectionalMemory``). Everything is a pytree of arrays, so a fused run vmaps it."""
-
-    mean: Any  # (n,) the current parameters: the search distribution's mean
-    key: Any  # the run's PRNG key: iteration t draws from fold_in(key, t), or hashes (key, t)
-    params: Any  # the algorithm's Params: swept hyperparameters other than the update rule's
-    update_state: Any  # optax state; holds learning_rate (and momentum) as injected values
-    pending: Any  # what ask leaves for tell (e.g. the noise of the candidates)
-    memory: Any  # what an algorithm keeps across iterations (e.g. Guided-ES's gradients)
-    iteration: Any  # completed tells
-    evaluations: Any  # fitness evaluations consumed so far
-    best_theta: Any  # best candidate seen (finite fitness only)
-    best_fitness: Any
-
-
-class Info(NamedTuple):
-    expected_fitness: Any  # mean of the population's finite fitness values
-    best_fitness: Any  # best finite fitness of this population (-inf if none)
-    nonfinite: Any  # how many fitness values were NaN or infinite
-    gradient_norm: Any  # norm of the ascent direction used
-    skipped: Any  # True when no fitness was finite and nothing moved
-
-
-def is_traced(value: Any) -> bool:
-    return isinstance(value, jax.core.Tracer)
-
-
-def check_positive(name: str, value: Any) -> None:
-    if is_traced(value):
-        return
-    v = float(value)
-    if not math.isfinite(v) or v <= 0:
-        raise OptimizerError(f"{name} must be a finite number > 0, got {value!r}")
-
-
-def check_nonnegative(name: str, value: Any) -> None:
-    if is_traced(value):
-        return
-    v = float(value)
-    if not math.isfinite(v) or v < 0:
-        raise OptimizerError(f"{name} must be a finite number >= 0, got {value!r}")
-
-
-def check_momentum(value: Any) -> None:
-    if is_traced(value):
-        return
-    v = float(value)
-    if not math.isfinite(v) or not 0 <= v < 1:
-        raise OptimizerError(f"momentum must lie in [0, 1), got {value!r}")
-
-
-def hyperparameter(default, help: str, flag: str | None = None, choices: tuple[str, ...] | None = None,
-                   command_line: bool = True):
-    """A hyperparameter of an optimizer: its default, what it means (with its units), and how the
-    command line sets it: ``--name-with-dashes`` unless ``flag``, a choice among ``choices`` for
-    a string, a switch for a bool; ``command_line=False`` keeps it to the Python API. The
-    ``sigmascope run`` flags are generated from these declarations (``commands.run``), so a new
-    algorithm's hyperparameters need no hand-written flag."""
-    return dataclasses.field(default=default, metadata={"help": help, "flag": flag, "choices": choices,
-                                                        "command_line": command_line})
+UPDATE_RULE_FIELDS = (*UPDATE_RULE_SWEPT, "update")  # meaningless where uses_update_rule is False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,19 +72,20 @@ class Optimizer:
     name: ClassVar[str]
     description: ClassVar[str]
     # Hyperparameters that live in the state (and can be vmapped by a fused run): the update
-    # rule's (in its optax state) and the algorithm's own, its ``Params``. Params' fields are in
-    # alphabetical order: the order a dict of them flattened in, which checkpoints keep.
-    swept: ClassVar[tuple[str, ...]] = ("learning_rate", "momentum")
+    # rule's (in its optax state) and the algorithm's own, its ``Params``. Both are made from the
+    # declarations (``swept=True``) when the subclass is; Params' fields are in alphabetical order.
+    swept: ClassVar[tuple[str, ...]] = UPDATE_RULE_SWEPT
     Params: ClassVar[type] = NoParams
     # Whether ask consumes a surrogate gradient (Guided-ES does).
     uses_surrogate: ClassVar[bool] = False
-    # Whether learning_rate, momentum and update mean anything (not for the GA).
+    # Whether learning_rate, momentum and update mean anything (not for the GA): direction or evolve.
     uses_update_rule: ClassVar[bool] = True
     # Whether ask and tell are pure JAX (CMA-ES wraps pycma and is not): fused runs need it.
     jittable: ClassVar[bool] = True
 
-    learning_rate: float = hyperparameter(0.01, "step size of the update rule")
-    momentum: float = hyperparameter(0.0, "heavy-ball momentum of the sgd rule, in [0, 1)")
+    learning_rate: float = hyperparameter(0.01, "step size of the update rule", swept=True, check=check_positive)
+    momentum: float = hyperparameter(0.0, "heavy-ball momentum of the sgd rule, in [0, 1)", swept=True,
+                                     check=within(0.0, 1.0, high_open=True))
     update: str = hyperparameter("sgd", "update rule", choices=updates.UPDATE_RULES)
     # Parameters per layer, in vector order, for the per-layer rule (Fromage, Bernstein et al.
     # 2020); None: one layer. The runners fill it from the landscape's ``constants["layers"]``.
@@ -150,7 +99,11 @@ class Optimizer:
 
         if "description" not in cls.__dict__ and cls.__dict__.get("name") in CATALOG:
             cls.description = CATALOG[cls.name][2]
+        if "swept" not in cls.__dict__:  # from the declarations (a class may still list them itself)
+            cls.swept = declarations.swept_names(cls, declarations.declared(cls), UPDATE_RULE_SWEPT)
         own = [name for name in cls.swept if name not in UPDATE_RULE_SWEPT]
+        if "Params" not in cls.__dict__:
+            cls.Params = declarations.params_type(cls, tuple(own))
         if list(cls.Params._fields) != sorted(own):
             raise TypeError(f"{cls.__name__}.Params must have the fields {sorted(own)} in this order")
 
@@ -165,32 +118,50 @@ class Optimizer:
             if not all(isinstance(size, int) and size > 0 for size in self.layers):
                 raise OptimizerError(f"layers must be positive parameter counts, got {self.layers!r}")
             object.__setattr__(self, "layers", tuple(self.layers))
+        unused = () if self.uses_update_rule else UPDATE_RULE_FIELDS
+        for name, (choices, check) in declarations.checks(type(self)).items():
+            if name in unused or name in self.swept:
+                continue
+            value = getattr(self, name)
+            if choices and value not in choices:
+                raise OptimizerError(f"unknown {name} {value!r}; valid: {', '.join(choices)}")
+            if check is not None:
+                check(name, value)
         self.check_hyperparameters({k: getattr(self, k) for k in self.swept})
 
-    # -- what subclasses provide -------------------------------------------------------------
+    # -- what an algorithm writes (at most four) -----------------------------------------------
 
     def population_size_for(self, dimension: int) -> int:
-        """Candidates per ask for parameters of this dimension."""
-        raise NotImplementedError
+        """Candidates per ask for parameters of this dimension: the ``population_size`` an
+        algorithm declares (``declarations.population``), unless it says otherwise."""
+        size = getattr(self, "population_size", None)
+        if size is None:
+            raise NotImplementedError(f"{type(self).__name__} declares no population_size: "
+                                      "write population_size_for(dimension)")
+        return size
 
-    def _ask(self, state: State, key, surrogate_grad) -> tuple[Any, Any]:
-        """(candidates (P, n), pending) for this iteration."""
-        raise NotImplementedError
-
-    def _ascent_direction(self, state: State, candidates, fitness, finite):
-        """Estimate of the fitness gradient (n,) from finite-cleaned ``fitness`` (P,)."""
-        raise NotImplementedError
-
-    def _initial_pending(self, theta, dimension: int):
-        raise NotImplementedError
-
-    def _initial_memory(self, theta, values: dict[str, Any]):
-        """What the algorithm keeps across iterations; ``values`` are this run's swept ones."""
+    def start(self, theta, values: dict[str, Any]):
+        """The initial memory, what the algorithm keeps across iterations; ``values`` are this
+        run's swept hyperparameters (e.g. DGS-ES's radii start at its swept ``radius``)."""
         return ()
 
-    def _remember(self, state: State, surrogate_grad):
-        """The memory for this iteration, before sampling (Guided-ES stores the gradient)."""
-        return state.memory
+    def sample(self, state: State, key, guide):
+        """``(candidates (P, n), pending)``, or ``(candidates, pending, memory)`` where asking
+        changes the memory. ``key`` is this iteration's (``fold_in(state.key, iteration)``);
+        ``guide`` the surrogate gradient (n,) for an algorithm that ``uses_surrogate``, else None."""
+        raise NotImplementedError
+
+    def direction(self, state: State, candidates, fitness, finite):
+        """Estimate of the fitness gradient (n,) from the cleaned ``fitness`` (P,), or
+        ``(direction, memory)`` where telling changes the memory. The update rule follows it."""
+        raise NotImplementedError
+
+    def evolve(self, state: State, candidates, fitness, finite):
+        """``(mean, memory)`` after this population, for an algorithm that follows no gradient
+        (``uses_update_rule = False``); the base keeps the mean when no fitness is finite."""
+        raise NotImplementedError
+
+    # -- what some algorithms refine -------------------------------------------------------------
 
     def noise_draws(self, state: State):
         """For candidates that are slices of the shared noise table (OpenES): (starts, signs) of
@@ -211,7 +182,10 @@ class Optimizer:
         return None
 
     def sigma_of(self, state: State):
-        """The search distribution's spread, for run records (0 where there is none)."""
+        """The search distribution's spread, for run records: a swept ``sigma`` (parameter
+        units), 0 where there is none."""
+        if "sigma" in self.Params._fields:
+            return state.params.sigma
         return jnp.zeros((), state.mean.dtype)
 
     @classmethod
@@ -222,16 +196,19 @@ class Optimizer:
         return sigma
 
     def check_hyperparameters(self, values: dict[str, Any]) -> None:
-        """Raise ``OptimizerError`` for values that cannot work (skips traced values)."""
-        if "learning_rate" in values:
-            check_positive("learning_rate", values["learning_rate"])
-        if "momentum" in values:
-            check_momentum(values["momentum"])
-            if not is_traced(values["momentum"]):
-                if self.update not in updates.WITH_MOMENTUM and float(values["momentum"]):
-                    raise OptimizerError("momentum applies to the sgd and momentum update rules only")
-                if self.update == "momentum" and not float(values["momentum"]):
-                    raise OptimizerError("the momentum update rule needs a momentum > 0 (e.g. 0.9)")
+        """Raise ``OptimizerError`` for swept values that cannot work, by their declared checks
+        (which skip traced values); an algorithm adds checks across values here."""
+        declared = declarations.checks(type(self))
+        for name, value in values.items():
+            check = declared[name][1] if name in declared else None
+            if check is not None:
+                check(name, value)
+        momentum = values.get("momentum")
+        if momentum is not None and not is_traced(momentum):
+            if self.update not in updates.WITH_MOMENTUM and float(momentum):
+                raise OptimizerError("momentum applies to the sgd and momentum update rules only")
+            if self.update == "momentum" and not float(momentum):
+                raise OptimizerError("the momentum update rule needs a momentum > 0 (e.g. 0.9)")
 
     def parameter_dtype(self, dtype, epsilons=()):
         """The precision runs of this optimizer need, given the one asked for."""
@@ -276,18 +253,23 @@ class Optimizer:
         update_state = updates.init(rule, theta, **{k: v for k, v in values.items() if k in UPDATE_RULE_SWEPT})
         params = self.Params(**{k: jnp.asarray(v, dtype=theta.dtype) for k, v in values.items()
                                 if k not in UPDATE_RULE_SWEPT})
-        return State(
+        state = State(
             mean=theta,
             key=key,
             params=params,
             update_state=update_state,
-            pending=self._initial_pending(theta, theta.shape[0]),
-            memory=self._initial_memory(theta, values),
+            pending=(),
+            memory=self.start(theta, values),
             iteration=jnp.zeros((), jnp.int32),
             evaluations=jnp.zeros((), jnp.int32),
             best_theta=theta,
             best_fitness=jnp.array(-jnp.inf, dtype=theta.dtype),
         )
+        # Zeros of the shapes an ask leaves: the state has one structure before and after asks,
+        # as lax.scan's carry must. eval_shape only traces sample; it computes nothing.
+        guide = jnp.zeros_like(theta) if self.uses_surrogate else None
+        shapes = jax.eval_shape(lambda s: self._sampled(s, guide)[1], state)
+        return state._replace(pending=jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes))
 
     def ask(self, state: State, surrogate_grad=None) -> tuple[Any, State]:
         """Candidates (P, n) to evaluate next, and the state that remembers them."""
@@ -301,30 +283,37 @@ class Optimizer:
                 raise OptimizerError(
                     f"the surrogate gradient must have shape {state.mean.shape}, got {surrogate_grad.shape}"
                 )
-        state = state._replace(memory=self._remember(state, surrogate_grad))
+        candidates, pending, memory = self._sampled(state, surrogate_grad)
+        return candidates, state._replace(pending=pending, memory=memory)
+
+    def _sampled(self, state: State, guide):
+        """``sample``'s candidates, pending and memory (the state's, when it returns none)."""
         # Counter-based randomness: iteration t draws from fold_in(key, t) (or, for the
         # noise-table ES, from a hash of the key and t), so a run can be replayed or resumed
         # from any iteration. Where it goes unused, XLA drops the fold_in.
-        sample_key = jax.random.fold_in(state.key, state.iteration)
-        candidates, pending = self._ask(state, sample_key, surrogate_grad)
-        return candidates, state._replace(pending=pending)
+        sampled = self.sample(state, jax.random.fold_in(state.key, state.iteration), guide)
+        return sampled if len(sampled) == 3 else (*sampled, state.memory)
 
     def tell(self, state: State, candidates, fitness) -> tuple[State, Info]:
         """Update from the fitness (to be maximized) of the candidates of the last ask."""
         candidates, fitness = self._validated(state, candidates, fitness)
         finite = jnp.isfinite(fitness)
-        any_finite = jnp.any(finite)
-        worst = jnp.min(jnp.where(finite, fitness, jnp.inf))
-        clean = jnp.where(finite, fitness, worst)
-
-        direction = self._ascent_direction(state, candidates, clean, finite)
-        direction = jnp.where(any_finite, direction, 0.0)
-
+        clean = cleaned(fitness, finite)
+        if not self.uses_update_rule:
+            mean, memory = self.evolve(state, candidates, clean, finite)
+            moved = jnp.any(finite)
+            state, info = tallied(state, candidates, fitness, jnp.zeros((), state.mean.dtype), moved)
+            return state._replace(mean=jnp.where(moved, mean, state.mean), memory=memory), info
+        told = self.direction(state, candidates, clean, finite)
+        direction, memory = told if isinstance(told, tuple) else (told, state.memory)
+        # Without candidates nothing is ranked: a step on the guide alone moves when it is usable.
+        moved = jnp.any(finite) if fitness.shape[0] else usable(direction)
+        direction = jnp.where(moved, direction, 0.0)
         rule = updates.make_rule(self.update, self.layers)
         step, update_state = rule.update(-direction, state.update_state, state.mean)
-        mean, update_state = where_tree(any_finite, (state.mean + step, update_state), (state.mean, state.update_state))
-        state, info = tallied(state, candidates, fitness, jnp.linalg.norm(direction))
-        return state._replace(mean=mean, update_state=update_state), info
+        mean, update_state = where_tree(moved, (state.mean + step, update_state), (state.mean, state.update_state))
+        state, info = tallied(state, candidates, fitness, jnp.linalg.norm(direction), moved)
+        return state._replace(mean=mean, update_state=update_state, memory=memory), info
 
     def _validated(self, state: State, candidates, fitness):
         """Candidates and fitness as arrays of the state's dtype, of the shapes ask promised."""
@@ -338,8 +327,6 @@ class Optimizer:
             )
         return candidates, fitness
 
-    # -- helpers -----------------------------------------------------------------------------
-
     def _as_parameters(self, theta0, values):
         """``theta0`` as a float vector; ``values`` are this run's swept hyperparameters."""
         theta = jnp.asarray(theta0)
@@ -348,35 +335,3 @@ class Optimizer:
         if theta.ndim != 1 or theta.shape[0] == 0:
             raise OptimizerError(f"theta0 must be a non-empty vector, got shape {theta.shape}")
         return theta
-
-
-def where_tree(condition, new, old):
-    """``new`` where ``condition`` holds, else ``old``, leaf by leaf of two pytrees of one shape:
-    how a tell that must not move (no finite fitness, an unusable direction) keeps its state."""
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(condition, a, b), new, old)
-
-
-def tallied(state: State, candidates, fitness, gradient_norm) -> tuple[State, Info]:
-    """What every tell records, whatever its update: counters, the best finite candidate seen,
-    and the population's Info (its expected fitness is the mean of the finite values)."""
-    finite = jnp.isfinite(fitness)
-    any_finite = jnp.any(finite)
-    ranked = jnp.where(finite, fitness, -jnp.inf)
-    best_index = jnp.argmax(ranked)  # the first of equals
-    improved = ranked[best_index] > state.best_fitness
-    count = jnp.sum(finite)
-    info = Info(
-        expected_fitness=tree_sum(jnp.where(finite, fitness, 0.0)) / jnp.maximum(count, 1)
-        + jnp.where(any_finite, 0.0, jnp.nan),
-        best_fitness=ranked[best_index],
-        nonfinite=fitness.shape[0] - count,
-        gradient_norm=gradient_norm,
-        skipped=~any_finite,
-    )
-    state = state._replace(
-        iteration=state.iteration + 1,
-        evaluations=state.evaluations + fitness.shape[0],
-        best_theta=jnp.where(improved, candidates[best_index], state.best_theta),
-        best_fitness=jnp.where(improved, ranked[best_index], state.best_fitness),
-    )
-    return state, info

@@ -23,8 +23,9 @@ Kurenkov & Maksudov (2021) use pycma with population 2P as their CMA-ES baseline
 
 pycma's state is a mutable Python object, so this optimizer is not pure JAX: it runs in the
 ask/tell runner only (not fused, not jitted), and ``ask``/``tell`` advance the pycma object held
-in the state (copy the state with ``copy.deepcopy`` to branch a run). Sigma is pycma's step
-size, which CMA-ES adapts: records show it per iteration.
+in the state (copy the state with ``copy.deepcopy`` to branch a run). So it writes ``init``,
+``ask`` and ``tell`` itself, in numpy (the base's are JAX), with the base's non-finite policy
+(``cleaned``). Sigma is pycma's step size, which CMA-ES adapts: records show it per iteration.
 """
 
 from __future__ import annotations
@@ -32,11 +33,13 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-from typing import Any, ClassVar, NamedTuple
+from typing import ClassVar
 
 import numpy as np
 
-from sigmascope.optimizers.base import Info, Optimizer, OptimizerError, State, check_positive, hyperparameter
+from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, hyperparameter
+from sigmascope.optimizers.declarations import integer
+from sigmascope.optimizers.state import Info, State, cleaned
 
 
 def _seed_words(seed):
@@ -55,36 +58,19 @@ class _Engine:
         self.strategy, self.generator = strategy, generator
 
 
-class CMAESParams(NamedTuple):
-    """CMAES's swept hyperparameters as its state holds them (one per run in a fused call)."""
-
-    sigma: Any
-
-
 @dataclasses.dataclass(frozen=True)
 class CMAES(Optimizer):
     name: ClassVar[str] = "cma-es"
-    swept: ClassVar[tuple[str, ...]] = ("sigma",)
-    Params: ClassVar[type] = CMAESParams
     uses_update_rule: ClassVar[bool] = False
     jittable: ClassVar[bool] = False
 
-    sigma: float = hyperparameter(0.1, "initial step size (parameter units); CMA-ES adapts it")
+    sigma: float = hyperparameter(0.1, "initial step size (parameter units); CMA-ES adapts it", swept=True,
+                                  check=check_positive)
     population_size: int | None = hyperparameter(None, "candidates per generation (default pycma's 4 + floor(3 ln n))",
-                                                 flag="--population")
+                                                 flag="--population", check=integer(2))
     diagonal: bool = hyperparameter(False, "the separable (diagonal) variant, for many parameters")
     mean_learning_rate: float = hyperparameter(
-        1.0, "c_m, the fraction of the way to the recombined mean (pycma's CMA_cmean)")
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.population_size is not None and (not isinstance(self.population_size, int) or self.population_size < 2):
-            raise OptimizerError(f"population_size must be an integer >= 2, got {self.population_size!r}")
-        check_positive("mean_learning_rate", self.mean_learning_rate)
-
-    def check_hyperparameters(self, values):
-        if "sigma" in values:
-            check_positive("sigma", values["sigma"])
+        1.0, "c_m, the fraction of the way to the recombined mean (pycma's CMA_cmean)", check=check_positive)
 
     def population_size_for(self, dimension: int) -> int:
         if self.population_size is not None:
@@ -129,7 +115,7 @@ class CMAES(Optimizer):
         return State(
             mean=np.array(strategy.mean, dtype=float),
             key=None,
-            params=CMAESParams(sigma=sigma),
+            params=self.Params(sigma=sigma),
             update_state=(),
             pending=np.zeros((0, theta.size)),
             memory=_Engine(strategy, generator),
@@ -158,7 +144,7 @@ class CMAES(Optimizer):
         finite = np.isfinite(fitness)
         info_nan = not finite.any()
         if not info_nan:
-            clean = np.where(finite, fitness, fitness[finite].min())
+            clean = cleaned(fitness, finite, np)
             with _pycma_refusals(self):
                 state.memory.strategy.tell(list(candidates), list(-clean))
         ranked = np.where(finite, fitness, -np.inf)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Any, ClassVar, NamedTuple
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -38,12 +38,12 @@ from sigmascope.optimizers.base import (
     Optimizer,
     OptimizerError,
     State,
-    check_nonnegative,
     check_positive,
     hyperparameter,
     is_traced,
     where_tree,
 )
+from sigmascope.optimizers.declarations import check_nonnegative, integer
 
 
 @functools.lru_cache(maxsize=16)
@@ -64,40 +64,24 @@ class DirectionalMemory(NamedTuple):
     radii: jnp.ndarray  # sigma_i (d,)
 
 
-class DGSESParams(NamedTuple):
-    """DGSES's swept hyperparameters as its state holds them (one per run in a fused call)."""
-
-    alpha: Any
-    beta: Any
-    gamma: Any
-    radius: Any
-
-
 @dataclasses.dataclass(frozen=True)
 class DGSES(Optimizer):
     name: ClassVar[str] = "dgs-es"
-    swept: ClassVar[tuple[str, ...]] = ("radius", "beta", "alpha", "gamma", "learning_rate", "momentum")
-    Params: ClassVar[type] = DGSESParams
 
-    order: int = hyperparameter(7, "M, Gauss-Hermite points per direction")
-    radius: float = hyperparameter(1.0, "r, the mean smoothing radius (parameter units)")
-    beta: float = hyperparameter(0.2, "radii are redrawn from U(r - beta, r + beta)")
-    alpha: float = hyperparameter(2.0, "bound of the random rotation's skew-symmetric entries")
-    gamma: float = hyperparameter(0.01, "gradient norm below which directions and radii are redrawn")
+    order: int = hyperparameter(7, "M, Gauss-Hermite points per direction", check=integer(1, label="M"))
+    radius: float = hyperparameter(1.0, "r, the mean smoothing radius (parameter units)", swept=True,
+                                   check=check_positive)
+    beta: float = hyperparameter(0.2, "radii are redrawn from U(r - beta, r + beta)", swept=True,
+                                 check=check_nonnegative)
+    alpha: float = hyperparameter(2.0, "bound of the random rotation's skew-symmetric entries", swept=True,
+                                  check=check_nonnegative)
+    gamma: float = hyperparameter(0.01, "gradient norm below which directions and radii are redrawn", swept=True,
+                                  check=check_nonnegative)
     learning_rate: float = hyperparameter(0.1, "step size of the update rule")
     update: str = hyperparameter("adam", "update rule", choices=updates.UPDATE_RULES)
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not isinstance(self.order, int) or self.order < 1:
-            raise OptimizerError(f"order (M) must be an integer >= 1, got {self.order!r}")
-
     def check_hyperparameters(self, values):
         super().check_hyperparameters(values)
-        check_positive("radius", values.get("radius", 1.0))
-        for name in ("beta", "alpha", "gamma"):
-            if name in values:
-                check_nonnegative(name, values[name])
         radius, beta = values.get("radius"), values.get("beta")
         if radius is not None and beta is not None and not is_traced(radius) and not is_traced(beta):
             if float(radius) - float(beta) <= 0:
@@ -109,10 +93,7 @@ class DGSES(Optimizer):
     def sigma_of(self, state: State):
         return jnp.mean(state.memory.radii)
 
-    def _initial_pending(self, theta, dimension):
-        return ()
-
-    def _initial_memory(self, theta, values):
+    def start(self, theta, values):
         # Algorithm 1, line 5: Xi = I and every sigma_i = r.
         dimension = theta.shape[0]
         radii = jnp.full((dimension,), values["radius"], theta.dtype)
@@ -122,7 +103,8 @@ class DGSES(Optimizer):
         nodes, weights = gauss_hermite(self.order)
         return jnp.asarray(nodes, dtype), jnp.asarray(weights, dtype)
 
-    def _ask(self, state, key, surrogate_grad):
+    def sample(self, state, key, guide):
+        """The M d quadrature points, deterministic given the memory; nothing pending."""
         nodes, _ = self._nodes(state.mean.dtype)
         directions, radii = state.memory
         # offsets[i, m] = sqrt(2) sigma_i v_m along xi_i: candidate (i, m) is row i * M + m.
@@ -130,20 +112,19 @@ class DGSES(Optimizer):
         candidates = state.mean + steps[:, :, None] * directions[:, None, :]
         return candidates.reshape(-1, state.mean.shape[0]), ()
 
-    def _ascent_direction(self, state, candidates, fitness, finite):
+    def direction(self, state, candidates, fitness, finite):
+        """grad = Xi^T D (eq. 16), and the memory: redrawn when |grad| < gamma (section 3.2),
+        as it is when no fitness was finite (grad is then 0, and the same points would be asked
+        again)."""
         nodes, weights = self._nodes(state.mean.dtype)
         directions, radii = state.memory
         values = fitness.reshape(radii.shape[0], self.order)
         derivatives = (values * (weights * math.sqrt(2.0) * nodes)).sum(axis=1) / (math.sqrt(math.pi) * radii)
-        return directions.T @ derivatives
-
-    def tell(self, state, candidates, fitness):
-        state, info = super().tell(state, candidates, fitness)
-        stalled = info.gradient_norm < state.params.gamma
-        key = jax.random.fold_in(jax.random.fold_in(state.key, state.iteration), 1)
-        rotated = self._perturbed(state, key)
-        memory = where_tree(stalled, rotated, state.memory)
-        return state._replace(memory=memory), info
+        gradient = directions.T @ derivatives
+        stalled = jnp.linalg.norm(jnp.where(jnp.any(finite), gradient, 0.0)) < state.params.gamma
+        # The key of the iteration this tell completes, apart from its sampling's (fold_in 1).
+        key = jax.random.fold_in(jax.random.fold_in(state.key, state.iteration + 1), 1)
+        return gradient, where_tree(stalled, self._perturbed(state, key), state.memory)
 
     def _perturbed(self, state, key) -> DirectionalMemory:
         dimension = state.mean.shape[0]

@@ -27,70 +27,38 @@ starter's l2coeff, per parameter unit.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar, NamedTuple
+from typing import ClassVar
 
 import jax.numpy as jnp
 import numpy as np
 
 from sigmascope.optimizers import noise
-from sigmascope.optimizers.base import (
-    Optimizer,
-    OptimizerError,
-    State,
-    check_nonnegative,
-    check_positive,
-    hyperparameter,
-)
+from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, hyperparameter
+from sigmascope.optimizers.declarations import check_nonnegative, population
 from sigmascope.optimizers.shaping import SHAPINGS
-
-
-class OpenESParams(NamedTuple):
-    """OpenES's swept hyperparameters as its state holds them (one per run in a fused call)."""
-
-    sigma: Any
-    weight_decay: Any
 
 
 @dataclasses.dataclass(frozen=True)
 class OpenES(Optimizer):
     name: ClassVar[str] = "openai-es"
-    swept: ClassVar[tuple[str, ...]] = ("sigma", "learning_rate", "momentum", "weight_decay")
-    Params: ClassVar[type] = OpenESParams
 
-    sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)")
-    population_size: int = hyperparameter(100, "candidates per iteration (even when antithetic)",
-                                          flag="--population")
+    sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)", swept=True,
+                                  check=check_positive)
+    population_size: int = population(100, "candidates per iteration (even when antithetic)")
     # The papers' ES always mirrors its candidates: not a command-line choice.
     antithetic: bool = hyperparameter(True, "mirrored pairs of candidates", command_line=False)
     shaping: str = hyperparameter("centered_ranks", "fitness shaping", choices=tuple(SHAPINGS))
-    weight_decay: float = hyperparameter(0.0, "L2 coefficient (Salimans 2017: 0.005)")
+    weight_decay: float = hyperparameter(0.0, "L2 coefficient (Salimans 2017: 0.005)", swept=True,
+                                         check=check_nonnegative)
     # None: sized from the parameter count (noise.table_size); a memory knob, not a search setting
     noise_table_size: int | None = hyperparameter(None, "noise table entries", command_line=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.shaping not in SHAPINGS:
-            raise OptimizerError(
-                f"unknown shaping {self.shaping!r}; valid: {', '.join(SHAPINGS)}"
-            )
-        if not isinstance(self.population_size, int) or self.population_size < 2:
-            raise OptimizerError(
-                f"population_size must be an integer >= 2, got {self.population_size!r}"
-            )
         if self.antithetic and self.population_size % 2:
             raise OptimizerError(
                 f"antithetic sampling needs an even population, got {self.population_size}"
             )
-
-    def check_hyperparameters(self, values):
-        super().check_hyperparameters(values)
-        if "sigma" in values:
-            check_positive("sigma", values["sigma"])
-        if "weight_decay" in values:
-            check_nonnegative("weight_decay", values["weight_decay"])
-
-    def population_size_for(self, dimension: int) -> int:
-        return self.population_size
 
     def table_size(self, dimension: int) -> int:
         """Length of the noise table for ``dimension`` parameters (float32 entries)."""
@@ -105,13 +73,9 @@ class OpenES(Optimizer):
             )
         return theta
 
-    def sigma_of(self, state: State):
-        return state.params.sigma
-
-    def _initial_pending(self, theta, dimension):
-        return jnp.zeros((self.population_size, dimension), theta.dtype)
-
-    def _ask(self, state, key, surrogate_grad):
+    def sample(self, state, key, guide):
+        """Candidates mean + sigma eps, eps the table's slices at hashed offsets (``key`` goes
+        unused: the offsets hash the run's key and the iteration); pending: the eps."""
         dimension = state.mean.shape[0]
         table = noise.noise_table(self.table_size(dimension))
         draws = self.population_size // 2 if self.antithetic else self.population_size
@@ -130,7 +94,7 @@ class OpenES(Optimizer):
                                     self.table_size(dimension) - dimension + 1, self.antithetic)
         return np.asarray(starts), np.asarray(signs)
 
-    def _ascent_direction(self, state, candidates, fitness, finite):
+    def direction(self, state, candidates, fitness, finite):
         weights = SHAPINGS[self.shaping](fitness)
         sigma = state.params.sigma
         gradient = weights @ state.pending / (self.population_size * sigma)

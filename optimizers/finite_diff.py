@@ -16,7 +16,7 @@ with non-finite fitness zeroes the gradient components it enters (no one-sided g
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar, NamedTuple
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -26,30 +26,12 @@ from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive
 SCHEMES = ("central", "forward")
 
 
-class FiniteDifferenceParams(NamedTuple):
-    """FiniteDifference's swept hyperparameters as its state holds them (one per run in a fused call)."""
-
-    epsilon: Any
-
-
 @dataclasses.dataclass(frozen=True)
 class FiniteDifference(Optimizer):
     name: ClassVar[str] = "finite-difference"
-    swept: ClassVar[tuple[str, ...]] = ("epsilon", "learning_rate", "momentum")
-    Params: ClassVar[type] = FiniteDifferenceParams
 
-    epsilon: float = hyperparameter(1e-7, "step (parameter units)")
+    epsilon: float = hyperparameter(1e-7, "step (parameter units)", swept=True, check=check_positive)
     scheme: str = hyperparameter("central", "difference scheme", choices=SCHEMES)
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.scheme not in SCHEMES:
-            raise OptimizerError(f"unknown scheme {self.scheme!r}; valid: {', '.join(SCHEMES)}")
-
-    def check_hyperparameters(self, values):
-        super().check_hyperparameters(values)
-        if "epsilon" in values:
-            check_positive("epsilon", values["epsilon"])
 
     def population_size_for(self, dimension: int) -> int:
         return 2 * dimension if self.scheme == "central" else dimension + 1
@@ -73,10 +55,8 @@ class FiniteDifference(Optimizer):
         epsilons = () if is_traced(epsilon) else (epsilon,)
         return theta.astype(self.parameter_dtype(theta.dtype, epsilons))
 
-    def _initial_pending(self, theta, dimension):
-        return ()
-
-    def _ask(self, state, key, surrogate_grad):
+    def sample(self, state, key, guide):
+        """theta +- epsilon e_i (central), or theta and theta + epsilon e_i (forward)."""
         dimension = state.mean.shape[0]
         steps = state.params.epsilon * jnp.eye(dimension, dtype=state.mean.dtype)
         if self.scheme == "central":
@@ -85,7 +65,7 @@ class FiniteDifference(Optimizer):
             candidates = jnp.concatenate([state.mean[None], state.mean + steps])
         return candidates, ()
 
-    def _ascent_direction(self, state, candidates, fitness, finite):
+    def direction(self, state, candidates, fitness, finite):
         dimension = state.mean.shape[0]
         epsilon = state.params.epsilon
         if self.scheme == "central":

@@ -27,21 +27,13 @@ Units: sigma in parameter units (Lehman et al.: 0.00224 for the humanoid).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar, NamedTuple
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from sigmascope.optimizers.base import (
-    Info,
-    Optimizer,
-    OptimizerError,
-    State,
-    check_positive,
-    hyperparameter,
-    tallied,
-    where_tree,
-)
+from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, hyperparameter, where_tree
+from sigmascope.optimizers.declarations import integer
 
 
 class Parents(NamedTuple):
@@ -49,35 +41,24 @@ class Parents(NamedTuple):
     candidates: jnp.ndarray  # (K, n): re-evaluated in the next batch to pick the elite (elite first)
 
 
-class GeneticAlgorithmParams(NamedTuple):
-    """GeneticAlgorithm's swept hyperparameters as its state holds them (one per run in a fused call)."""
-
-    sigma: Any
-
-
 @dataclasses.dataclass(frozen=True)
 class GeneticAlgorithm(Optimizer):
     name: ClassVar[str] = "ga"
-    swept: ClassVar[tuple[str, ...]] = ("sigma",)
-    Params: ClassVar[type] = GeneticAlgorithmParams
     uses_update_rule: ClassVar[bool] = False
 
-    sigma: float = hyperparameter(0.02, "mutation spread (parameter units)")
-    population_size: int = hyperparameter(100, "N, the elite included", flag="--population")
+    sigma: float = hyperparameter(0.02, "mutation spread (parameter units)", swept=True, check=check_positive)
+    population_size: int = hyperparameter(100, "N, the elite included", flag="--population", check=integer(2))
     truncation: int = hyperparameter(20, "T, parents kept per generation")
     elite_candidates: int = hyperparameter(10, "K, individuals re-evaluated to pick the elite (Such et al.: 10)")
-    elite_episodes: int = hyperparameter(1, "E, evaluations of each; 1 turns re-evaluation off (Such et al.: 30)")
+    elite_episodes: int = hyperparameter(1, "E, evaluations of each; 1 turns re-evaluation off (Such et al.: 30)",
+                                         check=integer(1))
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not isinstance(self.population_size, int) or self.population_size < 2:
-            raise OptimizerError(f"population_size must be an integer >= 2, got {self.population_size!r}")
         if not isinstance(self.truncation, int) or not 1 <= self.truncation <= self.population_size:
             raise OptimizerError(
                 f"truncation must be an integer in [1, population_size], got {self.truncation!r}"
             )
-        if not isinstance(self.elite_episodes, int) or self.elite_episodes < 1:
-            raise OptimizerError(f"elite_episodes must be an integer >= 1, got {self.elite_episodes!r}")
         # the candidates are the elite and K - 1 children, so K <= N (it matters only when they are re-evaluated)
         most = self.population_size if self.reevaluates else max(self.population_size, self.elite_candidates)
         if not isinstance(self.elite_candidates, int) or not 1 <= self.elite_candidates <= most:
@@ -94,26 +75,17 @@ class GeneticAlgorithm(Optimizer):
         """Rows of a batch that re-evaluate the elite's candidates (K x E, or 0)."""
         return self.elite_candidates * self.elite_episodes if self.reevaluates else 0
 
-    def check_hyperparameters(self, values):
-        if "sigma" in values:
-            check_positive("sigma", values["sigma"])
-
     def population_size_for(self, dimension: int) -> int:
         """The batch: the re-evaluations (if any), then the elite (if not re-evaluated) and N - 1 children."""
         return self.reevaluations + (self.population_size - 1 if self.reevaluates else self.population_size)
 
-    def sigma_of(self, state: State):
-        return state.params.sigma
-
-    def _initial_pending(self, theta, dimension):
-        return ()
-
-    def _initial_memory(self, theta, values):
+    def start(self, theta, values):
         kept = self.elite_candidates if self.reevaluates else 1  # unused without re-evaluation
         return Parents(jnp.broadcast_to(theta, (self.truncation, theta.shape[0])),
                        jnp.broadcast_to(theta, (kept, theta.shape[0])))
 
-    def _ask(self, state, key, surrogate_grad):
+    def sample(self, state, key, guide):
+        """The re-evaluations (or the elite), then N - 1 mutated children of uniform parents."""
         choice_key, mutation_key = jax.random.split(key)
         parents = state.memory.individuals
         chosen = jax.random.randint(choice_key, (self.population_size - 1,), 0, self.truncation)
@@ -124,11 +96,10 @@ class GeneticAlgorithm(Optimizer):
             return jnp.concatenate([again, children]), ()
         return jnp.concatenate([state.mean[None], children]), ()
 
-    def tell(self, state: State, candidates, fitness) -> tuple[State, Info]:
-        candidates, fitness = self._validated(state, candidates, fitness)
-        finite = jnp.isfinite(fitness)
+    def evolve(self, state, candidates, fitness, finite):
+        """The elite (the mean) and the next parents by truncation selection; a population with
+        no finite fitness keeps the last ones."""
         ranked = jnp.where(finite, fitness, -jnp.inf)  # non-finite individuals are never selected
-        any_finite = jnp.any(finite)
         if self.reevaluates:
             elite, parents, next_candidates = self._selected_by_reevaluation(state, candidates, ranked)
         else:
@@ -136,11 +107,8 @@ class GeneticAlgorithm(Optimizer):
             order = jnp.argsort(-ranked, stable=True)
             elite, parents = candidates[order[0]], candidates[order[: self.truncation]]
             next_candidates = state.memory.candidates
-        elite, parents, next_candidates = where_tree(
-            any_finite, (elite, parents, next_candidates),
-            (state.mean, state.memory.individuals, state.memory.candidates))
-        state, info = tallied(state, candidates, fitness, jnp.zeros((), state.mean.dtype))
-        return state._replace(mean=elite, memory=Parents(parents, next_candidates)), info
+        memory = where_tree(jnp.any(finite), Parents(parents, next_candidates), state.memory)
+        return elite, memory
 
     def _selected_by_reevaluation(self, state, candidates, ranked):
         """(elite, parents, next candidates): the elite is the candidate of the best mean over its

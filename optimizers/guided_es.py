@@ -33,12 +33,13 @@ and Kurenkov code, 1 in the JAX demo).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar, NamedTuple
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from sigmascope.optimizers.base import Optimizer, OptimizerError, State, check_positive, hyperparameter, is_traced
+from sigmascope.optimizers.base import Optimizer, check_positive, hyperparameter, usable, within
+from sigmascope.optimizers.declarations import integer, population
 
 
 class GuidedMemory(NamedTuple):
@@ -46,69 +47,35 @@ class GuidedMemory(NamedTuple):
     count: jnp.ndarray  # how many rows hold gradients (0..k)
 
 
-class GuidedESParams(NamedTuple):
-    """GuidedES's swept hyperparameters as its state holds them (one per run in a fused call)."""
-
-    alpha: Any
-    beta: Any
-    sigma: Any
-
-
 @dataclasses.dataclass(frozen=True)
 class GuidedES(Optimizer):
     name: ClassVar[str] = "guided-es"
-    swept: ClassVar[tuple[str, ...]] = ("sigma", "alpha", "beta", "learning_rate", "momentum")
-    Params: ClassVar[type] = GuidedESParams
     uses_surrogate: ClassVar[bool] = True
 
-    sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)")
-    alpha: float = hyperparameter(0.5, "weight of the full space against the guiding subspace, in [0, 1]")
-    beta: float = hyperparameter(2.0, "scale of the gradient estimate")
-    subspace: int = hyperparameter(1, "k, the recent surrogate gradients that span the guiding subspace")
-    population_size: int = hyperparameter(2, "2 P candidates: P antithetic pairs", flag="--population")
+    sigma: float = hyperparameter(0.1, "search distribution spread (parameter units)", swept=True,
+                                  check=check_positive)
+    alpha: float = hyperparameter(0.5, "weight of the full space against the guiding subspace, in [0, 1]",
+                                  swept=True, check=within(0.0, 1.0))
+    beta: float = hyperparameter(2.0, "scale of the gradient estimate", swept=True, check=check_positive)
+    subspace: int = hyperparameter(1, "k, the recent surrogate gradients that span the guiding subspace",
+                                   check=integer(1, label="k"))
+    population_size: int = population(2, "2 P candidates: P antithetic pairs", even=True)
     learning_rate: float = hyperparameter(0.2, "step size of the update rule")
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not isinstance(self.subspace, int) or self.subspace < 1:
-            raise OptimizerError(f"subspace (k) must be an integer >= 1, got {self.subspace!r}")
-        if not isinstance(self.population_size, int) or self.population_size < 2 or self.population_size % 2:
-            raise OptimizerError(
-                f"population_size must be an even integer >= 2 (antithetic pairs), got {self.population_size!r}"
-            )
-
-    def check_hyperparameters(self, values):
-        super().check_hyperparameters(values)
-        for name in ("sigma", "beta"):
-            if name in values:
-                check_positive(name, values[name])
-        alpha = values.get("alpha")
-        if alpha is not None and not is_traced(alpha) and not 0.0 <= float(alpha) <= 1.0:
-            raise OptimizerError(f"alpha must lie in [0, 1], got {alpha!r}")
-
-    def population_size_for(self, dimension: int) -> int:
-        return self.population_size
-
-    def sigma_of(self, state: State):
-        return state.params.sigma
 
     @classmethod
     def coordinate_sigma(cls, sigma, dimension: int):
         return sigma / dimension**0.5  # sigma is the perturbation's whole length (trace Sigma = 1)
 
-    def _initial_pending(self, theta, dimension):
-        return jnp.zeros((self.population_size // 2, dimension), theta.dtype)
-
-    def _initial_memory(self, theta, values):
+    def start(self, theta, values):
         return GuidedMemory(jnp.zeros((self.subspace, theta.shape[0]), theta.dtype), jnp.zeros((), jnp.int32))
 
-    def _remember(self, state, surrogate_grad):
-        memory = state.memory
-        usable = jnp.all(jnp.isfinite(surrogate_grad)) & jnp.any(surrogate_grad != 0)
-        pushed = jnp.concatenate([surrogate_grad[None], memory.gradients[:-1]])
+    def remembered(self, memory: GuidedMemory, guide) -> GuidedMemory:
+        """The buffer with ``guide`` pushed in front; emptied by an unusable one."""
+        kept = usable(guide)
+        pushed = jnp.concatenate([guide[None], memory.gradients[:-1]])
         return GuidedMemory(
-            gradients=jnp.where(usable, pushed, jnp.zeros_like(pushed)),
-            count=jnp.where(usable, jnp.minimum(memory.count + 1, self.subspace), 0),
+            gradients=jnp.where(kept, pushed, jnp.zeros_like(pushed)),
+            count=jnp.where(kept, jnp.minimum(memory.count + 1, self.subspace), 0),
         )
 
     def basis(self, memory: GuidedMemory):
@@ -121,14 +88,16 @@ class GuidedES(Optimizer):
             q, r = jnp.linalg.qr(memory.gradients.T)  # (n, k), (k, k)
             pivots = jnp.abs(jnp.diagonal(r))
         filled = jnp.arange(self.subspace) < memory.count
-        usable = filled & (pivots > 1e-10 * jnp.max(jnp.where(filled, pivots, 0.0)))
-        return q * usable[None], jnp.sum(usable)
+        usable_columns = filled & (pivots > 1e-10 * jnp.max(jnp.where(filled, pivots, 0.0)))
+        return q * usable_columns[None], jnp.sum(usable_columns)
 
-    def _ask(self, state, key, surrogate_grad):
+    def sample(self, state, key, guide):
+        """P antithetic pairs theta +- eps from the buffer with this ask's guide; pending: the eps."""
+        memory = self.remembered(state.memory, guide)
         dimension = state.mean.shape[0]
         pairs = self.population_size // 2
         sigma, alpha = state.params.sigma, state.params.alpha
-        basis, rank = self.basis(state.memory)
+        basis, rank = self.basis(memory)
         full_key, sub_key = jax.random.split(key)
         z_full = jax.random.normal(full_key, (pairs, dimension), state.mean.dtype)
         z_sub = jax.random.normal(sub_key, (pairs, self.subspace), state.mean.dtype)
@@ -137,9 +106,9 @@ class GuidedES(Optimizer):
         a = sigma * jnp.sqrt(jnp.where(guided, alpha, 1.0) / dimension)
         c = sigma * jnp.sqrt((1.0 - alpha) / jnp.maximum(rank, 1))
         eps = a * z_full + jnp.where(guided, c, 0.0) * (z_sub @ basis.T)
-        return jnp.concatenate([state.mean + eps, state.mean - eps]), eps
+        return jnp.concatenate([state.mean + eps, state.mean - eps]), eps, memory
 
-    def _ascent_direction(self, state, candidates, fitness, finite):
+    def direction(self, state, candidates, fitness, finite):
         pairs = self.population_size // 2
         sigma, beta = state.params.sigma, state.params.beta
         difference = fitness[:pairs] - fitness[pairs:]
