@@ -103,7 +103,11 @@ class EpisodeSlots(Protocol):
       slots reached a terminal state (count,) and which the env truncated on its own (count,).
       A slot whose physics turns unstable (non-finite, or MuJoCo's bad-acceleration warning)
       terminates, with the task's worst fitness as the step's reward: the landscape's score of
-      an unstable episode, which a policy gradient then learns to avoid."""
+      an unstable episode, which a policy gradient then learns to avoid.
+
+    Slots that can be saved mid-episode also have ``snapshot()``, every slot's state as a dict
+    of arrays (None when this instance cannot say it), and ``restore(arrays)``, which continues
+    from a snapshot as if never stopped: a policy-gradient run checkpoints them."""
 
     def observations(self) -> np.ndarray: ...
 

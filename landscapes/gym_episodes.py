@@ -53,6 +53,34 @@ class GymSlots:
         return self.rewards.copy(), self.terminated.copy(), self.truncated.copy()
 
 
+    def snapshot(self) -> dict[str, np.ndarray] | None:
+        """Every env mid-episode as arrays (``EpisodeSlots.snapshot``), where gymnasium's env
+        keeps its state where it can be read: MuJoCo envs their MjData (``mujoco.saved_data``),
+        classic-control envs their ``state`` vector. None for any other env: a run on it is
+        not checkpointed."""
+        unwrapped = [env.unwrapped for env in self.envs]
+        kept = {"current": self.current.copy()}
+        if all(hasattr(env, "data") and hasattr(env, "model") for env in unwrapped):
+            from sigmascope.landscapes.mujoco import saved_data
+
+            return {**kept, **saved_data.saved(unwrapped[0].model, [env.data for env in unwrapped])}
+        states = [getattr(env, "state", None) for env in unwrapped]
+        if all(state is not None and np.ndim(state) == 1 and np.size(state) for state in states):
+            return {**kept, "state": np.stack([np.asarray(state, float) for state in states])}
+        return None
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        unwrapped = [env.unwrapped for env in self.envs]
+        self.current[...] = arrays["current"]
+        if "integration" in arrays:
+            from sigmascope.landscapes.mujoco import saved_data
+
+            saved_data.restore([env.model for env in unwrapped], [env.data for env in unwrapped], arrays)
+            return
+        for env, state in zip(unwrapped, arrays["state"]):
+            env.state = np.array(state, dtype=np.asarray(env.state).dtype)
+
+
 class EpisodicGym:
     """``Episodic`` of a ``gym:`` landscape's functions (``gym_env``), whose ``task`` is the
     ``GymEpisodes`` and ``policy`` and ``normalizer`` are the landscape's."""

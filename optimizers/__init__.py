@@ -4,20 +4,21 @@
     >>> es = optimizers.OpenES(sigma=0.16, learning_rate=0.01, shaping="none")
     >>> record = optimizers.run(es, landscapes.get("donut"), iterations=500, seed=0)
     >>> records = optimizers.run_fused(es, landscapes.get("donut"), 500, seeds=range(10))
+    >>> trpo = optimizers.train(optimizers.TRPO(), landscapes.get("jax:CartPole-v1"), 20, seed=0)
 """
 
 import importlib
 
 from sigmascope.optimizers.records import RecordError, RunRecord, find_records
-from sigmascope.optimizers.registry import make, names, resolve
+from sigmascope.optimizers.registry import exported, make, names, resolve
 
 # Imported on first use (PEP 562): the algorithms and runners import JAX, and reading a run
-# record (``sigmascope inspect``) or listing the optimizers needs none of it.
+# record (``sigmascope inspect``) or listing the optimizers needs none of it. The algorithms'
+# classes come from the registry, where each is registered once.
 _LAZY = {
-    "ASEBO": "asebo", "CMAES": "cma_es", "DGSES": "dgs_es", "OpenES": "es", "FiniteDifference": "finite_diff",
-    "GeneticAlgorithm": "ga", "GuidedES": "guided_es", "SurrogateDescent": "surrogate_descent",
+    **exported(),
     "Info": "base", "Optimizer": "base", "OptimizerError": "base", "State": "base",
-    "run_fused": "fused", "run": "loop",
+    "run_fused": "fused", "run": "loop", "train": "policy_gradient.train",
 }
 
 
@@ -25,6 +26,10 @@ def __getattr__(name: str):
     if name in _LAZY:
         return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))  # tab completion sees the lazy names too
 
 
 __all__ = [
@@ -37,15 +42,18 @@ __all__ = [
     "Info",
     "OpenES",
     "Optimizer",
+    "PPO",
     "OptimizerError",
     "RecordError",
     "RunRecord",
     "State",
     "SurrogateDescent",
+    "TRPO",
     "find_records",
     "make",
     "names",
     "resolve",
     "run",
     "run_fused",
+    "train",
 ]

@@ -30,8 +30,8 @@ from sigmascope.optimizers.run_setup import (
     parameter_dtype,
     run_count,
     run_keys,
+    run_record,
     start_point,
-    versions,
 )
 from sigmascope.optimizers.step import Step
 
@@ -123,16 +123,11 @@ def _record(optimizer, landscape, seed, swept, iterations, outputs, i, elapsed, 
     """Run i's record, from the fused call's outputs (runs first)."""
     arrays = {k: v[i] for k, v in outputs.items() if not k.startswith("final_") or k == "final_mean"}
     arrays["wall_time"] = elapsed / (count * iterations) * np.arange(1, iterations + 1)
-    return RunRecord(
-        landscape=landscape.config(),
-        optimizer=optimizer_config(optimizer, landscape, iterations, swept),
-        seed=seed,
-        arrays=arrays,
-        final_fitness=float(outputs["final_fitness"][i]),
-        final_expected_fitness=float(outputs["final_expected_fitness"][i]),
-        run={"runner": "fused", "fused_runs": count,
-             "wall_time": "prorated: one compiled call of all fused runs, compilation included",
-             "fused_seconds": elapsed, **versions()},
+    return run_record(
+        landscape, optimizer_config(optimizer, landscape, iterations, swept), seed, arrays,
+        outputs["final_fitness"][i], outputs["final_expected_fitness"][i], runner="fused",
+        wall_time="prorated: one compiled call of all fused runs, compilation included",
+        fused_runs=count, fused_seconds=elapsed,
     )
 
 

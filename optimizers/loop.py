@@ -41,8 +41,8 @@ from sigmascope.optimizers.run_setup import (
     optimizer_config,
     parameter_dtype,
     run_keys,
+    run_record,
     start_point,
-    versions,
 )
 from sigmascope.optimizers.step import Proposal, Row, Step, finite_mean
 
@@ -128,17 +128,13 @@ def run(
                         Recorder(mean_every, population_every, replay=not optimizer.jittable), stopping,
                         saver, watch, progress)
     final = loop.run(state, iterations)
-    return RunRecord(
-        landscape=landscape.config(),
-        optimizer=optimizer_config(optimizer, landscape, iterations, swept),
-        seed=int(seed),
-        arrays=loop.recorder.arrays(final.state.mean, final.t),
-        final_fitness=final.fitness,
-        final_expected_fitness=final.expected_fitness,
-        run={"runner": "ask-tell", "wall_time": "measured per iteration", **versions(),
-             "backend": evaluate.describe(), **({"resumed_at": loop.first} if loop.first else {}),
-             **({"stop_at": float(stop_at), "stopped_early": final.reached} if stop_at is not None else {}),
-             **({"stopped": final.stopped} if final.stopped else {})},
+    return run_record(
+        landscape, optimizer_config(optimizer, landscape, iterations, swept), seed,
+        loop.recorder.arrays(final.state.mean, final.t), final.fitness, final.expected_fitness,
+        runner="ask-tell", wall_time="measured per iteration", backend=evaluate.describe(),
+        **({"resumed_at": loop.first} if loop.first else {}),
+        **({"stop_at": float(stop_at), "stopped_early": final.reached} if stop_at is not None else {}),
+        **({"stopped": final.stopped} if final.stopped else {}),
         landscape_state=final.landscape_state,
     )
 

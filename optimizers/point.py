@@ -25,7 +25,7 @@ def point_record(landscape: Landscape, theta, source: str = "a parameter vector"
     """The one-point run record of ``theta`` (n,) on ``landscape``."""
     import jax
 
-    from sigmascope.optimizers.run_setup import run_keys, versions
+    from sigmascope.optimizers.run_setup import run_keys, run_record
 
     theta = np.asarray(theta, dtype=float)
     if theta.shape != (landscape.dimension,):
@@ -36,11 +36,9 @@ def point_record(landscape: Landscape, theta, source: str = "a parameter vector"
     arrays = {"mean": theta[None], "fitness": np.array([fitness]), "expected_fitness": np.array([np.nan]),
               "sigma": np.zeros(1), "evaluations": np.ones(1, dtype=np.int32), "wall_time": np.zeros(1),
               "nonfinite": np.array([int(not np.isfinite(fitness))], dtype=np.int32), "final_mean": theta}
-    return RunRecord(landscape=landscape.config(),
-                     optimizer={"name": label, "sigma": None, "population_size": 1, "iterations": 1},
-                     seed=0, arrays=arrays, final_fitness=fitness, final_expected_fitness=float("nan"),
-                     run={"runner": "point", "source": source, "label": label, **versions()},
-                     landscape_state=state)
+    return run_record(landscape, {"name": label, "sigma": None, "population_size": 1, "iterations": 1}, 0, arrays,
+                      fitness, float("nan"), runner="point", wall_time=None, source=source, label=label,
+                      landscape_state=state)
 
 
 THETA_CAP = 2**28  # bytes of a point whose landscape is not known yet: 32 million float64 parameters

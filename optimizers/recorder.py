@@ -1,5 +1,6 @@
-"""The ask/tell driver's growing record: the per-iteration arrays, the kept populations and (for
-an engine resumed by replay) every population's fitness, as numpy, one iteration at a time.
+"""The growing record of the ask/tell and policy-gradient drivers: the per-iteration arrays, the
+kept populations and (for an engine resumed by replay) every population's fitness, as numpy, one
+iteration at a time.
 
 A checkpoint takes the first ``done`` iterations of it (``until``): a Ctrl-C may come after an
 iteration was added and before the driver counted it done, and the checkpoint must hold the run
@@ -30,21 +31,26 @@ class Recorder:
             self.told = told
 
     def add(self, t: int, row: Row, proposal: Proposal, wall_time: float) -> None:
+        """Iteration t's row, and of its population what the record keeps (and a replay needs)."""
+        self.add_row(t, row, wall_time)
+        if self.told is not None:
+            self.told.append(np.asarray(proposal.fitness, dtype=float))
+        if self.population_every and t % self.population_every == 0:
+            self.kept["population"].append(np.asarray(proposal.candidates))
+            self.kept["population_fitness"].append(np.asarray(proposal.fitness))
+            self.kept["population_iterations"].append(t)
+
+    def add_row(self, t: int, row: Row, wall_time: float) -> None:
+        """Iteration t's row alone: what a driver without populations (policy gradients) records."""
         history = self.history
         if t % self.mean_every == 0:
             history["mean"].append(np.asarray(row.mean))
         history["sigma"].append(np.asarray(row.sigma))
         history["fitness"].append(np.asarray(row.fitness))
-        if self.told is not None:
-            self.told.append(np.asarray(proposal.fitness, dtype=float))
         history["expected_fitness"].append(np.asarray(row.expected_fitness))
         history["nonfinite"].append(np.asarray(row.nonfinite))
         history["evaluations"].append(np.asarray(row.evaluations))
         history["wall_time"].append(wall_time)
-        if self.population_every and t % self.population_every == 0:
-            self.kept["population"].append(np.asarray(proposal.candidates))
-            self.kept["population_fitness"].append(np.asarray(proposal.fitness))
-            self.kept["population_iterations"].append(t)
 
     def until(self, done: int) -> tuple[dict[str, list], dict[str, list], list | None]:
         """(history, kept populations, told) of iterations 0 .. done - 1."""

@@ -1,6 +1,6 @@
-"""What both drivers check and derive before a run: the budget, the seeds and their keys, the
-parameters' precision, the start point, per-run arguments of a fused call, and what a record
-says about the optimizer and the versions that ran it.
+"""What the drivers check and derive before a run: the budget, the seeds and their keys, the
+parameters' precision, the start point, per-run arguments of a fused call; and the record they
+end with (``run_record``: what it says about the optimizer and the versions that ran it).
 
 Randomness: seed s gives three independent keys, ``split(key(s), 3)``: the optimizer samples
 from the first, a stochastic landscape's evaluations use the second (iteration t evaluates its
@@ -19,6 +19,7 @@ import numpy as np
 
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.base import Optimizer, OptimizerError
+from sigmascope.optimizers.records import RunRecord
 
 
 @jax.jit
@@ -115,6 +116,19 @@ def optimizer_config(optimizer: Optimizer, landscape: Landscape, iterations: int
     config["population_size"] = optimizer.population_size_for(landscape.dimension)
     config["iterations"] = iterations
     return config
+
+
+def run_record(landscape: Landscape, optimizer: dict[str, Any], seed: int, arrays: dict, final_fitness: float,
+               final_expected_fitness: float, runner: str, wall_time: str | None, landscape_state: dict | None = None,
+               **run) -> RunRecord:
+    """A finished run's record, as every driver (ask/tell, fused, policy-gradient, a point found
+    elsewhere) builds it: ``optimizer`` its section (``optimizer_config``), ``runner`` the driver,
+    ``wall_time`` how the wall times were measured (None: none were), ``run`` what the driver adds
+    to the run section after the versions that ran it."""
+    section = {"runner": runner, **({"wall_time": wall_time} if wall_time is not None else {}), **versions(), **run}
+    return RunRecord(landscape=landscape.config(), optimizer=optimizer, seed=int(seed), arrays=arrays,
+                     final_fitness=float(final_fitness), final_expected_fitness=float(final_expected_fitness),
+                     run=section, landscape_state=landscape_state)
 
 
 def versions() -> dict[str, str]:

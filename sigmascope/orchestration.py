@@ -6,10 +6,12 @@ run`` does, as a library (the command only parses flags and prints).
   folder, and ``run_id``, a short hash of the run's arguments that names its checkpoints;
 - ``finished_seeds``: the seeds whose record of this very run (every hyperparameter, the
   budget) is already in the folder, which a resumed run skips;
-- ``execute``: the other seeds, routed to a driver. Pure JAX on both sides and local
-  evaluation: one fused call of all seeds (seconds, no checkpoints). Otherwise one ask/tell run
-  per seed, checkpointed to ``checkpoint_path`` every ``checkpoint_every`` iterations and on
-  Ctrl-C, so that running the same plan again resumes it;
+- ``execute``: the other seeds, routed to one of three drivers. A policy-gradient method (trpo,
+  ppo): one training run per seed (``optimizers.train``; on Ray, one task per seed), checkpointed
+  as an ask/tell run is. Pure JAX on both sides and local evaluation: one fused call of all
+  seeds (seconds, no checkpoints). Otherwise one ask/tell run per seed, checkpointed to
+  ``checkpoint_path`` every ``checkpoint_every`` iterations and on Ctrl-C, so that running the
+  same plan again resumes it;
 - ``save``: a record under ``record_name``, and its checkpoint removed;
 - with a ``scalar_log.ScalarLog``, each run's per-iteration scalars under its record's name:
   streamed as an ask/tell run goes (a resumed one rewrites its rows from its checkpoint), written
@@ -122,6 +124,13 @@ def fusable(landscape, optimizer: Optimizer, backend) -> bool:
     return landscape.pure_jax and optimizer.jittable and backend.name == "local"
 
 
+def trains_policy(optimizer) -> bool:
+    """A policy-gradient method (trpo, ppo), which its own driver trains (``optimizers.train``)."""
+    from sigmascope.optimizers.policy_gradient.methods import PolicyGradient
+
+    return isinstance(optimizer, PolicyGradient)
+
+
 class Reporter:
     """What ``execute`` tells whoever watches (the command line draws bars); by default nothing."""
 
@@ -160,29 +169,56 @@ def execute(plan: RunPlan, seeds: list[int], backend, on_record: Callable[[RunRe
 
     reporter = reporter or Reporter()
     landscape = landscapes.get(plan.landscape, plan.landscape_args)
+    if trains_policy(plan.optimizer) and backend.name == "ray":
+        _trained_on_ray(plan, landscape, seeds, backend, on_record, log)
+        return
     if fusable(landscape, plan.optimizer, backend):
         with reporter.fused(seeds):
             records = optimizers.run_fused(plan.optimizer, landscape, plan.iterations,
                                            seeds=seeds, population_every=plan.population_every,
                                            mean_every=plan.mean_every)
-        for record in records:
-            path = save(plan, record)
-            if log is not None:
-                scalar_log.write_record(log, record, record_name(record))
-            on_record(record, path)
+        _keep(plan, records, on_record, log)
         return
     for seed in seeds:
         fresh = landscapes.get(plan.landscape, plan.landscape_args)  # a stateful landscape's state is the run's own
         stream = log.run(planned_name(plan, fresh, seed), checkpoint_path(plan, seed)) if log is not None else None
         try:
-            record = optimizers.run(
-                plan.optimizer, fresh, plan.iterations, seed=seed,
-                population_every=plan.population_every, mean_every=plan.mean_every, progress=reporter.seed(seed),
-                watch=watching(reporter.watch(seed), stream), backend=backend,
-                checkpoint=checkpoint_path(plan, seed), checkpoint_every=plan.checkpoint_every,
-            )
+            record = _one_run(plan, fresh, seed, backend, reporter, stream)
         finally:
             if stream is not None:
                 stream.close()
         scalar_log.finish(stream, record, record_name(record))
         on_record(record, save(plan, record))
+
+
+def _one_run(plan: RunPlan, landscape, seed: int, backend, reporter: Reporter, stream) -> RunRecord:
+    """One seed's run by its driver: policy-gradient training, or ask/tell."""
+    from sigmascope import optimizers
+
+    common = {"seed": seed, "mean_every": plan.mean_every, "progress": reporter.seed(seed),
+              "watch": watching(reporter.watch(seed), stream), "checkpoint": checkpoint_path(plan, seed),
+              "checkpoint_every": plan.checkpoint_every}
+    if trains_policy(plan.optimizer):
+        return optimizers.train(plan.optimizer, landscape, plan.iterations, **common)
+    return optimizers.run(plan.optimizer, landscape, plan.iterations, population_every=plan.population_every,
+                          backend=backend, **common)
+
+
+def _trained_on_ray(plan: RunPlan, landscape, seeds, backend, on_record, log) -> None:
+    """A policy-gradient method's seeds as Ray tasks, one each (not checkpointed: a task is a
+    whole run), to the records a local run writes."""
+    from sigmascope.optimizers.policy_gradient.on_ray import train_seeds
+
+    _keep(plan, train_seeds(backend, plan.optimizer, landscape, plan.iterations, seeds, mean_every=plan.mean_every),
+          on_record, log)
+
+
+def _keep(plan: RunPlan, records, on_record, log) -> None:
+    """Save each of ``records`` that came back whole (not streamed), with its scalars."""
+    from sigmascope import scalar_log
+
+    for record in records:
+        path = save(plan, record)
+        if log is not None:
+            scalar_log.write_record(log, record, record_name(record))
+        on_record(record, path)

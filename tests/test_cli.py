@@ -179,7 +179,7 @@ def test_every_optimizer_runs_on_every_landscape_from_the_cli(tmp_path, capsys):
     # The synthetic ones: a MuJoCo policy of 4801 parameters would cost finite differences and
     # DGS-ES thousands of episodes per iteration (their tests are elsewhere).
     for landscape in landscapes.names("synthetic"):
-        for optimizer in optimizers.names():
+        for optimizer in optimizers.names("ask-tell"):  # trpo and ppo need episodic landscapes
             out = tmp_path / landscape / optimizer
             code = cli.main(["run", "--landscape", landscape, "--optimizer", optimizer,
                              "--iterations", "2", "--out", str(out)])
@@ -195,7 +195,7 @@ def test_every_optimizer_runs_on_every_landscape_from_the_cli(tmp_path, capsys):
             elif not (np.isfinite(record.final_fitness) and np.isfinite(record.fitness).all()):
                 failures.append(f"{optimizer} on {landscape}: non-finite fitness")
     capsys.readouterr()
-    assert len(landscapes.names("synthetic")) >= 6 and len(optimizers.names()) >= 7
+    assert len(landscapes.names("synthetic")) >= 6 and len(optimizers.names("ask-tell")) >= 7
     assert not failures, failures
 
 

@@ -11,7 +11,7 @@ from scipy import stats
 from sigmascope import landscapes, optimizers
 from sigmascope.optimizers import FiniteDifference, OpenES, OptimizerError, run, shaping
 
-ALL = [optimizers.resolve(name) for name in optimizers.names()]
+ALL = [optimizers.resolve(name) for name in optimizers.names("ask-tell")]
 DONUT = landscapes.get("donut")
 PATH = landscapes.get("narrowing-path")
 

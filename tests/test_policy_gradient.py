@@ -3,6 +3,7 @@ solver, scipy's distributions, a direct sum for GAE, and a numpy transcription o
 written from the formulas (analytic gradient, closed-form Fisher matrix, CG, step scaling and
 line search), not from the JAX code."""
 
+import dataclasses
 import math
 
 import jax
@@ -305,7 +306,7 @@ def test_one_ppo_update_decreases_the_clipped_loss():
 
 @pytest.mark.parametrize("lr, fraction", [(0.0, 1.0), (PPO_SMALL.lr, 0.0)], ids=["lr-0", "annealed-to-0"])
 def test_a_ppo_update_at_learning_rate_zero_changes_nothing(lr, fraction):
-    params, value_params, _, (new, new_value_params, _, _) = _ppo_once(PPO_SMALL._replace(lr=lr), fraction)
+    params, value_params, _, (new, new_value_params, _, _) = _ppo_once(dataclasses.replace(PPO_SMALL, lr=lr), fraction)
     np.testing.assert_array_equal(np.asarray(new["theta"]), np.asarray(params["theta"]))
     np.testing.assert_array_equal(np.asarray(new["log_std"]), np.asarray(params["log_std"]))
     np.testing.assert_array_equal(np.asarray(new_value_params), np.asarray(value_params))

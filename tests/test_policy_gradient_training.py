@@ -100,7 +100,7 @@ def test_errors():
         train("a2c", cartpole, 2)
     with pytest.raises(OptimizerError, match="trpo takes TRPOSettings, got PPOSettings"):
         train("trpo", cartpole, 2, settings=PPOSettings())
-    with pytest.raises(OptimizerError, match=r"start must have shape \(10,\)"):
+    with pytest.raises(OptimizerError, match=r"start must have 10 values for 'jax:CartPole-v1', got shape \(2,\)"):
         train("ppo", cartpole, 2, start=[0.0, 1.0])
     with pytest.raises(OptimizerError, match="environments must be an integer >= 1"):
         train("ppo", cartpole, 2, environments=0)
@@ -127,8 +127,8 @@ def test_sigmascope_run_trains_trpo_into_records_the_other_commands_read(tmp_pat
     ):
         assert cli.main(["run", "--optimizer", "trpo", *argv, "--out", str(tmp_path / "x")]) == 2
         assert message in capsys.readouterr().err
-    assert cli.main(["run", "--resume", str(out)]) == 2
-    assert "not checkpointed" in capsys.readouterr().err
+    assert cli.main(["run", "--resume", str(out)]) == 0  # resumable as ES runs: both seeds are finished
+    assert "every run is finished already" in capsys.readouterr().out
 
 
 @pytest.mark.slow

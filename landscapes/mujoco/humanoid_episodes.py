@@ -28,6 +28,23 @@ class HumanoidSlots:
         self.batch.restart(i, seed)
         return self.batch.observations[i]
 
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Every slot mid-episode as arrays (``EpisodeSlots.snapshot``): its MjData
+        (``saved_data``), observation, steps so far and whether it is alive."""
+        from sigmascope.landscapes.mujoco import saved_data
+
+        batch = self.batch
+        return {**saved_data.saved(batch.models[0], batch.datas), "observations": batch.observations.copy(),
+                "lengths": batch.lengths.copy(), "alive": batch.alive.copy(), "unstable": batch.unstable.copy()}
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        from sigmascope.landscapes.mujoco import saved_data
+
+        batch = self.batch
+        saved_data.restore(batch.models, batch.datas, arrays)
+        for name in ("observations", "lengths", "alive", "unstable"):
+            getattr(batch, name)[...] = arrays[name]
+
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         batch, actions = self.batch, np.asarray(actions, float)
         batch.rewards[:] = 0.0

@@ -36,6 +36,17 @@ class PendulumSlots:
         self.delay.pending[:, i] = 0.0
         return self._read(self.history.pairs[i])
 
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Every slot mid-episode as arrays (``EpisodeSlots.snapshot``): its physics state,
+        observed history and pending commands, and the sensor noise's generator state."""
+        return {"physics": self.physics.state.copy(), "history": self.history.pairs.copy(),
+                "delay": self.delay.pending.copy(), "noise": generator_words(self.rng)}
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        self.physics.state[...], self.history.pairs[...] = arrays["physics"], arrays["history"]
+        self.delay.pending[...] = arrays["delay"]
+        load_generator_words(self.rng, arrays["noise"])
+
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         rig, physics = self.rig, self.physics
         command = self.delay.apply(np.asarray(actions, float)[:, 0])
@@ -46,6 +57,23 @@ class PendulumSlots:
             rewards = -(0.5 * rig.inertia * velocity ** 2 - rig.mgl * np.cos(angle)) ** 2  # J^2: the cost's step
         unstable = ~np.isfinite(rewards)
         return np.where(unstable, self.worst, rewards), unstable, np.zeros(len(unstable), bool)
+
+
+def generator_words(rng: np.random.Generator) -> np.ndarray:
+    """A PCG64 generator's state as six unsigned 64-bit words (its 128-bit state and increment,
+    and the buffered 32 bits), so that a checkpoint holds it as an array."""
+    state = rng.bit_generator.state
+    words = [state["state"]["state"], state["state"]["inc"]]
+    return np.array([w >> 64 for w in words] + [w & (2**64 - 1) for w in words]
+                    + [state["has_uint32"], state["uinteger"]], dtype=np.uint64)
+
+
+def load_generator_words(rng: np.random.Generator, words) -> None:
+    """Put ``generator_words``' state back into ``rng``."""
+    high, low = [int(w) for w in words[:2]], [int(w) for w in words[2:4]]
+    rng.bit_generator.state = {"bit_generator": "PCG64",
+                               "state": {"state": high[0] << 64 | low[0], "inc": high[1] << 64 | low[1]},
+                               "has_uint32": int(words[4]), "uinteger": int(words[5])}
 
 
 class EpisodicSwingUp:

@@ -26,7 +26,7 @@ from sigmascope.optimizers.records import RunRecord
 RETRIES = 3  # a seed whose worker died is trained again this many times at most
 
 
-def _train_one(rebuild, method: str, iterations: int, seed: int, x64: bool, options: dict) -> RunRecord:
+def _train_one(rebuild, method, iterations: int, seed: int, x64: bool, options: dict) -> RunRecord:
     """One seed's run, in a Ray worker."""
     os.environ["SIGMASCOPE_THREADS"] = "1"  # the task is one CPU: a landscape's own threads must not oversubscribe it
     import jax
@@ -48,17 +48,19 @@ def _wait_for_a_free_cpu(ray, timeout: float = ACTOR_START_TIMEOUT) -> None:
         time.sleep(0.1)
 
 
-def train_seeds(backend, method: str, landscape: Landscape, iterations: int, seeds, **options) -> Iterator[RunRecord]:
-    """The records of ``method`` on ``landscape`` for each of ``seeds``, trained on the Ray of
-    ``backend`` (a ``RayBackend``), yielded in the order of ``seeds`` as they finish;
-    ``options`` go to ``train`` (settings, environments, stop_at, ...)."""
+def train_seeds(backend, method, landscape: Landscape, iterations: int, seeds, **options) -> Iterator[RunRecord]:
+    """The records of ``method`` (a ``methods.TRPO`` or ``PPO``, or its name) on ``landscape`` for
+    each of ``seeds``, trained on the Ray of ``backend`` (a ``RayBackend``), yielded in the order of
+    ``seeds`` as they finish; ``options`` go to ``train`` (settings, environments, stop_at, ...)."""
     import jax
 
+    from sigmascope.optimizers.policy_gradient.methods import method as chosen_method
     from sigmascope.optimizers.ray_backend import _ray
 
     if landscape.rebuild is None:
         raise LandscapeError(f"landscape {landscape.name!r} cannot be rebuilt on a worker; take it from the registry "
                              "(landscapes.get) or give it a `rebuild` factory")
+    method = chosen_method(method)
     ray = _ray()
     backend.release_workers()  # the evaluation actors hold their CPUs; a seed task needs one
     _wait_for_a_free_cpu(ray)
@@ -71,9 +73,9 @@ def train_seeds(backend, method: str, landscape: Landscape, iterations: int, see
                 yield ray.get(task)
             except ray.exceptions.RayTaskError as error:
                 cause = error.cause if isinstance(error.cause, Exception) else error
-                raise OptimizerError(f"{method} seed {seed} failed on its Ray worker: {cause}") from None
+                raise OptimizerError(f"{method.name} seed {seed} failed on its Ray worker: {cause}") from None
             except ray.exceptions.WorkerCrashedError:
-                raise OptimizerError(f"{method} seed {seed}: its Ray worker died {RETRIES + 1} times") from None
+                raise OptimizerError(f"{method.name} seed {seed}: its Ray worker died {RETRIES + 1} times") from None
     finally:
         for task in tasks:  # a stopped run leaves no seed training
             ray.cancel(task, force=True)

@@ -31,13 +31,14 @@ returns - values).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
+from sigmascope.optimizers.base import hyperparameter
 from sigmascope.optimizers.policy_gradient.advantages import Batch, standardized
 from sigmascope.optimizers.policy_gradient.distributions import is_discrete, policy_distribution
 
@@ -45,22 +46,29 @@ ADVANTAGE_EPSILON = 1e-8  # ppo2/model.py: advs.std() + 1e-8
 STATISTICS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
 
 
-class PPOSettings(NamedTuple):
-    """Baselines' MuJoCo defaults (``ppo2/defaults.py: mujoco()`` unless noted)."""
+@dataclasses.dataclass(frozen=True)
+class PPOSettings:
+    """Baselines' MuJoCo defaults (``ppo2/defaults.py: mujoco()`` unless a help says otherwise),
+    declared as the evolution strategies' hyperparameters are, so that ``sigmascope run
+    --optimizer ppo`` takes each as a flag. Frozen and hashable: the update takes it as a static
+    argument."""
 
-    nsteps: int = 2048  # transitions per environment per update (for the rollout collector)
-    nminibatches: int = 32  # so minibatches of 64 with one environment, as the paper's Table 3
-    noptepochs: int = 10
-    lr: float = 3e-4  # at the start; ppo2 decays it linearly (see learning_rate_fraction)
-    cliprange: float = 0.2
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5  # ppo2.learn()'s default
-    max_grad_norm: float | None = 0.5  # ppo2.learn()'s default; None: no clipping
-    gamma: float = 0.99
-    lam: float = 0.95
-    adam_epsilon: float = 1e-5  # ppo2/model.py: tf.train.AdamOptimizer(..., epsilon=1e-5)
-    clip_value: bool = True  # ppo2/model.py's vpredclipped; False: the paper's plain squared error
-    hidden_sizes: tuple[int, ...] = (64, 64)  # common/models.mlp's default, tanh
+    nsteps: int = hyperparameter(2048, "transitions per update, over all environments")
+    nminibatches: int = hyperparameter(32, "minibatches per epoch (of 64 with 2048 transitions, the paper's "
+                                           "Table 3)")
+    noptepochs: int = hyperparameter(10, "epochs over each batch")
+    lr: float = hyperparameter(3e-4, "Adam's learning rate at the start; it decays linearly to 0 over the run")
+    cliprange: float = hyperparameter(0.2, "the clip of the probability ratio (and of the value change)")
+    ent_coef: float = hyperparameter(0.0, "entropy bonus coefficient")
+    vf_coef: float = hyperparameter(0.5, "the value loss's weight (ppo2.learn()'s default)")
+    max_grad_norm: float | None = hyperparameter(0.5, "global gradient-norm clip (ppo2.learn()'s default)")
+    gamma: float = hyperparameter(0.99, "discount factor per environment step")
+    lam: float = hyperparameter(0.95, "GAE's lambda")
+    adam_epsilon: float = hyperparameter(1e-5, "Adam's epsilon (ppo2/model.py)")
+    clip_value: bool = hyperparameter(True, "clip the value loss as ppo2/model.py's vpredclipped (False: the "
+                                            "paper's plain squared error)", command_line=False)
+    hidden_sizes: tuple[int, ...] = hyperparameter((64, 64), "the value network's hidden widths, tanh "
+                                                   "(common/models.mlp's default)", command_line=False)
 
 
 def ppo_optimizer(settings: PPOSettings = PPOSettings()) -> optax.GradientTransformation:

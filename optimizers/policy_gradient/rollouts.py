@@ -85,6 +85,13 @@ class JaxRollouts:
         zeros = jnp.zeros(self.count, jnp.result_type(float))
         return Environments(states, jnp.zeros(self.count, jnp.int32), zeros)
 
+    def snapshot(self) -> dict:
+        """Nothing beyond the ``Environments``: a compiled collector keeps no state of its own."""
+        return {}
+
+    def restore(self, snapshot: dict) -> None:
+        pass
+
     def collect(self, params, environments: Environments, key, steps: int) -> tuple[Environments, Trajectory]:
         """``steps`` steps of every environment under the stochastic policy of ``params``
         ({"theta", "log_std"}); traceable (the trainer compiles it)."""

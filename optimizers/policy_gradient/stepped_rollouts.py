@@ -40,7 +40,7 @@ class SteppedRollouts:
         self.env_actions, self.discrete, self.normalizer = task.env_actions, task.discrete, task.normalizer
         self.count = int(environments)
         self.action_size = self.policy.sizes[-1]
-        self.steps, self.seeds, self.sums = None, iter(()), None
+        self.steps, self.seeds, self.used, self.sums = None, np.zeros(0, np.int64), 0, None
 
     @property
     def outputs(self):
@@ -55,9 +55,31 @@ class SteppedRollouts:
 
         seeds = episode_seeds(key, 2**20)  # episodes begin in order; plenty of seeds
         self.steps = self.task.episode_slots(self.count, int(seeds[-1]))  # the last seed draws the slots' own noise
-        self.seeds = iter(seeds[:-1].tolist())
-        observations = np.stack([self.steps.restart(i, next(self.seeds)) for i in range(self.count)])
+        self.seeds, self.used = seeds[:-1], 0
+        observations = np.stack([self.steps.restart(i, self._next_seed()) for i in range(self.count)])
         return Environments(observations, np.zeros(self.count, np.int64), np.zeros(self.count))
+
+    def _next_seed(self) -> int:
+        if self.used >= len(self.seeds):
+            raise RuntimeError(f"{len(self.seeds)} episodes begun: the collector has no reset seed left")
+        self.used += 1
+        return int(self.seeds[self.used - 1])
+
+    def snapshot(self) -> dict | None:
+        """What a checkpoint needs beyond the ``Environments``: the reset seeds used so far and
+        the slots' own state (their physics, ``EpisodeSlots.snapshot``); None when the slots
+        cannot say theirs, and the run cannot be checkpointed."""
+        take = getattr(self.steps, "snapshot", None)
+        slots = take() if take is not None else None
+        return None if slots is None else {"seeds_used": np.asarray(self.used, np.int64), "slots": slots}
+
+    def restore(self, snapshot: dict) -> None:
+        """Continue from ``snapshot()``'s values (a checkpoint's, checked against a fresh one's shapes)."""
+        used = int(np.asarray(snapshot["seeds_used"]))
+        if not 0 <= used <= len(self.seeds):
+            raise ValueError(f"a checkpoint's collector used {used} reset seeds, of {len(self.seeds)}")
+        self.used = used
+        self.steps.restore({name: np.asarray(value) for name, value in snapshot["slots"].items()})
 
     def _sample(self, rng, outputs, log_std):
         """(policy actions, their log-probabilities) for outputs (N, a)."""
@@ -102,7 +124,7 @@ class SteppedRollouts:
                 fields[name].append(value)
             observations = moved.copy()  # the trajectory keeps ``moved``; restarts write over this one
             for i in np.flatnonzero(ended):
-                observations[i] = slots.restart(int(i), next(self.seeds))
+                observations[i] = slots.restart(int(i), self._next_seed())
             elapsed, returns = np.where(ended, 0, elapsed), np.where(ended, 0.0, returns)
         trajectory = Trajectory(**{name: np.stack(values) for name, values in fields.items()})
         return Environments(observations, elapsed, returns), trajectory

@@ -1,55 +1,66 @@
-"""Training a policy-gradient baseline (TRPO or PPO) on an episodic landscape, kept as an
-ordinary run record, so that ``robustness``, ``report``, ``view`` and ``--log`` read it as they
-read an ES run.
+"""The policy-gradient driver: a TRPO or PPO run (``methods``) on an episodic landscape, kept as
+an ordinary run record, so that ``robustness``, ``report``, ``view`` and ``--log`` read it as they
+read an ES run. It is the third driver beside the ask/tell (``optimizers.loop``) and the fused
+one (``optimizers.fused``), and shares what they share: the run's keys (``run_setup.run_keys``),
+the start point and seed checks, the growing record (``recorder.Recorder``), the stopping rule,
+the checkpoints (``optimizers.checkpoint``) and the record's assembly (``run_setup.run_record``).
 
 Per iteration t the record holds what an ES record holds, with these meanings:
 
 - ``mean``: the mean network's parameters theta before the update (the deterministic policy,
   a point of the landscape), and ``fitness`` its fitness there, one evaluation of the landscape
-  with the iteration's key, as the ES runners measure their mean;
+  with the iteration's key, as the ES drivers measure their mean;
 - ``expected_fitness``: the mean return of the training episodes that ended in the iteration's
   batch (the stochastic policy's; NaN when none ended);
 - ``evaluations``: training episodes ended so far (``run["env_steps"]`` lists the environment
-  steps so far, per iteration: the count the issue compares ES with);
+  steps so far, per iteration: the count the papers compare ES with);
 - ``sigma``: 0 (the policy's noise is in action space, not parameter space; its
   ``log_std`` is in ``run["log_std"]`` after the last update), ``nonfinite``: 0.
 
-The value network and the optimizers' states are not kept: the record describes the policy.
-Observations reach the policy as the landscape gives them (a ``jax:`` task's scaling included;
-a normalizing landscape's running statistics, which the training rollouts update and the record
-keeps as its ``landscape_state``, as ES records keep theirs), so the recorded theta is scored by
-the landscape exactly as trained. Rollouts: ``rollouts`` and ``stepped_rollouts``.
+The value network and the optimizers' states are not kept in the record (a checkpoint keeps
+them): the record describes the policy. Observations reach the policy as the landscape gives
+them (a ``jax:`` task's scaling included; a normalizing landscape's running statistics, which the
+training rollouts update and the record keeps as its ``landscape_state``, as ES records keep
+theirs), so the recorded theta is scored by the landscape exactly as trained. Rollouts:
+``rollouts`` and ``stepped_rollouts``; the state and the update: ``trainer``.
 """
 
 from __future__ import annotations
 
-import functools
+import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sigmascope.landscapes.base import Landscape
+from sigmascope.landscapes.base import Episodic, Landscape, SteppedInJax
+from sigmascope.optimizers import checkpoint as checkpoints
 from sigmascope.optimizers.base import OptimizerError
-from sigmascope.optimizers.loop import StopRule
-from sigmascope.optimizers.policy_gradient.advantages import MLP, Batch, gae
-from sigmascope.optimizers.policy_gradient.ppo import PPOSettings, ppo_init, ppo_update
+from sigmascope.optimizers.loop import Checkpointer, Iteration, StopRule
+from sigmascope.optimizers.policy_gradient.methods import ENVIRONMENTS, PolicyGradient, method
 from sigmascope.optimizers.policy_gradient.rollouts import JaxRollouts
-from sigmascope.optimizers.policy_gradient.trpo import TRPOSettings, fit_value, trpo_step, value_optimizer
-from sigmascope.optimizers.records import RunRecord
-from sigmascope.optimizers.run_setup import check_budget, check_seed, versions
+from sigmascope.optimizers.policy_gradient.trainer import Trainer
+from sigmascope.optimizers.recorder import KEPT, Recorder
+from sigmascope.optimizers.records import PER_ITERATION, RunRecord
+from sigmascope.optimizers.run_setup import (
+    check_budget,
+    check_seed,
+    optimizer_config,
+    run_keys,
+    run_record,
+    start_point,
+)
+from sigmascope.optimizers.step import Row
 
-METHODS = {"trpo": TRPOSettings, "ppo": PPOSettings}
-ENVIRONMENTS = 8  # parallel environments of a batch (baselines runs one per MPI worker)
+__all__ = ["ENVIRONMENTS", "rollouts_for", "train"]
 
 
 def rollouts_for(landscape: Landscape, environments: int):
     """The rollout collector of ``landscape``: compiled for a ``SteppedInJax`` task (``jax:``),
     stepped from numpy for any other ``Episodic`` one (``gym:``, the humanoid, the MuJoCo
     pendulum; ``landscapes.base``), or an error naming what is episodic."""
-    from sigmascope.landscapes.base import Episodic, SteppedInJax
     from sigmascope.optimizers.policy_gradient.stepped_rollouts import SteppedRollouts
 
     task = landscape.task
@@ -61,159 +72,139 @@ def rollouts_for(landscape: Landscape, environments: int):
                          f"the MuJoCo pendulum); {landscape.name!r} is not one")
 
 
-def train(method: str, landscape: Landscape, iterations: int, seed: int = 0, start=None, settings=None,
-          environments: int = ENVIRONMENTS, progress: Callable[[int, int], None] | None = None,
-          stop_at: float | None = None, stop_patience: int = 1) -> RunRecord:
-    """``iterations`` updates of ``method`` ("trpo" or "ppo", with ``settings``: its Settings,
-    baselines' MuJoCo defaults by default) from ``start`` (default: the landscape's start), each
-    on a batch of ``environments`` x (transitions per update / environments) steps.
-    ``stop_at`` and ``stop_patience`` end the run early as ``optimizers.run``'s do (the first
-    iteration t >= 1 after ``stop_patience`` means in a row scored at least ``stop_at``: that
-    mean is the final one, and the record has t iterations)."""
-    if method not in METHODS:
-        raise OptimizerError(f"unknown policy-gradient method {method!r}; valid: {', '.join(METHODS)}")
-    check_budget(iterations, 0)
+def train(trainer: str | PolicyGradient, landscape: Landscape, iterations: int, seed: int = 0, start=None,
+          settings=None, environments: int | None = None, progress: Callable[[int, int], None] | None = None,
+          stop_at: float | None = None, stop_patience: int = 1, mean_every: int = 1,
+          watch: Callable[[Iteration], None] | None = None, checkpoint: str | os.PathLike | None = None,
+          checkpoint_every: int = 20) -> RunRecord:
+    """``iterations`` updates of ``trainer`` (``methods.TRPO()`` or ``PPO()``, or "trpo" or "ppo"
+    with ``settings``, its ``TRPOSettings`` or ``PPOSettings``, and ``environments``; baselines'
+    MuJoCo defaults by default) from ``start`` (default: the landscape's start).
+
+    ``stop_at``, ``stop_patience``, ``mean_every``, ``progress`` and ``watch`` are as for
+    ``optimizers.run``: the first iteration t >= 1 after ``stop_patience`` means in a row scored
+    at least ``stop_at`` ends the run, that mean being the final one. ``checkpoint`` (a file) is
+    written every ``checkpoint_every`` iterations and on Ctrl-C; if it exists when the run starts,
+    the run resumes from it and ends with the record an uninterrupted run would have made (wall
+    times aside). A task whose episodes cannot be saved mid-run (``EpisodeSlots.snapshot``) is
+    trained without checkpoints, and a warning says so."""
+    chosen = method(trainer, settings, environments)
+    check_budget(iterations, 0, mean_every)
     check_seed(seed)
-    settings = settings or METHODS[method]()
-    if not isinstance(settings, METHODS[method]):
-        raise OptimizerError(f"{method} takes {METHODS[method].__name__}, got {type(settings).__name__}")
-    if start is not None and np.shape(start) != (landscape.dimension,):
-        raise OptimizerError(f"start must have shape ({landscape.dimension},), got {np.shape(start)}")
-    if not isinstance(environments, int) or environments < 1:
-        raise OptimizerError(f"environments must be an integer >= 1, got {environments!r}")
-    rollouts = rollouts_for(landscape, environments)
-    per_update = settings.timesteps_per_batch if method == "trpo" else settings.nsteps
-    steps = max(1, per_update // environments)
-    trainer = _Trainer(method, settings, rollouts, landscape, steps, seed, start)
-    stopping = StopRule(stop_at, stop_patience)
-    rows, began = [], time.perf_counter()
-    for t in range(iterations + 1):
-        fitness = trainer.score(t)
-        if stopping.update(t, fitness) or t == iterations:
-            record = trainer.record(rows, fitness, iterations)
-            if stop_at is not None:
-                record.run.update(stop_at=float(stop_at), stopped_early=t < iterations)
-            return record
-        rows.append(trainer.iteration(t, iterations, fitness, began))
-        if progress:
-            progress(t + 1, iterations)
+    if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
+        raise OptimizerError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
+    rollouts = rollouts_for(landscape, chosen.environments)
+    theta0 = start_point(landscape, start, jnp)
+    optimizer_key, eval_key, _ = run_keys(seed)
+    saver = None
+    if checkpoint is not None:
+        options = {"iterations": iterations, "mean_every": mean_every, "stop_at": stop_at,
+                   "stop_patience": stop_patience, "dtype": str(np.dtype(theta0.dtype))}
+        identity = checkpoints.fingerprint(landscape.config(), chosen.config(), seed, np.asarray(theta0), options)
+        saver = Checkpointer(Path(checkpoint), checkpoint_every, identity)
+    run = _TrainingLoop(Trainer(chosen, rollouts, landscape, theta0, optimizer_key, eval_key),
+                        Recorder(mean_every), StopRule(stop_at, stop_patience), saver, watch, progress)
+    final = run.run(iterations)
+    log_std = run.trainer.params.get("log_std")
+    return run_record(
+        landscape, optimizer_config(chosen, landscape, iterations, {}), seed,
+        run.recorder.arrays(run.trainer.theta, len(run.env_steps)), final, run.expected_fitness(),
+        runner="policy-gradient", wall_time="measured per iteration", env_steps=list(run.env_steps),
+        log_std=None if log_std is None else np.asarray(log_std).tolist(),
+        **({"resumed_at": run.first} if run.first else {}),
+        **({"stop_at": float(stop_at), "stopped_early": run.reached} if stop_at is not None else {}),
+        landscape_state=landscape.state() if rollouts.normalizer is not None else None)
 
 
-_compiled_gae = jax.jit(gae)  # outside jit its scan would compile again at every call
+class _TrainingLoop:
+    """The loop and the little it changes as it goes: the trainer, the recorder, the episode
+    and step counts, the stopping counter, and what a checkpoint would hold right now."""
 
+    def __init__(self, trainer: Trainer, recorder: Recorder, stopping: StopRule, saver: Checkpointer | None,
+                 watch, progress):
+        self.trainer, self.recorder, self.stopping = trainer, recorder, stopping
+        self.watch, self.progress = watch, progress
+        self.saver = saver if saver is None or self._saveable() else None
+        self.first, self.spent, self.episodes, self.env_steps, self.reached = 0, 0.0, 0, [], False
 
-@functools.lru_cache(maxsize=64)
-def _value_fn(value_net: MLP):
-    """One value function object per network shape (a static argument of the updates: equal
-    shapes reuse their compiled programs)."""
-    return value_net.values
+    def _saveable(self) -> bool:
+        if self.trainer.state()["collector"] is not None:
+            return True
+        import warnings
 
+        warnings.warn(f"{self.trainer.landscape.name}'s episodes cannot be saved mid-run: this "
+                      f"{self.trainer.method.name} run writes no checkpoint, and a stopped one is run again",
+                      stacklevel=4)
+        return False
 
-@functools.lru_cache(maxsize=64)
-def _compiled_values(value_net: MLP):
-    return jax.jit(_value_fn(value_net))
+    def run(self, iterations: int) -> float:
+        """The run to its end; the final mean's fitness."""
+        if self.saver is not None and self.saver.path.exists():
+            self._resume()
+        self.committed = self._commit(self.first)
+        began = time.perf_counter() - self.spent
+        try:
+            for t in range(self.first, iterations + 1):
+                fitness = self.trainer.score(t)
+                self.reached = self.stopping.update(t, fitness) and t < iterations
+                if self.reached or t == iterations:
+                    return fitness
+                theta = self.trainer.theta
+                returns, steps = self.trainer.iteration(t, iterations)
+                self.episodes += int(returns.size)
+                self.env_steps.append((self.env_steps[-1] if self.env_steps else 0) + steps)
+                row = Row(theta, 0.0, fitness, float(returns.mean()) if returns.size else np.nan, 0, self.episodes)
+                wall_time = time.perf_counter() - began
+                self.recorder.add_row(t, row, wall_time)
+                self.committed = self._commit(t + 1)
+                if self.saver is not None and self.saver.due(t + 1, iterations):
+                    self._save(began)
+                if self.watch is not None:
+                    self.watch(Iteration(t, theta, 0.0, np.zeros((0, theta.size)), np.zeros(0), fitness,
+                                         row.expected_fitness, self.episodes, wall_time))
+                if self.progress is not None:
+                    self.progress(t + 1, iterations)
+        except KeyboardInterrupt:  # Ctrl-C leaves a checkpoint to resume from
+            if self.saver is not None:
+                self._save(began)
+            raise
 
+    def expected_fitness(self) -> float:
+        """The final expected fitness: the last batch's ended episodes' mean return."""
+        history = self.recorder.history["expected_fitness"]
+        return float(history[-1]) if history else float("nan")
 
-class _Trainer:
-    """The state of one training run: policy and value parameters, optimizer states, keys."""
+    def _commit(self, done: int) -> tuple:
+        """What a checkpoint holds after ``done`` iterations: assigned as one tuple at the end of
+        an iteration, so that a Ctrl-C anywhere in one saves the run as it was before it."""
+        return (done, self.trainer.state(), self.stopping.reached, self.episodes, list(self.env_steps),
+                self.trainer.landscape.state())
 
-    def __init__(self, method, settings, rollouts: JaxRollouts, landscape, steps, seed, start):
-        self.method, self.settings, self.rollouts, self.landscape = method, settings, rollouts, landscape
-        self.steps, self.seed = steps, int(seed)
-        dtype = jnp.result_type(float)
-        theta = jnp.asarray(landscape.start if start is None else start, dtype)
-        log_std = jnp.zeros(rollouts.action_size, dtype)
-        self.params = {"theta": theta} if rollouts.discrete else {"theta": theta, "log_std": log_std}
-        observations = rollouts.policy.sizes[0]
-        self.value_net = MLP((observations, *settings.hidden_sizes, 1))
-        key = jax.random.key(seed)
-        value_key, start_key, self.key = jax.random.split(key, 3)
-        self.value_params = self.value_net.init(value_key, dtype)
-        self.environments = rollouts.start(start_key)
-        # The optimizers' states from the start, so the first update compiles the same program as the rest.
-        self.opt_state = ppo_init(self.params, self.value_params, settings) if method == "ppo" else \
-            value_optimizer(settings).init(self.value_params)
-        self.collect = rollouts.collector()
-        # A pure-JAX landscape scores the mean in one compiled call (not one compilation per iteration).
-        self.compiled_fitness = jax.jit(landscape.fitness_fn) if landscape.pure_jax else None
-        self.values = _compiled_values(self.value_net)
-        self.episodes = self.env_steps = 0
-        self.env_steps_so_far: list[int] = []
+    def _save(self, began: float) -> None:
+        done, state, reached, episodes, env_steps, landscape_state = self.committed
+        history, kept, _ = self.recorder.until(done)
+        meta = {"fingerprint": self.saver.identity, "next": done, "reached": reached,
+                "seconds": time.perf_counter() - began, "landscape_state": landscape_state, "events": [],
+                "env_steps": env_steps}
+        checkpoints.save(self.saver.path, meta, state, history, kept, None)
 
-    def score(self, t: int) -> float:
-        """The fitness of iteration t's mean (the deterministic policy), with t's evaluation key."""
-        evaluation_key = jax.random.split(jax.random.fold_in(self.key, t), 3)[2]
-        theta = np.asarray(self.params["theta"])
-        if self.compiled_fitness is not None:
-            return float(np.asarray(self.compiled_fitness(theta[None], evaluation_key))[0])
-        return float(np.asarray(self._scoring().fitness(theta[None], evaluation_key))[0])
-
-    def iteration(self, t: int, iterations: int, fitness: float, began: float) -> dict:
-        """Iteration t's batch and update, and its row of the record."""
-        collect_key, update_key, _ = jax.random.split(jax.random.fold_in(self.key, t), 3)
-        theta = np.asarray(self.params["theta"])
-        self.environments, trajectory = self.collect(self.params, self.environments, collect_key, self.steps)
-        if self.rollouts.normalizer is not None:  # the batch's raw observations, after it ran on frozen ones
-            self.rollouts.normalizer.include_sums(*self.rollouts.sums)
-        batch = self._batch(trajectory)
-        if not all(bool(np.isfinite(np.asarray(x)).all()) for x in (batch.observations, batch.advantages)):
-            raise OptimizerError(f"{self.method} diverged at iteration {t}: non-finite observations or returns in "
-                                 "its batch (the policy's outputs or the environment's state overflowed)")
-        self._update(batch, update_key, t, iterations)
-        ended = np.asarray(trajectory.episode_returns)
-        ended = ended[np.isfinite(ended)]
-        self.episodes += int(ended.size)
-        self.env_steps += int(np.prod(trajectory.rewards.shape))
-        self.env_steps_so_far.append(self.env_steps)
-        return {"mean": theta, "fitness": fitness, "expected_fitness": float(ended.mean()) if ended.size else np.nan,
-                "evaluations": self.episodes, "wall_time": time.perf_counter() - began}
-
-    def _scoring(self) -> Landscape:
-        """The landscape that scores the mean: with observation statistics, frozen at the
-        current ones (an evaluation must not teach them; the rollouts do)."""
-        if self.rollouts.normalizer is None:
-            return self.landscape
-        return self.landscape.task.frozen(self.landscape.task.state())
-
-    def _batch(self, trajectory) -> Batch:
-        steps, count = trajectory.rewards.shape
-        flat = trajectory.observations.reshape(steps * count, -1)
-        values = self.values(self.value_params, flat).reshape(steps, count)
-        following = self.values(self.value_params, trajectory.next_observations.reshape(steps * count, -1))
-        gamma, lam = self.settings.gamma, self.settings.lam
-        advantages, returns = _compiled_gae(trajectory.rewards, values, following.reshape(steps, count),
-                                            trajectory.terminated, trajectory.ended, gamma, lam)
-        actions = trajectory.actions.reshape(steps * count, *trajectory.actions.shape[2:])
-        return Batch(flat, actions, trajectory.log_probs.ravel(), advantages.ravel(), returns.ravel())
-
-    def _update(self, batch: Batch, key, t: int, iterations: int) -> None:
-        if self.method == "trpo":
-            policy_key, value_key = jax.random.split(key)
-            self.params, _ = trpo_step(self.params, batch, self.rollouts.outputs, self.settings)
-            self.value_params, self.opt_state, _ = fit_value(self.value_params, _value_fn(self.value_net),
-                                                             batch.observations, batch.returns, value_key,
-                                                             self.settings, self.opt_state)
-        else:  # ppo2 anneals its learning rate linearly to 0 over the run
-            self.params, self.value_params, self.opt_state, _ = ppo_update(
-                self.params, self.value_params, self.opt_state, batch, self.rollouts.outputs, _value_fn(self.value_net),
-                key, self.settings, learning_rate_fraction=1.0 - t / iterations)
-
-    def record(self, rows: list[dict], final: float, budget: int) -> RunRecord:
-        """The run record of ``rows``, ending at the current mean, whose fitness is ``final``."""
-        theta, iterations = np.asarray(self.params["theta"]), len(rows)
-        arrays = {name: np.asarray([row[name] for row in rows]) for name in ("fitness", "expected_fitness",
-                                                                            "evaluations", "wall_time")}
-        arrays.update(mean=np.stack([row["mean"] for row in rows]), sigma=np.zeros(iterations),
-                      nonfinite=np.zeros(iterations, int), final_mean=theta)
-        config = {"name": self.method, **self.settings._asdict(), "sigma": None, "iterations": budget,
-                  "environments": self.rollouts.count, "steps_per_environment": self.steps,
-                  "population_size": self.rollouts.count * self.steps}
-        config["hidden_sizes"] = list(config["hidden_sizes"])
-        log_std = self.params.get("log_std")
-        run = {"runner": "policy-gradient", "wall_time": "measured per iteration", **versions(),
-               "env_steps": self.env_steps_so_far,
-               "log_std": None if log_std is None else np.asarray(log_std).tolist()}
-        return RunRecord(landscape=self.landscape.config(), optimizer=config, seed=self.seed,
-                         arrays=arrays, final_fitness=final,
-                         final_expected_fitness=float(arrays["expected_fitness"][-1]), run=run,
-                         landscape_state=self.landscape.task.state() if self.rollouts.normalizer is not None else None)
+    def _resume(self) -> None:
+        saver, trainer = self.saver, self.trainer
+        resumed = checkpoints.load(saver.path, trainer.state(), saver.identity, PER_ITERATION, KEPT)
+        meta = resumed.meta
+        env_steps = meta.get("env_steps")
+        if (not isinstance(env_steps, list) or len(env_steps) != meta["next"]
+                or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in env_steps)
+                or env_steps != sorted(env_steps)):
+            raise checkpoints.CheckpointError(f"{saver.path} is not a valid checkpoint: its env_steps are not "
+                                              f"{meta['next']} growing step counts")
+        try:
+            trainer.load(resumed.state)
+        except ValueError as error:
+            raise checkpoints.CheckpointError(f"{saver.path} is not a valid checkpoint: {error}") from None
+        self.recorder.restore(resumed.history, resumed.kept, None)
+        self.first, self.stopping.reached, self.spent = meta["next"], meta["reached"], meta["seconds"]
+        self.env_steps = env_steps
+        evaluations = resumed.history["evaluations"]
+        self.episodes = int(evaluations[-1]) if len(evaluations) else 0
+        trainer.landscape.load_state(meta["landscape_state"])

@@ -36,38 +36,44 @@ units (per squared parameter unit); vf_stepsize is Adam's learning rate.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 from jax.flatten_util import ravel_pytree
 
+from sigmascope.optimizers.base import hyperparameter
 from sigmascope.optimizers.policy_gradient.advantages import Batch, standardized
 from sigmascope.optimizers.policy_gradient.distributions import is_discrete, policy_distribution
 
 ZERO_GRADIENT = 1e-8  # np.allclose(g, 0)'s absolute tolerance: baselines skips such an update
 
 
-class TRPOSettings(NamedTuple):
-    """Baselines' MuJoCo defaults (``trpo_mpi/defaults.py: mujoco()`` unless noted)."""
+@dataclasses.dataclass(frozen=True)
+class TRPOSettings:
+    """Baselines' MuJoCo defaults (``trpo_mpi/defaults.py: mujoco()`` unless a help says
+    otherwise), declared as the evolution strategies' hyperparameters are, so that ``sigmascope
+    run --optimizer trpo`` takes each as a flag. Frozen and hashable: the updates take it as a
+    static argument."""
 
-    timesteps_per_batch: int = 1024  # B, transitions per update (for the rollout collector)
-    max_kl: float = 0.01  # trust region, nats per sample
-    cg_iters: int = 10
-    cg_damping: float = 0.1
-    gamma: float = 0.99
-    lam: float = 0.98
-    vf_iters: int = 5  # epochs of the value regression per update
-    vf_stepsize: float = 1e-3  # its Adam learning rate
-    entcoeff: float = 0.0  # mujoco() sets none: learn()'s ent_coef=0.0
-    hidden_sizes: tuple[int, ...] = (32, 32)  # mlp(num_hidden=32, num_layers=2), tanh
-    fisher_subsample: int = 5  # trpo_mpi.py: fvpargs = [arr[::5] for arr in args]
-    vf_batch_size: int = 64  # trpo_mpi.py: dataset.iterbatches(..., batch_size=64)
-    backtrack_iters: int = 10  # trpo_mpi.py: for _ in range(10)
-    backtrack_ratio: float = 0.5  # stepsize *= .5
-    kl_tolerance: float = 1.5  # accept a step while kl <= max_kl * 1.5
+    timesteps_per_batch: int = hyperparameter(1024, "transitions per update, over all environments")
+    max_kl: float = hyperparameter(0.01, "trust region: mean KL per update, nats per sample")
+    cg_iters: int = hyperparameter(10, "conjugate-gradient steps per update")
+    cg_damping: float = hyperparameter(0.1, "damping added to the Fisher matrix, per squared parameter unit")
+    gamma: float = hyperparameter(0.99, "discount factor per environment step")
+    lam: float = hyperparameter(0.98, "GAE's lambda")
+    vf_iters: int = hyperparameter(5, "epochs of the value regression per update")
+    vf_stepsize: float = hyperparameter(1e-3, "Adam's learning rate of the value regression")
+    entcoeff: float = hyperparameter(0.0, "entropy bonus coefficient (mujoco() sets none: learn()'s 0)")
+    hidden_sizes: tuple[int, ...] = hyperparameter((32, 32), "the value network's hidden widths, tanh "
+                                                   "(mlp(num_hidden=32, num_layers=2))", command_line=False)
+    fisher_subsample: int = hyperparameter(5, "every k-th sample enters the Fisher-vector product (trpo_mpi.py)")
+    vf_batch_size: int = hyperparameter(64, "minibatch of the value regression (trpo_mpi.py)")
+    backtrack_iters: int = hyperparameter(10, "line-search tries (trpo_mpi.py)")
+    backtrack_ratio: float = hyperparameter(0.5, "line-search step shrink per try (trpo_mpi.py)")
+    kl_tolerance: float = hyperparameter(1.5, "the line search accepts a KL up to max_kl times this (trpo_mpi.py)")
 
 
 def conjugate_gradient(matrix_vector_product, b, iterations, residual_tolerance=1e-10):

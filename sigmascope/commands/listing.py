@@ -35,9 +35,4 @@ def run(args) -> int:
     for name in registry.names():
         alias = f" (alias {aliases[name]})" if name in aliases else ""
         print(f"  {name:18s} {registry.description(name)}{alias}")
-    from sigmascope.commands.policy_gradient import METHODS
-
-    print("policy-gradient baselines (episodic landscapes: jax: and gym: tasks, the humanoid):")
-    for name, description in METHODS.items():
-        print(f"  {name:18s} {description}")
     return 0

@@ -1,8 +1,9 @@
 """``sigmascope run``: one optimizer on one landscape, one run record per seed, resumable.
 
 The hyperparameter flags come from the optimizers' declarations (``commands.hyperparameters``);
-the runs themselves are ``sigmascope.orchestration``'s. ``--out DIR`` gets ``run.json``, the
-run's own arguments (``commands.run_common``, which the trpo and ppo runs share), so that
+the runs themselves are ``sigmascope.orchestration``'s, which routes each to its driver (ask/tell,
+fused, or policy-gradient for trpo and ppo). ``--out DIR`` gets ``run.json``, the
+run's own arguments (``commands.run_common``), so that
 ``run --resume DIR`` runs the same runs again: finished seeds are skipped, interrupted ones
 continue from their checkpoints. There is one run.json per folder, so a run of other arguments
 into a folder whose run is unfinished is refused (``_check_shared_out``); a run refused after
@@ -60,8 +61,8 @@ LIVE_WAIT = 10.0  # s the live view waits for a browser before the runs start
 
 def add_arguments(parser) -> None:
     add_landscape_flags(parser, "; required unless --resume")
-    parser.add_argument("--optimizer", help="optimizer name (see `sigmascope list`), or trpo or ppo on an episodic "
-                                            "landscape; required unless --resume")
+    parser.add_argument("--optimizer", help="optimizer name (see `sigmascope list`; trpo and ppo train on episodic "
+                                            "landscapes); required unless --resume")
     parser.add_argument("--iterations", type=positive_int, default=1000, help="iterations (default 1000)")
     hyperparameters.add_flags(parser, hyperparameters.flags())
     parser.add_argument("--population-every", type=int, default=0, metavar="K",
@@ -76,7 +77,8 @@ def add_arguments(parser) -> None:
                         help="continue the runs of an earlier `run --out DIR` from their checkpoints")
     add_trust_flag(parser)
     parser.add_argument("--checkpoint-every", type=positive_int, default=20, metavar="N",
-                        help="ask/tell runs: a checkpoint every N iterations, and on Ctrl-C (default 20)")
+                        help="ask/tell and trpo/ppo runs: a checkpoint every N iterations, and on Ctrl-C "
+                             "(default 20)")
     add_backend_flags(parser)
     parser.add_argument("--log", type=Path, metavar="DIR",
                         help="also write each run's per-iteration scalars to DIR: <run>.csv, and TensorBoard event "
@@ -185,8 +187,6 @@ def _check_shared_out(args) -> None:
 
 
 def run(args) -> int:
-    from sigmascope.commands import policy_gradient
-
     args = _resumed(args)
     if args.resume is None:
         _check_shared_out(args)
@@ -195,13 +195,12 @@ def run(args) -> int:
     # A run refused once its folders are made (an optimizer that refuses the landscape midway)
     # leaves none of them behind, unless it wrote something to keep.
     with removed_if_refused(args.out, (RUN_FILE,)), removed_if_refused(args.log):
-        if args.optimizer in policy_gradient.METHODS:  # trpo, ppo: not ask/tell, a trainer of their own
-            return policy_gradient.run(args)
         return _runs(args)
 
 
 def _runs(args) -> int:
-    """The ask/tell and fused runs of ``run``: everything is checked before --out is made."""
+    """The runs of ``run`` (ask/tell, fused or policy-gradient: ``orchestration`` picks the
+    driver): everything is checked before --out is made."""
     from sigmascope import landscapes, orchestration
     from sigmascope.optimizers.run_setup import check_surrogates
 
@@ -210,6 +209,8 @@ def _runs(args) -> int:
     check_surrogates(plan.optimizer, [landscape])
     hyperparameters.check_batch(plan.optimizer, landscape.dimension,
                                 f" (from {args.resume / RUN_FILE})" if args.resume else "")
+    if orchestration.trains_policy(plan.optimizer):
+        _check_trainable(args, plan, landscape)
     if args.view:
         _check_viewable(landscape)
     log = open_outputs(args)
@@ -251,6 +252,18 @@ def _criteria(stopped: dict) -> str:
         return f"{value:g}" if isinstance(value, (int, float)) and not isinstance(value, bool) else str(value)
 
     return ", ".join(f"{name} {shown(value)}" for name, value in stopped.items())
+
+
+def _check_trainable(args, plan, landscape) -> None:
+    """A policy-gradient method needs an episodic landscape, and has no population to keep or
+    stream: one line, before any work."""
+    from sigmascope.optimizers.policy_gradient.train import rollouts_for
+
+    given = [flag for flag, value in (("--population-every", args.population_every), ("--view", args.view)) if value]
+    if given:
+        raise UsageError(f"{', '.join(given)} does not apply to {plan.optimizer.name}, which trains one policy from "
+                         "batches of transitions, not a population (`sigmascope view` replays its records)")
+    rollouts_for(landscape, plan.optimizer.environments)
 
 
 def _check_viewable(landscape) -> None:

@@ -1,9 +1,6 @@
-"""What ``sigmascope run``'s two ways of running share: the ES runs of ``commands.run`` and the
-policy-gradient baselines of ``commands.policy_gradient`` (trpo, ppo). Both keep the same run
-file in ``--out``, take the same seeds, open ``--log`` the same way and end the same way (the
-"wrote N run record(s)" line, ``--rerun``'s recording). It lives in a module of its own so that
-``run``, which hands trpo and ppo to ``policy_gradient``, is not imported back by it; ``reproduce``
-opens its ``--log`` here too.
+"""The run file, seeds and outputs of ``sigmascope run`` (``commands.run``), which ``reproduce``
+shares: the run file in ``--out`` (``RUN_FILE``), the seeds chosen, ``--log`` opened, and how a
+run ends (the "wrote N run record(s)" line, ``--rerun``'s recording).
 
 run.json may be someone else's (a shared folder), so ``read_run_file`` reads it as the command
 line reads its flags: within bounds (``util.files.parse_json``), and each value checked by its
