@@ -19,7 +19,7 @@ import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -27,8 +27,30 @@ from sigmascope.hardware import protocol as p
 from sigmascope.hardware.errors import LinkLost, Refused, RigError
 from sigmascope.hardware.link import answers, realtime_priority
 
-if TYPE_CHECKING:
-    from sigmascope.hardware.driver import Rig
+
+class Rig(Protocol):
+    """What the loops here use of a connected rig (``driver.Rig`` is one): they run inside its
+    ``episode`` and ``reset``, so they take it by what it does, not by its class, and the driver
+    imports them without being imported back."""
+
+    speed: float  # 1: real time; above 1, an emulator in lock-step faster than it
+    realtime: bool  # ask the OS for real-time priority during the steps
+    info: Any  # the rig's INFO reply (counts_per_rev, boot_id, ...), None before it came
+    last_state: dict | None  # the latest STATE's fields
+    lost: RigError | None  # why the link was lost, None while it holds
+    sequence_gaps: int  # STATE sequence numbers skipped so far
+    decoder: Any  # the frame decoder (rejected_total: frames refused so far)
+    journal: Any  # the run's journal (note, sync)
+
+    def arm(self) -> None: ...
+
+    def disarm(self) -> None: ...
+
+    def command(self, current_ma: float) -> tuple[int, str | None]: ...
+
+    def send(self, kind: str, **fields) -> int: ...
+
+    def wait_for(self, accept: Callable[[p.Message], bool], deadline: float) -> p.Message | None: ...
 
 REPLY_TIMEOUT = 0.25  # s for a STATE faster than real time, where the deadlines are closer than a round trip
 

@@ -152,13 +152,9 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return sorted(components)
 
 
-# The circles known today, each waiting for its own change; the test expects exactly these, so that
-# no new one appears and a circle undone leaves this list too.
-KNOWN_CYCLES = [
-    # control.py's loops annotate their argument as driver.Rig (an import under TYPE_CHECKING only,
-    # so none at run time), and the driver's Rig runs them: a Protocol of what the loops use would end it.
-    ["sigmascope.hardware.control", "sigmascope.hardware.driver"],
-]
+# The import circles the package has: none (the last one, hardware.control <-> hardware.driver,
+# ended with control.Rig, a Protocol of what the control loops use).
+KNOWN_CYCLES = []
 
 
 def test_no_module_imports_itself_in_a_circle():
