@@ -40,7 +40,7 @@ per repetition):
 
    Besides the end-to-end timing, each worker times the phases of further iterations
    (untimed as a whole): for ``jax`` and ``gym`` by driving the trainer's own steps
-   (``train._Trainer``: the mean's ``score``, ``collect``, ``_batch``, ``_update``)
+   (``trainer.Trainer``: the mean's ``score``, ``collect``, ``_batch``, ``_update``)
    with ``jax.block_until_ready`` after each; the loop times its own. JAX's compile events
    per phase are summed, after the warm-up.
 
@@ -124,15 +124,20 @@ def work_train(spec, iterations, warmup, start):
     compile_per_iteration = [clock.seconds.get(f"iteration {t}", 0.0) for t in range(iterations)]
     steps = record.run["env_steps"]
 
-    # The phases: the trainer's own steps, in the order of _Trainer.iteration, each waited for.
+    # The phases: the trainer's own steps, in the order of Trainer.iteration, each waited for.
     began_breakdown = time.perf_counter()
-    trainer = trainer_module._Trainer("trpo", trainer_module.TRPOSettings(),
-                                      trainer_module.rollouts_for(landscape, ENVIRONMENTS), landscape, STEPS, 0, start)
+    from sigmascope.optimizers.policy_gradient.methods import TRPO
+    from sigmascope.optimizers.policy_gradient.trainer import Trainer
+    from sigmascope.optimizers.run_setup import run_keys
+
+    optimizer_key, eval_key, _ = run_keys(0)  # the keys train() takes for seed 0
+    trainer = Trainer(TRPO(), trainer_module.rollouts_for(landscape, ENVIRONMENTS), landscape,
+                      jax.numpy.asarray(start), optimizer_key, eval_key)
     phases = {name: [] for name in PHASES}
     total = warmup + max(2, iterations - warmup)
     for t in range(total):
         label = "warm-up" if t < warmup else "measured"
-        collect_key, update_key, _ = jax.random.split(jax.random.fold_in(trainer.key, t), 3)
+        collect_key, update_key = jax.random.split(jax.random.fold_in(trainer.key, t))
 
         def mean(t=t):
             return trainer.score(t)  # as train() scores the mean (compiled where the landscape is JAX)
