@@ -1,7 +1,12 @@
 """``sigmascope robustness RUN... --sigma S``: perturb each run's final mean (Lehman et al. 2018's
 robustness score and more); ``--dynamics FACTOR=LOW:HIGH,...``: perturb the world it acts in
 instead (sweeps and a domain-randomized score). With several runs, per-method statistics and
-pairwise tests."""
+pairwise tests, printed and in the JSON.
+
+The baseline follows the report's rule (``report_model.choose_baseline``): without
+``--baseline``, Lehman's score (baseline 0) unless a landscape's recorded fitness is never
+positive (a cost, where every score against 0 would be undefined), then each run's fitness at
+its start; so ``robustness`` and ``report`` score the same runs alike."""
 
 from __future__ import annotations
 
@@ -48,13 +53,16 @@ def run(args) -> int:
     if args.out is not None:  # before the studies, not after them
         check_output_file(args.out, example="robustness.json")
     loaded = load_runs_and_points(args)
-    if args.dynamics is not None:
-        entries = robust.study_runs_dynamics(loaded, args.dynamics, args.points, args.episodes, args.seed,
-                                             args.baseline)
-    else:
-        studied = robust.study_runs(loaded, [args.sigma],
-                                    args.perturbations, args.repeats, args.seed, args.baseline, args.per_layer)
-        entries = [per_sigma[0][0] for per_sigma in studied]  # one sigma: each run's only study
+    entries = [None] * len(loaded)
+    for baseline, indices in _by_baseline(loaded, args.baseline):  # the runs of each landscape share a study
+        chosen = [loaded[i] for i in indices]
+        if args.dynamics is not None:
+            studied = robust.study_runs_dynamics(chosen, args.dynamics, args.points, args.episodes, args.seed, baseline)
+        else:
+            studied = [per_sigma[0][0] for per_sigma in robust.study_runs(  # one sigma: each run's only study
+                chosen, [args.sigma], args.perturbations, args.repeats, args.seed, baseline, args.per_layer)]
+        for i, entry in zip(indices, studied):
+            entries[i] = entry
     if len(entries) == 1:
         result = entries[0]
     else:
@@ -77,8 +85,45 @@ def run(args) -> int:
         return 0
     for entry in entries:
         _print_entry(entry)
+    if len(entries) > 1:
+        _print_comparison(result["methods"], result["comparisons"])
     print(f"sigma {args.sigma:g}, {args.perturbations} perturbations, {entries[0]['repeats']} repeat(s) each{wrote}")
     return 0
+
+
+def _by_baseline(loaded, chosen) -> list[tuple[object, list[int]]]:
+    """(baseline, indices of the runs scored against it): ``--baseline`` for all runs, or the
+    report's rule per landscape (``choose_baseline("auto", ...)``)."""
+    from sigmascope.robustness.report_model import choose_baseline
+
+    if chosen is not None:
+        return [(chosen, list(range(len(loaded))))]
+    by_landscape: dict[str, list[int]] = {}
+    for i, (_, record) in enumerate(loaded):
+        by_landscape.setdefault(record.landscape.get("name"), []).append(i)
+    return [(choose_baseline("auto", [loaded[i][1] for i in indices]), indices) for indices in by_landscape.values()]
+
+
+def _print_comparison(rows: list[dict], comparisons: list[dict]) -> None:
+    """Per method its median score, then each pair's difference with its 95 % bootstrap
+    interval and tests: what ``--json`` holds, for people."""
+    print("methods (median robustness score, quartiles; runs without a defined score counted apart):")
+    for row in rows:
+        quartiles = row["score_quartiles"]
+        shown = "undefined" if row["median_score"] is None else (
+            f"{row['median_score']:.4f} [{quartiles[0]:.4f}, {quartiles[1]:.4f}]")
+        undefined = f", {row['undefined']} undefined" if row["undefined"] else ""
+        print(f"  {row['label']} on {row['landscape']}: {shown}  ({row['runs']} runs{undefined})")
+    for pair in comparisons:
+        head = f"  {pair['a']} - {pair['b']} on {pair['landscape']}:"
+        if pair["mann_whitney_p"] is None:
+            print(f"{head} {'; '.join(pair['notes'])}")
+            continue
+        low, high = pair["median_difference_ci"]
+        welch = "n/a" if pair["welch_p"] is None else f"{pair['welch_p']:.3g}"
+        print(f"{head} median difference {pair['median_difference']:+.4f} (95 % CI {low:+.4f} to {high:+.4f}), "
+              f"Mann-Whitney p {pair['mann_whitney_p']:.3g}, Welch p {welch}, Cliff's delta "
+              f"{pair['cliffs_delta']:+.2f}")
 
 
 def _print_entry(entry: dict) -> None:
