@@ -10,8 +10,9 @@ fit two cores:
   hyperparameters, as Lehman et al.'s appendix uses them (20 antithetic pairs, sigma 0.02,
   centred ranks, L2 coefficient 0.005: the decay that keeps the parameters small against
   sigma), but Adam at 0.005 instead of their 0.01; and the GA of Such et al. (40 individuals,
-  the best 8 as parents, mutation sigma ``GA_SIGMA``, elitism, the elite picked by
-  re-evaluating the top 10 on 30 episodes each, which the episode counts include);
+  the best 5 % as parents as Lehman et al.'s appendix A.2 keeps them: 2 of 40, mutation sigma
+  ``GA_SIGMA``, elitism, the elite picked by re-evaluating the top 10 on 30 episodes each,
+  which the episode counts include);
 - "trained to a common return": every run stops once its mean (the GA's elite) has returned at
   least ``COMMON_RETURN`` in ``PATIENCE`` iterations in a row (returns vary with the reset noise:
   a single lucky episode would otherwise end a GA run within a few generations), or after
@@ -30,10 +31,11 @@ added in training), so that a policy's return depends on its parameters and the 
 The summary lists both (``deviations``).
 
 The paper's third method, TRPO (OpenAI baselines', as theirs), trains the same linear policy
-with baselines' MuJoCo settings (``optimizers.policy_gradient``: 1024 environment steps per
-update, on the same normalized observations, its running statistics learnt from its own
-rollouts) to the same common return with the same patience, at most ``ITERATIONS`` updates;
-its record counts environment steps (``run["env_steps"]``) as well as episodes.
+with baselines' MuJoCo settings (``optimizers.TRPO``: 1024 environment steps per update, on the
+same normalized observations, its running statistics learnt from its own rollouts) but the
+trust region of Lehman et al.'s appendix A.3, a max KL of 0.1 nats (baselines': 0.01), to the
+same common return with the same patience, at most ``ITERATIONS`` updates; its record counts
+environment steps (``run["env_steps"]``) as well as episodes.
 
 Robustness is then studied at ES's sigma (0.02) and at the GA's, every run's final policy
 perturbed with isotropic Gaussian noise, scores = median perturbed return / unperturbed return,
@@ -52,8 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from sigmascope import landscapes
-from sigmascope.optimizers import GeneticAlgorithm, OpenES, Optimizer, run
-from sigmascope.optimizers.policy_gradient.train import train
+from sigmascope.optimizers import TRPO, GeneticAlgorithm, OpenES, Optimizer, run, train
 from sigmascope.recipes.curves import Progress
 from sigmascope.robustness import runs as robust
 from sigmascope.viewer import static
@@ -71,6 +72,8 @@ ES_L2 = 0.005  # Salimans et al.'s l2coeff (configurations/humanoid.json)
 ELITE_CANDIDATES, ELITE_EPISODES = 10, 30  # Such et al.: the top 10 re-evaluated on 30 episodes each
 GA_SIGMA = 0.00224  # Lehman et al.'s (and Such et al.'s) humanoid mutation sigma
 POPULATION = 40
+GA_PARENTS = POPULATION // 20  # Lehman et al., A.2: the top 5 % breed
+TRPO_MAX_KL = 0.1  # Lehman et al., A.3 (baselines' MuJoCo default: 0.01), nats per sample
 STUDY_PERTURBATIONS = 100
 DEVIATIONS = (
     "ES's Adam at 0.005, not Salimans et al.'s 0.01: at 40 candidates a generation 0.01 does not reach the "
@@ -99,7 +102,7 @@ class Method:
         if self.slug == "es":
             return OpenES(sigma=self.sigma, population_size=POPULATION, learning_rate=ES_LEARNING_RATE,
                           update="adam", weight_decay=ES_L2)
-        return GeneticAlgorithm(sigma=self.sigma, population_size=POPULATION, truncation=8,
+        return GeneticAlgorithm(sigma=self.sigma, population_size=POPULATION, truncation=GA_PARENTS,
                                 elite_candidates=ELITE_CANDIDATES, elite_episodes=ELITE_EPISODES)
 
     def run(self, iterations: int, seed: int, backend=None):
@@ -107,7 +110,8 @@ class Method:
         run's own). TRPO runs in this process whatever the backend."""
         landscape = landscapes.get(LANDSCAPE)
         if self.slug == "trpo":
-            return train("trpo", landscape, iterations, seed=seed, stop_at=COMMON_RETURN, stop_patience=PATIENCE)
+            return train(TRPO(max_kl=TRPO_MAX_KL), landscape, iterations, seed=seed, stop_at=COMMON_RETURN,
+                         stop_patience=PATIENCE)
         return run(self.optimizer(), landscape, iterations, seed=seed, stop_at=COMMON_RETURN,
                    stop_patience=PATIENCE, backend=backend)
 
