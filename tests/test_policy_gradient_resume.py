@@ -48,6 +48,31 @@ def test_a_trpo_run_interrupted_and_resumed_gives_the_uninterrupted_record(tmp_p
     assert resumed.run["log_std"] == whole.run["log_std"]
 
 
+def test_a_ppo_run_resumes_with_its_return_statistics(tmp_path):
+    """The return normalization's running state (each environment's discounted return, the
+    running mean, variance and count) is in the checkpoint: a resumed run scales its rewards as
+    the uninterrupted one did, so the records are equal; with the count in the checkpoint set back
+    to its start the resumed run's updates differ (the statistics are read, not recomputed)."""
+    ppo = PPO(nsteps=128, nminibatches=4, noptepochs=2, environments=2)
+    landscape = landscapes.get("jax:Pendulum-v1", {"hidden": [4], "squash": False, "episode_steps": 50})
+    whole = optimizers.train(ppo, landscape, 4, seed=3)
+    checkpoint = tmp_path / "run.ckpt.npz"
+    with pytest.raises(KeyboardInterrupt):
+        optimizers.train(ppo, landscape, 4, seed=3, checkpoint=checkpoint, checkpoint_every=1,
+                         progress=interrupted_at(2))
+    with np.load(checkpoint) as data:
+        arrays = dict(data)
+    counts = [name for name, value in arrays.items() if name.startswith("leaf.") and value.shape == ()
+              and float(value) == pytest.approx(1e-4 + 2 * 128)]
+    assert len(counts) == 1  # the return statistics' count after two batches of 128 transitions
+    np.savez(tmp_path / "reset.ckpt.npz", **{**arrays, counts[0]: np.asarray(1e-4)})
+    resumed = optimizers.train(ppo, landscape, 4, seed=3, checkpoint=checkpoint)
+    assert resumed.run["resumed_at"] == 2
+    assert_same_record(whole, resumed)
+    reset = optimizers.train(ppo, landscape, 4, seed=3, checkpoint=tmp_path / "reset.ckpt.npz")
+    assert not np.array_equal(reset.final_mean, whole.final_mean)
+
+
 def test_a_checkpoint_of_another_run_or_a_crafted_one_is_refused(tmp_path):
     checkpoint = tmp_path / "run.ckpt.npz"
     task = landscapes.get("jax:CartPole-v1")

@@ -16,7 +16,10 @@ value parameters together, after their gradients are clipped to global norm ``ma
 Where baselines and the paper differ, this module does as baselines:
 
 - the value loss is clipped around the old predictions with the policy's cliprange (ppo2's
-  ``vpredclipped``, in the returns' units, not in the paper), and carries the factor 1/2;
+  ``vpredclipped``, not in the paper), and carries the factor 1/2; the clip is in the units of
+  the returns the critic learns, which ``normalize_returns`` (on by default, as ``run.py``'s
+  ``VecNormalize`` on MuJoCo; ``normalization``) scales to order 1: on raw returns of order 100
+  the clip of 0.2 per update leaves the critic all but still;
 - advantages are standardized per minibatch (not in the paper);
 - gradients are clipped to global norm 0.5 and Adam's eps is 1e-5 (TF's, whose eps sits beside
   sqrt(v) before bias correction; optax's after it, a difference of size eps);
@@ -69,6 +72,10 @@ class PPOSettings:
                                             "paper's plain squared error)", command_line=False)
     hidden_sizes: tuple[int, ...] = hyperparameter((64, 64), "the value network's hidden widths, tanh "
                                                    "(common/models.mlp's default)", command_line=False)
+    normalize_returns: bool = hyperparameter(True, "scale rewards by the running std of the discounted return, as "
+                                                   "run.py's VecNormalize (normalization.py)", command_line=False)
+    clip_rewards: float = hyperparameter(10.0, "bound of a scaled reward (VecNormalize's cliprew), with "
+                                               "normalize_returns")
 
 
 def ppo_optimizer(settings: PPOSettings = PPOSettings()) -> optax.GradientTransformation:

@@ -21,7 +21,15 @@ The value network and the optimizers' states are not kept in the record (a check
 them): the record describes the policy. Observations reach the policy as the landscape gives
 them (a ``jax:`` task's scaling included; a normalizing landscape's running statistics, which the
 training rollouts update and the record keeps as its ``landscape_state``, as ES records keep
-theirs), so the recorded theta is scored by the landscape exactly as trained. Rollouts:
+theirs), so the recorded theta is scored by the landscape exactly as trained. That is why the
+observation normalization baselines' ``run.py`` gives MuJoCo envs (``VecNormalize``: statistics
+updated at every step, clipped at 10) is not the trainer's own: statistics the landscape did not
+score with would make the recorded theta another policy than the one trained. Its form is the
+landscape's, which is the one baselines' ``trpo_mpi`` had before run.py (the policy's ``ob_rms``:
+sums from a count of 0.01, std floored at 0.1, clipped at 5, updated after each batch); make a
+``gym:`` landscape with ``normalize_observations`` for it. The returns are normalized here, as
+``VecNormalize`` normalizes them (``normalize_returns``, ``normalization``): that changes only
+what the learner sees, never the record's returns. Rollouts:
 ``rollouts`` and ``stepped_rollouts``; the state and the update: ``trainer``.
 """
 

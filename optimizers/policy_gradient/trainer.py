@@ -1,5 +1,6 @@
 """One policy-gradient training run's state and its iteration: the policy's and the value
-network's parameters, the optimizers' states and the environments between two batches, as one
+network's parameters, the optimizers' states, the environments between two batches and the
+return normalization's running statistics (``normalization.ReturnStatistics``), as one
 pytree (``state``), so that the driver (``policy_gradient.train``) checkpoints it as the ask/tell
 driver checkpoints an optimizer's state.
 
@@ -22,6 +23,7 @@ from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers.base import OptimizerError
 from sigmascope.optimizers.policy_gradient.advantages import MLP, Batch, gae
 from sigmascope.optimizers.policy_gradient.methods import TRPO, PolicyGradient
+from sigmascope.optimizers.policy_gradient.normalization import ReturnStatistics, normalized_rewards
 from sigmascope.optimizers.policy_gradient.ppo import ppo_init, ppo_update
 from sigmascope.optimizers.policy_gradient.trpo import fit_value, trpo_step, value_optimizer
 
@@ -53,6 +55,7 @@ class Trainer:
         value_key, start_key, self.key = jax.random.split(optimizer_key, 3)
         self.value_params = self.value_net.init(value_key, dtype)
         self.environments = rollouts.start(start_key)
+        self.return_statistics = ReturnStatistics.start(rollouts.count, jnp.result_type(float))
         # The optimizers' states from the start, so the first update compiles the same program as the rest.
         self.opt_state = value_optimizer(method).init(self.value_params) if isinstance(method, TRPO) else \
             ppo_init(self.params, self.value_params, method)
@@ -69,12 +72,14 @@ class Trainer:
         """Everything the next iteration reads, as a pytree of arrays (a checkpoint's leaves);
         None for the collector's part when its environments cannot be saved."""
         return {"params": self.params, "value_params": self.value_params, "opt_state": self.opt_state,
-                "environments": self.environments, "collector": self.rollouts.snapshot()}
+                "environments": self.environments, "collector": self.rollouts.snapshot(),
+                "return_statistics": self.return_statistics._asdict()}
 
     def load(self, state: dict) -> None:
         """Continue from ``state`` (a ``state()`` restored from a checkpoint)."""
         self.params, self.value_params, self.opt_state = state["params"], state["value_params"], state["opt_state"]
         self.environments = type(self.environments)(*state["environments"])
+        self.return_statistics = ReturnStatistics(**state["return_statistics"])
         self.rollouts.restore(state["collector"])
 
     def score(self, t: int) -> float:
@@ -108,13 +113,24 @@ class Trainer:
             return self.landscape
         return self.landscape.task.frozen(self.landscape.task.state())
 
+    def _rewards(self, trajectory):
+        """The rewards the learner sees: the batch's, scaled as ``normalization`` says when the
+        method normalizes returns (the running statistics move on), else as the task gave them."""
+        if not self.method.normalize_returns:
+            return trajectory.rewards
+        statistics = self.return_statistics
+        rewards = jnp.asarray(trajectory.rewards, statistics.var.dtype)
+        scaled, self.return_statistics = normalized_rewards(rewards, trajectory.ended, statistics,
+                                                            self.method.gamma, self.method.clip_rewards)
+        return scaled
+
     def _batch(self, trajectory) -> Batch:
         steps, count = trajectory.rewards.shape
         flat = trajectory.observations.reshape(steps * count, -1)
         values = self.values(self.value_params, flat).reshape(steps, count)
         following = self.values(self.value_params, trajectory.next_observations.reshape(steps * count, -1))
         gamma, lam = self.method.gamma, self.method.lam
-        advantages, returns = _compiled_gae(trajectory.rewards, values, following.reshape(steps, count),
+        advantages, returns = _compiled_gae(self._rewards(trajectory), values, following.reshape(steps, count),
                                             trajectory.terminated, trajectory.ended, gamma, lam)
         actions = trajectory.actions.reshape(steps * count, *trajectory.actions.shape[2:])
         return Batch(flat, actions, trajectory.log_probs.ravel(), advantages.ravel(), returns.ravel())

@@ -74,6 +74,10 @@ class TRPOSettings:
     backtrack_iters: int = hyperparameter(10, "line-search tries (trpo_mpi.py)")
     backtrack_ratio: float = hyperparameter(0.5, "line-search step shrink per try (trpo_mpi.py)")
     kl_tolerance: float = hyperparameter(1.5, "the line search accepts a KL up to max_kl times this (trpo_mpi.py)")
+    normalize_returns: bool = hyperparameter(True, "scale rewards by the running std of the discounted return, as "
+                                                   "run.py's VecNormalize (normalization.py)", command_line=False)
+    clip_rewards: float = hyperparameter(10.0, "bound of a scaled reward (VecNormalize's cliprew), with "
+                                               "normalize_returns")
 
 
 def conjugate_gradient(matrix_vector_product, b, iterations, residual_tolerance=1e-10):
