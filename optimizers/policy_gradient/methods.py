@@ -45,7 +45,7 @@ class PolicyGradient:
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
-            _check(field.name, getattr(self, field.name))
+            _check(field.name, getattr(self, field.name), str(field.type).replace(" ", ""))
         if self.steps_per_environment * self.environments < getattr(self, "vf_batch_size", 1):
             raise OptimizerError(f"{self.name}'s batch of {self.steps_per_environment * self.environments} "
                                  f"transitions is smaller than its value minibatch ({self.vf_batch_size})")
@@ -77,18 +77,26 @@ class PolicyGradient:
         return config
 
 
-def _check(name: str, value) -> None:
+def _check(name: str, value, declared: str) -> None:
+    """``value`` of the setting ``name``, declared of type ``declared`` ("int", "float", ...)."""
     if name == "hidden_sizes":
         if not isinstance(value, tuple) or not all(isinstance(v, int) and v > 0 for v in value):
             raise OptimizerError(f"hidden_sizes must be a tuple of positive widths, got {value!r}")
         return
-    if value is None or isinstance(value, bool):
-        return  # max_grad_norm None: no clipping; clip_value a switch
-    if isinstance(value, int):
-        if value < 1:
+    if declared == "bool":
+        if not isinstance(value, bool):
+            raise OptimizerError(f"{name} must be True or False, got {value!r}")
+        return
+    if value is None:
+        return  # max_grad_norm None: no clipping
+    if declared == "int":
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise OptimizerError(f"{name} must be an integer >= 1, got {value!r}")
         return
-    number = float(value)
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise OptimizerError(f"{name} must be a number, got {value!r}") from None
     low_ok = number >= 0 if name in MAY_BE_ZERO else number > 0
     if not math.isfinite(number) or not low_ok or (name in AT_MOST_ONE and number > 1):
         bound = ">= 0" if name in MAY_BE_ZERO else "in (0, 1]" if name in AT_MOST_ONE else "> 0"
