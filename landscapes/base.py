@@ -14,9 +14,9 @@ gradient is correlated with the true fitness gradient (possibly biased). Guided-
 The contract comes in parts: the core above, and capabilities a landscape's ``task`` object may
 implement, each a small protocol: ``Stateful`` (it learns while evaluated, and says what as
 JSON), ``Replayable`` (it records episodes for viewers), ``EvaluatedInParts`` (a batch can
-be split over workers) and ``Episodic`` (its episodes can be stepped from outside, by the
-policy-gradient baselines; ``SteppedInJax``: as traceable functions). A plain function is a
-landscape with none of them.
+be split over workers), ``KeyedPerPoint`` (each point of a batch can take its own key) and
+``Episodic`` (its episodes can be stepped from outside, by the policy-gradient baselines;
+``SteppedInJax``: as traceable functions). A plain function is a landscape with none of them.
 """
 
 from __future__ import annotations
@@ -88,6 +88,17 @@ class EvaluatedInParts(Protocol):
     """A stochastic or stateful task that can evaluate a batch in parts (``Parts``)."""
 
     def parts(self) -> Parts: ...
+
+
+@runtime_checkable
+class KeyedPerPoint(Protocol):
+    """A stochastic task that evaluates a batch with one key per point:
+    ``fitness_per_key(thetas (P, n), keys) -> (P,)``, ``keys`` P typed JAX keys or their data
+    (P, words); point p's episodes (reset seeds, noise) come from ``keys[p]`` alone, so its
+    fitness is the same whatever else shares the call. Evaluating so never changes the task's
+    state (it is a measurement: robustness studies)."""
+
+    def fitness_per_key(self, thetas, keys) -> Any: ...
 
 
 @runtime_checkable
@@ -224,6 +235,34 @@ class Landscape:
         if not self.deterministic and key is None:
             raise LandscapeError(f"landscape {self.name!r} is stochastic: pass a random key")
         return self.fitness_fn(thetas, key)
+
+    def fitness_per_point(self, thetas: Any, keys: Any) -> np.ndarray:
+        """Fitness (P,) of ``thetas`` (P, n), point p evaluated with its own key ``keys[p]`` (P
+        typed JAX keys, or their data (P, words)), so that what it scores does not depend on the
+        other points of the call: a robustness study keys perturbation i's evaluation r alike in
+        every run and batch (common random numbers). A deterministic landscape ignores the keys;
+        a pure-JAX one is vmapped over (point, key); a ``KeyedPerPoint`` task does it itself;
+        any other landscape is called once per point, with that point alone."""
+        thetas = np.asarray(thetas, dtype=float)
+        if thetas.ndim != 2 or thetas.shape[1] != self.dimension:
+            raise LandscapeError(f"landscape {self.name!r}: fitness_per_point takes (P, {self.dimension}) "
+                                 f"parameters, got {thetas.shape}")
+        if self.deterministic:
+            return np.asarray(self.fitness(thetas, None), dtype=float).reshape(len(thetas))
+        import jax
+
+        from sigmascope.util.keys import is_prng_key
+
+        typed = keys if is_prng_key(keys) else jax.random.wrap_key_data(np.asarray(keys, dtype=np.uint32))
+        if len(typed) != len(thetas):
+            raise LandscapeError(f"landscape {self.name!r}: {len(thetas)} points need {len(thetas)} keys, "
+                                 f"got {len(typed)}")
+        if self.pure_jax:
+            return np.asarray(jax.vmap(self.fitness_fn)(thetas, typed), dtype=float)
+        if isinstance(self.task, KeyedPerPoint):
+            return np.asarray(self.task.fitness_per_key(thetas, typed), dtype=float)
+        return np.array([float(np.asarray(self.fitness(theta[None], key)).reshape(-1)[0])
+                         for theta, key in zip(thetas, typed)])
 
     @property
     def stateful(self) -> bool:

@@ -15,7 +15,9 @@ truncated) computes.
   where one is infinite; without ``squash``, clipped to [low, high] (as ``ClipAction`` does).
 - ``Discrete(n, start)`` actions: start + the argmax of the policy's n outputs.
 - Reset seeds: ``episode_seeds(key, P * episodes)[i * episodes + j]`` for episode j of vector i
-  of a batch of P: a run is reproducible and each generation (its own key) sees fresh seeds.
+  of a batch of P (``landscapes.seeds``): a run is reproducible and each generation (its own
+  key) sees fresh seeds. Keyed per point (``Landscape.fitness_per_point``, the robustness
+  studies), vector i's episodes take ``episode_seeds(keys[i], episodes)``, whatever shares the call.
 - A policy whose output turns non-finite ends its episode with a NaN return (the optimizers'
   non-finite policy ranks it last).
 
@@ -42,25 +44,10 @@ from sigmascope.landscapes.base import Landscape, LandscapeError, Parts
 from sigmascope.landscapes.gym_episodes import EpisodicGym, make_env
 from sigmascope.landscapes.mujoco.dynamics import WorldBatch
 from sigmascope.landscapes.mujoco.policy import NormalizedObservations
+from sigmascope.landscapes.seeds import episode_seeds, point_seeds
 from sigmascope.util.extras import require
 
 NORMALIZE_FRACTION = 0.1  # of a fitness call's episodes (at least one) feed the observation statistics
-
-
-def episode_seeds(key, count: int) -> np.ndarray:
-    """The ``count`` reset seeds (ints in [0, 2^62)) of one fitness call with evaluation ``key``
-    (a JAX key, typed or raw): consecutive integers from a base drawn from the key, as
-    ``mujoco/humanoid.py``'s episodes take theirs, but through numpy's ``SeedSequence`` hash,
-    so that nearby keys (``key(1)``, ``key(2)``) give far apart seeds; None gives 0 .. count - 1."""
-    import jax
-
-    from sigmascope.util.keys import is_prng_key
-
-    if key is None:
-        return np.arange(count, dtype=np.int64)
-    words = np.asarray(jax.random.key_data(key) if is_prng_key(key) else key, dtype=np.uint32).ravel()
-    base = int(np.random.SeedSequence(words.tolist()).generate_state(1, np.uint64)[0]) % 2**62
-    return (base + np.arange(count, dtype=np.int64)) % 2**62
 
 
 class GymEpisodes:
@@ -235,6 +222,12 @@ class _GymLandscape(EpisodicGym):
 
     def parts(self) -> Parts:
         return Parts(self.begin, self.evaluate, self.finish)
+
+    def fitness_per_key(self, thetas, keys) -> np.ndarray:
+        """Mean returns (P,) of ``thetas`` (P, n), vector p's episodes seeded from ``keys[p]``
+        alone (``KeyedPerPoint``), under the frozen statistics, which it never updates."""
+        context = {"seeds": point_seeds(keys, self.episode_count), "normalization": self._normalization(), "keep": 0}
+        return self.evaluate(context, thetas, 0)[0]
 
     def fitness(self, thetas, key=None):
         """Mean episode returns of ``thetas`` (..., n), shape (...): the batch as one part."""

@@ -20,8 +20,10 @@ The dynamics score is Lehman's score with the randomized returns as the perturbe
 or the run's start, or a number. Each sweep point gets the same ratio of its median.
 
 The episodes of a study (and of all runs on one landscape) run as one batch, as a population
-does. Where an episode cannot depend on its seed (a deterministic task in a world without
-noise or pushes) it is run once and its return stands for all E. A study is reproducible from
+does; each draws everything random from its own seed, which the study's seed and its place in
+the study decide, so a run's study alone equals its part of a batch of many runs, bit for
+bit. Where an episode cannot depend on its seed (a deterministic task in a world without noise
+or pushes) it is run once and its return stands for all E. A study is reproducible from
 (landscape, theta, factors, K, E, seed).
 """
 

@@ -17,8 +17,11 @@ deterministic one is evaluated once, whatever R says). Two scales:
   A layer that is all zero (fresh biases) has no magnitude of its own and gets sigma itself.
 
 Perturbation i is drawn from its own key (the study's key folded with i) and evaluation
-(i, r) from its own key, so a study is reproducible from (landscape, theta, sigma, N, R,
-seed) alone and does not depend on how the work is batched. The perturbations themselves are
+(i, r) from its own key, the same for every (theta, sigma) pair, so a study is reproducible
+from (landscape, theta, sigma, N, R, seed) alone and does not depend on how the work is
+batched: a landscape outside JAX gets each point's key with the point
+(``Landscape.fitness_per_point``), so its episodes (reset seeds, sensor noise) are not named by
+their place in a batch that other runs share (issue 36). The perturbations themselves are
 not kept (1000 copies of a 167k-parameter policy would be 670 MB); the seed regenerates them.
 """
 
@@ -100,9 +103,10 @@ def perturbation_studies(
 ) -> list[PerturbationStudy]:
     """One study per (theta, sigma) pair, all in one batch: the same as calling
     ``perturbation_study`` for each pair with the same seed (the same directions z_i for every
-    pair: common random numbers, so differences between runs are not noise in the draws), at
-    the cost of one compiled call. Parameters are evaluated in JAX's default float precision
-    (float64 with x64 on), whatever the records' dtype, so one program serves every run."""
+    pair, and at perturbation i and repeat r the same episodes: common random numbers, so
+    differences between runs are not noise in the draws), at the cost of one compiled call.
+    Parameters are evaluated in JAX's default float precision (float64 with x64 on), whatever
+    the records' dtype, so one program serves every run."""
     sigmas = [_check_sigma(s) for s in sigmas]
     for name, count in (("perturbations", perturbations), ("repeats", repeats)):
         if not isinstance(count, (int, np.integer)) or count < 1:
@@ -121,13 +125,8 @@ def perturbation_studies(
     if landscape.pure_jax:
         values = _evaluate_in_chunks(landscape.fitness_fn, thetas, scales, int(seed), int(perturbations), repeats,
                                      landscape.deterministic)
-    else:  # the landscape's own batched evaluator: every point of one repeat in one call
-        noise_key, eval_key = _study_keys(np.uint32(seed))
-        noise = np.asarray(_noise(noise_key, int(perturbations), jnp.asarray(thetas[0])))
-        points = np.concatenate([thetas[:, None], thetas[:, None] + scales[:, None] * noise[None]], axis=1)
-        values = np.stack(
-            [np.asarray(landscape.fitness(points, jax.random.fold_in(eval_key, r))) for r in range(repeats)], axis=-1
-        )
+    else:
+        values = _evaluate_per_point(landscape, thetas, scales, int(seed), int(perturbations), repeats)
     values = values.astype(float)
     studies = []
     for index, (theta, sigma, rows) in enumerate(zip(thetas, sigmas, values)):
@@ -197,6 +196,20 @@ def _evaluate_in_chunks(fitness_fn, thetas, scales, seed, count, repeats, determ
     chunks = [np.asarray(_evaluate(fitness_fn, thetas[i:i + size], scales[i:i + size], noise, keys))
               for i in range(0, padded, size)]
     return np.concatenate(chunks)[: padded - pad[0][1]]
+
+
+def _evaluate_per_point(landscape: Landscape, thetas, scales, seed: int, count: int, repeats: int) -> np.ndarray:
+    """(K, count + 1, repeats) fitness through the landscape's own batched evaluator, every point
+    of one repeat in one call, each point with its key (``Landscape.fitness_per_point``): the
+    draws of the pure-JAX path (``_draws``), so evaluation (i, r) takes ``keys[i, r]`` in every
+    run, and its episodes are the same alone or beside other runs' points (issue 36)."""
+    dtype = jax.dtypes.canonicalize_dtype(np.float64).name  # float32 without x64, as theta is evaluated
+    noise, keys = _draws(np.uint32(seed), count, repeats, thetas.shape[1], dtype, landscape.deterministic)
+    noise, words = np.asarray(noise), np.asarray(jax.random.key_data(keys))  # words: (count + 1, repeats, w)
+    points = np.concatenate([thetas[:, None], thetas[:, None] + scales[:, None] * noise[None]], axis=1)
+    flat = points.reshape(-1, thetas.shape[1])
+    values = [landscape.fitness_per_point(flat, np.tile(words[:, r], (len(thetas), 1))) for r in range(repeats)]
+    return np.stack(values, axis=-1).reshape(len(thetas), count + 1, repeats)
 
 
 def _study_keys(seed):

@@ -72,7 +72,7 @@ def test_every_factor_on_the_pendulum_gives_the_return_of_a_hand_stepped_loop():
     task = pendulum.PendulumRig(RIG, PENDULUM_POLICY)
     seeds = np.arange(len(PENDULUM_WORLDS)) + 11
     ours = -task.episodes(np.repeat(theta[None], len(PENDULUM_WORLDS), 0), worlds=PENDULUM_WORLDS,
-                          world_seeds=seeds)["cost"]
+                          seeds=seeds)["cost"]
     theirs = [plain_pendulum_return(theta, world, seed) for world, seed in zip(PENDULUM_WORLDS, seeds)]
     np.testing.assert_allclose(ours, theirs, rtol=1e-9)
     assert len(set(np.round(ours, 9))) == len(PENDULUM_WORLDS)  # every factor changed the episode

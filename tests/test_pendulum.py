@@ -145,7 +145,7 @@ def test_delay_and_sensor_noise():
     assert late["cost"][0] != plain["cost"][0]
     noisy = dataclasses.replace(NO_COULOMB, sensor_noise=0.01)
     task = pendulum.PendulumRig(noisy, POLICY)
-    a, b, c = (task.episodes(thetas, seed=s)["cost"][0] for s in (0, 0, 1))
+    a, b, c = (task.episodes(thetas, seeds=[s])["cost"][0] for s in (0, 0, 1))
     assert a == b != c
     landscape = pendulum.make(rig=noisy)
     assert not landscape.deterministic

@@ -47,6 +47,7 @@ from sigmascope.landscapes.mujoco.policy import (
     PolicyError,
     normalize,
 )
+from sigmascope.landscapes.seeds import point_seeds, word_seeds
 from sigmascope.util.extras import require
 
 FRAME_SKIP = 5
@@ -269,18 +270,6 @@ class HumanoidTask:
 NORMALIZE_FRACTION = 0.1  # of a generation's episodes (at least one) feed the observation statistics
 
 
-def _episode_seeds(key, count: int) -> np.ndarray:
-    """Reset seeds of one generation's episodes, from the evaluation key (the runner folds in
-    the iteration), so a run is reproducible and every generation sees fresh reset noise."""
-    import jax
-
-    if key is None:
-        return np.arange(count, dtype=np.int64)
-    words = np.asarray(jax.random.key_data(key), dtype=np.uint64).ravel()
-    base = int(words[-1] ^ (words[0] << np.uint64(32))) % 2**62
-    return (base + np.arange(count, dtype=np.int64)) % 2**62
-
-
 class _HumanoidLandscape(EpisodicHumanoid):
     """The humanoid landscape's functions over one task and one observation normalizer (None
     without normalization), which is the landscape's state. ``learning``: each fitness call
@@ -301,7 +290,7 @@ class _HumanoidLandscape(EpisodicHumanoid):
     # seeds and the frozen statistics come from the whole batch, each part returns its
     # episodes' observation sums, and they are added in batch order.
     def begin(self, key, size: int) -> dict:
-        return {"base_seeds": _episode_seeds(key, size),
+        return {"base_seeds": word_seeds(key, size),
                 "normalization": self._normalization(),
                 "keep": max(1, round(NORMALIZE_FRACTION * size)) if self.learns else 0}
 
@@ -322,6 +311,12 @@ class _HumanoidLandscape(EpisodicHumanoid):
 
     def parts(self) -> Parts:
         return Parts(self.begin, self.evaluate, self.finish)
+
+    def fitness_per_key(self, thetas, keys) -> np.ndarray:
+        """Returns (P,) of ``thetas`` (P, n), episode p's reset noise from ``keys[p]`` alone
+        (``KeyedPerPoint``), under the frozen statistics, which it never updates."""
+        return self.evaluate({"base_seeds": point_seeds(keys), "normalization": self._normalization(), "keep": 0},
+                             thetas, 0)[0]
 
     def fitness(self, thetas, key=None):
         """Episode returns of ``thetas`` (..., n): the whole batch as one part."""

@@ -61,12 +61,11 @@ from sigmascope.landscapes.base import Landscape
 from sigmascope.landscapes.mujoco import bodies
 from sigmascope.landscapes.mujoco.batch import BatchedPhysics
 from sigmascope.landscapes.mujoco.dynamics import World, WorldBatch
-from sigmascope.landscapes.mujoco.pendulum_episodes import EpisodicSwingUp
+from sigmascope.landscapes.mujoco.pendulum_episodes import HISTORY, OBSERVED_OFFSET, EpisodicSwingUp, ObservedHistory
 from sigmascope.landscapes.mujoco.policy import Policy, PolicyError
+from sigmascope.landscapes.seeds import episode_seeds, point_seeds
 from sigmascope.util.extras import require
 
-HISTORY = 4  # (q, q') pairs the policy sees
-OBSERVED_OFFSET = 1.5 * np.pi  # q = phi + 3 pi / 2: the paper's frame, hanging at 1.5 pi
 HIDDEN = (64, 64)
 
 
@@ -84,7 +83,7 @@ class RigParameters:
     current_limit: float = 1.0  # A
     dt: float = 0.01  # s
     steps: int = 500
-    sensor_noise: float = 0.0  # std of the angle (rad) and velocity (rad/s) readings
+    sensor_noise: float = 0.0  # std of the angle (rad) and velocity (rad/s) readings, drawn per episode
     delay: int = 0  # control steps between a command and its effect
 
     @property
@@ -124,30 +123,6 @@ def mjcf(rig: RigParameters) -> str:
 """
 
 
-class _ObservedHistory:
-    """What the policies see: the last ``HISTORY`` (q, q') pairs of each episode, newest first,
-    q = phi + 3 pi / 2 in rad and q' in rad/s, at first all the resting state; with sensor noise,
-    each reading gets its own Gaussian draw (std ``sensor_noise``) from ``seed``."""
-
-    def __init__(self, count: int, sensor_noise: float, seed: int):
-        self.pairs = np.zeros((count, 2 * HISTORY))
-        self.pairs[:, 0::2] = OBSERVED_OFFSET  # hanging at rest
-        self.sensor_noise = sensor_noise
-        self.rng = np.random.default_rng(seed)
-
-    def seen(self) -> np.ndarray:
-        """The (P, 8) observations of this step, noisy if the rig's sensors are."""
-        if self.sensor_noise:
-            return self.pairs + self.sensor_noise * self.rng.standard_normal(self.pairs.shape)
-        return self.pairs
-
-    def push(self, angle: np.ndarray, velocity: np.ndarray) -> None:
-        """Shift in the state after a step: hinge angles phi (P,), rad, and velocities (P,), rad/s."""
-        history = self.pairs
-        history[:, 2:] = history[:, :-2]
-        history[:, 0], history[:, 1] = angle + OBSERVED_OFFSET, velocity
-
-
 class PendulumRig:
     """Batched closed-loop episodes of the MuJoCo pendulum: every policy of a population
     through one episode, step by step, actions of all policies computed together and all
@@ -178,21 +153,24 @@ class PendulumRig:
             xpos[t], xquat[t] = data.xpos, data.xquat
         return {"xpos": xpos, "xquat": xquat}
 
-    def episodes(self, thetas, seed: int = 0, record: bool = False, worlds=None, world_seeds=None) -> dict:
+    def episodes(self, thetas, seeds=None, record: bool = False, worlds=None) -> dict:
         """Costs (P,) and unstable flags (P,) of P policies; with ``record``, also for viewers
         the angle (the hinge's qpos), velocity, current (the action) and reward (-(E_t)^2, the
         step's share of the cost) of every step (P, T), and the first episode's body poses
         ``xpos`` (T, bodies, 3) and ``xquat`` (T, bodies, 4) as MuJoCo places them, with ``dt``.
-        ``worlds``: episode i in ``worlds[i]`` (``dynamics.World``, drawing its noise and pushes
-        from ``world_seeds[i]``); by default every episode in the nominal world."""
+        Episode i draws everything random from its own seed ``seeds[i]`` (default 0 .. P - 1):
+        the rig's sensor noise and, in ``worlds[i]`` (``dynamics.World``; by default every
+        episode in the nominal world), the world's noise and pushes, each on a stream of its own."""
         rig, thetas = self.rig, self.policy.check(thetas)
         count = len(thetas)
-        if worlds is None:
-            worlds, world_seeds = [World()] * count, np.arange(count)
-        world = WorldBatch(worlds, world_seeds, rig.dt, rig.steps, base_delay=rig.delay)
+        seeds = np.arange(count) if seeds is None else np.asarray(seeds, dtype=np.int64).reshape(-1)
+        if len(seeds) != count:
+            raise ValueError(f"{count} episodes need {count} seeds, got {len(seeds)}")
+        world = WorldBatch([World()] * count if worlds is None else worlds, seeds, rig.dt, rig.steps,
+                           base_delay=rig.delay)
         physics = BatchedPhysics(self.model, count, world.models(self.model))
         unpacked = self.policy.unpack(thetas)
-        history = _ObservedHistory(count, rig.sensor_noise, seed)
+        history = ObservedHistory(count, rig.sensor_noise, seeds)
         unstable = np.zeros(count, bool)
         # Every step's angle, velocity and current, kept (for records, and for the cost, which
         # is computed once at the end rather than step by step: small numpy calls add up).
@@ -319,29 +297,32 @@ def _surrogate_gradient(surrogate: str, policy: Policy, simulator: RigParameters
 class _SwingUp(EpisodicSwingUp):
     """Fitness (-cost, J^2) and recorded episodes of the swing-up on one MuJoCo rig."""
 
-    observed_history, worst_fitness = _ObservedHistory, WORST_FITNESS  # what its Episodic slots step
+    observed_history, worst_fitness = ObservedHistory, WORST_FITNESS  # what its Episodic slots step
 
     def __init__(self, task: PendulumRig):
         self.task = task
 
     def fitness(self, thetas, key=None):
+        """-cost of ``thetas`` (..., n); with sensor noise, episode i of the batch reads it from
+        seed ``episode_seeds(key, P)[i]`` (a noiseless rig is deterministic and needs no key)."""
         thetas = np.asarray(thetas, dtype=float)
         flat = thetas.reshape(-1, self.task.policy.size)
-        seed = 0  # a noiseless rig needs no key: it is deterministic
-        if key is not None and self.task.rig.sensor_noise:
-            import jax
+        seeds = episode_seeds(key if self.task.rig.sensor_noise else None, len(flat))
+        return -self.task.episodes(flat, seeds)["cost"].reshape(thetas.shape[:-1])
 
-            seed = int(np.asarray(jax.random.key_data(key)).ravel()[-1])
-        return -self.task.episodes(flat, seed=seed)["cost"].reshape(thetas.shape[:-1])
+    def fitness_per_key(self, thetas, keys) -> np.ndarray:
+        """-cost (P,) of ``thetas`` (P, n), episode p's sensor noise from ``keys[p]`` alone
+        (``KeyedPerPoint``)."""
+        return -self.task.episodes(thetas, point_seeds(keys))["cost"]
 
     def world_returns(self, thetas, worlds, seeds) -> np.ndarray:
         """Fitness (-cost) of policy ``thetas[i]`` (P, n) in ``worlds[i]`` (``dynamics.World``),
-        its noise and pushes drawn from ``seeds[i]``: one batch of episodes (P,)."""
-        return -self.task.episodes(thetas, worlds=worlds, world_seeds=seeds)["cost"]
+        its sensor noise, the world's noise and pushes drawn from ``seeds[i]``: one batch of
+        episodes (P,)."""
+        return -self.task.episodes(thetas, seeds, worlds=worlds)["cost"]
 
     def replay(self, theta, seed: int = 0, world=None) -> dict:
-        trace = self.task.episodes(theta[None], seed=seed, record=True, worlds=None if world is None else [world],
-                                   world_seeds=[seed])
+        trace = self.task.episodes(theta[None], [seed], record=True, worlds=None if world is None else [world])
         poses = self.task.body_poses(np.concatenate([[0.0], trace["angle"][0]]))  # hanging at rest, then each step
         return bodies.rollout(self.task.model, trace["dt"], poses["xpos"], poses["xquat"], trace["reward"][0])
 

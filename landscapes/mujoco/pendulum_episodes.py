@@ -1,4 +1,5 @@
-"""``Episodic`` for the MuJoCo pendulum swing-up (``base.Episodic``): the policy-gradient
+"""``Episodic`` for the MuJoCo pendulum swing-up (``base.Episodic``), and what the policy sees of
+the rig (``ObservedHistory``: the swing-up's own episodes read it too): the policy-gradient
 baselines step the rig's batched physics (all slots in one MuJoCo ``rollout`` call per control
 step), its observed history, sensor noise and actuation delay. A step's reward is its share of
 the swing-up cost, -(E_t - E_target)^2 in J^2, so an episode's return is the landscape's
@@ -7,6 +8,48 @@ fitness. ``pendulum``'s landscape class mixes it in."""
 from __future__ import annotations
 
 import numpy as np
+
+HISTORY = 4  # (q, q') pairs the policy sees
+OBSERVED_OFFSET = 1.5 * np.pi  # q = phi + 3 pi / 2: the paper's frame, hanging at 1.5 pi
+# The sensor noise's generators (one per episode) draw on their own stream of the episode's seed,
+# apart from a world's noise and pushes (``dynamics.WORLD_STREAM``) drawn from the same seed.
+SENSOR_STREAM = 2
+NOISE_BLOCK = 50  # control steps of noise drawn at once per episode (numpy's calls cost more than its draws)
+
+
+class ObservedHistory:
+    """What the policies see: the last ``HISTORY`` (q, q') pairs of each episode, newest first,
+    q = phi + 3 pi / 2 in rad and q' in rad/s, at first all the resting state; with sensor noise,
+    each reading gets its own Gaussian draw (std ``sensor_noise``) from its episode's own
+    generator, seeded by the episode's seed (``seeds``, one per episode) on ``SENSOR_STREAM``, so
+    an episode reads the same noise whatever batch it runs in."""
+
+    def __init__(self, count: int, sensor_noise: float, seeds=None):
+        self.pairs = np.zeros((count, 2 * HISTORY))
+        self.pairs[:, 0::2] = OBSERVED_OFFSET  # hanging at rest
+        self.sensor_noise = sensor_noise
+        if sensor_noise:
+            seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+            if len(seeds) != count:
+                raise ValueError(f"{count} episodes need {count} sensor-noise seeds, got {len(seeds)}")
+            self.rngs = [np.random.default_rng((SENSOR_STREAM, int(seed))) for seed in seeds]
+            self.noise, self.read = np.zeros((0, count, 2 * HISTORY)), 0
+
+    def seen(self) -> np.ndarray:
+        """The (P, 8) observations of this step, noisy if the rig's sensors are."""
+        if not self.sensor_noise:
+            return self.pairs
+        if self.read == len(self.noise):  # each generator's next NOISE_BLOCK readings in one call
+            self.noise = np.stack([rng.standard_normal((NOISE_BLOCK, 2 * HISTORY)) for rng in self.rngs], axis=1)
+            self.read = 0
+        self.read += 1
+        return self.pairs + self.sensor_noise * self.noise[self.read - 1]
+
+    def push(self, angle: np.ndarray, velocity: np.ndarray) -> None:
+        """Shift in the state after a step: hinge angles phi (P,), rad, and velocities (P,), rad/s."""
+        history = self.pairs
+        history[:, 2:] = history[:, :-2]
+        history[:, 0], history[:, 1] = angle + OBSERVED_OFFSET, velocity
 
 
 class PendulumSlots:
@@ -19,7 +62,7 @@ class PendulumSlots:
         self.rig = task.rig
         self.physics = BatchedPhysics(task.model, count)
         self.resting_state = self.physics.state[0].copy()
-        self.history = observed_history(count, 0.0, seed)  # noise-free history; the noise is drawn per reading here
+        self.history = observed_history(count, 0.0)  # noise-free history; the noise is drawn per reading here
         self.resting_pairs = self.history.pairs[0].copy()
         self.delay = ActuationDelay(self.rig.delay, count)
         self.rng, self.worst = np.random.default_rng(seed), worst_fitness
