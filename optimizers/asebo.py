@@ -67,8 +67,16 @@ import jax
 import jax.numpy as jnp
 
 from sigmascope.optimizers import updates
-from sigmascope.optimizers.base import Optimizer, State, check_positive, hyperparameter, where_tree, within
-from sigmascope.optimizers.declarations import integer, population
+from sigmascope.optimizers.base import (
+    Optimizer,
+    State,
+    check_positive,
+    hyperparameter,
+    integer,
+    population,
+    where_tree,
+    within,
+)
 from sigmascope.optimizers.shaping import SHAPINGS
 
 

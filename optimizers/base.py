@@ -57,9 +57,22 @@ import jax
 import jax.numpy as jnp
 
 from sigmascope.optimizers import declarations, updates
-from sigmascope.optimizers.declarations import OptimizerError, check_positive, hyperparameter, is_traced, within
+from sigmascope.optimizers.declarations import (
+    OptimizerError,
+    check_nonnegative,
+    check_positive,
+    hyperparameter,
+    integer,
+    is_traced,
+    population,
+    within,
+)
 from sigmascope.optimizers.state import Info, NoParams, State, cleaned, tallied, usable, where_tree
 from sigmascope.util.keys import is_prng_key
+
+# What an algorithm's module imports: the base, its declarations and the state's helpers.
+__all__ = ["Info", "Optimizer", "OptimizerError", "State", "check_nonnegative", "check_positive", "cleaned",
+           "hyperparameter", "integer", "is_traced", "population", "tallied", "usable", "where_tree", "within"]
 
 UPDATE_RULE_SWEPT = ("learning_rate", "momentum")  # swept values that live in the optax state
 UPDATE_RULE_FIELDS = (*UPDATE_RULE_SWEPT, "update")  # meaningless where uses_update_rule is False

@@ -37,9 +37,16 @@ from typing import ClassVar
 
 import numpy as np
 
-from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, hyperparameter
-from sigmascope.optimizers.declarations import integer
-from sigmascope.optimizers.state import Info, State, cleaned
+from sigmascope.optimizers.base import (
+    Info,
+    Optimizer,
+    OptimizerError,
+    State,
+    check_positive,
+    cleaned,
+    hyperparameter,
+    integer,
+)
 
 
 def _seed_words(seed):

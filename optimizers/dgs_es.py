@@ -38,12 +38,13 @@ from sigmascope.optimizers.base import (
     Optimizer,
     OptimizerError,
     State,
+    check_nonnegative,
     check_positive,
     hyperparameter,
+    integer,
     is_traced,
     where_tree,
 )
-from sigmascope.optimizers.declarations import check_nonnegative, integer
 
 
 @functools.lru_cache(maxsize=16)

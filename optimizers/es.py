@@ -33,8 +33,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from sigmascope.optimizers import noise
-from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, hyperparameter
-from sigmascope.optimizers.declarations import check_nonnegative, population
+from sigmascope.optimizers.base import (
+    Optimizer,
+    OptimizerError,
+    check_nonnegative,
+    check_positive,
+    hyperparameter,
+    population,
+)
 from sigmascope.optimizers.shaping import SHAPINGS
 
 

@@ -32,8 +32,7 @@ from typing import ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, hyperparameter, where_tree
-from sigmascope.optimizers.declarations import integer
+from sigmascope.optimizers.base import Optimizer, OptimizerError, check_positive, hyperparameter, integer, where_tree
 
 
 class Parents(NamedTuple):

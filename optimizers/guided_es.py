@@ -38,8 +38,7 @@ from typing import ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sigmascope.optimizers.base import Optimizer, check_positive, hyperparameter, usable, within
-from sigmascope.optimizers.declarations import integer, population
+from sigmascope.optimizers.base import Optimizer, check_positive, hyperparameter, integer, population, usable, within
 
 
 class GuidedMemory(NamedTuple):
