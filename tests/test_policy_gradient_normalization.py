@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from needed_tools import require_module
 
 from sigmascope import landscapes
 from sigmascope.optimizers.policy_gradient.methods import PPO, TRPO
@@ -131,3 +132,15 @@ def test_on_a_normalizing_landscape_the_policy_sees_its_clipped_statistics_and_t
     record = train(method, landscape, 2, seed=0)
     restored = landscapes.for_record(record)
     np.testing.assert_array_equal(restored.task.normalizer.frozen()[1], landscape.task.normalizer.frozen()[1])
+
+
+def test_zhang2020_mujocos_policy_gradients_train_on_the_normalizing_landscape():
+    """The recipe's TRPO and PPO see normalized observations, as baselines' MuJoCo runs do; the
+    evolution strategies keep the paper's raw ones."""
+    require_module("mujoco", "mujoco")
+    from sigmascope.recipes import zhang2020_mujoco as recipe
+
+    task = recipe.TASKS[0]
+    assert task.landscape().task.normalizer is None
+    normalizing = task.landscape(normalize_observations=True)
+    assert normalizing.task.normalizer is not None and normalizing.dimension == task.landscape().dimension

@@ -5,8 +5,11 @@ The paper's tasks are PyBullet's (HopperBulletEnv-v0, InvertedPendulumBulletEnv-
 ReacherBulletEnv-v0: 1000, 1000 and 150 steps); here they are gymnasium's MuJoCo
 InvertedPendulum-v5 (1000 steps), Reacher-v5 (50 steps) and, with ``--full``, Hopper-v5 (1000
 steps), ``gym:`` landscapes with their own observations and rewards, continuous actions clipped
-to the action space. Methods and settings are ``zhang2020``'s (DGS-ES as the paper, ES as
-estool's ``train.py``, ASEBO as its authors' code).
+to the action space; TRPO and PPO train on the same tasks with the landscape's observation
+normalization (``normalize_observations``), as baselines' MuJoCo runs normalize observations,
+and normalize their returns themselves (``optimizers.policy_gradient.normalization``). Methods
+and settings are ``zhang2020``'s (DGS-ES as the paper, ES as estool's ``train.py``, ASEBO as its
+authors' code).
 
 What is scaled by default (``SCALED``, also in ``summary.json``), so that the run takes minutes
 on 2 cores: 3 seeds instead of 5 and ``ITERATIONS`` iterations (the paper plots InvertedPendulum
@@ -60,9 +63,14 @@ class Task:
     env_id: str
     threshold: float | None  # the maximum return, or None (final medians reported)
 
-    def landscape(self):
-        """The paper's policy: 16 tanh hidden units, continuous actions clipped."""
-        return landscapes.get(f"gym:{self.env_id}", {"hidden": [zhang2020.HIDDEN], "squash": False})
+    def landscape(self, normalize_observations: bool = False):
+        """The paper's policy: 16 tanh hidden units, continuous actions clipped; with
+        ``normalize_observations``, its inputs normalized by running statistics (the policy
+        gradients' landscape: baselines' MuJoCo runs normalize observations, and the
+        statistics the policy trains with must be the ones its record is scored with)."""
+        args = {"hidden": [zhang2020.HIDDEN], "squash": False}
+        return landscapes.get(f"gym:{self.env_id}", {**args, "normalize_observations": True}
+                              if normalize_observations else args)
 
 
 TASKS = (Task("InvertedPendulum-v5", "invertedpendulum", "InvertedPendulum-v5", 1000.0),
@@ -74,8 +82,9 @@ HOPPER = Task("Hopper-v5", "hopper", "Hopper-v5", None)
 class PolicyGradient:
     """A reinforcement-learning baseline of the paper's Figure 2, trained by
     ``optimizers.policy_gradient`` with OpenAI baselines' MuJoCo settings (the paper ran
-    baselines' own code); one of its iterations is one policy update (1024 transitions for
-    TRPO, 2048 for PPO)."""
+    baselines' own code, whose ``run.py`` normalizes observations and returns on MuJoCo: here
+    observations by the landscape, returns by the method); one of its iterations is one policy
+    update (1024 transitions for TRPO, 2048 for PPO)."""
 
     label: str
     slug: str
@@ -120,10 +129,13 @@ def run_all(seeds: Sequence[int] = DEFAULT_SEEDS, iterations: int | None = None,
         for seed in seeds:
             if progress:
                 progress(f"{config.label}, seed {seed}", 0)
-            landscape = config.task.landscape()
+            trains = isinstance(config.method, PolicyGradient)
+            landscape = config.task.landscape(normalize_observations=trains)
             start = landscape.task.policy.initial_uniform(seed=int(seed))
-            if isinstance(config.method, PolicyGradient):
+            if trains:
                 record = config.method.train(landscape, iterations, int(seed), start)
+                # Scored with the statistics it ended with, frozen: final episodes must not teach them.
+                landscape = landscape.frozen(landscape.state())
             else:
                 record = run(config.method.optimizer(), landscape, iterations, seed=int(seed), start=start,
                              backend=backend)
