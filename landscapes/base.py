@@ -197,6 +197,11 @@ class Landscape:
             (``landscapes.references``: a ``module:attribute``, a ``gym:`` id, an entry point or
             an importable function, with its arguments); stored in run records so that every
             command rebuilds it. None for the built-in landscapes, found by name.
+        with_surrogate_rule: for a surrogate that takes steps of an update rule (Kurenkov &
+            Maksudov's Algorithm 2, whose code steps with the run's own rule), ``(rule, name) ->
+            Landscape``: the same landscape whose surrogate steps with ``rule`` (an optax
+            transformation), named ``name`` in its constants (``simulator_rule``). The drivers
+            pass the run's rule (``for_rule``; ``optimizers.run_setup.landscape_for``).
     """
 
     name: str
@@ -214,6 +219,7 @@ class Landscape:
     task: Any = None
     rebuild: Callable[[], Landscape] | None = None
     reference: Mapping[str, Any] | None = None
+    with_surrogate_rule: Callable[[Any, str], Landscape] | None = None
 
     def __post_init__(self) -> None:
         if len(self.start) != self.dimension:
@@ -223,6 +229,15 @@ class Landscape:
             )
         if self.box is not None and len(self.box) != self.dimension:
             raise LandscapeError(f"landscape {self.name!r}: box must give one range per dimension")
+
+    def for_rule(self, rule, name: str) -> Landscape:
+        """This landscape with its surrogate stepping with ``rule`` named ``name``
+        (``with_surrogate_rule``), its registry tags and ``rebuild`` kept; itself when its
+        surrogate takes no rule or already takes that one."""
+        if self.with_surrogate_rule is None or self.constants.get("simulator_rule") == name:
+            return self
+        made = self.with_surrogate_rule(rule, name)
+        return dataclasses.replace(made, tags=self.tags | made.tags, rebuild=self.rebuild)
 
     def fitness(self, thetas: Any, key: Any = None) -> Any:
         """Fitness of a batch ``thetas[..., n]``, shape ``[...]``; higher is better."""

@@ -46,13 +46,14 @@ BUILT_IN = {entry.name: entry for entry in (
             "gradient", frozenset({"jax", "paper:kurenkov2021"}), "massspring:make", (("collision", "toi"),)),
     BuiltIn("pendulum-swingup", "MuJoCo pendulum swing-up (Kurenkov & Maksudov 2021), MLP 64-64, surrogate: the "
             "JAX twin's gradient", KURENKOV_PENDULUM, "mujoco.pendulum:make", (("surrogate", "gradient"),)),
-    BuiltIn("pendulum-swingup-steps", "the same, surrogate: 10 Adam steps (lr 1e-3) in the JAX twin (Algorithm 2; "
-            "runs pass their own rule)", KURENKOV_PENDULUM, "mujoco.pendulum:make", (("surrogate", "steps"),)),
+    BuiltIn("pendulum-swingup-steps", "the same, surrogate: 10 steps of the run's own update rule in the JAX twin "
+            "(Algorithm 2; Adam at 1e-3 outside a run)", KURENKOV_PENDULUM, "mujoco.pendulum:make",
+            (("surrogate", "steps"),)),
     BuiltIn("pendulum-swingup-tanh", "pendulum swing-up, the policy's output squashed by tanh (the paper's "
             "--smooth); surrogate: the twin's gradient", KURENKOV_PENDULUM, "mujoco.pendulum:make",
             (("surrogate", "gradient"), ("squash", True))),
-    BuiltIn("pendulum-swingup-steps-tanh", "pendulum swing-up with tanh output; surrogate: 10 Adam steps in the "
-            "JAX twin (Algorithm 2)", KURENKOV_PENDULUM, "mujoco.pendulum:make",
+    BuiltIn("pendulum-swingup-steps-tanh", "pendulum swing-up with tanh output; surrogate: 10 steps of the run's "
+            "own update rule in the JAX twin (Algorithm 2)", KURENKOV_PENDULUM, "mujoco.pendulum:make",
             (("surrogate", "steps"), ("squash", True))),
     BuiltIn("humanoid", "gymnasium's Humanoid-v5 (1000 steps), linear policy on normalized observations, "
             "fitness = return", frozenset({"mujoco", "paper:lehman2018", "paper:salimans2017"}),

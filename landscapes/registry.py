@@ -74,7 +74,7 @@ def from_config(config: dict) -> Landscape:
         raise LandscapeError("the record names no landscape")
     key = canonical_json(config)
     if key not in _FROM_CONFIG:
-        landscape = _made_again(config)
+        landscape = _with_recorded_rule(_made_again(config), config)
         if _without_tags(landscape.config()) != _without_tags(config):
             raise LandscapeError(
                 f"the record's landscape {name!r} differs from the registered one "
@@ -85,6 +85,17 @@ def from_config(config: dict) -> Landscape:
 
 
 _FROM_CONFIG: dict[str, Landscape] = {}
+
+
+def _with_recorded_rule(landscape: Landscape, config: dict) -> Landscape:
+    """A landscape whose surrogate stepped with its run's own rule (Algorithm 2) as the record
+    names it: the same fitness; its surrogate refuses to step, since the rule is the run's
+    optimizer's (``Landscape.with_surrogate_rule``)."""
+    constants = config.get("constants")
+    name = constants.get("simulator_rule") if isinstance(constants, dict) else None
+    if landscape.with_surrogate_rule is None or not isinstance(name, str):
+        return landscape
+    return landscape.for_rule(None, name)
 
 
 def _made_again(config: dict) -> Landscape:

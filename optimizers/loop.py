@@ -38,6 +38,7 @@ from sigmascope.optimizers.run_setup import (
     check_seed,
     check_surrogates,
     epsilons,
+    landscape_for,
     optimizer_config,
     parameter_dtype,
     run_keys,
@@ -114,7 +115,7 @@ def run(
     stopping = StopRule(stop_at, stop_patience)
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise OptimizerError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
-    optimizer, dtype, theta0, (optimizer_key, eval_key, surrogate_key) = _prepared(
+    optimizer, landscape, dtype, theta0, (optimizer_key, eval_key, surrogate_key) = _prepared(
         optimizer, landscape, seed, start, dtype, swept)
     state = optimizer.init(theta0, optimizer_key, **swept)
     evaluate = (backend or LocalBackend()).evaluator(landscape, eval_key, optimizer)
@@ -140,16 +141,18 @@ def run(
 
 
 def _prepared(optimizer: Optimizer, landscape: Landscape, seed, start, dtype, swept):
-    """The optimizer as it runs on the landscape, the parameters' dtype, the start point, and the
-    run's keys; or the error that says why not."""
+    """The optimizer and the landscape as they run on each other (``landscape_for``: a surrogate
+    stepping with the run's rule), the parameters' dtype, the start point, and the run's keys; or
+    the error that says why not."""
     check_seed(seed)
     optimizer = optimizer.for_landscape(landscape)
     optimizer.check_overrides(swept)
+    landscape = landscape_for(optimizer, landscape, swept)
     dtype = optimizer.parameter_dtype(parameter_dtype(dtype), epsilons(swept))
     theta0 = start_point(landscape, start, jnp, dtype)
     keys = run_keys(seed)
     check_surrogates(optimizer, [landscape])
-    return optimizer, dtype, theta0, keys
+    return optimizer, landscape, dtype, theta0, keys
 
 
 class StopRule:

@@ -108,6 +108,23 @@ def broadcast(value, count, is_scalar=None) -> list:
     return [value] * count if scalar else list(value)
 
 
+def landscape_for(optimizer: Optimizer, landscape: Landscape, swept=None) -> Landscape:
+    """``landscape`` as ``optimizer`` runs on it: a surrogate that steps with an update rule
+    (Kurenkov & Maksudov's Algorithm 2, ``Landscape.with_surrogate_rule``) steps with the run's
+    own rule and learning rate (``swept``'s, where the run overrides it), as their code does;
+    named "<update> <learning rate>" in the landscape's constants."""
+    if landscape.with_surrogate_rule is None or not optimizer.uses_surrogate or not optimizer.uses_update_rule:
+        return landscape
+    from sigmascope.optimizers import updates
+
+    swept = swept or {}
+    learning_rate = float(swept.get("learning_rate", optimizer.learning_rate))
+    momentum = float(swept.get("momentum", optimizer.momentum))
+    rule = updates.make_rule(optimizer.update, optimizer.layers, learning_rate, momentum)
+    name = f"{optimizer.update} {learning_rate:g}" + (f" momentum {momentum:g}" if momentum else "")
+    return landscape.for_rule(rule, name)
+
+
 def optimizer_config(optimizer: Optimizer, landscape: Landscape, iterations: int, swept) -> dict[str, Any]:
     """The record's optimizer section: every hyperparameter, this run's swept values, the budget."""
     config = optimizer.config()

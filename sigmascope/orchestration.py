@@ -66,9 +66,12 @@ def record_name(record: RunRecord) -> str:
 def planned_name(plan: RunPlan, landscape, seed: int) -> str:
     """The ``record_name`` the plan's run of ``seed`` on ``landscape`` will have, before it runs
     (the optimizer's config as ``finished_seeds`` compares it)."""
-    from sigmascope.optimizers.run_setup import optimizer_config
+    from sigmascope.optimizers.run_setup import landscape_for, optimizer_config
 
-    config = optimizer_config(plan.optimizer.for_landscape(landscape), landscape, plan.iterations, {})
+    optimizer = plan.optimizer.for_landscape(landscape)
+    if not trains_policy(optimizer):
+        landscape = landscape_for(optimizer, landscape)  # as the ask/tell driver will run it
+    config = optimizer_config(optimizer, landscape, plan.iterations, {})
     return _name(landscape.config(), config, seed)
 
 

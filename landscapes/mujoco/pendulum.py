@@ -53,6 +53,7 @@ at rest, 4 x 18.0 = 72.1, finite so that no optimizer ever sees NaN.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -372,4 +373,30 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
         surrogate_gradient_fn=guide,
         task=swing_up,
         constants=_constants(rig, simulator, policy, squash, surrogate, simulator_rule_name),
+        # Algorithm 2 steps with the run's own rule (Kurenkov & Maksudov's code): the drivers pass it.
+        with_surrogate_rule=(functools.partial(_with_rule, surrogate, rig, simulator, hidden, squash)
+                             if surrogate == "steps" else None),
     )
+
+
+def _with_rule(surrogate, rig, simulator, hidden, squash, rule, name: str) -> Landscape:
+    """The swing-up of these arguments whose Algorithm-2 steps take ``rule`` named ``name``
+    (``Landscape.with_surrogate_rule``); a ``rule`` of None: a record's landscape, which knows
+    the rule's name but not the rule (``refused_rule``)."""
+    return make(surrogate, rig, simulator, hidden, squash, simulator_rule=rule if rule is not None else
+                refused_rule(name), simulator_rule_name=name)
+
+
+def refused_rule(name: str):
+    """An optax transformation that refuses to step: the surrogate of a record's landscape whose
+    Algorithm-2 steps took the run's own rule, which only the run's optimizer can make again
+    (``optimizers.run_setup.landscape_for``); its fitness is the registered one's."""
+    import optax
+
+    from sigmascope.landscapes.base import LandscapeError
+
+    def refuse(*args, **kwargs):
+        raise LandscapeError(f"this landscape's surrogate steps with its run's own rule ({name}); make it "
+                             "again for that optimizer (optimizers.run_setup.landscape_for) to use it")
+
+    return optax.GradientTransformation(refuse, refuse)
