@@ -13,6 +13,7 @@ The package sits above ``optimizers`` and below ``viewer`` in the layers of docs
 from sigmascope.robustness.expected import expected_fitness_along
 from sigmascope.robustness.perturb import (
     PerturbationStudy,
+    PrecisionWarning,
     RobustnessError,
     perturbation_studies,
     perturbation_study,
@@ -23,6 +24,7 @@ from sigmascope.robustness.stats import compare
 
 __all__ = [
     "PerturbationStudy",
+    "PrecisionWarning",
     "Robustness",
     "RobustnessError",
     "compare",

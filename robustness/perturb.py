@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -39,6 +40,22 @@ import numpy as np
 from sigmascope.landscapes.base import Landscape
 
 CHUNK_ELEMENTS = 1 << 24  # parameters evaluated at once (16 M: 128 MB in float64)
+
+
+class PrecisionWarning(UserWarning):
+    """A study run in float32 (JAX without x64): its numbers are not the command line's."""
+
+
+def _warn_without_x64() -> None:
+    """The command line runs every study with JAX's x64 mode on; without it the perturbation
+    directions are drawn and the policies evaluated in float32, so the same record scores other
+    numbers (on gym:InvertedPendulum-v5, median 52 against the command line's 40.5). Say so
+    rather than let two readings of one record disagree in silence."""
+    if not jax.config.read("jax_enable_x64"):
+        warnings.warn("this robustness study runs in float32 (JAX's x64 mode is off), so its perturbations and "
+                      "scores differ from `sigmascope robustness` and `report`, which run in float64: call "
+                      "jax.config.update('jax_enable_x64', True) first, before any JAX array is made",
+                      PrecisionWarning, stacklevel=3)
 
 
 class RobustnessError(ValueError):
@@ -106,7 +123,9 @@ def perturbation_studies(
     pair, and at perturbation i and repeat r the same episodes: common random numbers, so
     differences between runs are not noise in the draws), at the cost of one compiled call.
     Parameters are evaluated in JAX's default float precision (float64 with x64 on), whatever
-    the records' dtype, so one program serves every run."""
+    the records' dtype, so one program serves every run; without x64 a ``PrecisionWarning``
+    says that the numbers are not the command line's."""
+    _warn_without_x64()
     sigmas = [_check_sigma(s) for s in sigmas]
     for name, count in (("perturbations", perturbations), ("repeats", repeats)):
         if not isinstance(count, (int, np.integer)) or count < 1:
