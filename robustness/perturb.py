@@ -49,8 +49,7 @@ class PrecisionWarning(UserWarning):
 def _warn_without_x64() -> None:
     """The command line runs every study with JAX's x64 mode on; without it the perturbation
     directions are drawn and the policies evaluated in float32, so the same record scores other
-    numbers (on gym:InvertedPendulum-v5, median 52 against the command line's 40.5). Say so
-    rather than let two readings of one record disagree in silence."""
+    numbers. Say so rather than let two readings of one record disagree in silence."""
     if not jax.config.read("jax_enable_x64"):
         warnings.warn("this robustness study runs in float32 (JAX's x64 mode is off), so its perturbations and "
                       "scores differ from `sigmascope robustness` and `report`, which run in float64: call "
