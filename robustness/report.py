@@ -110,6 +110,7 @@ def write(report: Report, out: Path, png_dir: Path | None = None) -> dict[str, o
     per figure. Everything is made before anything is written (the PNGs in a temporary folder),
     and each file is written atomically: a failed export leaves no half-written report."""
     out = Path(out)
+    model.take_claims(report, out.with_name("summary.json"))  # a reproduction's claims, when beside it
     sidecar = out.with_suffix(".json")
     out.parent.mkdir(parents=True, exist_ok=True)
     html, data = render_html(report), json.dumps(report.data, indent=1, default=_jsonable)

@@ -12,8 +12,11 @@ do, so the command and the report always agree.
 
 from __future__ import annotations
 
+import json
+import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -233,12 +236,98 @@ class Report:
     runs: list[dict]  # every run's entry at the study's sigma (Study.entry)
     summary: list[str] = field(default_factory=list)
     figures: dict[str, dict] = field(default_factory=dict)  # id -> plotly figure dictionary
+    claims: list[dict] = field(default_factory=list)  # a recipe's checked claims (``take_claims``)
 
     @property
     def data(self) -> dict:
-        """The JSON sidecar."""
+        """The JSON sidecar (``claims`` only when the report has them)."""
         return {"title": self.title, "summary": self.summary, "settings": self.settings.to_dict(), "runs": self.runs,
-                "landscapes": [s.to_dict() for s in self.sections]}
+                "landscapes": [s.to_dict() for s in self.sections], **({"claims": self.claims} if self.claims else {})}
+
+    @property
+    def claim_rows(self) -> list[ClaimRow]:
+        return [ClaimRow.of(claim) for claim in self.claims]
+
+
+# -- a recipe's claims (sigmascope.recipes.claims), beside the robustness -------------------------
+
+CLAIMS_HEADER = "The paper's claims"  # how the summary's block of claims begins
+
+
+@dataclass(frozen=True)
+class ClaimRow:
+    """One claim as the page shows it: every cell text (a claim from a summary.json is the
+    writer's data: nothing in it is trusted to be a number)."""
+
+    claim: str
+    verdict: str
+    statistic: str
+    estimate: str
+    interval: str
+    test: str
+    p_value: str
+    seeds: str
+
+    @classmethod
+    def of(cls, claim: dict) -> ClaimRow:
+        interval = claim.get("ci95")
+        low, high = interval if isinstance(interval, list) and len(interval) == 2 else (None, None)
+        verdict = claim.get("verdict") or ("held" if claim.get("held") else "not held")
+        seeds = claim.get("seeds")
+        sigma = f" (sigma {_text(claim['sigma'])})" if "sigma" in claim else ""
+        estimate = claim.get("estimate")
+        unbounded = estimate is None and isinstance(claim.get("medians"), dict) and \
+            any(v is not None for v in claim["medians"].values())
+        beyond = low is None and high is None and claim.get("notes")  # censored in (almost) every resample
+        return cls(claim=f"{claim.get('claim', '')}{sigma}", verdict=str(verdict),
+                   statistic=str(claim.get("statistic", "")),
+                   estimate=_text(estimate, "unbounded" if unbounded else "n/a"),
+                   interval="n/a" if not isinstance(interval, list) else
+                   f"{_text(low, 'inf' if beyond else '-inf')} to {_text(high, 'inf')}",
+                   test=str(claim.get("test") or ""),
+                   p_value=p_value(claim["p_value"]) if _is_number(claim.get("p_value")) else "n/a",
+                   seeds=" / ".join(map(str, seeds.values())) if isinstance(seeds, dict) else "")
+
+    @property
+    def line(self) -> str:
+        if not self.statistic:
+            return f"  {self.verdict}: {self.claim}"
+        return (f"  {self.verdict}: {self.claim}: {self.statistic} = {self.estimate} (95 % CI {self.interval}); "
+                f"{self.test} p = {self.p_value}; {self.seeds} seeds")
+
+
+def take_claims(report: Report, summary_file: Path) -> None:
+    """The hook by which a report shows a recipe's claims: when ``summary_file`` (the
+    summary.json that ``sigmascope reproduce`` writes beside its report) exists and is the same
+    recipe's (its title is the report's), the report takes its ``claims`` and its summary's block
+    of claims (from the line beginning ``CLAIMS_HEADER``) is written again from them, with each
+    claim's verdict, estimate, interval and p-value. Otherwise nothing changes."""
+    try:
+        summary = json.loads(Path(summary_file).read_text())
+    except (OSError, ValueError):
+        return
+    if not isinstance(summary, dict) or summary.get("title") != report.title:
+        return
+    claims = [c for c in summary.get("claims") or [] if isinstance(c, dict)]
+    if not claims:
+        return
+    report.claims = claims
+    start = next((i for i, line in enumerate(report.summary) if line.startswith(CLAIMS_HEADER)), len(report.summary))
+    del report.summary[start - 1 if start and report.summary[start - 1] == "" else start:]
+    report.summary += ["", f"{CLAIMS_HEADER}, as this run checked them (summary.json has the numbers); held: the 95 % "
+                           "bootstrap interval excludes no effect on the claimed side and p < 0.05, not held: it lies "
+                           "on the other side:", *(row.line for row in report.claim_rows)]
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _text(value, unbounded: str = "n/a") -> str:
+    """A number of a claim; ``unbounded`` for None (an infinite bound or estimate), else n/a."""
+    if _is_number(value):
+        return f"{value:.3g}"
+    return unbounded if value is None else "n/a"
 
 
 # -- the summary at the top of the page ------------------------------------------------------------

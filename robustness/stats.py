@@ -17,6 +17,23 @@ For two samples a and b (one value per independent run, e.g. each run's robustne
 Tests need at least two values per side; Welch's test also needs some spread. When a number
 cannot be computed it is None and ``notes`` says why.
 
+For values a run may not have reached (the spending, in episodes, simulations or iterations, at
+which a run first reached a threshold: a run that never did within its budget is *censored*
+there, its true value only known to exceed it), three more, which ``sigmascope.recipes.claims``
+uses to state the papers' claims:
+
+- ``kaplan_meier_median``: the Kaplan-Meier (1958) estimate of the median, the smallest value t
+  at which the estimated share of runs not yet there, S(t), is at most 1/2; infinite when S never
+  falls that far (the median run is censored). Vectorized over resamples.
+- ``gehan``: Gehan's (1965) generalized Wilcoxon test of two censored samples: each pair (i, j)
+  scores +1 when i is surely above j, -1 when surely below, 0 when censoring leaves it open; W is
+  the sum over a against b, and its two-sided p-value is exact, from the permutation distribution
+  of W (Mantel's 1967 form: W is the sum over a of each value's score against the pooled sample,
+  so the distribution is that of sums of n_a of those scores, counted exactly). Without censoring
+  W = 2 U_a - n_a n_b, Mann-Whitney's.
+- ``percentile_interval``: the percentile bootstrap interval (Efron & Tibshirani 1993, ch. 13)
+  of resampled statistics that may be infinite, from order statistics (no interpolation).
+
 The two tests are written here on scipy.special's distribution functions rather than called
 from scipy.stats, whose import (0.75 s) was an eighth of ``sigmascope reproduce lehman2018``;
 the tests check them against scipy.stats.
@@ -121,3 +138,64 @@ def welch(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     t = float((a.mean() - b.mean()) / math.sqrt(va + vb))
     freedom = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
     return t, float(2.0 * special.stdtr(freedom, -abs(t)))
+
+
+def kaplan_meier_median(times, censored) -> np.ndarray | float:
+    """The Kaplan-Meier (1958) median of ``times`` (..., n), ``censored`` (..., n) True where a
+    run never got there (its time only a lower bound), along the last axis: the smallest time t
+    with S(t) <= 1/2, in the times' units; inf where S stays above 1/2. At a tie an event counts
+    before a censoring, as in the product-limit estimate."""
+    times = np.asarray(times, dtype=float)
+    censored = np.broadcast_to(np.asarray(censored, dtype=bool), times.shape)
+    order = np.lexsort((censored, times), axis=-1)  # by time, events before censorings at a tie
+    sorted_times = np.take_along_axis(times, order, -1)
+    events = ~np.take_along_axis(censored, order, -1)
+    at_risk = times.shape[-1] - np.arange(times.shape[-1])
+    survival = np.cumprod(1.0 - events / at_risk, axis=-1)
+    below = survival <= 0.5 + 1e-12  # S falls only at events: the first such point is one
+    first = np.argmax(below, axis=-1)
+    median = np.where(below.any(axis=-1), np.take_along_axis(sorted_times, first[..., None], -1)[..., 0], np.inf)
+    return float(median) if median.ndim == 0 else median
+
+
+def gehan(a, b, a_censored=None, b_censored=None) -> tuple[float, float]:
+    """(W of a, two-sided exact permutation p) of Gehan's (1965) generalized Wilcoxon test; see
+    the module. W > 0: a tends to be the larger. Censored values are lower bounds."""
+    x = np.concatenate([np.asarray(a, dtype=float), np.asarray(b, dtype=float)])
+    flags = [np.zeros(len(a), bool) if a_censored is None else np.asarray(a_censored, bool),
+             np.zeros(len(b), bool) if b_censored is None else np.asarray(b_censored, bool)]
+    censored = np.concatenate(flags)
+    event = ~censored
+    # surely[i, j]: i is surely above j: j reached its value, and i's is larger (or i, censored
+    # at or above j's value, is larger still)
+    surely = event[None, :] & ((x[None, :] < x[:, None]) | (censored[:, None] & (x[None, :] <= x[:, None])))
+    scores = (surely.sum(axis=1) - surely.sum(axis=0)).astype(int)  # each value against the pooled sample
+    w = int(scores[: len(a)].sum())
+    counts = _subset_sum_counts(scores, len(a))  # offset: index k is the sum k - offset
+    offset = int(np.abs(scores).sum())
+    sums = np.arange(counts.size) - offset
+    p = counts[np.abs(sums) >= abs(w)].sum() / counts.sum()
+    return float(w), float(min(1.0, p))
+
+
+def _subset_sum_counts(scores: np.ndarray, k: int) -> np.ndarray:
+    """How many of the C(n, k) choices of k of the integer ``scores`` give each sum, for sums
+    from -sum|scores| to +sum|scores| (a knapsack count; floats, as only their ratios matter)."""
+    offset = int(np.abs(scores).sum())
+    counts = np.zeros((k + 1, 2 * offset + 1))
+    counts[0, offset] = 1.0
+    for score in scores:
+        shifted = np.roll(counts[:-1], int(score), axis=1)  # no wrap: |partial sums| <= offset
+        counts[1:] += shifted
+    return counts[k]
+
+
+def percentile_interval(values, confidence: float = CONFIDENCE) -> list[float]:
+    """[low, high]: the percentile bootstrap interval (Efron & Tibshirani 1993, ch. 13) of the
+    resampled statistics ``values``, as order statistics, so that infinite values (a censored
+    median) give an unbounded side rather than a nan."""
+    ordered = np.sort(np.asarray(values, dtype=float))
+    tail = (1.0 - confidence) / 2.0
+    low = ordered[int(math.floor(tail * ordered.size))]
+    high = ordered[max(0, int(math.ceil((1.0 - tail) * ordered.size)) - 1)]
+    return [float(low), float(high)]

@@ -1,6 +1,6 @@
 """``reproduce zhang2020`` (Zhang et al. 2020, Figure 1): the recipe runs every method on every
 task at a small budget, writes its records, figures, summary and report, and its claims
-follow the rules the issue gives (a run that never reaches a threshold counts as the budget)."""
+follow the rules of issue 36 (a run that never reaches a threshold is censored at the budget)."""
 
 import json
 
@@ -15,31 +15,49 @@ from sigmascope.optimizers import RunRecord
 from sigmascope.recipes import zhang2020
 
 
-def _tasks(mountaincar: dict[str, int | None], cartpole_reached=True, pendulum=(-200.0, -900.0)):
-    """Summary rows as ``summarize`` makes them: MountainCar iterations to 90 per method (None:
-    never), CartPole reached or not, Pendulum's final medians of DGS-ES and ES."""
+def _tasks(mountaincar: dict[str, list[int | None]], budget=500, cartpole=(3, 4, 5, 6, 7, 8),
+           pendulum=((-200.0, -190.0, -210.0, -205.0, -195.0), (-900.0, -800.0, -850.0, -950.0, -700.0))):
+    """Summary rows as ``summarize`` makes them: per method each seed's iterations to the
+    threshold (None: never, then the budget), CartPole's (every method alike), Pendulum's final
+    returns of DGS-ES and ES."""
     def rows(iterations):
-        return [{"label": label, "median_reached_threshold": n is not None,
-                 "iterations_to_threshold_of_median": 500 if n is None else n} for label, n in iterations.items()]
+        return [{"label": label, "iterations_to_threshold": [budget if n is None else n for n in seeds],
+                 "reached_threshold": [n is not None for n in seeds]} for label, seeds in iterations.items()]
 
-    pendulum_rows = [{"label": label, "final_return_median": value}
-                     for label, value in zip(("DGS-ES", "ES", "ASEBO"), (*pendulum, -500.0))]
-    cartpole_rows = [{"label": label, "median_reached_threshold": cartpole_reached}
-                     for label in ("DGS-ES", "ES", "ASEBO")]
-    return [{"slug": "cartpole", "methods": cartpole_rows}, {"slug": "pendulum", "methods": pendulum_rows},
+    pendulum_rows = [{"label": label, "final_returns": list(values)}
+                     for label, values in zip(("DGS-ES", "ES", "ASEBO"), (*pendulum, [-500.0] * 5))]
+    return [{"slug": "cartpole", "methods": rows({label: cartpole for label in ("DGS-ES", "ES", "ASEBO")})},
+            {"slug": "pendulum", "methods": pendulum_rows},
             {"slug": "mountaincar", "methods": rows(mountaincar)},
-            {"slug": "mountaincar-scaled", "methods": rows({"DGS-ES": 3, "ES": 3, "ASEBO": 9})}]
+            {"slug": "mountaincar-scaled", "methods": rows({"DGS-ES": [3] * 5, "ES": [3] * 5, "ASEBO": [9] * 5})}]
 
 
-def test_the_claims_count_a_threshold_never_reached_as_the_budget():
-    held = [c["held"] for c in zhang2020.claims(_tasks({"DGS-ES": 40, "ES": None, "ASEBO": None}), 500)]
-    assert held == [True, False, True, True]  # scaled: ES ties DGS-ES at 3, not fewer
-    assert not zhang2020.claims(_tasks({"DGS-ES": None, "ES": None, "ASEBO": None}), 500)[0]["held"]
-    assert not zhang2020.claims(_tasks({"DGS-ES": 40, "ES": 30, "ASEBO": None}), 500)[0]["held"]
-    late = zhang2020.claims(_tasks({"DGS-ES": 700, "ES": None, "ASEBO": None}), 1000)[0]
-    assert not late["held"] and late["iterations"] == {"DGS-ES": 700, "ES": 500, "ASEBO": 500}
-    assert not zhang2020.claims(_tasks({"DGS-ES": 1, "ES": 2, "ASEBO": 2}, cartpole_reached=False), 500)[2]["held"]
-    assert not zhang2020.claims(_tasks({"DGS-ES": 1, "ES": 2, "ASEBO": 2}, pendulum=(-900.0, -200.0)), 500)[3]["held"]
+NEVER = [None] * 5
+
+
+def test_the_claims_censor_a_threshold_never_reached():
+    """Every claim through ``sigmascope.recipes.claims``: MountainCar's three (DGS-ES within 500,
+    and in fewer iterations than ES and than ASEBO, never reaching censored at the budget),
+    CartPole's one per method, Pendulum's."""
+    found = zhang2020.claims(_tasks({"DGS-ES": [40, 50, 45, 42, 60], "ES": NEVER, "ASEBO": NEVER}), 500)
+    assert len(found) == 10 and [c["claim"].split(":")[0] for c in found[:6]] == ["mountaincar"] * 3 + [
+        "mountaincar-scaled"] * 3
+    verdicts = [c["verdict"] for c in found]
+    # 5 of 5 reaching: the two-sided sign test's p is 1/16, not below 0.05; against censored
+    # ES and ASEBO Gehan's exact p is 2/252 and the ratio's interval unbounded above
+    assert verdicts[:3] == ["undecided at 5 seeds", "held", "held"] and found[1]["ci95"][1] is None
+    assert verdicts[4:6] == ["undecided at 5 seeds", "held"]  # scaled: ES ties DGS-ES at 3, ASEBO is slower
+    assert verdicts[6:9] == ["held"] * 3  # CartPole: 6 of 6 reach 200
+    assert verdicts[9] == "held" and found[9]["estimate"] == pytest.approx(-200.0 + 850.0)
+    never = zhang2020.claims(_tasks({"DGS-ES": NEVER, "ES": NEVER, "ASEBO": NEVER}), 500)
+    assert never[0]["verdict"] == "not held" and never[1]["estimate"] is None
+    late = zhang2020.claims(_tasks({"DGS-ES": [700] * 5, "ES": NEVER, "ASEBO": NEVER}, budget=1000), 1000)[0]
+    assert late["no_effect"] == 500 and late["verdict"] == "not held"  # within 500: the paper's claim
+    slower = zhang2020.claims(_tasks({"DGS-ES": [40] * 5, "ES": [30] * 5, "ASEBO": NEVER}), 500)[1]
+    assert slower["estimate"] == pytest.approx(0.75) and slower["verdict"] == "not held"
+    swapped = zhang2020.claims(_tasks({"DGS-ES": [1] * 5, "ES": [2] * 5, "ASEBO": [2] * 5},
+                                      pendulum=([-900.0] * 5, [-200.0] * 5)), 500)[9]
+    assert swapped["verdict"] == "not held"
     assert zhang2020.first_reaching(np.array([0.0, 89.9, 90.0, 95.0]), 90.0) == 2
     assert zhang2020.first_reaching(np.array([0.0, 89.9]), 90.0) is None
 
@@ -77,9 +95,12 @@ def test_reproduce_zhang2020_at_a_small_budget(tmp_path):
     assert rows["cartpole", "DGS-ES"]["median_reached_threshold"]
     assert rows["mountaincar-scaled", "DGS-ES"]["median_reached_threshold"]
     assert not rows["mountaincar", "ES"]["median_reached_threshold"]
-    assert [c["held"] in (True, False) for c in summary["claims"]] == [True] * 4
-    lines = json.loads((out / "report.json").read_text())["summary"]  # the claims are in the report too
-    assert sum(line.startswith(("  held: ", "  NOT held: ")) for line in lines) == 4
+    assert [c["held"] in (True, False) for c in summary["claims"]] == [True] * 10
+    assert all(c["verdict"] in ("held", "not held", "undecided at 2 seeds") for c in summary["claims"])
+    report = json.loads((out / "report.json").read_text())  # the claims are in the report too
+    assert report["claims"] == summary["claims"]
+    lines = [line for line in report["summary"] if line.startswith(("  held: ", "  not held: ", "  undecided"))]
+    assert len(lines) == 10 and all("95 % CI" in line for line in lines)
     record = RunRecord.load(out / "mountaincar-scaled" / "dgs-es_seed1.run.npz")
     rebuilt = landscapes.from_config(record.landscape)
     assert rebuilt.name == "jax:MountainCarContinuous-v0/scaled-observations"

@@ -26,7 +26,11 @@ where every perturbation returns the same cost and learning stops).
 Threshold: the paper's real rig went from cost 18 to below 1. On this rig no policy can: the
 energy-pumping controller, which adds energy as fast as the 1 A current limit allows, costs
 ``pendulum.energy_pumping_cost()`` = 1.94 J^2. The threshold is that floor plus the paper's 1
-(2.94): "within 1 of the best this rig allows". A run that never reaches it counts the budget.
+(2.94): "within 1 of the best this rig allows". A run that never reaches it is censored at the
+budget: ``median_episodes_to_threshold`` counts it as the budget (a lower bound), the claims
+(``claims``: Guided-ES reaches it in fewer real episodes than vanilla ES, and than CMA-ES, the
+ratio of Kaplan-Meier medians with its bootstrap interval and Gehan's test,
+``sigmascope.recipes.claims``) treat it as censored.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from sigmascope import landscapes
 from sigmascope.landscapes.mujoco import pendulum
 from sigmascope.landscapes.mujoco.policy import Policy
 from sigmascope.optimizers import CMAES, GuidedES, OpenES, Optimizer, RunRecord, run, updates
+from sigmascope.recipes import claims as claiming
 from sigmascope.recipes import curves
 from sigmascope.recipes.curves import Progress
 from sigmascope.viewer import static
@@ -220,12 +225,14 @@ def summarize(results) -> dict:
         if not records:
             continue
         hits = [episodes_to(r, level) for r in records]
+        reached = [bool(np.any(learning_curve(r)[1] < level)) for r in records]
         grid, costs = _curves_on_a_grid(records, int(records[0].run["budget"]))
         at = {str(e): float(np.median(costs[:, e - 1])) for e in (100, 150, 200, 500) if e <= len(grid)}
         rows.append({
             "label": method.label, "slug": method.slug, "seeds": [r.seed for r in records],
             "pairs": method.pairs, "hyperparameters": method.hyperparameters,
-            "episodes_to_threshold": hits, "median_episodes_to_threshold": float(np.median(hits)),
+            "episodes_to_threshold": hits, "reached_threshold": reached,
+            "median_episodes_to_threshold": float(np.median(hits)),  # a censored run counted as the budget
             "median_cost_at_episodes": at, "final_costs": [-r.final_fitness for r in records],
         })
     guided = next((row for row in rows if row["slug"] == "guided-es"), None)
@@ -234,4 +241,26 @@ def summarize(results) -> dict:
             row["episodes_ratio_to_guided_es"] = (row["median_episodes_to_threshold"]
                                                   / guided["median_episodes_to_threshold"])
     return {"recipe": NAME, "title": TITLE, "budget_episodes": int(results[0][1].run["budget"]),
-            "threshold": level, "floor": level - 1.0, "methods": rows, "deviations": list(DEVIATIONS)}
+            "threshold": level, "floor": level - 1.0, "methods": rows, "claims": claims(rows),
+            "deviations": list(DEVIATIONS)}
+
+
+def claims(rows: list[dict]) -> list[dict]:
+    """Figure 1's claim, per baseline: Guided-ES reaches the threshold in fewer real episodes,
+    the ratio of Kaplan-Meier medians (the baseline's over Guided-ES's: a speed-up, unbounded
+    above when the baseline's median run never reached it) and Gehan's test, censored runs
+    censored (``sigmascope.recipes.claims``)."""
+    by_slug = {row["slug"]: row for row in rows}
+    guided = by_slug.get("guided-es")
+    found = []
+    for slug in ("vanilla-es", "cma-es"):
+        if guided is None or slug not in by_slug:
+            continue
+        other = by_slug[slug]
+        found.append(claiming.compare(
+            f"{guided['label']} reaches the threshold in fewer real episodes than {other['label']}",
+            other["episodes_to_threshold"], guided["episodes_to_threshold"],
+            (other["label"], guided["label"]),
+            censored=([not r for r in other["reached_threshold"]], [not r for r in guided["reached_threshold"]]),
+            unit="real episodes"))
+    return found

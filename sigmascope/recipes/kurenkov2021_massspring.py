@@ -27,7 +27,10 @@ The ES budget is a deliberate deviation, to fit two cores: the reference ran Gui
 5,000 iterations (about 105,000 simulations) and vanilla ES for 10,000 (200,000). A run that has
 not reached the threshold within ``ITERATIONS`` simulations is censored there; the summary says
 how many were (``censored_at_budget``) and counts them as slower than any run that reached it,
-so where vanilla ES is censored the speed-up of Guided-ES is understated.
+so where vanilla ES is censored the speed-up of Guided-ES is understated. The claim
+(``claims``: Guided-ES reaches the threshold in fewer simulations than vanilla ES) treats them
+as censored at the simulations they spent: the ratio of Kaplan-Meier medians with its bootstrap
+interval, and Gehan's test (``sigmascope.recipes.claims``).
 
 Threshold ("a satisfactory distance"): the paper's plot counts the task as solved near a
 "total reward" of 38.5, which is 100 x the head's final x; the head starts at 0.225, so that is
@@ -52,6 +55,7 @@ from sigmascope.optimizers import (
     SurrogateDescent,
     run_fused,
 )
+from sigmascope.recipes import claims as claiming
 from sigmascope.recipes import curves
 from sigmascope.recipes.curves import Progress
 from sigmascope.viewer import static
@@ -247,4 +251,22 @@ def summarize(results) -> dict:
             comparison.update({"mann_whitney_u": float(test.statistic), "p_one_sided": float(test.pvalue)})
     return {"recipe": NAME, "title": TITLE, "budget_simulations": int(results[0][1].run["budget"]),
             "gd_iterations": GD_ITERATIONS, "threshold": THRESHOLD, "methods": rows,
-            "guided_vs_vanilla": comparison, "deviations": list(DEVIATIONS)}
+            "guided_vs_vanilla": comparison, "claims": claims(rows), "deviations": list(DEVIATIONS)}
+
+
+def claims(rows: list[dict]) -> list[dict]:
+    """Figure 2's claim: Guided-ES with the misleading gradient reaches the threshold in fewer
+    simulations than vanilla ES; a run that never did is censored at the simulations it spent."""
+    by_slug = {row["slug"]: row for row in rows}
+    if "guided-es" not in by_slug or "vanilla-es" not in by_slug:
+        return []
+    guided, vanilla = by_slug["guided-es"], by_slug["vanilla-es"]
+
+    def spent(row):
+        hits = row["simulations_to_threshold"]
+        return [row["simulations_spent"] if h is None else h for h in hits], [h is None for h in hits]
+
+    (v, v_censored), (g, g_censored) = spent(vanilla), spent(guided)
+    return [claiming.compare(f"{guided['label']} reaches the threshold in fewer simulations than {vanilla['label']}",
+                             v, g, (vanilla["label"], guided["label"]), censored=(v_censored, g_censored),
+                             unit="simulations")]

@@ -28,6 +28,12 @@ docs/landscapes.md:
   unstated middle sigma of Figure 4 is 0.03. ES runs in float32, finite differences in float64.
 
 All ES runs are one compiled call and all finite-difference runs another.
+
+The summary's ``claims`` state what each figure shows as a comparison of two configurations'
+final points across seeds (``CLAIMS``): the difference of their median fitness at the final
+mean, with its bootstrap interval and the Mann-Whitney U test (``sigmascope.recipes.claims``).
+The finite-difference runs are deterministic (every seed ends at the same point), which the
+rank test takes as ties.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from pathlib import Path
 
 from sigmascope import landscapes
 from sigmascope.optimizers import FiniteDifference, OpenES, RunRecord, run_fused
+from sigmascope.recipes import claims as claiming
 from sigmascope.recipes.curves import Progress
 from sigmascope.viewer import static
 
@@ -87,6 +94,19 @@ FIGURES = {
     "fig6-gap": ("gradient-gap", (0.18,), (0.0, 0.9)),
     "fig6-cliff": ("gradient-cliff", (0.18,), (0.0, 0.9)),
 }
+
+# What each figure shows, as (figure, higher, lower, why): the first configuration's fitness at
+# its final mean is claimed above the second's (docs/landscapes.md, "Results with those settings").
+CLAIMS = (
+    ("fig2", "FD", "ES sigma 0.16", "wide ES settles in the donut's hole, where its samples do best; FD stops at "
+                                    "the hole's edge"),
+    ("fig4", "ES sigma 0.0005", "ES sigma 0.12", "the narrower the distribution, the further it follows the "
+                                                 "narrowing path"),
+    ("fig5", "ES sigma 0.16", "FD", "wide ES runs past the fleeting peaks, FD stops on the first"),
+    ("fig6-gap", "ES sigma 0.18", "FD", "ES sees across the gap, FD stops in it"),
+    ("fig6-cliff", "ES sigma 0.18", "FD momentum 0.9", "ES stays on the high side of the cliff, FD with momentum "
+                                                       "glides over it"),
+)
 
 # Figure 3: expected fitness against fitness at the mean, from these runs.
 FIGURE3 = (("fig2", 0.16), ("fig5", 0.048), ("fig6-gap", 0.18))
@@ -225,6 +245,22 @@ def summarize(results) -> dict:
                 "median_final_expected_fitness": float(
                     np.median([r.final_expected_fitness for r in records])
                 ),
+                "final_fitnesses": [float(r.final_fitness) for r in records],
             }
         )
-    return {"recipe": NAME, "title": TITLE, "iterations": results[0][1].iterations, "configurations": rows}
+    return {"recipe": NAME, "title": TITLE, "iterations": results[0][1].iterations, "configurations": rows,
+            "claims": claims(rows)}
+
+
+def claims(rows: list[dict]) -> list[dict]:
+    """Each figure's behaviour (``CLAIMS``) among the configurations ``rows`` hold: the
+    difference of median final fitness (higher - lower; fitness is dimensionless)."""
+    by_key = {(row["figure"], row["label"]): row for row in rows}
+    found = []
+    for figure, higher, lower, why in CLAIMS:
+        if (figure, higher) in by_key and (figure, lower) in by_key:
+            found.append(claiming.compare(
+                f"{figure}: {higher} ends at a higher fitness than {lower} ({why})",
+                by_key[figure, higher]["final_fitnesses"], by_key[figure, lower]["final_fitnesses"], (higher, lower),
+                statistic="difference", unit="fitness (dimensionless)", figure=figure))
+    return found

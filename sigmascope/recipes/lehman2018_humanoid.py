@@ -55,6 +55,7 @@ import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.optimizers import TRPO, GeneticAlgorithm, OpenES, Optimizer, run, train
+from sigmascope.recipes import claims as claiming
 from sigmascope.recipes.curves import Progress
 from sigmascope.robustness import runs as robust
 from sigmascope.viewer import static
@@ -188,22 +189,24 @@ def summarize(results) -> dict:
 
 
 def claims(robustness: list[dict], level: float = 0.05) -> list[dict]:
-    """Each of the paper's three claims at each studied sigma: "A is more robust than B" held
-    when A's median score is the higher and the two-sided Mann-Whitney U test rejects at
-    ``level`` (Welch's p and Cliff's delta beside it)."""
+    """Each of the paper's three claims at each studied sigma, "A is more robust than B": the
+    difference of median scores A - B, its bootstrap interval and the two-sided Mann-Whitney U
+    test (``sigmascope.recipes.claims``: held when the interval lies above 0 and p < ``level``),
+    with the median scores, Welch's p and Cliff's delta (of A against B) beside them."""
     found = []
     for first, second in CLAIMS:
         for block in robustness:
             medians = {row["label"]: row["median_score"] for row in block["methods"]}
+            scores = {row["label"]: row["scores"] for row in block["methods"]}
             pair = next((c for c in block["comparisons"] if {c["a"], c["b"]} == {first, second}), None)
-            p = pair["mann_whitney_p"] if pair else None
             delta = None if pair is None or pair["cliffs_delta"] is None else \
                 pair["cliffs_delta"] * (1 if pair["a"] == first else -1)
-            higher = None not in (medians.get(first), medians.get(second)) and medians[first] > medians[second]
-            found.append({"claim": f"{first} more robust than {second}", "sigma": block["sigma"],
-                          "held": bool(higher and p is not None and p < level), "median_scores": medians,
-                          "mann_whitney_p": p, "welch_p": pair["welch_p"] if pair else None,
-                          "cliffs_delta": delta})
+            found.append(claiming.compare(
+                f"{first} more robust than {second}", scores.get(first, []), scores.get(second, []), (first, second),
+                statistic="difference", unit="robustness score (median perturbed / unperturbed return)",
+                level=level, sigma=block["sigma"], median_scores=medians,
+                mann_whitney_p=pair["mann_whitney_p"] if pair else None, welch_p=pair["welch_p"] if pair else None,
+                cliffs_delta=delta))
     return found
 
 

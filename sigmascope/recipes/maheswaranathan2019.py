@@ -10,7 +10,11 @@ noise each step), from x = 0, for 10,000 iterations:
 - gradient descent on the surrogate gradient alone, learning rate 5e-3.
 
 The result is the ordering of loss - loss* (= f* - fitness): Guided-ES below vanilla ES below
-surrogate gradient descent, which plateaus. Runs are float32, three seeds by default. The two
+surrogate gradient descent, which plateaus. The summary's ``claims`` state the ordering's two
+steps as ratios of the median final gaps (the worse method's over the better's), each with its
+bootstrap interval and the Mann-Whitney U test (``sigmascope.recipes.claims``). Runs are float32,
+five seeds by default: at three, the two-sided Mann-Whitney test cannot go below p = 0.1, however
+far apart the runs are, and every claim would stay undecided. The two
 ES methods are one compiled call: they are one optimizer with per-run alpha and beta, so they
 compile once, and every iteration evaluates all their runs' candidates, and computes all their
 surrogate gradients, in one matrix product each; gradient descent is another call.
@@ -26,6 +30,7 @@ import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.optimizers import GuidedES, Optimizer, RunRecord, SurrogateDescent, run_fused
+from sigmascope.recipes import claims as claiming
 from sigmascope.recipes.curves import Progress
 from sigmascope.viewer import static
 
@@ -34,7 +39,7 @@ TITLE = "Maheswaranathan et al. 2019: Guided-ES on least squares with a biased s
 
 ITERATIONS = 10_000
 MEAN_EVERY = 100
-DEFAULT_SEEDS = (0, 1, 2)
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)  # the fewest at which the claims can be decided (module docstring)
 
 # The report written at the end (robustness.report.build's settings). Sigma 0.01 per
 # coordinate is a perturbation of length about 0.3 in 1000 dimensions. Fitness is a cost here
@@ -140,4 +145,15 @@ def summarize(results) -> dict:
                 "final_gaps": gaps[:, -1].tolist(),
             }
         )
-    return {"recipe": NAME, "title": TITLE, "iterations": results[0][1].iterations, "configurations": rows}
+    return {"recipe": NAME, "title": TITLE, "iterations": results[0][1].iterations, "configurations": rows,
+            "claims": claims(rows)}
+
+
+def claims(rows: list[dict]) -> list[dict]:
+    """Figure 1's ordering, step by step: each method's final loss - loss* below the next's, as
+    the ratio of median final gaps (the worse over the better: above 1 if the claim holds)."""
+    by_label = {row["label"]: row for row in rows}
+    order = [c.label for c in configurations() if c.label in by_label]
+    return [claiming.compare(f"{better}'s final loss - loss* is below {worse}'s", by_label[worse]["final_gaps"],
+                             by_label[better]["final_gaps"], (worse, better), unit="loss - loss* (dimensionless)")
+            for better, worse in zip(order, order[1:])]

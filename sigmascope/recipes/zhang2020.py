@@ -50,6 +50,7 @@ import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.optimizers import ASEBO, DGSES, OpenES, Optimizer, run_fused
+from sigmascope.recipes import claims as claiming
 from sigmascope.recipes.curves import Progress
 from sigmascope.viewer import static
 
@@ -233,6 +234,7 @@ def task_summary(task, runs, budget: int) -> dict:
             row["median_reached_threshold"] = reached is not None
             row["iterations_to_threshold_of_median"] = _or_budget(reached, budget)
             row["iterations_to_threshold"] = [_or_budget(first_reaching(c, task.threshold), budget) for c in curves]
+            row["reached_threshold"] = [first_reaching(c, task.threshold) is not None for c in curves]
         rows.append(row)
     return {"task": task.label, "slug": task.slug, "threshold": task.threshold, "methods": rows}
 
@@ -247,7 +249,8 @@ def _spending(record) -> dict:
 
 
 def summarize(results) -> dict:
-    """Per task, ``task_summary``; then the paper's three claims, each marked held or not."""
+    """Per task, ``task_summary``; then the paper's claims, each with its interval, p-value and
+    verdict (``claims``)."""
     budget = results[0][1].iterations
     tasks = []
     for task in TASKS:
@@ -260,25 +263,42 @@ def summarize(results) -> dict:
 
 
 def claims(tasks: list[dict], budget: int) -> list[dict]:
-    """The paper's qualitative results of Figure 1 as checks on the summary's numbers."""
+    """The paper's qualitative results of Figure 1 as claims with their uncertainty
+    (``sigmascope.recipes.claims``): on both MountainCars, DGS-ES's median run reaches 90 within
+    500 iterations, and in fewer than ES's and ASEBO's (the ratio of Kaplan-Meier medians of
+    iterations to 90, the other's over DGS-ES's, Gehan's test: a run that never got there is
+    censored at the budget); on CartPole each method's median run reaches 200 within the budget;
+    on Pendulum DGS-ES's final return is above ES's (difference of medians, final policies'
+    mean returns over ``FINAL_EPISODES`` episodes each)."""
     by_slug = {task["slug"]: {row["label"]: row for row in task["methods"]} for task in tasks}
     found = []
     for slug in ("mountaincar", "mountaincar-scaled"):
         rows = by_slug[slug]
-        iterations = {label: row["iterations_to_threshold_of_median"] for label, row in rows.items()}
-        dgs = rows["DGS-ES"]
-        found.append({
-            "claim": f"{slug}: DGS-ES's median return reaches 90 within 500 iterations, in fewer than ES's and "
-                     "ASEBO's (never reached counts as the budget)",
-            "held": bool(dgs["median_reached_threshold"] and iterations["DGS-ES"] <= 500
-                         and all(iterations["DGS-ES"] < iterations[label] for label in ("ES", "ASEBO"))),
-            "iterations": iterations, "budget": budget})
-    reached = {label: row["median_reached_threshold"] for label, row in by_slug["cartpole"].items()}
-    found.append({"claim": "cartpole: every method's median return reaches the maximum, 200",
-                  "held": bool(all(reached.values())), "reached": reached})
+        found.append(reaching(f"{slug}: DGS-ES's median run reaches 90 within {min(ITERATIONS, budget)} iterations",
+                              rows["DGS-ES"], min(ITERATIONS, budget)))
+        for label in ("ES", "ASEBO"):
+            found.append(faster(f"{slug}: DGS-ES reaches 90 in fewer iterations than {label}", rows[label],
+                                rows["DGS-ES"]))
+    for label, row in by_slug["cartpole"].items():
+        found.append(reaching(f"cartpole: {label}'s median run reaches the maximum, 200, within {budget} iterations",
+                              row, budget))
     pendulum = by_slug["pendulum"]
-    finals = {label: row["final_return_median"] for label, row in pendulum.items()}
-    found.append({"claim": "pendulum: DGS-ES's final median return is above ES's (final policies, "
-                           f"{FINAL_EPISODES} episodes each)",
-                  "held": bool(finals["DGS-ES"] > finals["ES"]), "final_return_medians": finals})
+    found.append(claiming.compare(
+        "pendulum: DGS-ES's final return is above ES's", pendulum["DGS-ES"]["final_returns"],
+        pendulum["ES"]["final_returns"], ("DGS-ES", "ES"), statistic="difference",
+        unit=f"return (mean of {FINAL_EPISODES} episodes per final policy)"))
     return found
+
+
+def reaching(claim: str, row: dict, within: int) -> dict:
+    """``claims.reaches`` of one method's row: its runs' iterations to the threshold."""
+    return claiming.reaches(claim, row["iterations_to_threshold"], [not r for r in row["reached_threshold"]], within,
+                            row["label"], unit="iterations")
+
+
+def faster(claim: str, slower: dict, quicker: dict) -> dict:
+    """``claims.compare`` of iterations to the threshold, ``slower``'s over ``quicker``'s."""
+    return claiming.compare(claim, slower["iterations_to_threshold"], quicker["iterations_to_threshold"],
+                            (slower["label"], quicker["label"]),
+                            censored=([not r for r in slower["reached_threshold"]],
+                                      [not r for r in quicker["reached_threshold"]]), unit="iterations")
