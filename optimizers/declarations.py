@@ -9,8 +9,9 @@
   generated from these flags (``params_type``), its fields in alphabetical order: the order a
   dict of them flattened in, which checkpoints keep.
 - ``check`` refuses values that cannot work, with an ``OptimizerError`` that says what would
-  (``check_positive``, ``check_nonnegative``, ``within``, ``integer``). A swept value is checked whenever a
-  run sets it, and skipped while traced (the runners check the concrete values before compiling).
+  (``check_positive``, ``check_nonnegative``, ``within``, ``integer``). A swept value is checked
+  whenever a run sets it, and skipped while traced (the runners check the concrete values
+  before compiling).
 
 Checks across fields (an antithetic population must be even, radius > beta) stay in the
 optimizer's ``__post_init__`` or ``check_hyperparameters``.
