@@ -298,7 +298,7 @@ def _surrogate_gradient(surrogate: str, policy: Policy, simulator: RigParameters
 class _SwingUp(EpisodicSwingUp):
     """Fitness (-cost, J^2) and recorded episodes of the swing-up on one MuJoCo rig."""
 
-    observed_history, worst_fitness = ObservedHistory, WORST_FITNESS  # what its Episodic slots step
+    worst_fitness = WORST_FITNESS  # an unstable step's reward in its Episodic slots
 
     def __init__(self, task: PendulumRig):
         self.task = task

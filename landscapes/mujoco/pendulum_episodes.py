@@ -56,13 +56,13 @@ class PendulumSlots:
     """``count`` slots of the MuJoCo pendulum rig (``PendulumRig``, ``EpisodeSlots``), each
     episode from hanging at rest; ``seed`` draws the sensor noise, if the rig has any."""
 
-    def __init__(self, task, count: int, seed: int, observed_history, worst_fitness: float):
+    def __init__(self, task, count: int, seed: int, worst_fitness: float):
         from sigmascope.landscapes.mujoco.batch import ActuationDelay, BatchedPhysics
 
         self.rig = task.rig
         self.physics = BatchedPhysics(task.model, count)
         self.resting_state = self.physics.state[0].copy()
-        self.history = observed_history(count, 0.0)  # noise-free history; the noise is drawn per reading here
+        self.history = ObservedHistory(count, 0.0)  # noise-free history; the noise is drawn per reading here
         self.resting_pairs = self.history.pairs[0].copy()
         self.delay = ActuationDelay(self.rig.delay, count)
         self.rng, self.worst = np.random.default_rng(seed), worst_fitness
@@ -121,9 +121,11 @@ def load_generator_words(rng: np.random.Generator, words) -> None:
 
 class EpisodicSwingUp:
     """``Episodic`` of the swing-up landscape's functions (``pendulum``), whose ``task`` is the
-    ``PendulumRig`` and ``observed_history`` and ``worst_fitness`` the observation history class
-    of its episodes and an unstable step's reward: the policy outputs a current (A), clipped to
-    the limit, for ``rig.steps`` steps; no observation normalization."""
+    ``PendulumRig`` and ``worst_fitness`` an unstable step's reward: the policy outputs a current
+    (A), clipped to the limit, for ``rig.steps`` steps; no observation normalization. The slots
+    see what the rig's episodes see (``ObservedHistory``); their sensor noise is one generator
+    of the slots' ``seed``, which the learner that owns the batch gives (as a generation's
+    positional seeds are the optimizer's)."""
 
     discrete, normalizer = False, None
 
@@ -140,4 +142,4 @@ class EpisodicSwingUp:
         return np.clip(actions, -limit, limit)
 
     def episode_slots(self, count: int, seed: int) -> PendulumSlots:
-        return PendulumSlots(self.task, count, seed, self.observed_history, self.worst_fitness)
+        return PendulumSlots(self.task, count, seed, self.worst_fitness)
