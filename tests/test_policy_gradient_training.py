@@ -132,41 +132,43 @@ def test_sigmascope_run_trains_trpo_into_records_the_other_commands_read(tmp_pat
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method, iterations", [("ppo", 100), ("trpo", 60)])
-def test_both_solve_gymnasiums_inverted_pendulum(method, iterations):
+@pytest.mark.parametrize("method", ["ppo", "trpo"])
+def test_both_solve_gymnasiums_inverted_pendulum(method):
     """gym:InvertedPendulum-v5 (MuJoCo, 1000 steps) with a 4-16-1 policy, baselines' MuJoCo
-    settings: TRPO after 60 updates of 1024 steps, its final deterministic policy returning at
-    least 950 on average over 10 fresh episodes; PPO within 100 updates of 2048 steps, a mean
-    policy that returned at least 950. The start falls within 20 steps.
+    settings and normalization (the landscape's observation statistics, returns as
+    VecNormalize): within 40 updates (of 2048 steps for PPO, 1024 for TRPO) the mean policy
+    returns 1000 three iterations in a row, and that policy returns at least 950 on average
+    over 10 fresh episodes, scored by the landscape the record restores (its statistics). The
+    start falls within 20 steps.
 
-    PPO is judged by its best mean, not its last, because it reaches the full 1000 steps and can
-    fall back (measured, seeds 0-5: every seed's mean returned 1000 by update 50, and one seed's
-    final policy then kept the pole up for only 110 steps); on another CPU, whose rounding plays
-    another draw, the last policy is not a dependable test. TRPO's final policy returned 1000
-    for each of seeds 0-5."""
+    Measured, seeds 0-5, the first iteration whose mean returned 1000 (the third in a row):
+    PPO 14-19 (16-22), where without the normalization it needed 34-38 (36-42, seeds 0-3);
+    TRPO 14-20 (16-24), 18-21 (20-23) without (benchmarks/RESULTS.md)."""
     require_module("mujoco", "mujoco")
-    landscape = landscapes.get("gym:InvertedPendulum-v5", {"hidden": [16], "squash": False})
-    record = train(method, landscape, iterations, seed=0, start=landscape.task.policy.initial_uniform(seed=0))
-    if method == "ppo":
-        assert record.fitness.max() >= 950, (method, record.fitness)
-    else:
-        returns = np.asarray(landscape.fitness(np.repeat(record.final_mean[None], 10, 0), jax.random.key(7)))
-        assert returns.mean() >= 950, (method, returns)
-    assert record.fitness[0] < 20 and record.run["env_steps"][-1] == iterations * (2048 if method == "ppo" else 1024)
+    landscape = landscapes.get("gym:InvertedPendulum-v5", {"hidden": [16], "squash": False,
+                                                           "normalize_observations": True})
+    record = train(method, landscape, 40, seed=0, start=landscape.task.policy.initial_uniform(seed=0),
+                   stop_at=1000.0, stop_patience=3)
+    assert record.run["stopped_early"], (method, record.fitness)
+    restored = landscapes.for_record(record)
+    returns = np.asarray(restored.fitness(np.repeat(record.final_mean[None], 10, 0), jax.random.key(7)))
+    assert returns.mean() >= 950, (method, returns)
+    assert record.fitness[0] < 20
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method, iterations, kept", [("trpo", 60, 0.7), ("ppo", 30, 0.9)])
+@pytest.mark.parametrize("method, iterations, kept", [("trpo", 60, 0.85), ("ppo", 30, 0.75)])
 def test_both_improve_pendulum(method, iterations, kept):
-    """jax:Pendulum-v1 with a 3-16-1 policy, about 61,000 environment steps: the final policy's
-    mean return over 20 fresh episodes is above ``kept`` times the start's (returns are
-    negative: a cost that shrank by at least 30 % for TRPO, 10 % for PPO).
+    """jax:Pendulum-v1 with a 3-16-1 policy, about 61,000 environment steps, returns normalized
+    as baselines' VecNormalize does (the defaults): the final policy's mean return over 20 fresh
+    episodes is above ``kept`` times the start's (returns are negative: a cost that shrank by at
+    least 15 % for TRPO, 25 % for PPO).
 
     The thresholds hold for every one of seeds 0-5, not only for the seed tested, because a CPU
     with other vector units rounds differently and so plays another draw of the same
-    distribution (seed 0's TRPO kept 0.48 of its cost on one machine and 0.63 on another).
-    Measured on the second, final cost over the start's: TRPO 0.32-0.63 (median 0.44), PPO
-    0.68-0.85 (median 0.77)."""
+    distribution. Measured, final cost over the start's: TRPO 0.10-0.17 for five seeds and 0.79
+    for seed 4 (median 0.14; 0.32-0.63 without the normalization), PPO 0.66-0.69 (median 0.68;
+    0.68-0.85 without), benchmarks/RESULTS.md."""
     landscape = landscapes.get("jax:Pendulum-v1", {"hidden": [16], "squash": False})
     start = landscape.task.policy.initial_uniform(seed=0)
     record = train(method, landscape, iterations, seed=0, start=start)
