@@ -176,7 +176,7 @@ def _record(seed, fitness, **run):
     fitness = np.asarray(fitness, dtype=float)
     return SimpleNamespace(seed=seed, fitness=fitness[:-1], final_fitness=float(fitness[-1]),
                            iterations=fitness.size - 1, run=run, final_expected_fitness=float(fitness[-1]),
-                           final_mean=np.zeros(2), landscape={"constants": {"optimum_fitness": 0.0}},
+                           final_mean=np.array([fitness[-1], 0.0]), landscape={"constants": {"optimum_fitness": 0.0}},
                            evaluations=np.arange(fitness.size) * 10)
 
 
@@ -235,8 +235,9 @@ def test_lehman2018_states_each_figures_behaviour():
             results.append((config, _record(seed, [0.0, 0.5 + (config.sigma or 0) + seed / 100])))
     found = recipe.summarize(results)["claims"]
     assert [c["figure"] for c in found] == ["fig2", "fig4", "fig5", "fig6-gap", "fig6-cliff"]
-    # Here fitness grows with sigma: FD ends below ES sigma 0.16 and ES 0.0005 below ES 0.12, the
-    # intervals on the other side of 0 (not held needs no test); the others go the claimed way,
+    # Here fitness (and radius) grows with sigma: FD ends nearer the origin than ES sigma 0.16 and
+    # ES 0.0005 below ES 0.12, the intervals on the other side of 0 (not held needs no test); the
+    # others go the claimed way,
     # but 3 seeds a side cannot take the two-sided Mann-Whitney p below 0.1.
     assert [c["verdict"] for c in found] == ["not held"] * 2 + ["undecided at 3 seeds"] * 3
 

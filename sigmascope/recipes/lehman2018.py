@@ -30,8 +30,9 @@ docs/landscapes.md:
 All ES runs are one compiled call and all finite-difference runs another.
 
 The summary's ``claims`` state what each figure shows as a comparison of two configurations'
-final points across seeds (``CLAIMS``): the difference of their median fitness at the final
-mean, with its bootstrap interval and the Mann-Whitney U test (``sigmascope.recipes.claims``).
+final points across seeds (``CLAIMS``): the difference of their medians of the fitness at the
+final mean (or, on the donut, of its distance from the origin), with its bootstrap interval and
+the Mann-Whitney U test (``sigmascope.recipes.claims``).
 The finite-difference runs are deterministic (every seed ends at the same point), which the
 rank test takes as ties.
 """
@@ -95,17 +96,18 @@ FIGURES = {
     "fig6-cliff": ("gradient-cliff", (0.18,), (0.0, 0.9)),
 }
 
-# What each figure shows, as (figure, higher, lower, why): the first configuration's fitness at
-# its final mean is claimed above the second's (docs/landscapes.md, "Results with those settings").
+# What each figure shows, as (figure, higher, lower, measure, why): the first configuration's
+# final mean is claimed higher in ``measure`` ("fitness" at it, or "radius", its distance from the
+# origin) than the second's (docs/landscapes.md, "Results with those settings").
 CLAIMS = (
-    ("fig2", "FD", "ES sigma 0.16", "wide ES settles in the donut's hole, where its samples do best; FD stops at "
-                                    "the hole's edge"),
-    ("fig4", "ES sigma 0.0005", "ES sigma 0.12", "the narrower the distribution, the further it follows the "
-                                                 "narrowing path"),
-    ("fig5", "ES sigma 0.16", "FD", "wide ES runs past the fleeting peaks, FD stops on the first"),
-    ("fig6-gap", "ES sigma 0.18", "FD", "ES sees across the gap, FD stops in it"),
-    ("fig6-cliff", "ES sigma 0.18", "FD momentum 0.9", "ES stays on the high side of the cliff, FD with momentum "
-                                                       "glides over it"),
+    ("fig2", "FD", "ES sigma 0.16", "radius", "wide ES settles in the donut's hole, where its samples do best; FD "
+                                              "stops at the hole's edge"),
+    ("fig4", "ES sigma 0.0005", "ES sigma 0.12", "fitness", "the narrower the distribution, the further it "
+                                                            "follows the narrowing path"),
+    ("fig5", "ES sigma 0.16", "FD", "fitness", "wide ES runs past the fleeting peaks, FD stops on the first"),
+    ("fig6-gap", "ES sigma 0.18", "FD", "fitness", "ES sees across the gap, FD stops in it"),
+    ("fig6-cliff", "ES sigma 0.18", "FD momentum 0.9", "fitness", "ES stays on the high side of the cliff, FD "
+                                                                  "with momentum glides over it"),
 )
 
 # Figure 3: expected fitness against fitness at the mean, from these runs.
@@ -246,6 +248,7 @@ def summarize(results) -> dict:
                     np.median([r.final_expected_fitness for r in records])
                 ),
                 "final_fitnesses": [float(r.final_fitness) for r in records],
+                "final_radii": np.linalg.norm(finals, axis=1).tolist(),
             }
         )
     return {"recipe": NAME, "title": TITLE, "iterations": results[0][1].iterations, "configurations": rows,
@@ -254,13 +257,15 @@ def summarize(results) -> dict:
 
 def claims(rows: list[dict]) -> list[dict]:
     """Each figure's behaviour (``CLAIMS``) among the configurations ``rows`` hold: the
-    difference of median final fitness (higher - lower; fitness is dimensionless)."""
+    difference of the medians of final fitness or radius (higher - lower; both dimensionless)."""
     by_key = {(row["figure"], row["label"]): row for row in rows}
     found = []
-    for figure, higher, lower, why in CLAIMS:
+    for figure, higher, lower, measure, why in CLAIMS:
         if (figure, higher) in by_key and (figure, lower) in by_key:
+            key, what = ("final_fitnesses", "at a higher fitness") if measure == "fitness" else \
+                ("final_radii", "further from the origin")
             found.append(claiming.compare(
-                f"{figure}: {higher} ends at a higher fitness than {lower} ({why})",
-                by_key[figure, higher]["final_fitnesses"], by_key[figure, lower]["final_fitnesses"], (higher, lower),
-                statistic="difference", unit="fitness (dimensionless)", figure=figure))
+                f"{figure}: {higher} ends {what} than {lower} ({why})", by_key[figure, higher][key],
+                by_key[figure, lower][key], (higher, lower), statistic="difference",
+                unit=f"{measure} of the final mean (dimensionless)", figure=figure))
     return found
