@@ -41,8 +41,9 @@ Robustness is then studied at ES's sigma (0.02) and at the GA's, every run's fin
 perturbed with isotropic Gaussian noise, scores = median perturbed return / unperturbed return,
 and the methods compared pairwise (Mann-Whitney U, Welch, Cliff's delta) in ``summary.json``,
 with the paper's three claims (ES more robust than TRPO, ES more robust than the GA, TRPO more
-robust than the GA) each checked at both sigmas; the report shows the study at ES's sigma
-with its sweep.
+robust than the GA) each checked at both sigmas: the difference of median scores with its
+bootstrap interval, the Mann-Whitney p and a verdict (``claims``, ``sigmascope.recipes.claims``);
+the report shows the study at ES's sigma with its sweep, and the claims.
 """
 
 from __future__ import annotations
