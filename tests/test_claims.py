@@ -253,3 +253,15 @@ def test_lehman2018_humanoid_claims_take_the_scores():
     found = recipe.claims([{"sigma": 0.02, "methods": methods, "comparisons": comparisons}])
     assert [c["verdict"] for c in found] == ["held"] * 3 and found[2]["cliffs_delta"] == -1.0
     assert found[0]["estimate"] == pytest.approx(0.675 - 0.475) and found[0]["sigma"] == 0.02
+
+
+def test_the_page_shows_the_claims_table_escaped(tmp_path):
+    from sigmascope.robustness import report
+
+    claim = claims.compare("<b>a</b> faster than b", [40, 50, 60, 70, 80], [1, 2, 3, 4, 5], ("b", "a"))
+    (tmp_path / "summary.json").write_text(json.dumps({"title": "T", "claims": [claim]}))
+    page = _report(["runs"])
+    report_model.take_claims(page, tmp_path / "summary.json")
+    html = report.render_html(page)
+    assert '<table class="claims">' in html and "&lt;b&gt;a&lt;/b&gt; faster than b" in html
+    assert "<td>held</td><td>ratio of medians, b / a</td><td>20</td>" in html
