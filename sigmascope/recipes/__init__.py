@@ -4,7 +4,9 @@ A recipe module provides ``NAME``, ``TITLE``, ``ITERATIONS``, ``DEFAULT_SEEDS``,
 robustness study its report runs: ``robustness.report.build``'s keywords),
 ``configurations()``, ``work_units(seeds)``, ``run_all(seeds, iterations, progress)`` (with a
 ``backend`` keyword when it takes one, and ``full`` in all three when it has a ``--full``
-variant), ``write(results, out, progress)`` and ``summarize(results)``.
+variant), ``write(results, out, progress)`` and ``summarize(results)``, whose ``claims`` are the
+paper's claims as its runs check them, each made by ``sigmascope.recipes.claims`` (an estimate,
+its bootstrap interval, a test's p-value and a verdict; the report shows them).
 
 What the command line must know before it imports a recipe (the recipes import JAX and MuJoCo,
 ``--help`` must not) is declared here, once, in ``RECIPES``: the unit of its budget, whether it
