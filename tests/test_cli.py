@@ -227,9 +227,12 @@ def test_reproduce_lehman2018_humanoid_trains_es_ga_and_trpo_and_compares_their_
     trpo = next(row for row in summary["training"] if row["label"] == "TRPO")
     assert trpo["env_steps"] == [1024 * n for n in trpo["iterations"]]
     assert RunRecord.load(records[-1]).landscape_state["normalizer"]["count"] >= 1024  # its own statistics
-    lines = json.loads((out / "report.json").read_text())["summary"]
-    assert "  held: ES more robust than TRPO (sigma 0.02)" in lines or \
-        "  NOT held: ES more robust than TRPO (sigma 0.02)" in lines
+    # 2 seeds a side: the two-sided Mann-Whitney p is at least 1/3, so no claim can be held
+    assert {c["verdict"] for c in summary["claims"]} <= {"not held", "undecided at 2 seeds"}
+    lines = json.loads((out / "report.json").read_text())["summary"]  # each claim with its interval and p
+    assert any(line.startswith(("  not held: ", "  undecided at 2 seeds: "))
+               and ": ES more robust than TRPO (sigma 0.02): difference of medians, ES - TRPO = " in line
+               and "95 % CI" in line for line in lines)
     assert (out / "report.html").exists()
 
 
