@@ -251,7 +251,11 @@ def test_per_layer_robustness_of_a_pendulum_policy(lehman_folder, tmp_path, caps
                      "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["scale"] == "per-layer" and result["perturbations"] == 20
-    assert result["score"] is None and "baseline" in result["note"]  # -cost: Lehman's ratio is undefined
+    assert result["score"] is not None  # -cost: scored against the run's start, as the report does
+    assert cli.main(["robustness", str(path), "--sigma", "0.05", "--per-layer", "--perturbations", "20",
+                     "--baseline", "zero", "--json"]) == 0
+    zero = json.loads(capsys.readouterr().out)
+    assert zero["score"] is None and "baseline" in zero["note"]  # Lehman's ratio is undefined on a cost
     assert cli.main(["robustness", str(path), "--sigma", "0.05", "--per-layer", "--perturbations", "20",
                      "--baseline", "-100", "--json"]) == 0  # below any cost this task can have
     assert json.loads(capsys.readouterr().out)["score"] is not None
