@@ -53,7 +53,9 @@ from sigmascope.viewer import static
 NAME = "kurenkov2021"
 TITLE = "Kurenkov & Maksudov 2021: Guided-ES by a differentiable simulator, MuJoCo pendulum swing-up"
 ITERATIONS = 500  # for this recipe the budget is in real episodes per run (--iterations overrides it)
-DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+# 15: at 5 seeds the claim against CMA-ES was undecided (Gehan p = 0.15), at 10 too (its interval
+# reached 1), at 15 held (p = 0.00013; benchmarks/RESULTS.md, "Claims with their uncertainty").
+DEFAULT_SEEDS = tuple(range(15))
 
 # The report at the end: robustness of each run's final policy to perturbation of its
 # parameters. sigma 0.002 per coordinate is about 0.14 in length over 4801 parameters, about

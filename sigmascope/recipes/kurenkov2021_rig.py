@@ -31,7 +31,7 @@ from sigmascope.recipes.curves import Progress
 NAME = "kurenkov2021-rig"
 TITLE = "Kurenkov & Maksudov 2021 on the emulated rig (serial protocol, lock-step): Guided-ES by a JAX twin"
 ITERATIONS = paper.ITERATIONS
-DEFAULT_SEEDS = paper.DEFAULT_SEEDS
+DEFAULT_SEEDS = paper.DEFAULT_SEEDS[:5]  # episodes on the rig are dearer; 5 decide only the claim against vanilla ES
 METHODS = paper.METHODS
 REPORT = paper.REPORT
 REPORT_LANDSCAPE = paper.LANDSCAPE  # where the report perturbs the final policies (module docstring)
