@@ -95,7 +95,20 @@ def _with_recorded_rule(landscape: Landscape, config: dict) -> Landscape:
     name = constants.get("simulator_rule") if isinstance(constants, dict) else None
     if landscape.with_surrogate_rule is None or not isinstance(name, str):
         return landscape
-    return landscape.for_rule(None, name)
+    return landscape.for_rule(_refused_rule(name), name)
+
+
+def _refused_rule(name: str):
+    """An optax transformation that refuses to step: the surrogate of a record's landscape whose
+    steps took the run's own rule, which only the run's optimizer can make again
+    (``optimizers.run_setup.landscape_for``); its fitness is the registered one's."""
+    import optax
+
+    def refuse(*args, **kwargs):
+        raise LandscapeError(f"this landscape's surrogate steps with its run's own rule ({name}); make it "
+                             "again for that optimizer (optimizers.run_setup.landscape_for) to use it")
+
+    return optax.GradientTransformation(refuse, refuse)
 
 
 def _made_again(config: dict) -> Landscape:

@@ -381,22 +381,5 @@ def make(surrogate: str = "gradient", rig: RigParameters = RigParameters(),
 
 def _with_rule(surrogate, rig, simulator, hidden, squash, rule, name: str) -> Landscape:
     """The swing-up of these arguments whose Algorithm-2 steps take ``rule`` named ``name``
-    (``Landscape.with_surrogate_rule``); a ``rule`` of None: a record's landscape, which knows
-    the rule's name but not the rule (``refused_rule``)."""
-    return make(surrogate, rig, simulator, hidden, squash, simulator_rule=rule if rule is not None else
-                refused_rule(name), simulator_rule_name=name)
-
-
-def refused_rule(name: str):
-    """An optax transformation that refuses to step: the surrogate of a record's landscape whose
-    Algorithm-2 steps took the run's own rule, which only the run's optimizer can make again
-    (``optimizers.run_setup.landscape_for``); its fitness is the registered one's."""
-    import optax
-
-    from sigmascope.landscapes.base import LandscapeError
-
-    def refuse(*args, **kwargs):
-        raise LandscapeError(f"this landscape's surrogate steps with its run's own rule ({name}); make it "
-                             "again for that optimizer (optimizers.run_setup.landscape_for) to use it")
-
-    return optax.GradientTransformation(refuse, refuse)
+    (``Landscape.with_surrogate_rule``)."""
+    return make(surrogate, rig, simulator, hidden, squash, simulator_rule=rule, simulator_rule_name=name)
