@@ -63,7 +63,9 @@ def verdict(ci: Sequence[float | None] | None, p: float | None, no_effect: float
         if on_other:
             return "not held"
     counts = sorted(set(seeds))
-    return f"undecided at {counts[0] if len(counts) == 1 else ' / '.join(map(str, seeds))} seeds"
+    if len(counts) == 1:
+        return f"undecided at {counts[0]} seed{'' if counts[0] == 1 else 's'}"
+    return f"undecided at {' / '.join(map(str, seeds))} seeds"
 
 
 def compare(claim: str, a: Sequence[float], b: Sequence[float], labels: tuple[str, str], *,
