@@ -135,8 +135,8 @@ def _decided(result: dict, level: float) -> dict:
     result["held"] = result["verdict"] == "held"
     if result["ci95"] is not None:
         if result["ci95"][0] == math.inf:
-            result["notes"] = ["the median is censored in at least 97.5 % of the resamples: the interval lies "
-                               "wholly beyond the budget"]
+            result["notes"] = ["the statistic is infinite (a median censored) in at least 97.5 % of the "
+                               "resamples: both bounds are infinite"]
         result["ci95"] = [_finite(v) for v in result["ci95"]]
     return result
 
