@@ -138,4 +138,26 @@ def test_reproduce_zhang2020_mujoco_at_a_small_budget(tmp_path):
     reacher = rows["reacher", "DGS-ES"]["median_return_at"]
     assert reacher["2"] > reacher["0"] + 20
     assert summary["scaled"] and "DDPG" in summary["not_run"] and not summary["full"]
-    assert [c["held"] in (True, False) for c in summary["claims"]] == [True, True]
+    assert [c["verdict"] for c in summary["claims"]] == ["undecided at 1 seed"] * 5  # no test at 1 seed
+
+
+def test_the_mujoco_claims_censor_and_take_every_baseline():
+    from sigmascope.recipes import zhang2020_mujoco as mujoco
+
+    def rows(iterations, finals):
+        return [{"label": label, "iterations_to_threshold": [15 if n is None else n for n in seeds],
+                 "reached_threshold": [n is not None for n in seeds], "final_returns": list(finals[label])}
+                for label, seeds in iterations.items()]
+
+    labels = ("DGS-ES", "ES", "ASEBO", "TRPO", "PPO")
+    never = [None] * 5
+    reacher = {"DGS-ES": [-11.0, -12.0, -11.5, -11.2, -11.8],
+               **{label: [-14.0, -13.0, -13.5, -14.2, -13.8] for label in labels[1:]}}
+    tasks = [{"slug": "invertedpendulum", "methods": rows(
+                 {"DGS-ES": [8, 9, 10, 9, 8], **{label: never for label in labels[1:]}},
+                 {label: [1000.0] * 5 for label in labels})},
+             {"slug": "reacher", "methods": rows({label: never for label in labels}, reacher)}]
+    found = mujoco.claims(tasks)
+    assert [c["claim"].split(" than ")[-1] for c in found[:4]] == ["ES", "ASEBO", "TRPO", "PPO"]
+    assert all(c["verdict"] == "held" and c["ci95"][1] is None for c in found[:4])  # the others censored
+    assert found[4]["claim"] == "reacher: DGS-ES's final return is above ES's" and found[4]["verdict"] == "held"

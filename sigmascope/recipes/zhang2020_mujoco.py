@@ -36,6 +36,7 @@ from pathlib import Path
 
 from sigmascope import landscapes
 from sigmascope.optimizers import run
+from sigmascope.recipes import claims as claiming
 from sigmascope.recipes import zhang2020
 from sigmascope.recipes.curves import Progress
 from sigmascope.recipes.zhang2020 import final_returns
@@ -175,23 +176,23 @@ def summarize(results) -> dict:
 
 
 def claims(tasks: list[dict]) -> list[dict]:
-    """Figure 2's qualitative results: InvertedPendulum, DGS-ES reaches the maximum first;
-    Reacher, DGS-ES's final return at least ES's; Hopper (``--full``), DGS-ES's the highest."""
+    """Figure 2's qualitative results as claims with their uncertainty (``sigmascope.recipes.claims``):
+    InvertedPendulum, DGS-ES reaches the maximum, 1000, in fewer iterations than each other method
+    (the ratio of Kaplan-Meier medians of iterations to 1000, Gehan's test: a run that never got
+    there censored at the budget); Reacher, DGS-ES's final return above ES's; Hopper (``--full``),
+    DGS-ES's above each other method's (differences of median final returns, Mann-Whitney U)."""
     by_slug = {task["slug"]: {row["label"]: row for row in task["methods"]} for task in tasks}
     rows = by_slug["invertedpendulum"]
-    iterations = {label: row["iterations_to_threshold_of_median"] for label, row in rows.items()}
-    others = [label for label in iterations if label != "DGS-ES"]
-    found = [{"claim": "invertedpendulum: DGS-ES's median return reaches the maximum, 1000, in fewer iterations "
-                       f"than {', '.join(others)} (never reached counts as the budget)",
-              "held": bool(rows["DGS-ES"]["median_reached_threshold"]
-                           and all(iterations["DGS-ES"] < iterations[label] for label in others)),
-              "iterations": iterations}]
-    finals = {label: row["final_return_median"] for label, row in by_slug["reacher"].items()}
-    found.append({"claim": "reacher: DGS-ES's final median return is at least ES's",
-                  "held": bool(finals["DGS-ES"] >= finals["ES"]), "final_return_medians": finals})
+    found = [zhang2020.faster(f"invertedpendulum: DGS-ES reaches the maximum, 1000, in fewer iterations than {label}",
+                              rows[label], rows["DGS-ES"]) for label in rows if label != "DGS-ES"]
+    found.append(_above("reacher", by_slug["reacher"], "ES"))
     if "hopper" in by_slug:
-        finals = {label: row["final_return_median"] for label, row in by_slug["hopper"].items()}
-        found.append({"claim": "hopper: DGS-ES's final median return is the highest of the three",
-                      "held": bool(finals["DGS-ES"] == max(finals.values())), "final_return_medians": finals})
+        found += [_above("hopper", by_slug["hopper"], label) for label in by_slug["hopper"] if label != "DGS-ES"]
     return found
 
+
+def _above(slug: str, rows: dict, other: str) -> dict:
+    """DGS-ES's final return above ``other``'s on task ``slug``: the difference of medians."""
+    return claiming.compare(f"{slug}: DGS-ES's final return is above {other}'s", rows["DGS-ES"]["final_returns"],
+                            rows[other]["final_returns"], ("DGS-ES", other), statistic="difference",
+                            unit=f"return (mean of {FINAL_EPISODES} episodes per final policy)")
