@@ -140,13 +140,14 @@ def _write_scalars(log, records) -> list[str]:
 
 def claim_lines(claims: list[dict]) -> list[str]:
     """The paper's claims a recipe checked (its summary's ``claims``), one line each, for the
-    report's summary: held or not, and the claim."""
+    report's summary: the verdict (held, not held, undecided at N seeds), and the claim."""
     if not claims:
         return []
     lines = ["", "The paper's claims, as this run checked them (summary.json has the numbers):"]
     for claim in claims:
         where = f" (sigma {claim['sigma']:g})" if "sigma" in claim else ""
-        lines.append(f"  {'held' if claim['held'] else 'NOT held'}: {claim['claim']}{where}")
+        verdict = claim.get("verdict") or ("held" if claim.get("held") else "not held")
+        lines.append(f"  {verdict}: {claim['claim']}{where}")
     return lines
 
 
