@@ -3,12 +3,10 @@ of the same seed (wall times aside), through the API (Ctrl-C) and the command li
 
 import json
 import signal
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
+from killed_runs import killed_after, sigmascope
 from record_checks import assert_same_record
 
 from sigmascope import landscapes, optimizers
@@ -68,34 +66,20 @@ def test_a_checkpoint_of_another_run_is_refused(tmp_path):
         optimizers.run(es, landscapes.get("pendulum-swingup"), 6, seed=0, checkpoint=checkpoint)
 
 
-def _sigmascope(*args, **kwargs):
-    return subprocess.run([sys.executable, "-m", "sigmascope", *args], capture_output=True, text=True, check=False,
-                          stdin=subprocess.DEVNULL, **kwargs)
-
-
 def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_record(tmp_path):
     """The command line: killed with SIGKILL (no chance to clean up) after a few checkpoints,
     `sigmascope run --resume DIR` finishes both seeds; the records equal a run never killed."""
     flags = ["--landscape", "pendulum-swingup", "--optimizer", "es", "--sigma", "0.05", "--population", "4",
              "--learning-rate", "0.02", "--iterations", "60", "--seeds", "0-1", "--checkpoint-every", "5"]
     killed, whole = tmp_path / "killed", tmp_path / "whole"
-    process = subprocess.Popen([sys.executable, "-m", "sigmascope", "run", *flags, "--out", str(killed)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 180
-        while time.monotonic() < deadline and not _checkpoint_at_least(killed / "checkpoints", 15):
-            assert process.poll() is None, "the run ended before it could be killed"
-            time.sleep(0.05)
-        assert _checkpoint_at_least(killed / "checkpoints", 15), "no checkpoint in time"
-    finally:
-        process.send_signal(signal.SIGKILL)
-        process.wait(timeout=30)
-    assert process.returncode == -signal.SIGKILL
+    reached, returncode = killed_after(flags, killed, 15)
+    assert reached, "no checkpoint in time"
+    assert returncode == -signal.SIGKILL
     assert not optimizers.find_records([killed])  # nothing finished: the kill came mid-way through seed 0
 
-    resumed = _sigmascope("run", "--resume", str(killed), timeout=300)
+    resumed = sigmascope("run", "--resume", str(killed), timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    uninterrupted = _sigmascope("run", *flags, "--out", str(whole), timeout=300)
+    uninterrupted = sigmascope("run", *flags, "--out", str(whole), timeout=300)
     assert uninterrupted.returncode == 0, uninterrupted.stderr
     pairs = {}
     for folder in (killed, whole):
@@ -108,17 +92,17 @@ def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_record(tmp_path):
     assert pairs[0][0].run["resumed_at"] >= 15
     assert not (killed / "checkpoints").exists()  # gone with the last of them
 
-    again = _sigmascope("run", "--resume", str(killed), timeout=120)
+    again = sigmascope("run", "--resume", str(killed), timeout=120)
     assert again.returncode == 0 and "every run is finished already" in again.stdout
 
 
 def test_resume_refuses_what_it_cannot_use(tmp_path):
-    missing = _sigmascope("run", "--resume", str(tmp_path), timeout=60)
+    missing = sigmascope("run", "--resume", str(tmp_path), timeout=60)
     assert missing.returncode == 2 and "holds no run.json" in missing.stderr
     (tmp_path / "run.json").write_text(json.dumps({"landscape": "donut"}))
-    other = _sigmascope("run", "--resume", str(tmp_path), timeout=60)
+    other = sigmascope("run", "--resume", str(tmp_path), timeout=60)
     assert other.returncode == 2 and "not a run file" in other.stderr
-    both = _sigmascope("run", "--resume", str(tmp_path), "--landscape", "donut", timeout=60)
+    both = sigmascope("run", "--resume", str(tmp_path), "--landscape", "donut", timeout=60)
     assert both.returncode == 2 and "drop --landscape" in both.stderr
     for result in (missing, other, both):
         assert "Traceback" not in result.stderr
@@ -235,30 +219,12 @@ def test_resume_answers_a_crafted_checkpoint_in_one_line(tmp_path):
     and one line naming the file, no traceback."""
     flags = ["--landscape", "pendulum-swingup", "--optimizer", "es", "--sigma", "0.05", "--population", "4",
              "--iterations", "5000", "--seeds", "0", "--checkpoint-every", "2"]
-    process = subprocess.Popen([sys.executable, "-m", "sigmascope", "run", *flags, "--out", str(tmp_path)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 180
-        while time.monotonic() < deadline and not _checkpoint_at_least(tmp_path / "checkpoints", 2):
-            assert process.poll() is None, "the run ended before it could be killed"
-            time.sleep(0.05)
-    finally:
-        process.send_signal(signal.SIGKILL)
-        process.wait(timeout=30)
+    killed_after(flags, tmp_path, 2)
     [checkpoint] = (tmp_path / "checkpoints").glob("*-seed0.ckpt.npz")
     _craft(checkpoint, checkpoint, CRAFTED["key_shape"][0])
-    resumed = _sigmascope("run", "--resume", str(tmp_path), timeout=120)
+    resumed = sigmascope("run", "--resume", str(tmp_path), timeout=120)
     assert resumed.returncode == 2, resumed.stderr
     [line] = resumed.stderr.strip().splitlines()
     assert checkpoint.name in line and "leaf.1 holds uint32[3]" in line
 
 
-def _checkpoint_at_least(folder, iteration: int) -> bool:
-    """Whether seed 0's checkpoint in ``folder`` has reached ``iteration``."""
-    for path in folder.glob("*-seed0.ckpt.npz"):
-        try:
-            with np.load(path) as data:
-                return json.loads(str(data["meta"]))["next"] >= iteration
-        except (OSError, ValueError, KeyError, EOFError):
-            return False  # being replaced
-    return False  # not there yet

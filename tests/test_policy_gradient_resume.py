@@ -3,13 +3,10 @@ checkpointed as ask/tell runs are, and a run killed mid-run resumes to the recor
 made (``optimizers.policy_gradient.train``, ``sigmascope.orchestration``)."""
 
 import json
-import signal
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
+from killed_runs import killed_after, sigmascope
 from record_checks import assert_same_record
 
 from sigmascope import cli, landscapes, optimizers, orchestration
@@ -143,42 +140,17 @@ def test_orchestration_routes_trpo_to_its_driver_and_resumes_it(tmp_path):
         assert_same_record(a, b)
 
 
-def _checkpoint_at_least(folder, iteration: int) -> bool:
-    for path in folder.glob("*-seed0.ckpt.npz"):
-        try:
-            with np.load(path) as data:
-                return json.loads(str(data["meta"]))["next"] >= iteration
-        except (OSError, ValueError, KeyError, EOFError):
-            return False  # being replaced
-    return False
-
-
-def _sigmascope(*args, timeout):
-    return subprocess.run([sys.executable, "-m", "sigmascope", *args], capture_output=True, text=True, check=False,
-                          stdin=subprocess.DEVNULL, timeout=timeout)
-
-
 def test_sigkill_mid_trpo_run_then_run_resume_gives_the_uninterrupted_record(tmp_path):
     """The command line: `sigmascope run --optimizer trpo` killed with SIGKILL after a few
     checkpoints; `run --resume DIR` finishes it to the record of a run never killed."""
     flags = ["--landscape", "jax:CartPole-v1", "--optimizer", "trpo", "--timesteps-per-batch", "128",
              "--environments", "2", "--iterations", "400", "--seed", "0", "--checkpoint-every", "2"]
     killed, whole = tmp_path / "killed", tmp_path / "whole"
-    process = subprocess.Popen([sys.executable, "-m", "sigmascope", "run", *flags, "--out", str(killed)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 180
-        while time.monotonic() < deadline and not _checkpoint_at_least(killed / "checkpoints", 4):
-            assert process.poll() is None, "the run ended before it could be killed"
-            time.sleep(0.05)
-        assert _checkpoint_at_least(killed / "checkpoints", 4), "no checkpoint in time"
-    finally:
-        process.send_signal(signal.SIGKILL)
-        process.wait(timeout=30)
+    assert killed_after(flags, killed, 4)[0], "no checkpoint in time"
     assert not optimizers.find_records([killed])
-    resumed = _sigmascope("run", "--resume", str(killed), timeout=600)
+    resumed = sigmascope("run", "--resume", str(killed), timeout=600)
     assert resumed.returncode == 0, resumed.stderr
-    uninterrupted = _sigmascope("run", *flags, "--out", str(whole), timeout=600)
+    uninterrupted = sigmascope("run", *flags, "--out", str(whole), timeout=600)
     assert uninterrupted.returncode == 0, uninterrupted.stderr
     (first,), (second,) = (optimizers.find_records([folder]) for folder in (killed, whole))
     a, b = optimizers.RunRecord.load(first), optimizers.RunRecord.load(second)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import pytest
 import recipe_pins
+from needed_tools import require
 
 from sigmascope import recipes
 from sigmascope.util import extras
@@ -24,8 +25,7 @@ def test_every_recipe_is_pinned():
                                   for name in recipe_pins.BUDGETS])
 def test_first_iterations_are_the_pinned_ones(name):
     lacking = [extra for extra in recipes.declared(name).extras if extras.missing(extra)]
-    if lacking:
-        pytest.skip(f"{name} needs {', '.join(lacking)}")
+    require(not lacking, f"the extras {', '.join(lacking)} of {name}", f"pip install 'sigmascope[{','.join(lacking)}]'")
     found = recipe_pins.differences(recipe_pins.load(name), recipe_pins.digest(recipe_pins.run(name)))
     assert not found, (
         f"{name}'s first iterations moved (seed {recipe_pins.SEED}, budget {recipe_pins.BUDGETS[name]}):\n  "
