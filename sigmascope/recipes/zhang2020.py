@@ -17,8 +17,8 @@ Tasks (``jax:`` landscapes: every seed of a method on a task is one compiled cal
 
 The policy is the paper's: one hidden layer of 16 tanh units; continuous actions clipped to
 the action space. Each seed starts from its own PyTorch-style initialization
-(``Policy.initial_uniform``: the paper's networks were PyTorch's), the same five starts for
-every method. Fitness is one episode's return from a random reset; the per-iteration curves
+(``Policy.initial_uniform``: the paper's networks were PyTorch's), the same starts for every
+method. Fitness is one episode's return from a random reset; the per-iteration curves
 are those single episodes of the mean policy (the paper's "average return"), and every final
 policy is evaluated again on ``FINAL_EPISODES`` episodes.
 
@@ -37,6 +37,14 @@ Where sigmascope differs from those codes (``DEVIATIONS``, also in ``summary.jso
 anneals sigma (x 0.999 per iteration, to at least 0.02) and adds its weight decay to the ranked
 rewards; ASEBO's authors sense a varying number of directions of unit length, and keep every
 past gradient. The robustness report of the final policies is written at ES's sigma.
+
+Seeds: 6 by default, one more than the paper's 5, because 6 is the fewest at which every claim
+can be decided (``claims``; benchmarks/RESULTS.md, "zhang2020 and zhang2020-mujoco at the seeds
+that decide"). A claim that a method's median run reaches a threshold is tested by the sign test
+of more than half the runs getting there: two-sided, its smallest p is 2 / 2^n, 1/16 at 5 runs
+(never below 0.05, so "every run reaches 200" stays undecided however the runs go) and 1/32 at
+6. The comparisons (Gehan's and Mann-Whitney's tests) can be decided from 4 seeds a method on.
+The seeds of a method on a task are one compiled call, so a sixth costs about a fifth more.
 """
 
 from __future__ import annotations
@@ -57,7 +65,7 @@ from sigmascope.viewer import static
 NAME = "zhang2020"
 TITLE = "Zhang et al. 2020, Figure 1: DGS-ES vs ES vs ASEBO on classic control"
 ITERATIONS = 500  # per run, every task and method: the paper's MountainCar claim is "within 500"
-DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+DEFAULT_SEEDS = tuple(range(6))  # the fewest that decide every claim (module docstring)
 HIDDEN = 16
 FINAL_EPISODES = 20  # episodes of each final policy behind the summary's final returns
 REPORT = {"sigma": 0.1, "perturbations": 100}  # ES's sigma; perturbation scores of the final policies

@@ -12,8 +12,8 @@ and settings are ``zhang2020``'s (DGS-ES as the paper, ES as estool's ``train.py
 authors' code).
 
 What is scaled by default (``SCALED``, also in ``summary.json``), so that the run takes minutes
-on 2 cores: 3 seeds instead of 5 and ``ITERATIONS`` iterations (the paper plots InvertedPendulum
-reaching 1000 at about 30). The policy (16 tanh hidden units) and every method's settings are
+on 2 cores: ``ITERATIONS`` iterations (the paper plots InvertedPendulum reaching 1000 at about
+30) and no Hopper. The policy (16 tanh hidden units) and every method's settings are
 the paper's: DGS-ES evaluates M d = 7 x 97 = 679 InvertedPendulum episodes per iteration (up to
 1000 steps each) and 7 x 210 = 1470 Reacher episodes. A linear policy would have made the run
 about 20 times cheaper, but it changes the comparison: with 5 and 22 parameters a radius-1
@@ -21,7 +21,14 @@ perturbation of one weight saturates the action, and DGS-ES then made no progres
 in 40 iterations (median return -100 throughout, measured), where with the hidden layer it
 reaches -10 in two.
 
-``--full`` runs 5 seeds, Hopper-v5 too and ``FULL_ITERATIONS`` iterations: DGS-ES then needs
+Seeds: 5, the paper's count, by default and with ``--full``; it was 3, at which no claim could
+be held (``claims``; benchmarks/RESULTS.md, "zhang2020 and zhang2020-mujoco at the seeds that
+decide"). Every claim compares two methods' 5 runs, by Gehan's exact permutation test or
+Mann-Whitney's, whose smallest two-sided p is 2 / C(2n, n): 0.1 at 3 seeds a side, 0.029 at 4
+and 0.0079 at 5. 4 would hold a claim only if every run of one method beat every run of the
+other: one pair out of order gives p = 4/70 = 0.057 at 4, 4/252 = 0.016 at 5.
+
+``--full`` runs Hopper-v5 too and ``FULL_ITERATIONS`` iterations: DGS-ES then needs
 7 x 243 = 1701 Hopper episodes of up to 1000 steps per iteration, a job for ``--backend ray``
 on a cluster. Of the paper's reinforcement-learning baselines, TRPO and PPO run
 (``optimizers.policy_gradient``, OpenAI baselines' MuJoCo settings, one iteration one policy
@@ -44,13 +51,13 @@ from sigmascope.recipes.zhang2020 import final_returns
 NAME = "zhang2020-mujoco"
 TITLE = "Zhang et al. 2020, Figure 2, scaled: DGS-ES vs ES vs ASEBO on MuJoCo tasks"
 ITERATIONS = 15
-DEFAULT_SEEDS = (0, 1, 2)
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)  # the paper's 5, which can decide the claims (module docstring)
 FULL_ITERATIONS = 400  # the paper's Hopper: DGS-ES highest of all within 400 iterations
-FULL_SEEDS = (0, 1, 2, 3, 4)
+FULL_SEEDS = DEFAULT_SEEDS
 FINAL_EPISODES = 10
 REPORT = {"sigma": 0.1, "perturbations": 50}
 SCALED = (
-    f"{len(DEFAULT_SEEDS)} seeds instead of 5, {ITERATIONS} iterations, Hopper-v5 only with --full",
+    f"{ITERATIONS} iterations, Hopper-v5 only with --full",
 )
 DIFFERENT = "gymnasium's MuJoCo tasks (v5) instead of PyBullet's; Reacher's episodes are 50 steps (PyBullet's: 150)"
 NOT_RUN = ("DDPG and TD3, two of the paper's reinforcement-learning baselines (off-policy: no trainer here); "
