@@ -9,6 +9,7 @@ come from a function (``landscapes.from_function``) or by reference (``landscape
 with ``module:attribute``, ``gym:ENV_ID`` or an installed package's entry point). Opening a
 record never imports code it names: a record of ``mytask:make`` is studied once you have named
 that spec yourself (``landscapes.get("mytask:make")`` or ``landscapes.trust("mytask:make")``).
+A policy trained elsewhere becomes a parameter vector with ``landscapes.flatten_policy``.
 """
 
 import importlib
@@ -30,9 +31,9 @@ from sigmascope.landscapes.trusted import trust
 # Imported on first use (PEP 562), so that listing and describing landscapes needs no JAX:
 # the Lehman formulas, and the modules of the built-in tasks.
 _LAZY = {"donut": "synthetic", "fleeting_peaks": "synthetic", "gradient_cliff": "synthetic",
-         "gradient_gap": "synthetic", "narrowing_path": "synthetic"}
+         "gradient_gap": "synthetic", "narrowing_path": "synthetic", "flatten_policy": "flatten"}
 _SUBMODULES = ("synthetic", "least_squares", "massspring", "mujoco", "gym_env", "jax_control", "classic_control",
-               "catalog", "references", "trusted", "action_map")
+               "catalog", "references", "trusted", "action_map", "arguments", "flatten")
 
 
 def __getattr__(name: str):
@@ -49,6 +50,7 @@ __all__ = [
     "UnknownNameError",
     "describe",
     "donut",
+    "flatten_policy",
     "fleeting_peaks",
     "for_record",
     "from_config",

@@ -6,7 +6,8 @@ A landscape spec is one of
 
 - a built-in name (``donut``; ``sigmascope list``), found in the registry;
 - ``module:attribute``: a ``Landscape``, or a callable returning one, called with the spec's
-  arguments (``--landscape-args JSON``);
+  arguments (``--landscape-args JSON``); its module is looked for in the app folder first (the
+  current folder, or ``--app-dir DIR``: ``trusted.set_app_dir``), then on the Python path;
 - ``gym:ENV_ID``: a gymnasium environment with a policy (``landscapes.gym_env``; the arguments
   choose the policy and the episodes);
 - ``jax:ENV_ID``: one of gymnasium's classic-control environments written in JAX
@@ -33,13 +34,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib
 import json
 from importlib import metadata
 from typing import Any
 
+from sigmascope.landscapes import arguments
 from sigmascope.landscapes.base import Landscape, LandscapeError
-from sigmascope.landscapes.trusted import GYM, JAX, named, names_code, trust, trusted
+from sigmascope.landscapes.trusted import GYM, JAX, app_dir, import_user_module, named, names_code, trust, trusted
 
 ENTRY_POINTS = "sigmascope.landscapes"
 
@@ -57,22 +58,27 @@ def resolve(spec: str, args: dict | None = None) -> Landscape:
     return _resolved(spec, args)
 
 
-def _resolved(spec: str, args: dict | None) -> Landscape:
+def _resolved(spec: str, args: dict | None, folder: str | None = None) -> Landscape:
+    """``spec`` made with ``args``, a module:attribute's module looked for in ``folder`` first
+    (default the app folder, ``trusted.app_dir``), which ``rebuild`` keeps for a Ray worker."""
     args = dict(args or {})
     _check_json(spec, args)
     if spec.startswith((GYM, JAX)):
-        _check_environment_arguments(spec, args)
+        arguments.check(spec, args)  # the declared table of the kind (landscapes.arguments)
         from sigmascope.landscapes import gym_env, jax_control
 
         make = gym_env.make if spec.startswith(GYM) else jax_control.make
         landscape, reference = _call(make, spec, [spec[len(GYM):]], args), {"spec": spec, "args": args}
     elif ":" in spec:
-        landscape, reference = _call(_imported(spec), spec, [], args), {"spec": spec, "args": args, **_package(spec)}
+        folder = folder or str(app_dir())
+        landscape = _call(_imported(spec, folder), spec, [], args)
+        reference = {"spec": spec, "args": args, **_package(spec)}
     else:
         point = _entry_point(spec)
         reference = {"spec": spec, "args": args, "entry_point": point.value, **_package(point.value)}
         landscape = _call(_loaded(point), spec, [], args)
-    return dataclasses.replace(landscape, reference=reference, rebuild=functools.partial(_resolved, spec, args))
+    return dataclasses.replace(landscape, reference=reference,
+                               rebuild=functools.partial(_resolved, spec, args, folder))
 
 
 def from_reference(reference: dict) -> Landscape:
@@ -136,13 +142,16 @@ def _loaded(point):
                              f"import: {type(error).__name__}: {error}") from None
 
 
-def _imported(spec: str):
-    """The object ``module:attribute`` names (the attribute may be dotted: ``Class.method``)."""
+def _imported(spec: str, folder: str | None = None):
+    """The object ``module:attribute`` names (the attribute may be dotted: ``Class.method``), its
+    module looked for in ``folder`` (default the app folder) first, then on the Python path."""
     module_name, _, attribute = spec.partition(":")
     if not module_name or not attribute:
         raise LandscapeError(f"a landscape reference looks like module:attribute, got {spec!r}")
     try:
-        target = importlib.import_module(module_name)
+        target = import_user_module(module_name, spec, folder)
+    except LandscapeError:
+        raise
     except Exception as error:  # the module's own import error, whatever it is
         raise LandscapeError(f"the landscape reference {spec!r} does not import: {type(error).__name__}: "
                              f"{error}") from None
@@ -161,6 +170,7 @@ def _call(target, spec: str, positional: list, args: dict) -> Landscape:
         return target
     if not callable(target):
         raise LandscapeError(f"{spec!r} is neither a Landscape nor a callable that returns one")
+    _check_signature(target, spec, positional, args)
     try:
         made = target(*positional, **args)
     except LandscapeError:
@@ -175,6 +185,24 @@ def _call(target, spec: str, positional: list, args: dict) -> Landscape:
     return made
 
 
+def _check_signature(target, spec: str, positional: list, args: dict) -> None:
+    """Arguments the factory's signature cannot take: one line naming the first wrong one and
+    the ones it takes (a factory without a readable signature is left to its call)."""
+    import inspect
+
+    try:
+        signature = inspect.signature(target)
+    except (TypeError, ValueError):
+        return
+    try:
+        signature.bind(*positional, **args)
+    except TypeError as error:
+        taken = [p.name for p in list(signature.parameters.values())[len(positional):]
+                 if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+        raise LandscapeError(f"{spec!r} cannot take {args or 'no arguments'}: {error}; it takes "
+                             f"{', '.join(taken) or 'no arguments'}") from None
+
+
 def _a(noun: str) -> str:
     """The noun with its indefinite article: "an int", "a list"."""
     return ("an " if noun[:1].lower() in "aeiou" else "a ") + noun
@@ -186,61 +214,6 @@ def _package(spec: str) -> dict[str, Any]:
     for name in metadata.packages_distributions().get(top, []):
         return {"package": name, "version": metadata.version(name)}
     return {}
-
-
-def _count(low: int, high: int, optional: bool = False):
-    def check(value) -> bool:
-        return (optional and value is None) or (type(value) is int and low <= value <= high)
-    check.expected = f"an integer in [{low}, {high}]" + (" or null" if optional else "")
-    return check
-
-
-def _flag(value) -> bool:
-    return isinstance(value, bool)
-
-
-def _widths(value) -> bool:
-    return isinstance(value, (list, tuple)) and len(value) <= 8 and all(_count(1, 4096)(w) for w in value)
-
-
-def _label(value) -> bool:
-    return value is None or (isinstance(value, str) and len(value) <= 200)
-
-
-_flag.expected, _widths.expected, _label.expected = "true or false", "a list of at most 8 widths in [1, 4096]", \
-    "a name (a string) or null"
-# The arguments of gym: and jax: landscapes and what each may be. Checked before the landscape is
-# made, for a flag's arguments and for a record's alike: a record from someone else must not make
-# a billion-parameter policy or a billion episodes, and a typo gets the list, not a TypeError.
-ENVIRONMENT_ARGUMENTS = {
-    "hidden": _widths, "episode_steps": _count(1, 1_000_000, optional=True), "episodes": _count(1, 10_000),
-    "squash": _flag, "name": _label,
-}
-GYM_ONLY = {"normalize_observations": _flag, "threads": _count(1, 256, optional=True)}
-JAX_ONLY = {"scale_observations": _flag}
-
-
-HIDDEN_WEIGHTS = 2**22  # between hidden layers: 4 million weights (32 MB), ten times Salimans' 256-256 humanoid
-EPISODE_STEPS = 10**6  # environment steps of one evaluation (episodes x steps), a thousand humanoid episodes
-
-
-def _check_environment_arguments(spec: str, args: dict) -> None:
-    accepted = {**ENVIRONMENT_ARGUMENTS, **(GYM_ONLY if spec.startswith(GYM) else JAX_ONLY)}
-    for name, value in args.items():
-        if name not in accepted:
-            raise LandscapeError(f"{spec!r} takes no argument {name!r}; it takes {', '.join(sorted(accepted))}")
-        if not accepted[name](value):
-            raise LandscapeError(f"{spec!r}: {name} must be {accepted[name].expected}, got {value!r:.80}")
-    # Each value within bounds is not enough: the policy and the evaluation must be too.
-    widths = list(args.get("hidden") or [])
-    weights = sum(a * b for a, b in zip(widths, widths[1:]))
-    if weights > HIDDEN_WEIGHTS:
-        raise LandscapeError(f"{spec!r}: hidden layers {widths} hold {weights} weights between them, more than "
-                             f"{HIDDEN_WEIGHTS}")
-    steps = args.get("episodes", 1) * (args.get("episode_steps") or 1000)
-    if steps > EPISODE_STEPS:
-        raise LandscapeError(f"{spec!r}: episodes x episode_steps is {steps} environment steps per evaluation, more "
-                             f"than {EPISODE_STEPS} (episode_steps counts as 1000 when not given)")
 
 
 def _check_json(spec: str, args: dict) -> None:
