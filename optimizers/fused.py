@@ -10,6 +10,7 @@ the same extra step at t = T, so the two agree to rounding.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 
@@ -18,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sigmascope.landscapes.base import Landscape
+from sigmascope.optimizers import warm_start
 from sigmascope.optimizers.base import Optimizer, OptimizerError
 from sigmascope.optimizers.records import RunRecord
 from sigmascope.optimizers.run_setup import (
@@ -51,7 +53,8 @@ def run_fused(
 
     Every argument but ``optimizer``, ``iterations`` and ``population_every`` is either one
     value for all runs or a sequence with one entry per run: ``landscapes``, ``seeds``,
-    ``starts`` (points, default each landscape's start) and each swept hyperparameter, e.g.
+    ``starts`` (points, default each landscape's start; a file or a ``warm_start.WarmStart``
+    starts every run from it, a warm start the records describe) and each swept hyperparameter, e.g.
     ``sigma=[0.16, 0.04, 0.002]``. ``dtype`` and ``mean_every`` are as for ``run``. Wall time
     of a fused run is measured for the whole call (compilation included) and recorded spread
     evenly over its iterations and runs.
@@ -59,6 +62,9 @@ def run_fused(
     check_budget(iterations, population_every, mean_every)
     if not optimizer.jittable:
         raise OptimizerError(f"{optimizer.name} is not pure JAX and cannot be fused; use run()")
+    warm = None
+    if isinstance(starts, (str, os.PathLike, warm_start.WarmStart)):  # one vector for every run
+        starts, warm = warm_start.resolved(starts, _landscape_list(landscapes)[0].dimension)
     per_run = {"landscapes": landscapes, "seeds": seeds, **swept}
     if starts is not None:
         per_run["starts"] = starts
@@ -93,8 +99,12 @@ def run_fused(
     outputs = {k: np.asarray(v)[unsorted] for k, v in outputs.items()}
     elapsed = time.perf_counter() - began
     own_values = [{k: values[i] for k, values in swept_lists.items()} for i in range(count)]  # as given, not rounded
-    return [_record(optimizer, landscape_list[i], seed_list[i], own_values[i], iterations, outputs, i, elapsed, count)
-            for i in range(count)]
+    return [_record(optimizer, landscape_list[i], seed_list[i], own_values[i], iterations, outputs, i, elapsed, count,
+                    warm) for i in range(count)]
+
+
+def _landscape_list(landscapes) -> list[Landscape]:
+    return [landscapes] if isinstance(landscapes, Landscape) else list(landscapes)
 
 
 def _fusable(optimizer: Optimizer, unique: list[Landscape]) -> Optimizer:
@@ -119,15 +129,16 @@ def _seeds(seeds, count: int) -> list[int]:
     return [int(seed) for seed in seed_list]
 
 
-def _record(optimizer, landscape, seed, swept, iterations, outputs, i, elapsed, count) -> RunRecord:
+def _record(optimizer, landscape, seed, swept, iterations, outputs, i, elapsed, count, warm=None) -> RunRecord:
     """Run i's record, from the fused call's outputs (runs first)."""
     arrays = {k: v[i] for k, v in outputs.items() if not k.startswith("final_") or k == "final_mean"}
+    arrays.update(warm_start.record_arrays(warm))
     arrays["wall_time"] = elapsed / (count * iterations) * np.arange(1, iterations + 1)
     return run_record(
         landscape, optimizer_config(optimizer, landscape, iterations, swept), seed, arrays,
         outputs["final_fitness"][i], outputs["final_expected_fitness"][i], runner="fused",
         wall_time="prorated: one compiled call of all fused runs, compilation included",
-        fused_runs=count, fused_seconds=elapsed,
+        fused_runs=count, fused_seconds=elapsed, **warm_start.record_run(warm),
     )
 
 

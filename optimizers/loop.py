@@ -29,6 +29,7 @@ import numpy as np
 
 from sigmascope.landscapes.base import Landscape
 from sigmascope.optimizers import checkpoint as checkpoints
+from sigmascope.optimizers import warm_start
 from sigmascope.optimizers.backends import LocalBackend
 from sigmascope.optimizers.base import Optimizer, OptimizerError
 from sigmascope.optimizers.recorder import KEPT, Recorder
@@ -85,6 +86,8 @@ def run(
     **swept,
 ) -> RunRecord:
     """``iterations`` of ask/tell from ``start`` (default: the landscape's), as a run record.
+    ``start`` may be a file or a ``warm_start.WarmStart`` (a policy trained elsewhere): the
+    record then says it was warm-started, and from what (``optimizers.warm_start``).
 
     ``stop_at``: end the run early, at the first iteration t >= 1 whose mean has a fitness of at
     least this (methods "trained to a common return", Lehman et al. 2018): that mean becomes the
@@ -115,7 +118,7 @@ def run(
     stopping = StopRule(stop_at, stop_patience)
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise OptimizerError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
-    optimizer, landscape, dtype, theta0, (optimizer_key, eval_key, surrogate_key) = _prepared(
+    optimizer, landscape, dtype, (theta0, warm), (optimizer_key, eval_key, surrogate_key) = _prepared(
         optimizer, landscape, seed, start, dtype, swept)
     state = optimizer.init(theta0, optimizer_key, **swept)
     evaluate = (backend or LocalBackend()).evaluator(landscape, eval_key, optimizer)
@@ -131,8 +134,9 @@ def run(
     final = loop.run(state, iterations)
     return run_record(
         landscape, optimizer_config(optimizer, landscape, iterations, swept), seed,
-        loop.recorder.arrays(final.state.mean, final.t), final.fitness, final.expected_fitness,
-        runner="ask-tell", wall_time="measured per iteration", backend=evaluate.describe(),
+        {**loop.recorder.arrays(final.state.mean, final.t), **warm_start.record_arrays(warm)}, final.fitness,
+        final.expected_fitness, runner="ask-tell", wall_time="measured per iteration", backend=evaluate.describe(),
+        **warm_start.record_run(warm),
         **({"resumed_at": loop.first} if loop.first else {}),
         **({"stop_at": float(stop_at), "stopped_early": final.reached} if stop_at is not None else {}),
         **({"stopped": final.stopped} if final.stopped else {}),
@@ -142,17 +146,19 @@ def run(
 
 def _prepared(optimizer: Optimizer, landscape: Landscape, seed, start, dtype, swept):
     """The optimizer and the landscape as they run on each other (``landscape_for``: a surrogate
-    stepping with the run's rule), the parameters' dtype, the start point, and the run's keys; or
-    the error that says why not."""
+    stepping with the run's rule), the parameters' dtype, the start point and its warm start
+    (``warm_start.resolved``: None unless it came from a file), and the run's keys; or the error
+    that says why not."""
     check_seed(seed)
     optimizer = optimizer.for_landscape(landscape)
     optimizer.check_overrides(swept)
     landscape = landscape_for(optimizer, landscape, swept)
     dtype = optimizer.parameter_dtype(parameter_dtype(dtype), epsilons(swept))
+    start, warm = warm_start.resolved(start, landscape.dimension)
     theta0 = start_point(landscape, start, jnp, dtype)
     keys = run_keys(seed)
     check_surrogates(optimizer, [landscape])
-    return optimizer, landscape, dtype, theta0, keys
+    return optimizer, landscape, dtype, (theta0, warm), keys
 
 
 class StopRule:

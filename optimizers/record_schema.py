@@ -96,6 +96,14 @@ def numbers(value, where) -> None:
             _fail(f"{where}[{i}]", "a number", item)
 
 
+def sha256(value, where) -> None:
+    """A sha256 digest as 64 lowercase hex digits."""
+    if not isinstance(value, str):
+        _fail(where, "a sha256 digest", value)
+    if not re.fullmatch("[0-9a-f]{64}", value):
+        raise _Invalid(f"{where}: not a sha256 digest (64 hex digits), {shown(value)}")
+
+
 def fields(required: dict[str, Rule], optional_fields: dict[str, Rule] | None = None) -> Rule:
     """An object with these fields (others may hold any JSON)."""
     optional_fields = optional_fields or {}
@@ -126,6 +134,7 @@ OPTIMIZER = fields({"name": text(200)}, {
 RUN = fields({}, {
     "runner": text(), "label": text(), "source": text(), "wall_time": any_json,
     "backend": fields({}, {"events": list_of(fields({"iteration": integer(), "event": text()}))}),
+    "warm_start": fields({"source": text(), "sha256": sha256}),  # with the array start: `run --theta`
 })
 HEADER = fields(
     {"format": text(), "version": integer(), "landscape": LANDSCAPE, "optimizer": OPTIMIZER, "seed": integer(0),
@@ -193,6 +202,18 @@ def array_problem(declared: dict) -> str | None:
     for name in ("mean_iterations", "population_iterations"):
         if name in declared and declared[name][1].kind not in "iu":
             return f"{name} are iteration numbers, not {declared[name][1]}"
+    if "start" in declared and declared["start"][1].kind != "f":
+        return f"start is a warm start's parameters, floats, not {declared['start'][1]}"
+    return None
+
+
+def warm_start_problem(run: dict, arrays) -> str | None:
+    """A warm-started record has both ``run.warm_start`` and the array ``start``, a cold one
+    neither (``arrays``: the names of the record's arrays)."""
+    if ("warm_start" in run) != ("start" in arrays):
+        have, lack = ("run.warm_start", "the array start") if "warm_start" in run else \
+            ("the array start", "run.warm_start")
+        return f"{have} without {lack}: a warm start is described by both"
     return None
 
 

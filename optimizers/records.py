@@ -74,6 +74,7 @@ ARRAY_DESCRIPTIONS = {
     "population_fitness": "fitness of those candidates (K, P)",
     "population_iterations": "iterations at which the population was kept (K,)",
     "mean_iterations": "iterations whose means ``mean`` holds when not every one was kept (J,)",
+    "start": "the warm start the run began from, float64 (n,): run.warm_start names its file",
 }
 PER_ITERATION = ("mean", "fitness", "expected_fitness", "sigma", "evaluations", "wall_time", "nonfinite")
 OPTIONAL = ("population", "population_fitness", "population_iterations")
@@ -149,6 +150,11 @@ class RunRecord:
             raise RecordError(f"seed must be an int, got {self.seed!r}")
         if self.landscape_state is not None and not isinstance(self.landscape_state, dict):
             raise RecordError("landscape_state must be a JSON object or absent")
+        problem = record_schema.warm_start_problem(self.run, self.arrays)
+        if problem is None and "start" in self.arrays and not np.isfinite(self.arrays["start"]).all():
+            problem = "the array start (a warm start) holds values that are not finite"
+        if problem is not None:
+            raise RecordError(problem)
 
     def summary(self) -> dict[str, Any]:
         """The JSON summary ``sigmascope inspect --json`` prints."""
@@ -245,8 +251,10 @@ class RunRecord:
                     run=header.get("run", {}),
                     landscape_state=header.get("landscape_state"),
                 )
-        except RecordError:
-            raise
+        except RecordError as error:
+            if str(error).startswith(str(path)):
+                raise
+            raise RecordError(f"{path} is not a valid run record: {error}") from None  # its own checks
         except FileNotFoundError:
             raise RecordError(f"{path}: no such file") from None
         except IsADirectoryError:
@@ -276,8 +284,8 @@ def check_shapes(shapes: dict[str, tuple[int, ...]]) -> None:
             raise RecordError("mean_iterations must give one iteration of the run per kept mean")
     elif mean[0] != steps:
         raise RecordError(f"mean must have one row per iteration ({steps}), got {mean[0]}")
-    if shapes["final_mean"] != (dimension,):
-        raise RecordError("final_mean must have the mean's dimension")
+    if shapes["final_mean"] != (dimension,) or shapes.get("start", (dimension,)) != (dimension,):
+        raise RecordError("final_mean and start must have the mean's dimension")
     present = [k for k in OPTIONAL if k in shapes]
     if present and len(present) != len(OPTIONAL):
         raise RecordError("population, population_fitness and population_iterations go together")

@@ -44,6 +44,7 @@ class RunPlan:
     mean_every: int = 1
     checkpoint_every: int = 20
     landscape_args: dict | None = None  # the arguments of a referenced landscape
+    start: object = None  # an optimizers.warm_start.WarmStart: every seed starts from it (`run --theta`)
 
 
 def run_id(arguments: dict) -> str:
@@ -60,7 +61,7 @@ def record_name(record: RunRecord) -> str:
     """e.g. donut_openai-es_sigma0.16_lr0.005_3fa2c1_seed0: readable knobs, then a short hash
     of the whole configuration, so different runs never overwrite each other in one folder
     (and re-running the same configuration and seed replaces its record)."""
-    return _name(record.landscape, record.optimizer, record.seed)
+    return _name(record.landscape, record.optimizer, record.seed, record.run.get("warm_start"))
 
 
 def planned_name(plan: RunPlan, landscape, seed: int) -> str:
@@ -72,10 +73,15 @@ def planned_name(plan: RunPlan, landscape, seed: int) -> str:
     if not trains_policy(optimizer):
         landscape = landscape_for(optimizer, landscape)  # as the ask/tell driver will run it
     config = optimizer_config(optimizer, landscape, plan.iterations, {})
-    return _name(landscape.config(), config, seed)
+    return _name(landscape.config(), config, seed, _warm(plan))
 
 
-def _name(landscape_config: dict, config: dict, seed: int) -> str:
+def _warm(plan: RunPlan) -> dict | None:
+    """What the plan's records say of its warm start (``run["warm_start"]``), or None."""
+    return None if plan.start is None else plan.start.described()["warm_start"]
+
+
+def _name(landscape_config: dict, config: dict, seed: int, warm: dict | None = None) -> str:
     parts = [_file_safe(landscape_config["name"]), config["name"]]
     if config.get("sigma") is not None:
         parts.append(f"sigma{config['sigma']:g}")
@@ -83,7 +89,8 @@ def _name(landscape_config: dict, config: dict, seed: int) -> str:
         parts.append(f"lr{config['learning_rate']:g}")
     if config.get("momentum"):
         parts.append(f"momentum{config['momentum']:g}")
-    described = json.dumps([landscape_config, config], sort_keys=True)
+    # A warm start's file is part of what was run (a cold run's name is what it always was).
+    described = json.dumps([landscape_config, config] + ([warm["sha256"]] if warm else []), sort_keys=True)
     parts.append(hashlib.sha256(described.encode()).hexdigest()[:6])
     return "_".join(parts + [f"seed{seed}"])
 
@@ -107,7 +114,10 @@ def finished_seeds(plan: RunPlan, landscape) -> set[int]:
             record = RunRecord.load(path)
         except RecordError:
             continue
-        if record.landscape["name"] == name and all(record.optimizer.get(k) == v for k, v in wanted.items()):
+        # The same start: cold both, or warm from the same file's contents.
+        same_start = (record.run.get("warm_start") or {}).get("sha256") == getattr(plan.start, "sha256", None)
+        if record.landscape["name"] == name and same_start and all(record.optimizer.get(k) == v
+                                                                    for k, v in wanted.items()):
             done.add(record.seed)
     return done
 
@@ -177,8 +187,8 @@ def execute(plan: RunPlan, seeds: list[int], backend, on_record: Callable[[RunRe
         return
     if fusable(landscape, plan.optimizer, backend):
         with reporter.fused(seeds):
-            records = optimizers.run_fused(plan.optimizer, landscape, plan.iterations,
-                                           seeds=seeds, population_every=plan.population_every,
+            records = optimizers.run_fused(plan.optimizer, landscape, plan.iterations, seeds=seeds,
+                                           starts=plan.start, population_every=plan.population_every,
                                            mean_every=plan.mean_every)
         _keep(plan, records, on_record, log)
         return
@@ -200,7 +210,7 @@ def _one_run(plan: RunPlan, landscape, seed: int, backend, reporter: Reporter, s
 
     common = {"seed": seed, "mean_every": plan.mean_every, "progress": reporter.seed(seed),
               "watch": watching(reporter.watch(seed), stream), "checkpoint": checkpoint_path(plan, seed),
-              "checkpoint_every": plan.checkpoint_every}
+              "checkpoint_every": plan.checkpoint_every, "start": plan.start}
     if trains_policy(plan.optimizer):
         return optimizers.train(plan.optimizer, landscape, plan.iterations, **common)
     return optimizers.run(plan.optimizer, landscape, plan.iterations, population_every=plan.population_every,
@@ -212,8 +222,8 @@ def _trained_on_ray(plan: RunPlan, landscape, seeds, backend, on_record, log) ->
     whole run), to the records a local run writes."""
     from sigmascope.optimizers.policy_gradient.on_ray import train_seeds
 
-    _keep(plan, train_seeds(backend, plan.optimizer, landscape, plan.iterations, seeds, mean_every=plan.mean_every),
-          on_record, log)
+    _keep(plan, train_seeds(backend, plan.optimizer, landscape, plan.iterations, seeds, mean_every=plan.mean_every,
+                            start=plan.start), on_record, log)
 
 
 def _keep(plan: RunPlan, records, on_record, log) -> None:

@@ -45,6 +45,7 @@ import numpy as np
 
 from sigmascope.landscapes.base import Episodic, Landscape, SteppedInJax
 from sigmascope.optimizers import checkpoint as checkpoints
+from sigmascope.optimizers import warm_start
 from sigmascope.optimizers.base import OptimizerError
 from sigmascope.optimizers.loop import Checkpointer, Iteration, StopRule
 from sigmascope.optimizers.policy_gradient.methods import ENVIRONMENTS, PolicyGradient, method
@@ -87,7 +88,10 @@ def train(trainer: str | PolicyGradient, landscape: Landscape, iterations: int, 
           checkpoint_every: int = 20) -> RunRecord:
     """``iterations`` updates of ``trainer`` (``methods.TRPO()`` or ``PPO()``, or "trpo" or "ppo"
     with ``settings``, its ``TRPOSettings`` or ``PPOSettings``, and ``environments``; baselines'
-    MuJoCo defaults by default) from ``start`` (default: the landscape's start).
+    MuJoCo defaults by default) from ``start`` (default: the landscape's start): the policy's mean
+    network starts there, its log-std (not a part of theta) at 0 whatever the start. ``start``
+    may be a file or a ``warm_start.WarmStart``, a policy trained elsewhere: the record then says
+    it was warm-started, and from what.
 
     ``stop_at``, ``stop_patience``, ``mean_every``, ``progress`` and ``watch`` are as for
     ``optimizers.run``: the first iteration t >= 1 after ``stop_patience`` means in a row scored
@@ -102,6 +106,7 @@ def train(trainer: str | PolicyGradient, landscape: Landscape, iterations: int, 
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise OptimizerError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
     rollouts = rollouts_for(landscape, chosen.environments)
+    start, warm = warm_start.resolved(start, landscape.dimension)
     theta0 = start_point(landscape, start, jnp)
     optimizer_key, eval_key, _ = run_keys(seed)
     saver = None
@@ -116,8 +121,9 @@ def train(trainer: str | PolicyGradient, landscape: Landscape, iterations: int, 
     log_std = run.trainer.params.get("log_std")
     return run_record(
         landscape, optimizer_config(chosen, landscape, iterations, {}), seed,
-        run.recorder.arrays(run.trainer.theta, len(run.env_steps)), final, run.expected_fitness(),
-        runner="policy-gradient", wall_time="measured per iteration", env_steps=list(run.env_steps),
+        {**run.recorder.arrays(run.trainer.theta, len(run.env_steps)), **warm_start.record_arrays(warm)}, final,
+        run.expected_fitness(), runner="policy-gradient", wall_time="measured per iteration",
+        env_steps=list(run.env_steps), **warm_start.record_run(warm),
         log_std=None if log_std is None else np.asarray(log_std).tolist(),
         **({"resumed_at": run.first} if run.first else {}),
         **({"stop_at": float(stop_at), "stopped_early": run.reached} if stop_at is not None else {}),

@@ -42,6 +42,7 @@ from sigmascope.commands.common import (
 )
 from sigmascope.commands.run_common import (
     RUN_FILE,
+    START_FILE,
     chosen_seeds,
     open_outputs,
     read_run_file,
@@ -64,6 +65,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--optimizer", help="optimizer name (see `sigmascope list`; trpo and ppo train on episodic "
                                             "landscapes); required unless --resume")
     parser.add_argument("--iterations", type=positive_int, default=1000, help="iterations (default 1000)")
+    parser.add_argument("--theta", type=Path, metavar="FILE",
+                        help="warm start: every seed starts from this policy trained elsewhere (a .npy vector of the "
+                             "landscape's dimension, an .npz holding theta, or a run record's final mean): an ES's "
+                             "first mean (CMA-ES's mean, the GA's first generation around it), trpo/ppo's policy mean "
+                             "network (their log-std starts at 0, as without --theta); the records name the file "
+                             "and its sha256 and keep theta, and --resume starts from the same theta")
+    parser.set_defaults(theta_sha256=None)  # the --theta file's, kept in run.json
     hyperparameters.add_flags(parser, hyperparameters.flags())
     parser.add_argument("--population-every", type=int, default=0, metavar="K",
                         help="keep the population of every K-th iteration in the record (0: none)")
@@ -101,7 +109,7 @@ def _resumed(args):
         if not args.landscape or not args.optimizer or args.out is None:
             raise UsageError("run needs --landscape, --optimizer and --out (or --resume DIR)")
         return args
-    given = [flag for flag in ("--landscape", "--landscape-args", "--optimizer", "--out")
+    given = [flag for flag in ("--landscape", "--landscape-args", "--optimizer", "--out", "--theta")
              if getattr(args, flag[2:].replace("-", "_")) is not None]
     if given:
         raise UsageError(f"--resume takes the runs from {args.resume / RUN_FILE}; drop {', '.join(given)}")
@@ -134,8 +142,9 @@ def _check_trusted(spec, args) -> None:
                          f"code only when you name it: if you trust it, add --trust {spec}")
 
 
-def _plan(args):
-    """The run plan the (resumed) arguments describe, checked before any work."""
+def _plan(args, start=None):
+    """The run plan the (resumed) arguments describe, checked before any work; ``start``: its
+    warm start (``_warm_start``)."""
     from sigmascope import optimizers
     from sigmascope.orchestration import RunPlan
 
@@ -151,7 +160,7 @@ def _plan(args):
     return RunPlan(landscape=args.landscape, landscape_args=args.landscape_args, optimizer=optimizer,
                    seeds=tuple(seeds), iterations=args.iterations,
                    out=args.out, run_id=_run_id(run_arguments(args)), population_every=args.population_every,
-                   mean_every=args.mean_every, checkpoint_every=args.checkpoint_every)
+                   mean_every=args.mean_every, checkpoint_every=args.checkpoint_every, start=start)
 
 
 def _run_id(arguments: dict) -> str:
@@ -188,13 +197,11 @@ def _check_shared_out(args) -> None:
 
 def run(args) -> int:
     args = _resumed(args)
-    if args.resume is None:
-        _check_shared_out(args)
     if args.rerun is not None:
         check_output_file(args.rerun, flag="--rerun", example="runs.rrd")
     # A run refused once its folders are made (an optimizer that refuses the landscape midway)
     # leaves none of them behind, unless it wrote something to keep.
-    with removed_if_refused(args.out, (RUN_FILE,)), removed_if_refused(args.log):
+    with removed_if_refused(args.out, (RUN_FILE, START_FILE)), removed_if_refused(args.log):
         return _runs(args)
 
 
@@ -205,7 +212,10 @@ def _runs(args) -> int:
     from sigmascope.optimizers.run_setup import check_surrogates
 
     landscape = landscapes.get(args.landscape, args.landscape_args)
-    plan = _plan(args)
+    start = _warm_start(args, landscape.dimension)
+    if args.resume is None:
+        _check_shared_out(args)  # once the warm start's sha256 is known: it is part of the run
+    plan = _plan(args, start)
     check_surrogates(plan.optimizer, [landscape])
     hyperparameters.check_batch(plan.optimizer, landscape.dimension,
                                 f" (from {args.resume / RUN_FILE})" if args.resume else "")
@@ -213,7 +223,7 @@ def _runs(args) -> int:
         _check_trainable(args, plan, landscape)
     if args.view:
         _check_viewable(landscape)
-    log = open_outputs(args)
+    log = open_outputs(args, start)
     done = orchestration.finished_seeds(plan, landscape) if args.resume else set()
     todo = [seed for seed in plan.seeds if seed not in done]
     if done:
@@ -244,6 +254,28 @@ def _runs(args) -> int:
         # On the live view's port, so that the open page reconnects to it.
         return serve(view_runs([(str(r.seed), r) for r in records], host=args.view_host, port=live_port))
     return 0
+
+
+def _warm_start(args, dimension: int):
+    """The ``--theta`` warm start (``optimizers.warm_start.WarmStart``), or None: a fresh run's
+    read from its file (checked against the landscape's ``dimension`` before its data is read,
+    then for finite values), a resumed run's from the theta its first run kept in --out."""
+    from sigmascope.optimizers import warm_start
+
+    if args.theta is None:
+        return None
+    if args.resume is None:
+        start = warm_start.load(args.theta, dimension)
+        args.theta_sha256 = start.sha256
+        return start
+    from sigmascope.optimizers.point import load_point
+
+    kept = args.resume / START_FILE
+    if not kept.is_file():
+        raise UsageError(f"{args.resume / RUN_FILE} names the warm start {args.theta}, but {kept}, its theta, "
+                         "is missing")
+    theta, _ = load_point(kept, dimension)
+    return warm_start.WarmStart(theta, Path(args.theta).name, args.theta_sha256)
 
 
 def _criteria(stopped: dict) -> str:
@@ -294,7 +326,7 @@ def _run_live(args, plan, landscape, seeds, chosen, finished, log=None) -> int:
             live.begin(f"seed {seed}")
             stream = log.run(orchestration.planned_name(plan, landscape, seed)) if log is not None else None
             try:
-                record = optimizers.run(plan.optimizer, landscape, plan.iterations, seed=seed,
+                record = optimizers.run(plan.optimizer, landscape, plan.iterations, seed=seed, start=plan.start,
                                         population_every=plan.population_every, mean_every=plan.mean_every,
                                         watch=orchestration.watching(live, stream), backend=chosen)
             finally:

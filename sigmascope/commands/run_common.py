@@ -17,9 +17,10 @@ from pathlib import Path
 
 from sigmascope.commands import hyperparameters
 from sigmascope.commands.common import UsageError, check_writable
-from sigmascope.util.files import RefusedFile, parse_json, write_text
+from sigmascope.util.files import RefusedFile, parse_json, shared_mode, write_atomically, write_text
 
 RUN_FILE = "run.json"  # in --out: what `run --resume` needs to run the same runs again
+START_FILE = "start.npy"  # in --out: a warm start's theta (`run --theta`), which `run --resume` starts from
 RUN_FILE_CAP = 32 * 2**20  # bytes: a run.json of ours is a few kB (a million seeds, 7 MB)
 ALWAYS_SAVED = {"landscape", "optimizer", "iterations", "population_every", "mean_every", "seed", "seeds"}
 NEVER_NULL = {"landscape", "optimizer", "iterations", "population_every", "mean_every"}  # they have defaults
@@ -31,12 +32,14 @@ def resumable() -> list[str]:
     """The arguments run.json keeps: what the runs are, not how they are run."""
     declared = [flag.dest for flag in hyperparameters.flags().values()]
     return ["landscape", "landscape_args", "optimizer", *declared, "iterations", "population_every", "mean_every",
-            "seed", "seeds"]
+            "seed", "seeds", "theta", "theta_sha256"]
 
 
 def run_arguments(args) -> dict:
-    """The values of ``resumable()`` in ``args``: run.json's content, and what a run's id is made of."""
-    return {key: getattr(args, key) for key in resumable()}
+    """The values of ``resumable()`` in ``args``: run.json's content, and what a run's id is made of
+    (a warm start by its file's name and sha256; the theta itself is kept in ``START_FILE``)."""
+    return {key: str(value) if isinstance(value, Path) else value
+            for key, value in ((key, getattr(args, key)) for key in resumable())}
 
 
 def read_run_file(folder: Path, flags: dict[str, argparse.Action]) -> dict:
@@ -61,19 +64,23 @@ def read_run_file(folder: Path, flags: dict[str, argparse.Action]) -> dict:
     checked = {}
     for key in resumable():
         try:
-            checked[key] = saved_value(key, saved.get(key), flags[key])
+            checked[key] = saved_value(key, saved.get(key), flags.get(key))
         except ValueError as error:
             raise UsageError(f"{path}: {key}: {error}") from None
     if checked["seed"] is not None and checked["seeds"] is not None:
         raise UsageError(f"{path}: seed and seeds: one or the other, as --seed and --seeds")
+    if (checked["theta"] is None) != (checked["theta_sha256"] is None):
+        raise UsageError(f"{path}: theta and theta_sha256: both (a warm start) or neither")
     return checked
 
 
-def saved_value(key: str, value, action: argparse.Action):
+def saved_value(key: str, value, action: argparse.Action | None):
     """run.json's ``value`` for ``key``, checked as its flag (``action``) checks the text it is
     given: its ``type`` applied to the value's text, its ``choices``; a switch is true or false,
     ``seeds`` a list of distinct integers in [0, 2^32), ``landscape_args`` an object. None (not
     given) where the flag has no default. ValueError saying what is wrong, in one line."""
+    if key in ("theta", "theta_sha256"):  # theta_sha256 has no flag: run --theta computes it
+        return None if value is None else _warm_start_value(key, value)
     flag = action.option_strings[0] if action.option_strings else key
     if value is None:
         if key in NEVER_NULL:
@@ -81,6 +88,7 @@ def saved_value(key: str, value, action: argparse.Action):
         return None
     if key == "seeds":
         return _seeds(value)
+
     if key == "landscape_args":
         if not isinstance(value, dict):
             raise ValueError(f"must be a JSON object (of keyword arguments) or null, got {_shown(value)}")
@@ -101,6 +109,16 @@ def saved_value(key: str, value, action: argparse.Action):
         raise ValueError(f"must be an integer in [0, 2^32), got {value}")
     if key == "population_every" and value < 0:
         raise ValueError(f"must be >= 0, got {value}")
+    return value
+
+
+def _warm_start_value(key: str, value) -> str:
+    """A warm start's file name as given (``theta``) or its sha256 in hex (``theta_sha256``)."""
+    if key == "theta":
+        if not isinstance(value, str) or not value or len(value) > LONGEST_VALUE or not value.isprintable():
+            raise ValueError(f"must be the file name --theta was given, got {_shown(value)}")
+    elif not isinstance(value, str) or len(value) != 64 or value.strip("0123456789abcdef"):
+        raise ValueError(f"must be a sha256 digest (64 hex digits), got {_shown(value)}")
     return value
 
 
@@ -150,11 +168,17 @@ def open_log(folder: Path | None):
         raise UsageError(f"cannot write to --log {folder}: {error.strerror or error}") from None
 
 
-def open_outputs(args):
-    """Once every check has passed: ``--out`` made writable, ``--log`` opened, run.json written.
-    The ``--log`` writer, or None."""
+def open_outputs(args, start=None):
+    """Once every check has passed: ``--out`` made writable, ``--log`` opened, run.json written,
+    and ``start`` (a fresh run's ``warm_start.WarmStart``) as ``START_FILE``. The ``--log``
+    writer, or None."""
     check_writable(args.out)
     log = open_log(args.log)
+    if start is not None and args.resume is None:
+        import numpy as np
+
+        write_atomically(args.out / START_FILE, lambda handle: np.save(handle, start.theta, allow_pickle=False),
+                         mode=shared_mode())
     write_text(args.out / RUN_FILE, json.dumps(run_arguments(args), indent=1))
     return log
 
