@@ -5,7 +5,9 @@ from the ones it was trained in (the question of sim-to-real transfer; Kurenkov 
 A dynamics study of one policy, for factors f with ranges [low_f, high_f]
 (``landscapes.mujoco.dynamics.FACTORS``):
 
-- the nominal return: the mean over E episodes in the nominal world;
+- the nominal return: the mean over E episodes in the nominal world (what the score divides
+  by, as Lehman's divides by the fitness), and their median (what compares with the sweeps'
+  and the randomized medians);
 - a sweep per factor: f at K evenly spaced values of its range (the delay at each whole
   number of control steps in it, at most K), every other factor nominal, E episodes each.
   Every point uses the same E episode seeds (common random numbers: the reset noise of
@@ -93,6 +95,10 @@ class DynamicsStudy:
     def nominal(self) -> float:
         return float(np.mean(self.nominal_returns))
 
+    @property
+    def nominal_median(self) -> float:
+        return float(np.median(self.nominal_returns))
+
 
 def sweep_values(name: str, low: float, high: float, points: int) -> np.ndarray:
     """The values a sweep takes: K evenly spaced, or each whole number for the delay (at most K)."""
@@ -157,7 +163,7 @@ def dynamics_studies(landscape: Landscape, thetas: Sequence, factors: dict[str, 
     task = landscape.task
     if not hasattr(task, "world_returns"):
         raise RobustnessError(f"{landscape.name!r} has no world to perturb: dynamics perturbations need a MuJoCo "
-                              "task (pendulum-swingup*, humanoid, humanoid-200)")
+                              f"task: pendulum-swingup*, humanoid, humanoid-200, or {gym_mujoco_tasks()}")
     if not factors:
         raise RobustnessError("give at least one dynamics factor")
     if points < 1 or episodes < 1:
@@ -166,6 +172,23 @@ def dynamics_studies(landscape: Landscape, thetas: Sequence, factors: dict[str, 
     thetas = [np.asarray(theta, dtype=float) for theta in thetas]
     returns = _evaluate(landscape, thetas, plan)
     return [_study(landscape, plan, factors, episodes, seed, row) for row in returns]
+
+
+def gym_mujoco_tasks() -> str:
+    """gymnasium's MuJoCo environments as ``gym:`` specs, the newest version of each, read from
+    its registry (no environment is made); a hint at them when gymnasium is not installed."""
+    try:
+        from gymnasium.envs.registration import registry
+    except ImportError:
+        return "a gym: MuJoCo environment (gym:Hopper-v5, ...; the gym and mujoco extras)"
+    newest: dict[str, tuple[int, str]] = {}
+    for env_id, spec in registry.items():
+        if isinstance(spec.entry_point, str) and spec.entry_point.startswith("gymnasium.envs.mujoco"):
+            version = spec.version if spec.version is not None else -1
+            if version >= newest.get(spec.name, (-2, ""))[0]:
+                newest[spec.name] = (version, env_id)
+    return ", ".join(f"gym:{env_id}" for _, env_id in sorted(newest.values(), key=lambda v: v[1])) or \
+        "a gym: MuJoCo environment"
 
 
 def _evaluate(landscape: Landscape, thetas: list[np.ndarray], plan: StudyPlan) -> np.ndarray:
@@ -198,7 +221,8 @@ def _study(landscape, plan: StudyPlan, factors, episodes: int, seed: int, return
 
 def dynamics_score(study: DynamicsStudy, baseline: float | None = None) -> dict:
     """Every number ``sigmascope robustness --dynamics`` shows for one study: the score and its
-    note, the nominal and randomized medians and quantiles, and per sweep point the median,
+    note, the nominal mean (``unperturbed``, the score's) and median, the randomized median and
+    quantiles, and per sweep point the median,
     quartiles and relative score (None where the score is undefined)."""
     score, note = robustness_score(study.randomized, study.nominal, baseline)
     reference = 0.0 if baseline is None else float(baseline)
@@ -215,7 +239,8 @@ def dynamics_score(study: DynamicsStudy, baseline: float | None = None) -> dict:
                         "relative": [relative(m) for m in medians]}
     return {
         "score": score, "note": note, "baseline": reference,
-        "unperturbed": study.nominal, "median": float(np.median(study.randomized)),
+        "unperturbed": study.nominal, "nominal_median": study.nominal_median,
+        "median": float(np.median(study.randomized)),
         "quantiles": {f"{q:g}": float(np.quantile(study.randomized, q)) for q in QUANTILES},
         "factors": {name: list(span_) for name, span_ in study.factors.items()},
         "points": max(len(v) for v, _ in study.sweeps.values()), "episodes": study.episodes,

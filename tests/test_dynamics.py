@@ -277,3 +277,60 @@ def test_a_gymnasium_mujoco_environment_in_other_worlds_gives_a_plain_loops_retu
     assert not hasattr(cartpole.task, "world_returns")  # robustness.dynamics refuses it by name
     with pytest.raises(landscapes.LandscapeError, match="no MuJoCo environment"):
         cartpole.task.task.episodes(np.zeros((1, cartpole.dimension)), [0], worlds=[World()])
+
+
+def test_friction_is_refused_where_no_two_geoms_can_collide(tmp_path, capsys):
+    """InvertedPendulum-v5's geoms have contype 0 (conaffinity 1): no pair passes MuJoCo's bitmask
+    test, contacts on or not, and no joint has dry friction, so a friction sweep would be flat."""
+    from sigmascope.cli import main
+    from sigmascope.landscapes.mujoco.dynamics import can_collide
+
+    pendulum_model = gymnasium.make("InvertedPendulum-v5").unwrapped.model
+    assert not pendulum_model.opt.disableflags & 16 and not pendulum_model.geom_contype.any()
+    assert not can_collide(pendulum_model)
+    assert can_collide(gymnasium.make("Hopper-v5").unwrapped.model)  # its foot touches the floor
+    for affinity, collide in ((1, False), (2, True), (3, True)):
+        model = mujoco.MjModel.from_xml_string(
+            "<mujoco><worldbody><geom type='plane' size='1 1 .1' contype='2' conaffinity='0'/><body><freejoint/>"
+            f"<geom type='box' size='.1 .1 .1' contype='0' conaffinity='{affinity}'/></body></worldbody></mujoco>")
+        assert can_collide(model) == collide, affinity
+    np.save(tmp_path / "policy.npy", np.zeros(landscapes.get("gym:InvertedPendulum-v5").dimension))
+    code = main(["robustness", "--landscape", "gym:InvertedPendulum-v5", "--theta", str(tmp_path / "policy.npy"),
+                 "--dynamics", "friction", "--points", "2", "--episodes", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "'friction' changes nothing" in err[0] and "no two of its geoms can collide" in err[0]
+
+
+def test_the_error_for_a_task_without_a_world_lists_the_gym_mujoco_environments():
+    from sigmascope.robustness.perturb import RobustnessError
+
+    cartpole = landscapes.get("gym:CartPole-v1")
+    with pytest.raises(RobustnessError) as raised:
+        dynamics_studies(cartpole, [np.asarray(cartpole.start)], {"mass": (0.5, 1.5)}, points=2, episodes=1)
+    mujoco_ids = sorted(spec.id for spec in gymnasium.envs.registry.values()
+                        if str(spec.entry_point).startswith("gymnasium.envs.mujoco") and spec.version == 5)
+    assert len(mujoco_ids) >= 10
+    for env_id in mujoco_ids:  # the v5 ones: each environment's newest version
+        assert f"gym:{env_id}" in str(raised.value)
+    assert "gym:Hopper-v4" not in str(raised.value) and "humanoid-200" in str(raised.value)
+
+
+def test_the_nominal_return_is_printed_as_the_median_of_its_episodes(tmp_path, capsys):
+    """The command prints the nominal median beside the sweeps' medians, and the mean the score
+    divides by, labelled; with noise the two differ."""
+    from sigmascope.cli import main
+
+    landscape = landscapes.get("gym:Hopper-v5", {"episode_steps": 30})
+    theta = 0.3 * np.random.default_rng(1).standard_normal(landscape.dimension)
+    np.save(tmp_path / "policy.npy", theta)
+    argv = ["robustness", "--landscape", "gym:Hopper-v5", "--landscape-args", '{"episode_steps": 30}', "--theta",
+            str(tmp_path / "policy.npy"), "--dynamics", "obs_noise=0.1:0.2", "--points", "2", "--episodes", "5",
+            "--out", str(tmp_path / "dynamics.json")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    entry = json.loads((tmp_path / "dynamics.json").read_text())
+    study = dynamics_studies(landscape, [theta], {"obs_noise": (0.1, 0.2)}, points=2, episodes=5)[0]
+    assert entry["nominal_median"] == pytest.approx(float(np.median(study.nominal_returns)))
+    assert entry["unperturbed"] == pytest.approx(float(np.mean(study.nominal_returns)))
+    assert f"nominal median {entry['nominal_median']:.6g} (mean {entry['unperturbed']:.6g}, the score's)" in out

@@ -111,9 +111,8 @@ def check_factors(model, names) -> None:
     unknown = [name for name in names if name not in FACTORS]
     if unknown:
         raise ValueError(f"unknown dynamics factor {unknown[0]!r}; the factors are {', '.join(FACTORS)}")
-    contact = not model.opt.disableflags & 16  # mjDSBL_CONTACT
     has = {
-        "friction": (contact and model.ngeom > 0 and np.any(model.geom_friction)) or np.any(model.dof_frictionloss),
+        "friction": (can_collide(model) and np.any(model.geom_friction)) or np.any(model.dof_frictionloss),
         "damping": np.any(model.dof_damping),
         "gain": model.nu > 0 and np.any(model.actuator_gear),
         "action_noise": model.nu > 0,
@@ -121,8 +120,29 @@ def check_factors(model, names) -> None:
     }
     for name in names:
         if not has.get(name, True):
-            raise ValueError(f"the factor {name!r} changes nothing in this task's model "
-                             f"({FACTORS[name].meaning}: there is none)")
+            why = ("no two of its geoms can collide (contacts off, or every geom's contype/conaffinity excludes "
+                   "every other's) and no joint has dry friction") if name == "friction" else \
+                f"{FACTORS[name].meaning}: there is none"
+            raise ValueError(f"the factor {name!r} changes nothing in this task's model ({why})")
+
+
+def can_collide(model) -> bool:
+    """Whether any two geoms of ``model`` can touch, so that contact friction matters: MuJoCo's
+    contact flag on, and an explicit ``<pair>`` or two geoms of different (welded) bodies passing
+    its bitmask test (contype_i & conaffinity_j or contype_j & conaffinity_i nonzero; MuJoCo
+    documentation, "Collision detection"). The parent-child filter is not modelled: a model it
+    alone keeps apart counts as colliding, so a factor is never refused that might matter."""
+    if model.opt.disableflags & 16 or model.ngeom < 2:  # mjDSBL_CONTACT
+        return False
+    if model.npair > 0:
+        return True
+    weld = model.body_weldid[model.geom_bodyid]
+    contype, conaffinity = np.asarray(model.geom_contype, np.int64), np.asarray(model.geom_conaffinity, np.int64)
+    for bit in range(32):  # a pair needs one bit set in one's contype and the other's conaffinity
+        left, right = set(weld[(contype >> bit) & 1 == 1].tolist()), set(weld[(conaffinity >> bit) & 1 == 1].tolist())
+        if left and right and not (len(left | right) == 1):
+            return True
+    return False
 
 
 def changed_factors(worlds) -> list[str]:
