@@ -327,15 +327,16 @@ def _constants(landscape: _GymLandscape) -> dict:
 
 def _spec(env_id: str):
     """The registered spec of ``env_id`` (``module:`` ids import their module first, as
-    ``gymnasium.make`` does), or a one-line ``LandscapeError`` naming it."""
-    import importlib
-
+    ``gymnasium.make`` does, looked for in the app folder first: ``trusted.import_user_module``),
+    or a one-line ``LandscapeError`` naming it."""
     import gymnasium
+
+    from sigmascope.landscapes.trusted import import_user_module
 
     module, _, registered = env_id.rpartition(":")
     try:
         if module:
-            importlib.import_module(module)
+            import_user_module(module, f"gym:{env_id}")
         return gymnasium.spec(registered)
     except (gymnasium.error.Error, ImportError) as error:
         reason = (str(error).splitlines() or [type(error).__name__])[0]

@@ -54,9 +54,47 @@ def _command_named(argv: list[str]) -> str:
     return next((word for word in argv if not word.startswith("-")), "")
 
 
+def _value_of(argv: list[str], flag: str) -> str | None:
+    """The value of ``flag`` in an argument list (``--flag V`` or ``--flag=V``), before parsing."""
+    for index, word in enumerate(argv):
+        if word == flag and index + 1 < len(argv):
+            return argv[index + 1]
+        if word.startswith(flag + "="):
+            return word[len(flag) + 1:]
+    return None
+
+
+def _load_named_plugin(argv: list[str]) -> None:
+    """The installed package's optimizer a ``run`` names (``--optimizer NAME``, or the run.json of
+    ``--resume DIR``), loaded before the parser is built, so that its own hyperparameters have
+    flags and its run.json's keys are known; nothing for a built-in name. A plug-in that does
+    not load is left to the run, which says so in one line."""
+    name = _value_of(argv, "--optimizer")
+    resume = _value_of(argv, "--resume")
+    if name is None and resume is not None:
+        import json
+
+        from sigmascope.commands.run_common import RUN_FILE, RUN_FILE_CAP
+
+        try:  # the run file's own reading, checked, comes later: here only its optimizer's name
+            with (Path(resume) / RUN_FILE).open("rb") as handle:
+                name = json.loads(handle.read(RUN_FILE_CAP + 1)).get("optimizer")
+        except (OSError, ValueError, AttributeError, RecursionError):
+            return
+    if not isinstance(name, str):
+        return
+    from sigmascope.optimizers import registry
+
+    if name not in registry.CATALOG and name not in registry.ALIASES and name in registry.plugin_names():
+        with contextlib.suppress(registry.PluginError):
+            registry.resolve(name)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     named = _command_named(argv)
+    if named == "run":
+        _load_named_plugin(argv)
     args = build_parser(only=named if named in COMMANDS else "").parse_args(argv)
     try:
         from sigmascope.util.extras import require
@@ -64,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
         for extra in COMMANDS[args.command].extras(args):  # before any work, not after it
             require(extra)
         _configure_jax()
-        code = COMMANDS[args.command].run(args)
+        with _app_dir(args):
+            code = COMMANDS[args.command].run(args)
         sys.stdout.flush()  # a closed pipe shows here, inside the handlers, not at exit
         return code
     except KeyboardInterrupt:
@@ -79,6 +118,16 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"sigmascope: error: {error}", file=sys.stderr)
         return code
+
+
+def _app_dir(args):
+    """--app-dir for the command (where a module:attribute's module is looked for first,
+    ``landscapes.trusted``), and the folder before it again after it."""
+    if not hasattr(args, "app_dir"):  # a command that takes no landscape spec
+        return contextlib.nullcontext()
+    from sigmascope.landscapes.trusted import looked_up_in
+
+    return looked_up_in(args.app_dir)
 
 
 def run(argv: list[str] | None = None) -> int:
@@ -133,7 +182,7 @@ USER_ERRORS = {
     "sigmascope.optimizers.records": "RecordError", "sigmascope.landscapes.base": "LandscapeError",
     "sigmascope.robustness.perturb": "RobustnessError", "sigmascope.robustness.report": "ReportError",
     "sigmascope.viewer.rerun_log": "RerunError", "sigmascope.viewer.server": "ViewerError",
-    "sigmascope.hardware.errors": "RigError",
+    "sigmascope.hardware.errors": "RigError", "sigmascope.optimizers.registry": "PluginError",
 }
 
 

@@ -10,6 +10,9 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+# Printing for people: here too, where every command has imported it from.
+from sigmascope.commands.printing import console, point, progress_bars, share  # noqa: F401
+
 
 class UsageError(Exception):
     """Bad usage detected after argument parsing; exits 2."""
@@ -168,17 +171,29 @@ def landscape_arguments(text: str) -> dict:
 def add_landscape_flags(parser, required: str = "") -> None:
     parser.add_argument("--landscape", metavar="SPEC",
                         help="a built-in name (see `sigmascope list`), module:attribute (a Landscape or a function "
-                             "returning one), gym:ENV_ID, jax:ENV_ID (classic control in JAX), or an installed "
-                             "package's landscape" + required)
+                             "returning one; its module is looked for in --app-dir first, then on the Python path), "
+                             "gym:ENV_ID, jax:ENV_ID (classic control in JAX), or an installed package's landscape"
+                             + required)
     parser.add_argument("--landscape-args", type=landscape_arguments, metavar="JSON",
                         help="keyword arguments of a module:attribute or gym: landscape, as a JSON object")
 
 
 def add_trust_flag(parser) -> None:
-    """--trust: the code a file may name (a record never makes sigmascope import code on its own word)."""
+    """--trust: the code a file may name (a record never makes sigmascope import code on its own word),
+    and --app-dir: where that code, and a --landscape module:attribute, is looked for first."""
     parser.add_argument("--trust", action="append", default=[], metavar="MODULE:ATTR",
                         help="import this module:attribute (or gym:module:ENV_ID) landscape when a record or run.json "
                              "names it; without it, files that name code to import are refused (repeatable)")
+    parser.add_argument("--app-dir", type=app_folder, default=None, metavar="DIR",
+                        help="look for the module of a module:attribute (or gym:module:ENV_ID) landscape in DIR "
+                             "first, then on the Python path, as uvicorn does (default: the current folder)")
+
+
+def app_folder(text: str) -> Path:
+    """--app-dir: a folder that is there, made absolute."""
+    if not Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is not a folder")
+    return Path(text).resolve()
 
 
 def trust_named(args) -> None:
@@ -364,36 +379,3 @@ def serve(viewer) -> int:
         return 0
     finally:
         viewer.close()
-
-
-# -- for people ---------------------------------------------------------------------------------
-
-
-def point(values) -> str:
-    """A parameter vector for humans: all of a 2-D point, a summary of a policy's weights."""
-    import numpy as np
-
-    values = np.asarray(values, dtype=float)
-    if values.size <= 4:
-        return "(" + ", ".join(f"{v:.4f}" for v in values) + ")"
-    shown = ", ".join(f"{v:.4f}" for v in values[:3])
-    return f"({shown}, ... {values.size} values, norm {np.linalg.norm(values):.4f})"
-
-
-def share(value) -> str:
-    return "undefined" if value is None else f"{100 * value:.1f} %"
-
-
-def console():
-    from rich.console import Console
-
-    return Console(highlight=False)
-
-
-def progress_bars(console):
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-    return Progress(
-        TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-        TimeRemainingColumn(), console=console,
-    )

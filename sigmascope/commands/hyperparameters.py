@@ -75,7 +75,8 @@ def _defaults(defaults: dict[str, object], kind: str) -> str:
 
 
 def _kind(field: dataclasses.Field) -> str:
-    annotation = str(field.type).replace(" ", "")
+    # A string under ``from __future__ import annotations``, else the type itself (a plug-in's).
+    annotation = str(getattr(field.type, "__name__", field.type)).replace(" ", "")
     if annotation in ("float", "float|None"):
         return "float"
     if annotation in ("int", "int|None"):
