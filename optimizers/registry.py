@@ -19,6 +19,7 @@ does not load is one ``PluginError`` naming its package, which leaves the others
 from __future__ import annotations
 
 import importlib
+import sys
 from importlib import metadata
 
 from sigmascope.util.names import UnknownNameError
@@ -144,9 +145,9 @@ def _plugin(name: str):
         reason = (str(error).splitlines() or [""])[0]
         raise PluginError(f"the optimizer {name!r} of {_package(point)} does not load ({point.value}): "
                           f"{type(error).__name__}: {reason}") from None
-    from sigmascope.optimizers.base import Optimizer
-
-    if not (isinstance(cls, type) and issubclass(cls, Optimizer)):
+    # An Optimizer subclass has imported the base; not importing it here keeps base -> registry one way.
+    base = sys.modules.get("sigmascope.optimizers.base")
+    if not (isinstance(cls, type) and base is not None and issubclass(cls, base.Optimizer)):
         raise PluginError(f"the optimizer {name!r} of {_package(point)} names {point.value}, which is not an "
                           "Optimizer subclass (sigmascope.optimizers.base.Optimizer)")
     if getattr(cls, "name", None) != name:

@@ -4,8 +4,9 @@
 The packages are prebuilt and installed the way a site-packages holds them, a ``*.dist-info``
 folder with ``entry_points.txt`` beside the code (``tests/data/optimizer_plugins``), on the
 ``PYTHONPATH`` of a subprocess: no network, no build. ``sigmascope-es-plugin`` brings the
-(1+lambda)-ES of docs/extending.md; ``sigmascope-broken-plugin`` one that does not import and one
-that tries to take the built-in name ``openai-es``."""
+(1+lambda)-ES of docs/extending.md; ``sigmascope-broken-plugin`` one that does not import,
+one that names a class that is not an optimizer and one that tries to take the built-in name
+``openai-es``."""
 
 import os
 import subprocess
@@ -43,10 +44,11 @@ def test_list_shows_the_plugin_and_one_line_per_plugin_that_cannot_be_used(tmp_p
     assert section.split()[:1] == ["one-plus-lambda"] and "Beyer & Schwefel 2002" in section
     assert "openai-es" in listed.stdout.split("optimizers:\n")[1]  # the built-ins are all still there
     warnings = listed.stderr.splitlines()
-    assert len(warnings) == 2 and "Traceback" not in listed.stderr, listed.stderr
+    assert len(warnings) == 3 and "Traceback" not in listed.stderr, listed.stderr
     assert all("sigmascope-broken-plugin 1.0" in line for line in warnings)
     assert "'broken-es'" in warnings[0] and "torch-es" in warnings[0]
-    assert "'openai-es'" in warnings[1] and "built-in" in warnings[1]
+    assert "'not-an-optimizer'" in warnings[1] and "not an Optimizer subclass" in warnings[1]
+    assert "'openai-es'" in warnings[2] and "built-in" in warnings[2]
 
 
 def test_run_makes_the_record_the_python_api_makes(installed, tmp_path):
@@ -75,7 +77,8 @@ def test_entry_points_are_read_only_when_asked_for_and_never_shadow_a_built_in(i
                            cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(PLUGINS)})
     assert quiet.returncode == 0, quiet.stderr
     assert quiet.stdout.split("\n")[:2] == ["[]", "['sigmascope_es_plugin']"]  # built-ins read no entry point
-    assert registry.plugin_names() == ["broken-es", "one-plus-lambda"]  # openai-es is not theirs to take
+    # openai-es is not theirs to take
+    assert registry.plugin_names() == ["broken-es", "not-an-optimizer", "one-plus-lambda"]
     assert registry.resolve("openai-es") is optimizers.OpenES and "openai-es" not in registry.plugin_names()
     assert registry.resolve("one-plus-lambda").name == "one-plus-lambda"
     assert "one-plus-lambda" in registry.OPTIMIZERS  # loaded: its flags are generated with the built-ins'
