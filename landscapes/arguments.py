@@ -86,6 +86,7 @@ JAX_ARGUMENTS = SHARED + (
 KINDS: dict[str, tuple[tuple[Argument, ...], str]] = {
     "gym:": (GYM_ARGUMENTS, "gym:ENV_ID, any gymnasium environment with a Box observation space"),
     "jax:": (JAX_ARGUMENTS, "jax:ENV_ID, gymnasium's classic control written in JAX"),
+    "gymnax:": (JAX_ARGUMENTS, "gymnax:ENV_ID, gymnax's classic control (the gymnax extra), as jax:ENV_ID"),
 }
 
 
@@ -145,20 +146,3 @@ def markdown(kind: str) -> str:
              for a in KINDS[kind][0]]
     return "\n".join(rows)
 
-
-def spec_lines(spec: str) -> list[str]:
-    """``sigmascope list SPEC``: what ``spec`` is and the arguments it takes. Imports nothing the
-    spec names: a ``module:attribute``'s arguments are its own function's."""
-    from sigmascope.landscapes import registry
-    from sigmascope.landscapes.references import entry_point_names
-
-    kind = kind_of(spec)
-    if kind is not None:
-        return lines(kind)
-    if spec in registry.names():
-        return [f"{spec}: {registry.describe(spec)}  [{', '.join(sorted(registry.tags(spec)))}]",
-                "  takes no arguments (its variants are landscapes of their own names: sigmascope list)"]
-    if ":" in spec or spec in entry_point_names():
-        return [f"{spec}: your own landscape; --landscape-args JSON are the keyword arguments of the function it "
-                "names (sigmascope imports no code to list them)"]
-    raise registry.UnknownNameError("landscape", spec, registry.names() + list(KINDS) + entry_point_names())

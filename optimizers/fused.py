@@ -47,6 +47,7 @@ def run_fused(
     population_every: int = 0,
     dtype=None,
     mean_every: int = 1,
+    progress=None,
     **swept,
 ) -> list[RunRecord]:
     """Many runs of one optimizer as one compiled call; one run record per run.
@@ -57,7 +58,9 @@ def run_fused(
     starts every run from it, a warm start the records describe) and each swept hyperparameter, e.g.
     ``sigma=[0.16, 0.04, 0.002]``. ``dtype`` and ``mean_every`` are as for ``run``. Wall time
     of a fused run is measured for the whole call (compilation included) and recorded spread
-    evenly over its iterations and runs.
+    evenly over its iterations and runs. ``progress(done, total)``, if given, is called from
+    inside the compiled loop about ``PROGRESS_UPDATES`` times (every chunk of iterations, as
+    ask/tell runs call theirs each iteration); the records are the same with or without it.
     """
     check_budget(iterations, population_every, mean_every)
     if not optimizer.jittable:
@@ -91,12 +94,14 @@ def run_fused(
     sizes = [sum(1 for landscape in landscape_list if landscape is u) for u in unique]
     bounds = np.cumsum([0] + sizes)
     groups = tuple(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
-    compiled = _fused_program(optimizer, tuple(unique), groups, iterations, population_every, mean_every)
+    compiled = _fused_program(optimizer, tuple(unique), groups, iterations, population_every, mean_every, progress)
     began = time.perf_counter()
     outputs = compiled(theta0[order].astype(dtype), np.asarray(seed_list)[order],
                        {k: v[order] for k, v in swept_values.items()})
     unsorted = np.argsort(order)
     outputs = {k: np.asarray(v)[unsorted] for k, v in outputs.items()}
+    if progress is not None:
+        jax.effects_barrier()  # every progress callback has run before the call returns
     elapsed = time.perf_counter() - began
     own_values = [{k: values[i] for k, values in swept_lists.items()} for i in range(count)]  # as given, not rounded
     return [_record(optimizer, landscape_list[i], seed_list[i], own_values[i], iterations, outputs, i, elapsed, count,
@@ -142,7 +147,7 @@ def _record(optimizer, landscape, seed, swept, iterations, outputs, i, elapsed, 
     )
 
 
-def _fused_program(optimizer, unique, groups, iterations, population_every, mean_every):
+def _fused_program(optimizer, unique, groups, iterations, population_every, mean_every, progress=None):
     """The jitted function of (theta0, seeds, swept) for all runs, batched on axis 0.
 
     Runs arrive sorted by landscape; ``groups`` gives each landscape's slice of the batch, so
@@ -151,6 +156,8 @@ def _fused_program(optimizer, unique, groups, iterations, population_every, mean
     landscape exactly once: the mean is evaluated in the same batch as the candidates, the
     scan runs one extra step whose evaluation of the mean is the final fitness (its update is
     discarded), and kept populations go into a buffer in the carry rather than a second body.
+    ``progress``: a host callback every ceil(iterations / PROGRESS_UPDATES) steps, behind a
+    ``lax.cond`` on t alone (no value of the runs goes to the host, none comes back).
     """
     fitness_fns = [landscape.fitness_fn for landscape in unique]
     surrogate_fns = [landscape.surrogate_gradient for landscape in unique]
@@ -188,6 +195,8 @@ def _fused_program(optimizer, unique, groups, iterations, population_every, mean
                "evaluations": row.evaluations, "nonfinite": row.nonfinite}
         if mean_every == 1:
             out["mean"] = row.mean
+        if progress is not None:
+            _report(progress, iterations, t)
         return (states, buffer, means, final_mean), out
 
     def program(theta0, seeds, swept):
@@ -206,6 +215,21 @@ def _fused_program(optimizer, unique, groups, iterations, population_every, mean
         return _outputs(trace, buffer, means, final_mean, iterations, population_every, mean_every)
 
     return jax.jit(program)
+
+
+PROGRESS_UPDATES = 100  # host callbacks of a fused call's progress, at most: one per chunk of iterations
+
+
+def _report(progress, iterations: int, t) -> None:
+    """``progress(done, iterations)`` after step t of the scan when t ends a chunk (and at the
+    end), on the host; the other steps skip it (``lax.cond``)."""
+    every = -(-iterations // PROGRESS_UPDATES)  # ceil: at most PROGRESS_UPDATES chunks
+
+    def call(step) -> None:
+        progress(min(int(step) + 1, iterations), iterations)
+
+    jax.lax.cond(((t + 1) % every == 0) | (t >= iterations - 1), lambda: jax.debug.callback(call, t),
+                 lambda: None)
 
 
 def _kept_every(every: int, slots: int, iterations: int, t, buffers: tuple, values: tuple) -> tuple:

@@ -148,7 +148,8 @@ class Reporter:
     """What ``execute`` tells whoever watches (the command line draws bars); by default nothing."""
 
     def fused(self, seeds: list[int]):
-        """A context around the one compiled call of ``seeds``."""
+        """A context around the one compiled call of ``seeds``; what it gives (``as``) is the
+        call's ``progress(done, total)``, or None."""
         return contextlib.nullcontext()
 
     def seed(self, seed: int) -> Callable[[int, int], None] | None:
@@ -186,10 +187,10 @@ def execute(plan: RunPlan, seeds: list[int], backend, on_record: Callable[[RunRe
         _trained_on_ray(plan, landscape, seeds, backend, on_record, log)
         return
     if fusable(landscape, plan.optimizer, backend):
-        with reporter.fused(seeds):
+        with reporter.fused(seeds) as progress:
             records = optimizers.run_fused(plan.optimizer, landscape, plan.iterations, seeds=seeds,
                                            starts=plan.start, population_every=plan.population_every,
-                                           mean_every=plan.mean_every)
+                                           mean_every=plan.mean_every, progress=progress)
         _keep(plan, records, on_record, log)
         return
     for seed in seeds:

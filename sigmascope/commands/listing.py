@@ -20,9 +20,7 @@ def run(args) -> int:
     from sigmascope.optimizers import registry
 
     if getattr(args, "landscape", None):
-        from sigmascope.landscapes.arguments import spec_lines
-
-        print("\n".join(spec_lines(args.landscape)))
+        print("\n".join(_spec_lines(args.landscape)))
         return 0
     print("landscapes:")
     for name in landscapes.names():
@@ -57,3 +55,24 @@ def _list_plugins(registry) -> None:
         print(f"  {name:18s} {cls.description}")
     for problem in problems:
         print(f"sigmascope: warning: {problem}", file=sys.stderr)
+
+
+def _spec_lines(spec: str) -> list[str]:
+    """``sigmascope list SPEC``: what ``spec`` is and the arguments it takes (the declared table of
+    its kind, ``landscapes.arguments``). Imports nothing the spec names: a ``module:attribute``'s
+    arguments are its own function's."""
+    from sigmascope import landscapes
+    from sigmascope.landscapes import arguments
+    from sigmascope.landscapes.references import entry_point_names
+
+    kind = arguments.kind_of(spec)
+    if kind is not None:
+        return arguments.lines(kind)
+    if spec in landscapes.names():
+        return [f"{spec}: {landscapes.describe(spec)}  [{', '.join(sorted(landscapes.tags(spec)))}]",
+                "  takes no arguments (its variants are landscapes of their own names: sigmascope list)"]
+    if ":" in spec or spec in entry_point_names():
+        return [f"{spec}: your own landscape; --landscape-args JSON are the keyword arguments of the function it "
+                "names (sigmascope imports no code to list them)"]
+    raise landscapes.UnknownNameError("landscape", spec, landscapes.names() + list(arguments.KINDS)
+                                      + entry_point_names())

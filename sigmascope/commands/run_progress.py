@@ -1,6 +1,6 @@
-"""What ``sigmascope run`` shows while its runs go: a status line around a fused call, a
-progress bar per ask/tell seed, and on a terminal a pycma-style table of their latest
-iterations under the bars."""
+"""What ``sigmascope run`` shows while its runs go: a progress bar of a fused call's
+iterations (moved chunk by chunk from inside the compiled loop), a progress bar per ask/tell
+seed, and on a terminal a pycma-style table of their latest iterations under the bars."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from sigmascope.commands.common import console, progress_bars
 
 
 def execute(plan, seeds, chosen, finished, landscape, log=None) -> None:
-    """The plan's runs, with a status line (fused) or a bar per seed (ask/tell), and on a
+    """The plan's runs, with a bar of the compiled call (fused) or a bar per seed (ask/tell), and on a
     terminal a table of the ask/tell runs' latest iterations under the bars."""
     import contextlib
 
@@ -39,7 +39,7 @@ def execute(plan, seeds, chosen, finished, landscape, log=None) -> None:
 
 
 class Reporter:
-    """Rich's status line around a fused call, a progress bar per ask/tell seed (and the live
+    """Rich's progress bar of a fused call, a progress bar per ask/tell seed (and the live
     table's rows, when there is one)."""
 
     def __init__(self, out, bars, plan, landscape_name: str, table=None):
@@ -47,8 +47,17 @@ class Reporter:
         self.table = table
 
     def fused(self, seeds):
-        return self.out.status(f"{len(seeds)} run(s) of {self.plan.optimizer.name} on {self.landscape_name}, "
-                               f"{self.plan.iterations} iterations, as one compiled call")
+        """A bar of the compiled call's iterations (all its runs advance together), which the
+        call moves from inside its loop, chunk by chunk (``run_fused``'s ``progress``)."""
+        import contextlib
+
+        @contextlib.contextmanager
+        def bar():
+            with progress_bars(self.out) as bars:
+                task = bars.add_task(f"{len(seeds)} fused run(s)", total=self.plan.iterations)
+                yield lambda done, total: bars.update(task, completed=done)
+
+        return bar()
 
     def seed(self, seed):
         task = self.bars.add_task(f"seed {seed}", total=self.plan.iterations)
