@@ -22,6 +22,7 @@ import numpy as np
 
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.landscapes.trusted import trust
+from sigmascope.util.files import canonical_json
 
 
 def from_function(fn: Callable[[Any], Any], dimension: int, start=None, name: str | None = None, box=None,
@@ -58,7 +59,7 @@ def from_function(fn: Callable[[Any], Any], dimension: int, start=None, name: st
     where = _importable(fn)
     if where:  # the user handed us this function: records of it may import it again
         trust(where)
-    return Landscape(
+    landscape = Landscape(
         name=name,
         description=description or f"{name}, a user's function ({'maximized' if maximize else 'minimized'})",
         dimension=dimension,
@@ -71,6 +72,14 @@ def from_function(fn: Callable[[Any], Any], dimension: int, start=None, name: st
         reference={"spec": where, "function": True, "args": arguments} if where else None,
         rebuild=functools.partial(from_function, fn, **arguments) if where else None,
     )
+    if not where:  # a lambda or a function of __main__ (a script, a notebook): this process's records find it
+        MADE_HERE[canonical_json(landscape.config())] = landscape
+    return landscape
+
+
+# Landscapes of functions that cannot be imported again, by their config: what ``for_record``
+# studies their records with in the process that made them (the latest of one config wins).
+MADE_HERE: dict[str, Landscape] = {}
 
 
 def _traces(fn, dimension: int) -> bool:

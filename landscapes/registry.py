@@ -12,7 +12,7 @@ import dataclasses
 import functools
 from collections.abc import Callable
 
-from sigmascope.landscapes import references
+from sigmascope.landscapes import functions, references
 from sigmascope.landscapes.base import Landscape, LandscapeError
 from sigmascope.landscapes.catalog import BUILT_IN
 from sigmascope.util.files import canonical_json
@@ -73,6 +73,8 @@ def from_config(config: dict) -> Landscape:
     if not isinstance(name, str):
         raise LandscapeError("the record names no landscape")
     key = canonical_json(config)
+    if key in functions.MADE_HERE:  # a lambda's or __main__'s function, made by this process (the latest one)
+        return functions.MADE_HERE[key]
     if key not in _FROM_CONFIG:
         landscape = _with_recorded_rule(_made_again(config), config)
         if _without_tags(landscape.config()) != _without_tags(config):

@@ -42,8 +42,10 @@ import functools
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
+import types
 from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
@@ -52,7 +54,7 @@ import numpy as np
 
 from sigmascope import landscapes
 from sigmascope.optimizers.records import RunRecord
-from sigmascope.robustness import figures
+from sigmascope.robustness import api, figures
 from sigmascope.robustness import report_model as model
 from sigmascope.robustness import report_series as series
 from sigmascope.robustness import report_world as world
@@ -83,8 +85,8 @@ class ReportError(ValueError):
     """Runs that cannot make a report (none, or figures that would mean nothing)."""
 
 
-def build(loaded: Sequence[tuple[str, RunRecord]], sigma: float = 0.05, perturbations: int = 1000,
-          repeats: int = 1, seed: int = 0, baseline="auto", title: str | None = None,
+def build(loaded: Sequence[tuple[str, RunRecord]], sigma: float = api.SIGMA, perturbations: int = api.PERTURBATIONS,
+          repeats: int = api.REPEATS, seed: int = api.SEED, baseline=api.BASELINE, title: str | None = None,
           per_layer: bool = False, dynamics: dict | None = None, dynamics_points: int = POINTS_PER_FACTOR,
           dynamics_episodes: int = EPISODES_PER_POINT) -> Report:
     """Every number and figure of the report for ``(source, record)`` pairs; with ``dynamics``
@@ -243,3 +245,34 @@ def _jsonable(value):
     if isinstance(value, np.generic):
         return value.item()
     raise TypeError(f"cannot write {type(value).__name__} to JSON")
+
+
+# -- the whole report from Python: robustness.report(records, "report.html") -------------------
+
+
+class _Callable(types.ModuleType):
+    """This module, callable: ``robustness.report(records, "report.html")`` writes what
+    ``sigmascope report`` writes, while ``robustness.report.build`` and ``write`` stay what they are."""
+
+    def __call__(self, records, out, sigma: float = api.SIGMA, perturbations: int = api.PERTURBATIONS,
+                 repeats: int = api.REPEATS, seed: int = api.SEED, baseline=api.BASELINE, title: str | None = None,
+                 per_layer: bool = False, dynamics=None, points: int = POINTS_PER_FACTOR,
+                 episodes: int = EPISODES_PER_POINT, png: Path | None = None) -> api.Written:
+        """``sigmascope report``: ``out`` (HTML) and its ``.json`` sidecar (and with ``png`` a
+        folder, every figure as PNG) of ``records`` (``robustness.records_of``: records, paths or
+        folders), with the command's defaults; the settings are ``robustness.study``'s. The path
+        is checked before the studies run."""
+        out = Path(out)
+        if out.suffix.lower() not in (".html", ".htm") or out.is_dir():
+            raise ReportError(f"the report must be an .html file, got {out}")
+        if out.with_suffix(".json").is_dir():
+            raise ReportError(f"{out.with_suffix('.json')}, where the report's numbers go, is a folder")
+        api.check(sigma, perturbations, repeats)
+        dynamics = api.factors(dynamics)
+        built = build(api.records_of(records), sigma=sigma, perturbations=perturbations, repeats=repeats, seed=seed,
+                      baseline=baseline, title=title, per_layer=per_layer, dynamics=dynamics,
+                      dynamics_points=points, dynamics_episodes=episodes)
+        return api.Written(built, write(built, out, png))
+
+
+sys.modules[__name__].__class__ = _Callable

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from sigmascope import cli, landscapes, optimizers
-from sigmascope.landscapes import LandscapeError
+from sigmascope.landscapes import LandscapeError, functions
 from sigmascope.optimizers.point import load_point, point_record
 
 PACKAGE = '''
@@ -80,8 +80,14 @@ def test_a_numpy_function_runs_ask_tell_and_a_lambda_is_refused_later_with_one_l
     assert landscapes.from_config(record.landscape).name == "numpy-sphere"
     local = landscapes.from_function(lambda x: -jnp.sum(x ** 2, axis=-1), dimension=2)
     record = optimizers.run(optimizers.OpenES(sigma=0.1, population_size=4), local, 2)
-    with pytest.raises(LandscapeError, match="cannot be imported"):
-        landscapes.from_config(record.landscape)
+    assert landscapes.from_config(record.landscape) is local  # in the process that made it
+    made_here = dict(functions.MADE_HERE)
+    functions.MADE_HERE.clear()  # as in another process: a later command
+    try:
+        with pytest.raises(LandscapeError, match="cannot be imported"):
+            landscapes.from_config(record.landscape)
+    finally:
+        functions.MADE_HERE.update(made_here)
 
 
 def test_a_function_of_the_wrong_shape_is_refused_at_once():

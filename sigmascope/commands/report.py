@@ -34,9 +34,9 @@ def extras(args) -> list[str]:
 
 
 def run(args) -> int:
-    from sigmascope.robustness import report
+    from sigmascope.robustness import api, report
 
-    sigma = 0.05 if args.sigma is None else args.sigma
+    sigma = api.SIGMA if args.sigma is None else args.sigma
     if not sigma > 0:
         raise UsageError(f"--sigma must be > 0, got {sigma:g}")
     # Every file the report writes, checked before its studies run.
