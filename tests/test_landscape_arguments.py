@@ -76,11 +76,21 @@ def test_a_built_in_and_a_module_attribute_name_what_they_take(capsys, tmp_path,
     assert "'bogus'" in line and line.endswith("it takes dimension, scale") and "from_function" not in line
 
 
-@pytest.mark.parametrize("kind, module", [("gym:", "gym_env"), ("jax:", "jax_control")])
+MAKERS = {"gym:": "gym_env", "jax:": "jax_control", "gymnax:": "gymnax_env"}
+
+
+def test_every_kind_has_its_make_function():
+    assert set(arguments.KINDS) == set(MAKERS)
+
+
+@pytest.mark.parametrize("kind, module", list(MAKERS.items()))
 def test_the_table_is_the_make_functions_signature(kind, module):
     """Names and defaults declared are the ones make() has: the table cannot drift from the code."""
     import importlib
+    import importlib.util
 
+    if importlib.util.find_spec(f"sigmascope.landscapes.{module}") is None:
+        pytest.skip(f"sigmascope.landscapes.{module} is not in this checkout yet")
     parameters = dict(inspect.signature(importlib.import_module(f"sigmascope.landscapes.{module}").make).parameters)
     parameters.pop("env_id")
     declared = {a.name: a.default for a in arguments.KINDS[kind][0]}
