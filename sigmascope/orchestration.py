@@ -3,7 +3,9 @@ run`` does, as a library (the command only parses flags and prints).
 
 - ``RunPlan``: the landscape (by registered name, so each ask/tell run gets a fresh one: a
   stateful landscape's state is the run's own), the optimizer, the seeds, the budget, the
-  folder, and ``run_id``, a short hash of the run's arguments that names its checkpoints;
+  folder, ``run_id``, a short hash of the run's arguments that names its checkpoints, and
+  ``start``, a warm start every seed begins from (its records' names and ``finished_seeds`` tell
+  it from a cold run);
 - ``finished_seeds``: the seeds whose record of this very run (every hyperparameter, the
   budget) is already in the folder, which a resumed run skips;
 - ``execute``: the other seeds, routed to one of three drivers. A policy-gradient method (trpo,

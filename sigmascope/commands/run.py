@@ -11,6 +11,10 @@ its folder was made leaves no empty folder (``removed_if_refused``). run.json ma
 else's (a shared folder): it is read within bounds and each value checked as its flag would be
 (``run_common.read_run_file``, with this parser's actions, ``_flags``).
 
+``--theta FILE`` warm-starts every seed from a policy trained elsewhere (``optimizers.warm_start``):
+checked against the landscape before any run, named with its sha256 in run.json and the records,
+and kept in ``--out`` (``START_FILE``), from which ``--resume`` starts again.
+
 ``--log DIR`` writes each run's per-iteration scalars as CSV (and TensorBoard event files with the
 tensorboard extra; ``sigmascope.scalar_log``), streamed while an ask/tell run goes. On a terminal,
 ask/tell runs also show a table of their latest iteration under the progress bars.
