@@ -5,8 +5,9 @@
   statement in the same order, with its float32 roundings: every observation is float32 (the
   policy sees float32 values); Acrobot's reset state is float32; MountainCarContinuous keeps its
   state in float32 between steps, and from its second step numpy's scalar promotion computes
-  ``3 * position`` in float32 and, when the velocity is clipped, ``position + velocity`` and the
-  goal test (against float32(0.45)) in float32 too. Everything else is float64.
+  ``3 * position`` in float32 and, when the velocity is clipped or the action is beyond its
+  bounds (gymnasium's force is then a Python float), ``position + velocity`` and the goal test
+  (against float32(0.45)) in float32 too, the velocity's update as well for such an action. Everything else is float64.
 - Initial states: gymnasium's reset distributions (uniform ranges), drawn by ``jax.random``.
 - ``observation_low`` and ``observation_high``: gymnasium's observation space bounds (infinite
   where gymnasium's are), which ``jax:X`` with ``scale_observations`` maps onto [-1, 1].
@@ -126,15 +127,19 @@ class MountainCarContinuous:
     def step(self, state, action, first):
         position, velocity = state
         force = jnp.clip(action[0], self.min_action, self.max_action)
-        velocity = velocity + (force * self.power - 0.0025 * jnp.cos(jnp.where(first, 3 * position,
-                                                                                 _f32(3 * position))))
+        change = force * self.power - 0.0025 * jnp.cos(jnp.where(first, 3 * position, _f32(3 * position)))
+        # An action beyond its bounds makes gymnasium's force a Python float (min/max return the
+        # bound), so a float32 velocity plus it stays float32.
+        single = ((action[0] < self.min_action) | (action[0] > self.max_action)) & ~first
+        velocity = jnp.where(single, _f32(_f32(velocity) + _f32(change)), velocity + change)
         clipped = (jnp.abs(velocity) > self.max_speed) & ~first  # then a Python float meets a float32
+        single = single | clipped  # position + velocity, and the goal test, in float32
         velocity = jnp.clip(velocity, -self.max_speed, self.max_speed)
         summed = (position.astype(jnp.float32) + velocity.astype(jnp.float32)).astype(position.dtype)
-        position = jnp.where(clipped, summed, position + velocity)
+        position = jnp.where(single, summed, position + velocity)
         position = jnp.clip(position, self.min_position, self.max_position)
         velocity = jnp.where((position == self.min_position) & (velocity < 0), 0.0, velocity)
-        goal = jnp.where(clipped, float(np.float32(self.goal_position)), self.goal_position)
+        goal = jnp.where(single, float(np.float32(self.goal_position)), self.goal_position)
         terminated = (position >= goal) & (velocity >= self.goal_velocity)
         reward = jnp.where(terminated, 100.0, 0.0) - action[0] ** 2 * 0.1
         return _f32(jnp.stack([position, velocity])), reward, terminated

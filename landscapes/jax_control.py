@@ -35,6 +35,7 @@ or clipped without ``squash``; Discrete actions the argmax). Environments: ``ENV
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -44,8 +45,7 @@ from jax import lax
 from sigmascope.landscapes.base import Landscape, LandscapeError, Parts
 from sigmascope.landscapes.classic_control import ENVIRONMENTS, GYMNASIUM_VERSION, Discrete
 
-__all__ = ["ENVIRONMENTS", "ActionMap", "ControlEpisodes", "episode", "make"]
-
+__all__ = ["ENVIRONMENTS", "ActionMap", "ControlEpisodes", "Source", "episode", "landscape_of", "make"]
 
 
 class ActionMap:
@@ -247,11 +247,39 @@ def make(env_id: str, hidden=(), episode_steps: int | None = None, episodes: int
     ``hidden``, ``squash`` and the start point as ``gym_env.make``'s; ``name`` defaults to
     ``jax:<env_id>``; ``scale_observations``: the policy sees observations mapped from the
     observation space's finite bounds onto [-1, 1] (module docstring)."""
-    from sigmascope.landscapes.mujoco.policy import Policy
-
     if env_id not in ENVIRONMENTS:
         raise LandscapeError(f"unknown JAX classic-control environment {env_id!r}; valid: {', '.join(ENVIRONMENTS)}")
-    env = ENVIRONMENTS[env_id]
+    source = Source(kind="jax", title=f"gymnasium {env_id} in JAX", tags=frozenset({"gymnasium", "jax-control"}),
+                    dynamics=f"gymnasium {GYMNASIUM_VERSION} classic_control, in JAX",
+                    initial_states="gymnasium's reset ranges, uniform by jax.random from split(key, P * episodes)"
+                                   "[i * episodes + j]")
+    return landscape_of(ENVIRONMENTS[env_id], source, hidden, episode_steps, episodes, squash, name,
+                        scale_observations,
+                        functools.partial(make, env_id, tuple(hidden), episode_steps, episodes, squash, name,
+                                          scale_observations))
+
+
+class Source(NamedTuple):
+    """Where a landscape's environment comes from, for its name, description, tags and constants:
+    ``kind`` (the spec's prefix: ``jax``, ``gymnax``), ``title`` (the description's start),
+    ``dynamics`` and ``initial_states`` (the constants a record compares)."""
+
+    kind: str
+    title: str
+    tags: frozenset
+    dynamics: str
+    initial_states: str
+
+
+def landscape_of(env, source: Source, hidden=(), episode_steps: int | None = None, episodes: int = 1,
+                 squash: bool = True, name: str | None = None, scale_observations: bool = False,
+                 rebuild=None) -> Landscape:
+    """The landscape of a policy on ``env`` (``classic_control``'s protocol: ``env_id``,
+    ``reset``, ``observe``, ``step``, ``action_space``, ``observation_size``, its bounds and
+    ``max_episode_steps``), as ``make`` describes; ``jax:`` and ``gymnax:`` landscapes alike."""
+    from sigmascope.landscapes.mujoco.policy import Policy
+
+    env_id = env.env_id
     steps = env.max_episode_steps if episode_steps is None else episode_steps
     for what, value in (("episode_steps", steps), ("episodes", episodes)):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -266,23 +294,18 @@ def make(env_id: str, hidden=(), episode_steps: int | None = None, episodes: int
     kind = "argmax" if actions.discrete else "tanh-squashed" if actions.squash else "clipped"
     what = f"mean return of {episodes} episodes" if episodes > 1 else "return"
     constants = {
-        "env_id": env_id, "dynamics": f"gymnasium {GYMNASIUM_VERSION} classic_control, in JAX",
+        "env_id": env_id, "dynamics": source.dynamics,
         "observation_shape": [env.observation_size], "policy_sizes": list(policy.sizes), "layers": policy.layers,
         "hidden_activation": "tanh", "squash": policy.squash, "episode_steps": steps, "episodes": episodes,
         "fitness": "mean over episodes of the undiscounted return", "non_finite_output": "episode return NaN",
-        "initial_states": "gymnasium's reset ranges, uniform by jax.random from split(key, P * episodes)"
-                          "[i * episodes + j]",
-        "observation_normalization": False, "action_mapping": actions.constants(),
+        "initial_states": source.initial_states, "observation_normalization": False,
+        "action_mapping": actions.constants(),
     }
     if scaling is not None:  # only when asked, so that the constants of older records still match
         constants["observation_scaling"] = scaling.constants()
     scaled = ", scaled observations" if scaling is not None else ""
     return Landscape(
-        name=name or f"jax:{env_id}", dimension=policy.size, start=tuple(policy.initial(seed=0)),
-        description=f"gymnasium {env_id} in JAX, {what} of at most {steps} steps, {hidden_text} policy, {kind} actions"
-                    f"{scaled}",
-        fitness_fn=task.fitness, deterministic=False, pure_jax=True, tags=frozenset({"gymnasium", "jax-control"}),
-        constants=constants, task=task,
-        rebuild=functools.partial(make, env_id, tuple(hidden), episode_steps, episodes, squash, name,
-                                  scale_observations))
-
+        name=name or f"{source.kind}:{env_id}", dimension=policy.size, start=tuple(policy.initial(seed=0)),
+        description=f"{source.title}, {what} of at most {steps} steps, {hidden_text} policy, {kind} actions{scaled}",
+        fitness_fn=task.fitness, deterministic=False, pure_jax=True, tags=source.tags,
+        constants=constants, task=task, rebuild=rebuild)

@@ -13,6 +13,8 @@ A landscape spec is one of
 - ``jax:ENV_ID``: one of gymnasium's classic-control environments written in JAX
   (``landscapes.jax_control``), the same policy and fitness as ``gym:ENV_ID``, pure JAX, so
   that every seed and configuration of an experiment fuses into one compiled call;
+- ``gymnax:ENV_ID``: the same on gymnax's own JAX environments (``landscapes.gymnax_env``; the
+  gymnax extra);
 - a name an installed package registers under the entry-point group ``sigmascope.landscapes``
   (in its pyproject: ``[project.entry-points."sigmascope.landscapes"] mytask =
   "mypkg.tasks:make"``), called like a ``module:attribute``.
@@ -23,8 +25,8 @@ a Ray worker. A reference that no longer imports is one clear ``LandscapeError``
 
 Opening a record never imports code it names. Records are shared, and a ``module:attribute`` is
 code: a record whose reference said ``os:system`` would run a shell command. So a reference read
-from a file (``from_reference``) is made again only if it is a ``gym:`` or ``jax:`` id of a
-registered environment, an installed package's entry point (code the user installed), or a
+from a file (``from_reference``) is made again only if it is a ``gym:``, ``jax:`` or ``gymnax:``
+id of a registered environment, an installed package's entry point (code the user installed), or a
 ``module:attribute`` the user has named in this process: on the command line (``--landscape
 SPEC``, ``--trust SPEC``), by ``landscapes.get(SPEC)``, ``landscapes.from_function(fn)`` or
 ``trust(SPEC)``. Anything else is one ``LandscapeError`` that says how to name it.
@@ -40,7 +42,17 @@ from typing import Any
 
 from sigmascope.landscapes import arguments
 from sigmascope.landscapes.base import Landscape, LandscapeError
-from sigmascope.landscapes.trusted import GYM, JAX, app_dir, import_user_module, named, names_code, trust, trusted
+from sigmascope.landscapes.trusted import (
+    GYM,
+    GYMNAX,
+    JAX,
+    app_dir,
+    import_user_module,
+    named,
+    names_code,
+    trust,
+    trusted,
+)
 
 ENTRY_POINTS = "sigmascope.landscapes"
 
@@ -63,12 +75,12 @@ def _resolved(spec: str, args: dict | None, folder: str | None = None) -> Landsc
     (default the app folder, ``trusted.app_dir``), which ``rebuild`` keeps for a Ray worker."""
     args = dict(args or {})
     _check_json(spec, args)
-    if spec.startswith((GYM, JAX)):
+    if spec.startswith((GYM, JAX, GYMNAX)):
         arguments.check(spec, args)  # the declared table of the kind (landscapes.arguments)
-        from sigmascope.landscapes import gym_env, jax_control
+        from sigmascope.landscapes import gym_env, gymnax_env, jax_control
 
-        make = gym_env.make if spec.startswith(GYM) else jax_control.make
-        landscape, reference = _call(make, spec, [spec[len(GYM):]], args), {"spec": spec, "args": args}
+        make = {GYM: gym_env.make, JAX: jax_control.make, GYMNAX: gymnax_env.make}[spec[:spec.index(":") + 1]]
+        landscape, reference = _call(make, spec, [spec.partition(":")[2]], args), {"spec": spec, "args": args}
     elif ":" in spec:
         folder = folder or str(app_dir())
         landscape = _call(_imported(spec, folder), spec, [], args)
@@ -90,7 +102,7 @@ def from_reference(reference: dict) -> Landscape:
     if args is not None and not isinstance(args, dict):
         raise LandscapeError(f"the record's landscape reference {spec!r} has arguments that are not an object")
     function = reference.get("function")
-    if function is not None and (function is not True or spec.startswith((GYM, JAX)) or ":" not in spec):
+    if function is not None and (function is not True or spec.startswith((GYM, JAX, GYMNAX)) or ":" not in spec):
         raise LandscapeError(f"the record's landscape reference {spec!r} is not one sigmascope wrote (a function "
                              "reference names module:function)")
     if not (named(spec) if function else trusted(spec)):
@@ -112,7 +124,7 @@ def from_reference(reference: dict) -> Landscape:
             return from_function(_imported(spec), **(args or {}))
         except (TypeError, ValueError) as error:  # the record's arguments do not fit from_function
             raise LandscapeError(f"the record's function landscape {spec!r} cannot be made again: {error}") from None
-    if not spec.startswith((GYM, JAX)) and ":" not in spec and spec not in entry_point_names():
+    if not spec.startswith((GYM, JAX, GYMNAX)) and ":" not in spec and spec not in entry_point_names():
         raise LandscapeError(f"the record's landscape reference {spec!r} is not an installed package's landscape "
                              "(install the package that provides it; a built-in landscape needs no reference)")
     return _resolved(spec, args)

@@ -194,3 +194,25 @@ def test_errors():
         make("Pendulum-v1", scale_observations="yes")
     with pytest.raises(LandscapeError, match="not a JAX classic-control landscape"):
         episode(gym_env.make("CartPole-v1"), np.zeros(10), np.zeros(4))
+
+
+def test_mountain_car_continuous_beyond_its_bounds_rounds_as_gymnasium():
+    """An action beyond [-1, 1] makes gymnasium's force the Python float bound, so its float32
+    velocity and position stay float32 through the update (classic_control's docstring): ours
+    equals gymnasium's states bit for bit over 300 such steps (the rounding before parted from it by 6e-8)."""
+    env = ENVIRONMENTS["MountainCarContinuous-v0"]
+    gym = gymnasium.make("MountainCarContinuous-v0").unwrapped
+    gym.reset(seed=4)
+    rng, step = np.random.default_rng(4), jax.jit(env.step)
+    state, first, compared = jnp.asarray(np.array(gym.state, float)), True, 0
+    for _ in range(300):
+        push = 1.5 if gym.state[1] > 0 else -1.5
+        action = np.array([push if rng.random() < 0.7 else rng.uniform(-1.5, 1.5)])
+        _, _, terminated, _, _ = gym.step(action)
+        state, _, ours_terminated = step(state, jnp.asarray(action), first)
+        assert np.array_equal(np.asarray(state), np.array(gym.state, float)) and bool(ours_terminated) == terminated
+        first, compared = False, compared + 1
+        if terminated:
+            gym.reset(seed=5)
+            state, first = jnp.asarray(np.array(gym.state, float)), True
+    assert compared == 300

@@ -16,6 +16,8 @@ EXTRAS: dict[str, tuple[tuple[str, ...], str]] = {
     "mujoco": (("mujoco", "gymnasium"), "MuJoCo (the pendulum swing-up and humanoid tasks)"),
     # gymnasium alone, for its classic-control environments; its MuJoCo ones need [mujoco].
     "gym": (("gymnasium",), "gymnasium environments (gym:ENV_ID)"),
+    # gymnax brings gymnasium along, but a gymnax: landscape steps gymnax's own JAX dynamics.
+    "gymnax": (("gymnax",), "gymnax environments (gymnax:ENV_ID)"),
     "viewer": (("viser",), "the browser viewer"),
     "rerun": (("rerun",), "rerun recording"),
     "hardware": (("serial",), "the rig's serial port"),
