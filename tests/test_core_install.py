@@ -16,7 +16,7 @@ from needed_tools import ROOT, require
 
 CORE = Path(os.environ.get("SIGMASCOPE_CORE_VENV", ROOT / ".venv-core"))
 RECORD = ROOT / "tests" / "data" / "records-v1" / "donut-openai-es-seed3.run.npz"
-OPTIONAL_MODULES = ("mujoco", "gymnasium", "viser", "rerun", "serial", "kaleido", "ray")
+OPTIONAL_MODULES = ("mujoco", "gymnasium", "gymnax", "viser", "rerun", "serial", "kaleido", "ray")
 LAYERS = ("landscapes", "optimizers", "robustness", "viewer", "hardware")
 
 
@@ -70,6 +70,7 @@ MISSING = {
                       "--out", "runs"], "mujoco"),
     "run humanoid": (["run", "--landscape", "humanoid-200", "--optimizer", "ga", "--out", "runs"], "mujoco"),
     "run gym:": (["run", "--landscape", "gym:CartPole-v1", "--optimizer", "es", "--out", "runs"], "gym"),
+    "run gymnax:": (["run", "--landscape", "gymnax:Pendulum-v1", "--optimizer", "es", "--out", "runs"], "gymnax"),
     "reproduce kurenkov2021": (["reproduce", "kurenkov2021", "--out", "out"], "mujoco"),
     "reproduce lehman2018-humanoid": (["reproduce", "lehman2018-humanoid", "--out", "out"], "mujoco"),
     "run --backend ray": (["run", "--landscape", "donut", "--optimizer", "cma-es", "--backend", "ray", "--out", "runs"],
