@@ -114,7 +114,7 @@ def test_ours_and_gymnax_step_as_gymnasium(env_id):
     wall = int(np.flatnonzero(states[:, 0] == np.float32(ENVIRONMENTS[env_id].min_position))[0])
     gymnax_states = columns(rows, "gymnax")[0]
     # gymnasium keeps this state in float32; gymnax in float64: they part by float32 roundings.
-    np.testing.assert_allclose(gymnax_states[:wall], states[:wall], rtol=0, atol=1e-5)
+    np.testing.assert_allclose(gymnax_states[:wall], states[:wall], rtol=0, atol=1e-6)  # measured 1.3e-7
     assert states[wall, 1] == 0.0 and gymnax_states[wall, 1] < 0.0
 
 
