@@ -58,11 +58,15 @@ def test_run_makes_the_record_the_python_api_makes(installed, tmp_path):
     (path,) = sorted((tmp_path / "runs").glob("*.run.npz"))
     record = RunRecord.load(path)
     assert record.optimizer["name"] == "one-plus-lambda" and record.iterations == 3
+    assert record.optimizer["adaptation"] == 2.0 and record.optimizer["sigma"] == 0.2  # its own flag, and a shared one
     from sigmascope_es_plugin import OnePlusLambda  # the plug-in itself, run in Python: the reference
 
     expected = optimizers.run(OnePlusLambda(adaptation=2.0, sigma=0.2), landscapes.get("donut"), 3, seed=0)
     np.testing.assert_array_equal(record.final_mean, expected.final_mean)
     assert record.final_fitness == expected.final_fitness
+    # run.json keeps the plug-in's own --adaptation: --resume reads it, knowing the plug-in's flags.
+    resumed = _sigmascope(["run", "--resume", "runs"], tmp_path)
+    assert resumed.returncode == 0 and "every run is finished already" in resumed.stdout, resumed.stderr
     broken = _sigmascope(["run", "--optimizer", "broken-es", "--landscape", "donut", "--iterations", "3",
                           "--out", "broken"], tmp_path)
     assert broken.returncode == 2 and broken.stderr.count("\n") == 1 and "Traceback" not in broken.stderr
