@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from needed_tools import require_module
 
-from sigmascope import cli, landscapes
+from sigmascope import cli, landscapes, optimizers
 from sigmascope.landscapes import gymnax_env
 from sigmascope.landscapes.classic_control import ENVIRONMENTS, Discrete
 from sigmascope.landscapes.jax_control import episode
@@ -157,6 +157,18 @@ def test_box_actions_and_scaled_observations():
     scaled = landscapes.get("gymnax:CartPole-v1", {"scale_observations": True}).constants["observation_scaling"]
     assert scaled["half_width"][1] == 1.0 and scaled["half_width"][3] == 1.0 and scaled["centre"] == [0.0] * 4
     assert np.isclose(scaled["half_width"][0], 4.8, rtol=1e-6)
+
+
+def test_seeds_fuse_into_one_call_as_jax_s_do():
+    """Two seeds of OpenAI-ES on gymnax:CartPole-v1 are one compiled call of the fused driver,
+    and equal the same runs on jax:CartPole-v1 (the same starts, resets and returns)."""
+    es = optimizers.OpenES(sigma=0.1, population_size=8, learning_rate=0.05)
+    fused = optimizers.run_fused(es, landscapes.get("gymnax:CartPole-v1"), 3, seeds=[0, 1])
+    mine = optimizers.run_fused(es, landscapes.get("jax:CartPole-v1"), 3, seeds=[0, 1])
+    assert all(record.run["runner"] == "fused" and record.run["fused_runs"] == 2 for record in fused)
+    assert not np.array_equal(fused[0].arrays["fitness"], fused[1].arrays["fitness"])  # the seeds differ
+    for theirs, ours in zip(fused, mine):
+        assert np.array_equal(theirs.arrays["fitness"], ours.arrays["fitness"])
 
 
 def test_an_unknown_gymnax_environment_is_one_line(capsys, tmp_path):
