@@ -30,6 +30,9 @@ or clipped without ``squash``; Discrete actions the argmax). Environments: ``ENV
   CartPole doubles it every 10 steps (1e-9 after about 200 steps; the return stays the same).
 - Precision: the dynamics run in float64 with JAX's x64 mode (the CLI enables it), else in
   float32.
+
+``landscape_of`` makes the landscape of any environment with ``classic_control``'s protocol:
+``gymnax_env`` makes ``gymnax:X`` with it, on gymnax's dynamics.
 """
 
 from __future__ import annotations
@@ -86,6 +89,7 @@ class ObservationScaling:
     def __init__(self, low, high):
         low, high = np.asarray(low, float), np.asarray(high, float)
         bounded = np.isfinite(low) & np.isfinite(high)
+        low, high = np.where(bounded, low, 0.0), np.where(bounded, high, 0.0)  # no inf - inf (a NaN warning)
         self.centre = np.where(bounded, (high + low) / 2, 0.0)
         self.half_width = np.where(bounded, (high - low) / 2, 1.0)
 
