@@ -37,8 +37,8 @@ def runs(tmp_path_factory):
                                    ("donut", optimizers.FiniteDifference(learning_rate=0.01), range(2)),
                                    ("least-squares", optimizers.OpenES(sigma=0.01, learning_rate=0.002), range(2))]:
         out = folder / f"{name}-{optimizer.name}"
-        for seed in seeds:
-            optimizers.run(optimizer, landscapes.get(name), 12, seed=seed).save(out / f"seed-{seed}.run.npz")
+        for seed, record in zip(seeds, optimizers.run_fused(optimizer, landscapes.get(name), 12, seeds=seeds)):
+            record.save(out / f"seed-{seed}.run.npz")
         made.append(str(out))
     return made
 
