@@ -12,6 +12,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from killed_runs import killed_after, sigmascope
 from needed_tools import require
 from record_checks import assert_same_record
 
@@ -103,6 +104,24 @@ def test_ask_tell_run_matches_the_api_and_resume_keeps_the_start(policy, capsys)
     assert cli.main([a for a in argv if a not in ("--theta", "policy.npy")]) == 0
     assert "already finished" not in capsys.readouterr().out
     assert len(list(out.glob("*.run.npz"))) == 4
+
+
+def test_a_killed_warm_run_resumes_from_its_checkpoint_at_the_same_start(policy):
+    out = policy.parent / "out"
+    flags = ["--landscape", "donut", "--optimizer", "cma-es", "--iterations", "600", "--checkpoint-every", "3",
+             "--theta", "policy.npy"]
+    reached, _ = killed_after(flags, out, 3)
+    assert reached and not list(out.glob("*.run.npz"))
+    np.testing.assert_array_equal(np.load(out / "start.npy"), THETA)
+    np.save(policy, np.ones(2))  # changed since: the run resumes from what it began with
+    finished = sigmascope("run", "--resume", str(out), timeout=300)
+    assert finished.returncode == 0, finished.stderr
+    (record,) = records(out).values()
+    assert record.run["resumed_at"] >= 3
+    np.testing.assert_array_equal(record.arrays["start"], THETA)
+    np.save(policy, THETA)
+    assert record.run["warm_start"]["sha256"] == sha256(policy)
+    assert_same_record(record, optimizers.run(optimizers.CMAES(), landscapes.get("donut"), 600, start=policy))
 
 
 @pytest.mark.slow
