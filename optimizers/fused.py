@@ -58,9 +58,9 @@ def run_fused(
     starts every run from it, a warm start the records describe) and each swept hyperparameter, e.g.
     ``sigma=[0.16, 0.04, 0.002]``. ``dtype`` and ``mean_every`` are as for ``run``. Wall time
     of a fused run is measured for the whole call (compilation included) and recorded spread
-    evenly over its iterations and runs. ``progress(done, total)``, if given, is called from
-    inside the compiled loop about ``PROGRESS_UPDATES`` times (every chunk of iterations, as
-    ask/tell runs call theirs each iteration); the records are the same with or without it.
+    evenly over its iterations and runs. ``progress(done, total)``, if given, is called after
+    each chunk of iterations (at most ``PROGRESS_UPDATES``, as ask/tell runs call theirs each
+    iteration); the records are the same with or without it.
     """
     check_budget(iterations, population_every, mean_every)
     if not optimizer.jittable:
@@ -100,8 +100,6 @@ def run_fused(
                        {k: v[order] for k, v in swept_values.items()})
     unsorted = np.argsort(order)
     outputs = {k: np.asarray(v)[unsorted] for k, v in outputs.items()}
-    if progress is not None:
-        jax.effects_barrier()  # every progress callback has run before the call returns
     elapsed = time.perf_counter() - began
     own_values = [{k: values[i] for k, values in swept_lists.items()} for i in range(count)]  # as given, not rounded
     return [_record(optimizer, landscape_list[i], seed_list[i], own_values[i], iterations, outputs, i, elapsed, count,
@@ -156,8 +154,7 @@ def _fused_program(optimizer, unique, groups, iterations, population_every, mean
     landscape exactly once: the mean is evaluated in the same batch as the candidates, the
     scan runs one extra step whose evaluation of the mean is the final fitness (its update is
     discarded), and kept populations go into a buffer in the carry rather than a second body.
-    ``progress``: a host callback every ceil(iterations / PROGRESS_UPDATES) steps, behind a
-    ``lax.cond`` on t alone (no value of the runs goes to the host, none comes back).
+    The steps run as chunks of one compiled scan (``_chunked``), one chunk without ``progress``.
     """
     fitness_fns = [landscape.fitness_fn for landscape in unique]
     surrogate_fns = [landscape.surrogate_gradient for landscape in unique]
@@ -195,11 +192,9 @@ def _fused_program(optimizer, unique, groups, iterations, population_every, mean
                "evaluations": row.evaluations, "nonfinite": row.nonfinite}
         if mean_every == 1:
             out["mean"] = row.mean
-        if progress is not None:
-            _report(progress, iterations, t)
         return (states, buffer, means, final_mean), out
 
-    def program(theta0, seeds, swept):
+    def start(theta0, seeds, swept):
         optimizer_keys, eval_keys, surrogate_keys = jax.vmap(run_keys)(seeds)
         states = jax.vmap(optimizer.init)(theta0, optimizer_keys, **swept)
         runs, dimension = theta0.shape
@@ -208,28 +203,49 @@ def _fused_program(optimizer, unique, groups, iterations, population_every, mean
         buffer = ((jnp.zeros((kept, runs, size, dimension), dtype), jnp.zeros((kept, runs, size), dtype))
                   if population_every else ())
         means = jnp.zeros((means_kept if mean_every > 1 else 0, runs, dimension), dtype)
-        step = batched_step(eval_keys, surrogate_keys)
-        (_, buffer, means, final_mean), trace = jax.lax.scan(
-            lambda c, t: body(step, c, t), (states, buffer, means, states.mean), jnp.arange(iterations + 1)
-        )
+        return (states, buffer, means, states.mean), (eval_keys, surrogate_keys)
+
+    def advance(carry, keys, steps):
+        step = batched_step(*keys)
+        return jax.lax.scan(lambda c, t: body(step, c, t), carry, steps)
+
+    def finish(carry, trace):
+        _, buffer, means, final_mean = carry
         return _outputs(trace, buffer, means, final_mean, iterations, population_every, mean_every)
 
-    return jax.jit(program)
+    # Three programs, not one: XLA compiles a kept population's write into the carry otherwise in
+    # one program than across calls (1 ulp apart), so with and without progress they are these.
+    return _chunked(jax.jit(start), jax.jit(advance), jax.jit(finish), iterations, progress)
 
 
-PROGRESS_UPDATES = 100  # host callbacks of a fused call's progress, at most: one per chunk of iterations
+PROGRESS_UPDATES = 100  # chunks of a fused call's steps, at most, when it reports its progress
 
 
-def _report(progress, iterations: int, t) -> None:
-    """``progress(done, iterations)`` after step t of the scan when t ends a chunk (and at the
-    end), on the host; the other steps skip it (``lax.cond``)."""
-    every = -(-iterations // PROGRESS_UPDATES)  # ceil: at most PROGRESS_UPDATES chunks
+def _chunked(start, advance, finish, iterations: int, progress):
+    """The fused program: ``start``, ``advance`` over the T + 1 steps, ``finish``. With
+    ``progress``, ``advance`` runs chunks of k = ceil((T + 1) / 100) steps, each a call of the
+    same compiled scan (one compilation, cached on disk: a host callback inside the scan would
+    keep it out of JAX's persistent cache), and ``progress(done, T)`` follows each chunk. The
+    last chunk runs past t = T, steps whose rows ``finish`` drops and that change nothing it
+    keeps (the final mean is taken at t = T, kept means and populations at t < T): at most
+    k - 1 steps, 1 % of the work. Chunks of any size give the same records, bit for bit."""
+    every = iterations + 1 if progress is None else -(-(iterations + 1) // PROGRESS_UPDATES)
 
-    def call(step) -> None:
-        progress(min(int(step) + 1, iterations), iterations)
+    def run(theta0, seeds, swept):
+        carry, keys = start(theta0, seeds, swept)
+        traces = []
+        for first in range(0, iterations + 1, every):
+            carry, trace = advance(carry, keys, jnp.arange(first, first + every))
+            if progress is not None:
+                traces.append(jax.block_until_ready(trace))
+                progress(min(first + every, iterations), iterations)
+            else:
+                traces.append(trace)
+        if len(traces) == 1:
+            return finish(carry, traces[0])
+        return finish(carry, {k: jnp.concatenate([trace[k] for trace in traces]) for k in traces[0]})
 
-    jax.lax.cond(((t + 1) % every == 0) | (t >= iterations - 1), lambda: jax.debug.callback(call, t),
-                 lambda: None)
+    return run
 
 
 def _kept_every(every: int, slots: int, iterations: int, t, buffers: tuple, values: tuple) -> tuple:

@@ -1,8 +1,9 @@
-"""A fused call reports its progress from inside the compiled loop, chunk by chunk, without
-changing its records; ``sigmascope run`` moves a bar with it, as it does for ask/tell runs."""
+"""A fused call reports its progress chunk by chunk of its steps, without changing its records;
+``sigmascope run`` moves a bar with it, as it does for ask/tell runs."""
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from sigmascope import cli, landscapes, optimizers
 from sigmascope.optimizers.fused import PROGRESS_UPDATES
@@ -15,15 +16,18 @@ def sphere(x):
 TASK = landscapes.from_function(sphere, dimension=3, start=[1.0, -0.5, 2.0], maximize=False)
 
 
-def test_progress_comes_in_chunks_and_the_records_are_bit_identical():
+@pytest.mark.parametrize("kept", [{}, {"population_every": 7, "mean_every": 4}])
+def test_progress_comes_in_chunks_and_the_records_are_bit_identical(kept):
+    """The chunks' last one runs past t = T (251 steps in chunks of 3): nothing kept may move."""
     es = optimizers.OpenES(sigma=0.1, population_size=8, learning_rate=0.05)
-    iterations = 250  # not a multiple of PROGRESS_UPDATES: the last chunk is short
+    iterations = 250
     calls = []
-    watched = optimizers.run_fused(es, TASK, iterations, seeds=[0, 3], progress=lambda d, t: calls.append((d, t)))
-    plain = optimizers.run_fused(es, TASK, iterations, seeds=[0, 3])
+    watched = optimizers.run_fused(es, TASK, iterations, seeds=[0, 3], progress=lambda d, t: calls.append((d, t)),
+                                   **kept)
+    plain = optimizers.run_fused(es, TASK, iterations, seeds=[0, 3], **kept)
     done = [d for d, _ in calls]
     assert {t for _, t in calls} == {iterations} and max(done) == iterations
-    every = 3  # ceil(250 / 100) iterations a chunk
+    every = 3  # ceil(251 / 100) steps a chunk
     assert sorted(set(done)) == list(range(every, iterations, every)) + [iterations]  # each chunk, then the end
     assert len(calls) <= PROGRESS_UPDATES + 2
     for a, b in zip(watched, plain):
