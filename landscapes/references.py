@@ -198,21 +198,22 @@ def _call(target, spec: str, positional: list, args: dict) -> Landscape:
 
 
 def _check_signature(target, spec: str, positional: list, args: dict) -> None:
-    """Arguments the factory's signature cannot take: one line naming the first wrong one and
-    the ones it takes (a factory without a readable signature is left to its call)."""
+    """An argument the factory does not take: one line naming it and the ones it takes (without
+    the from_function hint, which is for a fitness function called as a factory: a missing
+    argument, left to the call). A factory without a readable signature is left to its call."""
     import inspect
 
     try:
-        signature = inspect.signature(target)
+        parameters = list(inspect.signature(target).parameters.values())
     except (TypeError, ValueError):
         return
-    try:
-        signature.bind(*positional, **args)
-    except TypeError as error:
-        taken = [p.name for p in list(signature.parameters.values())[len(positional):]
-                 if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
-        raise LandscapeError(f"{spec!r} cannot take {args or 'no arguments'}: {error}; it takes "
-                             f"{', '.join(taken) or 'no arguments'}") from None
+    if any(p.kind is p.VAR_KEYWORD for p in parameters):
+        return
+    taken = [p.name for p in parameters[len(positional):] if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    unknown = [name for name in args if name not in taken]
+    if unknown:
+        raise LandscapeError(f"{spec!r} takes no argument {unknown[0]!r}; it takes "
+                             f"{', '.join(taken) or 'no arguments'}")
 
 
 def _a(noun: str) -> str:

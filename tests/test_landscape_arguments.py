@@ -73,7 +73,8 @@ def test_a_built_in_and_a_module_attribute_name_what_they_take(capsys, tmp_path,
         "    return landscapes.from_function(lambda x: -(x ** 2).sum(-1), dimension=dimension)\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     line = one_line_exit_2(capsys, run_with("argtask:make", '{"bogus": 1}'))
-    assert "'bogus'" in line and line.endswith("it takes dimension, scale") and "from_function" not in line
+    assert line.endswith("'argtask:make' takes no argument 'bogus'; it takes dimension, scale")
+    assert "from_function" not in line
 
 
 MAKERS = {"gym:": "gym_env", "jax:": "jax_control", "gymnax:": "gymnax_env"}
