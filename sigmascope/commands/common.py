@@ -172,10 +172,11 @@ def add_landscape_flags(parser, required: str = "") -> None:
     parser.add_argument("--landscape", metavar="SPEC",
                         help="a built-in name (see `sigmascope list`), module:attribute (a Landscape or a function "
                              "returning one; its module is looked for in --app-dir first, then on the Python path), "
-                             "gym:ENV_ID, jax:ENV_ID (classic control in JAX), or an installed package's landscape"
-                             + required)
+                             "gym:ENV_ID, jax:ENV_ID (classic control in JAX), gymnax:ENV_ID (extra gymnax), or an "
+                             "installed package's landscape" + required)
     parser.add_argument("--landscape-args", type=landscape_arguments, metavar="JSON",
-                        help="keyword arguments of a module:attribute or gym: landscape, as a JSON object")
+                        help="keyword arguments of a module:attribute, gym:, jax: or gymnax: landscape, as a "
+                             "JSON object (`sigmascope list gym:` lists them)")
 
 
 def add_trust_flag(parser) -> None:

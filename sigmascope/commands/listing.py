@@ -33,7 +33,8 @@ def run(args) -> int:
         print("landscapes of installed packages (entry points):")
         for name in installed:
             print(f"  {name}")
-    print("  and by reference: module:attribute, gym:ENV_ID, jax:ENV_ID (their arguments: sigmascope list gym:)")
+    print("  and by reference: module:attribute, gym:ENV_ID, jax:ENV_ID, gymnax:ENV_ID\n"
+          "  (their arguments: sigmascope list gym:, list jax:, list gymnax:)")
     print("optimizers:")
     aliases = {v: k for k, v in registry.ALIASES.items()}
     for name in registry.names():
