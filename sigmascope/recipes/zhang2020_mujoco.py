@@ -21,12 +21,16 @@ perturbation of one weight saturates the action, and DGS-ES then made no progres
 in 40 iterations (median return -100 throughout, measured), where with the hidden layer it
 reaches -10 in two.
 
-Seeds: 5, the paper's count, by default and with ``--full``; it was 3, at which no claim could
-be held (``claims``; benchmarks/RESULTS.md, "zhang2020 and zhang2020-mujoco at the seeds that
-decide"). Every claim compares two methods' 5 runs, by Gehan's exact permutation test or
-Mann-Whitney's, whose smallest two-sided p is 2 / C(2n, n): 0.1 at 3 seeds a side, 0.029 at 4
-and 0.0079 at 5. 4 would hold a claim only if every run of one method beat every run of the
-other: one pair out of order gives p = 4/70 = 0.057 at 4, 4/252 = 0.016 at 5.
+Seeds: 6 by default and with ``--full``, the paper's 5 and one more; it was 3, at which no
+claim could be held (``claims``; benchmarks/RESULTS.md, "zhang2020 and zhang2020-mujoco at the
+seeds that decide"). Every claim compares two methods' runs, by Gehan's exact permutation test
+or Mann-Whitney's, whose smallest two-sided p is 2 / C(2n, n): 0.1 at 3 seeds a side, 0.029 at
+4, 0.0079 at 5. On InvertedPendulum a run that does not balance within the budget is censored,
+and DGS-ES did not in 15 iterations at one seed of the first 5 (seed 1). At 5 seeds one such run
+leaves every InvertedPendulum claim undecided, however the other method's runs go: Gehan's p is
+then 0.048, but 3 or more of 5 resampled DGS-ES runs are censored in 5.8 % of the bootstrap's
+resamples, so the interval of the ratio reaches 1. At 6 seeds one such run gives p = 0.015 and
+an interval above 1 (4 of 6 censored: 0.9 % of resamples). The sixth seed costs a fifth more.
 
 ``--full`` runs Hopper-v5 too and ``FULL_ITERATIONS`` iterations: DGS-ES then needs
 7 x 243 = 1701 Hopper episodes of up to 1000 steps per iteration, a job for ``--backend ray``
@@ -51,7 +55,7 @@ from sigmascope.recipes.zhang2020 import final_returns
 NAME = "zhang2020-mujoco"
 TITLE = "Zhang et al. 2020, Figure 2, scaled: DGS-ES vs ES vs ASEBO on MuJoCo tasks"
 ITERATIONS = 15
-DEFAULT_SEEDS = (0, 1, 2, 3, 4)  # the paper's 5, which can decide the claims (module docstring)
+DEFAULT_SEEDS = tuple(range(6))  # the fewest that decide the claims with one run censored (module docstring)
 FULL_ITERATIONS = 400  # the paper's Hopper: DGS-ES highest of all within 400 iterations
 FULL_SEEDS = DEFAULT_SEEDS
 FINAL_EPISODES = 10
