@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -54,7 +55,16 @@ def _warn_without_x64() -> None:
         warnings.warn("this robustness study runs in float32 (JAX's x64 mode is off), so its perturbations and "
                       "scores differ from `sigmascope robustness` and `report`, which run in float64: call "
                       "jax.config.update('jax_enable_x64', True) first, before any JAX array is made",
-                      PrecisionWarning, stacklevel=3)
+                      PrecisionWarning, stacklevel=_callers_level())
+
+
+def _callers_level() -> int:
+    """The ``stacklevel`` of the first frame outside sigmascope, so that the warning names the
+    user's own line (``robustness.study(...)`` in a notebook), not the module that checked."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and frame.f_globals.get("__name__", "").startswith("sigmascope."):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 class RobustnessError(ValueError):
