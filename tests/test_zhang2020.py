@@ -161,3 +161,29 @@ def test_the_mujoco_claims_censor_and_take_every_baseline():
     assert [c["claim"].split(" than ")[-1] for c in found[:4]] == ["ES", "ASEBO", "TRPO", "PPO"]
     assert all(c["verdict"] == "held" and c["ci95"][1] is None for c in found[:4])  # the others censored
     assert found[4]["claim"] == "reacher: DGS-ES's final return is above ES's" and found[4]["verdict"] == "held"
+
+
+def test_the_default_seed_counts_are_the_fewest_that_decide():
+    """The recipes' defaults against the measured runs' shape: CartPole's "every run reaches 200"
+    needs 6 runs (the sign test's p is 1/16 at 5), and InvertedPendulum's claims, with one
+    DGS-ES run of 5 not balancing within 15 iterations (seed 1, measured), are undecided at 5
+    seeds and held at 6 (the bootstrap interval reaches 1 at 5)."""
+    from sigmascope.recipes import zhang2020_mujoco as mujoco
+
+    assert len(zhang2020.DEFAULT_SEEDS) == 6 and len(mujoco.DEFAULT_SEEDS) == 6
+    for seeds, expected in ((5, "undecided at 5 seeds"), (6, "held")):
+        reached = zhang2020.reaching("all reach", {"label": "ES", "iterations_to_threshold": [9] * seeds,
+                                                   "reached_threshold": [True] * seeds}, 500)
+        assert reached["verdict"] == expected
+
+    def rows(dgs):
+        return [{"label": label, "iterations_to_threshold": [15 if n is None else n for n in seeds],
+                 "reached_threshold": [n is not None for n in seeds], "final_returns": [-12.0] * len(seeds)}
+                for label, seeds in {"DGS-ES": dgs, "ES": [None] * len(dgs)}.items()]
+
+    measured = [8, None, 9, 6, 13, 6]  # DGS-ES's iterations to 1000, seeds 0-5 (benchmarks/RESULTS.md)
+    for seeds, expected in ((5, "undecided at 5 seeds"), (6, "held")):
+        tasks = [{"slug": "invertedpendulum", "methods": rows(measured[:seeds])},
+                 {"slug": "reacher", "methods": rows(measured[:seeds])}]
+        claim = mujoco.claims(tasks)[0]
+        assert claim["verdict"] == expected and claim["p_value"] < 0.05
