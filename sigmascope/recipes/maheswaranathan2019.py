@@ -14,7 +14,9 @@ surrogate gradient descent, which plateaus. The summary's ``claims`` state the o
 steps as ratios of the median final gaps (the worse method's over the better's), each with its
 bootstrap interval and the Mann-Whitney U test (``sigmascope.recipes.claims``). Runs are float32,
 five seeds by default: at three, the two-sided Mann-Whitney test cannot go below p = 0.1, however
-far apart the runs are, and every claim would stay undecided. The two
+far apart the runs are, and every claim would stay undecided; at four it reaches 0.029 only
+when every run of one method beats every run of the other, at five one pair out of order still
+gives 0.016. The two
 ES methods are one compiled call: they are one optimizer with per-run alpha and beta, so they
 compile once, and every iteration evaluates all their runs' candidates, and computes all their
 surrogate gradients, in one matrix product each; gradient descent is another call.
@@ -39,7 +41,7 @@ TITLE = "Maheswaranathan et al. 2019: Guided-ES on least squares with a biased s
 
 ITERATIONS = 10_000
 MEAN_EVERY = 100
-DEFAULT_SEEDS = (0, 1, 2, 3, 4)  # the fewest at which the claims can be decided (module docstring)
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)  # 4 can decide only if every pair separates; 5 tolerates one out of order
 
 # The report written at the end (robustness.report.build's settings). Sigma 0.01 per
 # coordinate is a perturbation of length about 0.3 in 1000 dimensions. Fitness is a cost here
