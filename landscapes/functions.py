@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import functools
 import importlib
+import json
+import types
 from collections.abc import Callable
 from typing import Any
 
@@ -73,13 +75,57 @@ def from_function(fn: Callable[[Any], Any], dimension: int, start=None, name: st
         rebuild=functools.partial(from_function, fn, **arguments) if where else None,
     )
     if not where:  # a lambda or a function of __main__ (a script, a notebook): this process's records find it
-        MADE_HERE[canonical_json(landscape.config())] = landscape
+        _remember(landscape, fn)
     return landscape
 
 
 # Landscapes of functions that cannot be imported again, by their config: what ``for_record``
-# studies their records with in the process that made them (the latest of one config wins).
-MADE_HERE: dict[str, Landscape] = {}
+# studies their records with in the process that made them, with the fingerprint of the
+# function's code. The same code made again (a notebook cell run twice) replaces it; two
+# different functions under one config make it ambiguous (a landscape of None), and their
+# records are refused rather than studied with the wrong function.
+MADE_HERE: dict[str, tuple[tuple, Landscape | None]] = {}
+
+
+def made_here(config_key: str) -> Landscape | None:
+    """The landscape this process made for ``config_key`` from a function that cannot be
+    imported again, or None; one ``LandscapeError`` if two different functions made it."""
+    fingerprint, landscape = MADE_HERE.get(config_key, ((), None))
+    if fingerprint and landscape is None:
+        name = json.loads(config_key).get("name")
+        raise LandscapeError(f"two different functions made in this process share the landscape {name!r} and its "
+                             "arguments, so its records cannot say which one they ran on: give each "
+                             "from_function its own name=")
+    return landscape
+
+
+def _remember(landscape: Landscape, fn) -> None:
+    key = canonical_json(landscape.config())
+    fingerprint = _fingerprint(fn)
+    known = MADE_HERE.get(key)
+    ambiguous = known is not None and (known[1] is None or known[0] != fingerprint)
+    MADE_HERE[key] = (fingerprint, None if ambiguous else landscape)
+
+
+def _fingerprint(fn) -> tuple:
+    """What tells two functions apart without their addresses: the bytecode, names and constants
+    (nested code recursively) and the captured values; a callable object by its identity."""
+    code = getattr(fn, "__code__", None)
+    if not isinstance(code, types.CodeType):
+        return ("object", type(fn).__qualname__, id(fn))
+
+    def of(code) -> tuple:
+        return (code.co_code, code.co_names,
+                tuple(of(c) if isinstance(c, types.CodeType) else repr(c) for c in code.co_consts))
+
+    def value(cell) -> str:
+        try:
+            return repr(cell.cell_contents)
+        except ValueError:  # a cell not filled yet
+            return "<empty>"
+
+    captured = tuple(value(cell) for cell in (fn.__closure__ or ()))
+    return ("function", of(code), captured, repr(getattr(fn, "__defaults__", None)))
 
 
 def _traces(fn, dimension: int) -> bool:

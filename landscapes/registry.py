@@ -73,8 +73,9 @@ def from_config(config: dict) -> Landscape:
     if not isinstance(name, str):
         raise LandscapeError("the record names no landscape")
     key = canonical_json(config)
-    if key in functions.MADE_HERE:  # a lambda's or __main__'s function, made by this process (the latest one)
-        return functions.MADE_HERE[key]
+    made = functions.made_here(key)  # a lambda's or __main__'s function, made by this process
+    if made is not None:
+        return made
     if key not in _FROM_CONFIG:
         landscape = _with_recorded_rule(_made_again(config), config)
         if _without_tags(landscape.config()) != _without_tags(config):

@@ -90,6 +90,31 @@ def test_a_numpy_function_runs_ask_tell_and_a_lambda_is_refused_later_with_one_l
         functions.MADE_HERE.update(made_here)
 
 
+def test_two_different_functions_under_one_config_are_refused_not_swapped():
+    """A lambda's records are found again in the process that made them by their config alone;
+    when two different functions share one (two lambdas, one name), which one a record ran on is
+    unknown, so its study is refused with one line instead of using whichever was made last. The
+    same code made again (a notebook cell run twice, the same captured value) is not a second
+    function."""
+    def made(fn):
+        return landscapes.from_function(fn, dimension=3, start=[0.5] * 3, name="twice")
+
+    def scaled(k):
+        return lambda x: -k * jnp.sum(x ** 2, axis=-1)
+
+    made_here = dict(functions.MADE_HERE)
+    try:
+        first = made(scaled(2.0))
+        again = made(scaled(2.0))
+        assert landscapes.from_config(first.config()) is again
+        made(scaled(3.0))  # the same code, another captured value: another function
+        with pytest.raises(LandscapeError, match="two different functions .* 'twice'.* its own name="):
+            landscapes.from_config(first.config())
+    finally:
+        functions.MADE_HERE.clear()
+        functions.MADE_HERE.update(made_here)
+
+
 def test_a_function_of_the_wrong_shape_is_refused_at_once():
     with pytest.raises(LandscapeError, match=r"a batch of 3 gave shape \(3, 2\)"):
         landscapes.from_function(lambda x: x * 2.0, dimension=2)
