@@ -21,7 +21,7 @@ the fused driver compiles every seed and configuration of an experiment into one
 - Observations: as gymnax gives them (not rounded to float32 as gymnasium's are). Their bounds
   for ``scale_observations`` are gymnax's observation space's, where +-float32 max (CartPole's
   velocities) means unbounded, as gymnasium's inf does.
-- Where gymnax's dynamics differ from gymnasium's: docs/landscapes.md, checked step for step
+- Where gymnax's dynamics differ from gymnasium's: docs/extending.md (gymnax's classic control), checked step for step
   in tests/test_gymnax.py.
 
 Needs the gymnax extra (``pip install 'sigmascope[gymnax]'``), which is never in the core.
