@@ -288,23 +288,26 @@ def _comparison(rows: list[dict], comparisons: list[dict]) -> list[str]:
     return lines
 
 
-def _entry(entry: dict) -> list[str]:
+def _scored(entry: dict, score: str, numbers: str) -> list[str]:
+    """A run's lines: its file, then its label, seed, landscape, ``score`` and ``numbers`` (and
+    why an undefined score is undefined)."""
     shown = "undefined" if entry["score"] is None else f"{entry['score']:.4f}"
-    lines = [entry["file"], f"  {entry['label']} seed {entry['seed']} on {entry['landscape']}: score {shown}  "
-             f"unperturbed {entry['unperturbed']:.6g}  median {entry['median']:.6g}  "
-             f"keeping >= 50 %: {_share(entry['keeping']['0.5'])}"]
+    lines = [entry["file"],
+             f"  {entry['label']} seed {entry['seed']} on {entry['landscape']}: {score} {shown}  {numbers}"]
     if entry["score"] is None:
         lines.append(f"  ({entry['note']})")
     return lines
 
 
+def _entry(entry: dict) -> list[str]:
+    return _scored(entry, "score", f"unperturbed {entry['unperturbed']:.6g}  median {entry['median']:.6g}  "
+                                   f"keeping >= 50 %: {_share(entry['keeping']['0.5'])}")
+
+
 def _dynamics_entry(entry: dict) -> list[str]:
-    shown = "undefined" if entry["score"] is None else f"{entry['score']:.4f}"
-    lines = [entry["file"], f"  {entry['label']} seed {entry['seed']} on {entry['landscape']}: dynamics score "
-             f"{shown}  nominal median {entry['nominal_median']:.6g} (mean {entry['unperturbed']:.6g}, the "
-             f"score's)  randomized median {entry['median']:.6g}"]
-    if entry["score"] is None:
-        lines.append(f"  ({entry['note']})")
+    lines = _scored(entry, "dynamics score", f"nominal median {entry['nominal_median']:.6g} (mean "
+                                             f"{entry['unperturbed']:.6g}, the score's)  randomized median "
+                                             f"{entry['median']:.6g}")
     for name, sweep in entry["sweeps"].items():
         cells = "  ".join(f"{value:g}: {median:.4g}" for value, median in zip(sweep["values"], sweep["median"]))
         lines.append(f"  {name:12s} {cells}")

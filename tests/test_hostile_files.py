@@ -12,6 +12,7 @@ import pytest
 from sigmascope import cli, landscapes, optimizers
 from sigmascope.landscapes import references
 from sigmascope.landscapes import trusted as trust_module
+from tests.cli_checks import one_line_exit_2
 
 FIXTURE = Path(__file__).parent / "data" / "records-v1" / "donut-openai-es-seed3.run.npz"
 
@@ -29,14 +30,6 @@ def rewritten(source: Path, target: Path, edit=None, header_bytes: bytes | None 
             archive.writestr(name, data, compress_type=compress if name == "record.json" and compress else None)
     return target
 
-
-def one_line_exit_2(capsys, argv) -> str:
-    """Run the CLI; it must exit 2 with one line on stderr and no traceback; that line."""
-    code = cli.main(argv)
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2, (argv, err)
-    assert len(err) == 1 and err[0].startswith("sigmascope: error:"), err
-    return err[0]
 
 
 READERS = [

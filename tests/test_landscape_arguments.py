@@ -11,17 +11,11 @@ import pytest
 
 from sigmascope import cli, landscapes
 from sigmascope.landscapes import arguments
+from tests.cli_checks import one_line_exit_2
 from tests.needed_tools import require_module
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "extending.md"
 
-
-def one_line_exit_2(capsys, argv) -> str:
-    code = cli.main(argv)
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2, (argv, err)
-    assert len(err) == 1 and err[0].startswith("sigmascope: error:"), err
-    return err[0]
 
 
 def run_with(spec, args):
@@ -88,10 +82,7 @@ def test_every_kind_has_its_make_function():
 def test_the_table_is_the_make_functions_signature(kind, module):
     """Names and defaults declared are the ones make() has: the table cannot drift from the code."""
     import importlib
-    import importlib.util
 
-    if importlib.util.find_spec(f"sigmascope.landscapes.{module}") is None:
-        pytest.skip(f"sigmascope.landscapes.{module} is not in this checkout yet")
     parameters = dict(inspect.signature(importlib.import_module(f"sigmascope.landscapes.{module}").make).parameters)
     parameters.pop("env_id")
     declared = {a.name: a.default for a in arguments.KINDS[kind][0]}

@@ -10,6 +10,7 @@ import pytest
 from sigmascope import cli
 from sigmascope.commands.hyperparameters import POPULATION_CAP
 from sigmascope.commands.run_common import run_arguments
+from tests import cli_checks
 
 TINY = ["run", "--landscape", "donut", "--optimizer", "es", "--sigma", "0.1", "--iterations", "5"]
 
@@ -27,11 +28,9 @@ def run_file(folder, text: str | None = None, **changes):
 
 def one_line_exit_2(capsys, argv) -> str:
     """The CLI in-process: exit 2 and exactly one line on stderr, naming run.json; that line."""
-    code = cli.main(argv)
-    err = capsys.readouterr().err.splitlines()
-    assert code == 2, err
-    assert len(err) == 1 and err[0].startswith("sigmascope: error:") and "run.json" in err[0], err
-    return err[0]
+    line = cli_checks.one_line_exit_2(capsys, argv)
+    assert "run.json" in line, line
+    return line
 
 
 CRAFTED = {  # the review's cases (r1, r2, r4, r5, r10), then more of the same kinds

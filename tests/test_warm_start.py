@@ -19,6 +19,7 @@ from record_checks import assert_same_record
 from sigmascope import cli, landscapes, optimizers
 from sigmascope.optimizers import RecordError, RunRecord, warm_start
 from sigmascope.util import extras
+from tests.cli_checks import one_line_exit_2
 
 THETA = np.array([0.3, -0.2])  # on the donut: off its start (0.5, 0.5), inside its box
 
@@ -31,14 +32,6 @@ def records(folder) -> dict[int, RunRecord]:
     """The records in ``folder`` by seed."""
     return {record.seed: record for record in map(RunRecord.load, sorted(folder.glob("*.run.npz")))}
 
-
-def one_line_exit_2(capsys, argv) -> str:
-    """The CLI in-process: exit 2, exactly one line on stderr; that line."""
-    code = cli.main(argv)
-    err = capsys.readouterr().err.splitlines()
-    assert code == 2, err
-    assert len(err) == 1 and err[0].startswith("sigmascope: error:"), err
-    return err[0]
 
 
 @pytest.fixture
